@@ -1,0 +1,1 @@
+"""sim_device: an emulator of the two motor drivers and of the robot they move."""
