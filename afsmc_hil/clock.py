@@ -1,0 +1,104 @@
+"""Clocks for the control loop: the monotonic wall clock, or a lockstep clock for simulation.
+
+The loop asks a clock for the time and sleeps until an absolute deadline; it never sleeps for
+"a period". The same loop code runs on both clocks: on the robot the monotonic clock waits for
+real, in simulation the lockstep clock jumps straight to the deadline, so a 20 s scenario runs
+in a fraction of a second and is fully deterministic.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import time
+from typing import Protocol
+
+_CLOCK_MONOTONIC = 1
+_TIMER_ABSTIME = 1
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def _load_clock_nanosleep() -> ctypes._CFuncPtr | None:  # type: ignore[name-defined]
+    """libc's clock_nanosleep, or None where there is none (then time.sleep is used)."""
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return None
+    try:
+        func = ctypes.CDLL(name, use_errno=True).clock_nanosleep
+    except (OSError, AttributeError):
+        return None
+    func.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
+    func.restype = ctypes.c_int
+    return func
+
+
+class Clock(Protocol):
+    """What the loop needs from a clock."""
+
+    #: True when time passes by itself (the loop must then hold deadlines for real).
+    realtime: bool
+
+    def now_ns(self) -> int:
+        """The current time in nanoseconds on this clock's time line."""
+        ...
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        """Return at (or as soon as possible after) the absolute time `deadline_ns`."""
+        ...
+
+
+class MonotonicClock:
+    """CLOCK_MONOTONIC with absolute-deadline sleeps (clock_nanosleep with TIMER_ABSTIME).
+
+    An absolute deadline cannot drift: a late wake-up does not push the next deadline back.
+    ctypes releases the GIL for the call, so other threads run while the loop sleeps.
+    """
+
+    realtime = True
+
+    def __init__(self) -> None:
+        self._nanosleep = _load_clock_nanosleep()
+        self._spec = _Timespec()
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        if self._nanosleep is None:
+            remaining_ns = deadline_ns - time.monotonic_ns()
+            if remaining_ns > 0:
+                time.sleep(remaining_ns / 1e9)
+            return
+        spec = self._spec
+        spec.tv_sec, spec.tv_nsec = divmod(deadline_ns, 1_000_000_000)
+        # EINTR (a signal) returns early: go back to sleep until the deadline has really passed,
+        # unless the signal handler wants the loop to act (it checks its own flags after waking).
+        self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(spec), None)
+
+
+class LockstepClock:
+    """Simulated time that advances only when the loop sleeps: each sleep jumps to its deadline.
+
+    Nothing here reads the wall clock, so a run is a pure function of its inputs and seed.
+    """
+
+    realtime = False
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self._now_ns = start_ns
+
+    def now_ns(self) -> int:
+        return self._now_ns
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        if deadline_ns > self._now_ns:
+            self._now_ns = deadline_ns
+
+    def advance_ns(self, delta_ns: int) -> None:
+        """Let simulated time pass inside a cycle (e.g. the modelled compute time)."""
+        if delta_ns < 0:
+            raise ValueError(f"a lockstep clock cannot go back in time (delta {delta_ns} ns)")
+        self._now_ns += delta_ns

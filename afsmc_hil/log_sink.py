@@ -1,0 +1,163 @@
+"""Where the control loop's records go: straight into the MCAP writer, or to a writer process.
+
+The real-time loop must never wait on the disk. `ProcessLogSink` hands each record to a child
+process over a non-blocking pipe (the bounded queue): when the pipe is full the record is
+dropped and counted, the loop goes on. Pickle framing keeps the hand-off at a few microseconds,
+and the child does the JSON, compression and file I/O on another core without taking the
+loop's GIL. A record of at most PIPE_BUF bytes is written atomically or not at all.
+
+`InlineLogSink` writes in the caller's thread. The lockstep loop uses it: simulated time does
+not pass while the disk is busy, so waiting costs nothing there and nothing is ever dropped.
+
+If the daemon dies, the child sees end-of-file on the pipe and still finishes the MCAP file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import pickle
+import select
+import struct
+import subprocess
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Protocol
+
+from afsmc_hil.runlog import LogOptions, LogRecord, Record, RunLogWriter
+
+_LENGTH = struct.Struct("<I")
+_PIPE_BUF = select.PIPE_BUF
+_PIPE_SIZE_BYTES = 1 << 20
+_F_SETPIPE_SZ = 1031
+MAX_LOG_MESSAGE_CHARS = 1500
+CLOSE_TAG = "close"
+
+
+class LogSinkError(RuntimeError):
+    """The log could not be opened or finished."""
+
+
+class LogSink(Protocol):
+    """What the loop needs from a log: hand over a record, close with a summary."""
+
+    drops: int
+
+    def put(self, record: Record) -> bool:
+        """Hand over one record; False if it was dropped."""
+        ...
+
+    def close(self, summary: Mapping[str, str] | None = None) -> None: ...
+
+
+def _clip(record: Record) -> Record:
+    if isinstance(record, LogRecord) and len(record.message) > MAX_LOG_MESSAGE_CHARS:
+        return record._replace(message=record.message[:MAX_LOG_MESSAGE_CHARS] + " [cut]")
+    return record
+
+
+class InlineLogSink:
+    """Writes every record at once, in the caller's thread. Never drops."""
+
+    def __init__(self, writer: RunLogWriter) -> None:
+        self._writer = writer
+        self.drops = 0
+
+    def put(self, record: Record) -> bool:
+        self._writer.write(record)
+        return True
+
+    def close(self, summary: Mapping[str, str] | None = None) -> None:
+        self._writer.close(summary)
+
+
+class ProcessLogSink:
+    """Records over a non-blocking pipe to `python -m afsmc_hil.log_writer_process`."""
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        epoch_offset_ns: int,
+        run_info: Mapping[str, str],
+        config: Mapping[str, Any],
+        internal_names: Sequence[str],
+        options: LogOptions | None = None,
+    ) -> None:
+        header = {
+            "path": str(path),
+            "epoch_offset_ns": epoch_offset_ns,
+            "run_info": dict(run_info),
+            "config": config,
+            "internal_names": list(internal_names),
+            "options": asdict(options or LogOptions()),
+        }
+        self.drops = 0
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "afsmc_hil.log_writer_process"],
+            stdin=subprocess.PIPE,
+            close_fds=True,
+        )
+        assert self._proc.stdin is not None
+        self._pipe = self._proc.stdin
+        self._fd = self._pipe.fileno()
+        # A larger pipe rides out a slow disk for longer; the default 64 KiB also works.
+        with contextlib.suppress(OSError):
+            fcntl.fcntl(self._fd, _F_SETPIPE_SZ, _PIPE_SIZE_BYTES)
+        blob = json.dumps(header).encode()
+        try:
+            os.write(self._fd, _LENGTH.pack(len(blob)) + blob)
+        except OSError as exc:
+            raise LogSinkError(f"cannot start the log writer for {path}: {exc}") from exc
+        os.set_blocking(self._fd, False)
+        self._closed = False
+
+    def put(self, record: Record) -> bool:
+        data = pickle.dumps(_clip(record), protocol=pickle.HIGHEST_PROTOCOL)
+        frame = _LENGTH.pack(len(data)) + data
+        if len(frame) > _PIPE_BUF:
+            self.drops += 1
+            return False
+        try:
+            os.write(self._fd, frame)
+        except (BlockingIOError, BrokenPipeError):
+            self.drops += 1
+            return False
+        return True
+
+    def close(self, summary: Mapping[str, str] | None = None, timeout_s: float = 30.0) -> None:
+        """Tell the writer to finish the file, and wait for it."""
+        if self._closed:
+            return
+        self._closed = True
+        os.set_blocking(self._fd, True)
+        data = pickle.dumps((CLOSE_TAG, dict(summary or {})), protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            os.write(self._fd, _LENGTH.pack(len(data)) + data)
+            self._pipe.close()
+        except OSError:
+            pass  # the writer is gone: its exit code below says why
+        try:
+            code = self._proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired as exc:
+            self._proc.kill()
+            raise LogSinkError(f"the log writer did not finish within {timeout_s} s") from exc
+        if code != 0:
+            raise LogSinkError(f"the log writer exited with code {code}")
+
+
+def read_frames(stream: Any) -> Any:
+    """Yield the length-prefixed payloads of a pipe stream until end of file."""
+    while True:
+        head = stream.read(_LENGTH.size)
+        if len(head) < _LENGTH.size:
+            return
+        (length,) = _LENGTH.unpack(head)
+        body = stream.read(length)
+        if len(body) < length:
+            return
+        yield body

@@ -1,0 +1,48 @@
+"""The MCAP writer process behind `ProcessLogSink`: records on stdin, one MCAP file out.
+
+It ignores SIGINT and SIGTERM: the daemon owns the shutdown and closes the pipe when it is
+done, and a signal aimed at the whole process group must not cut the file short. End of file
+without a close record means the daemon died; the file is still finished, marked as such.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import signal
+import sys
+
+from afsmc_hil.log_sink import CLOSE_TAG, read_frames
+from afsmc_hil.runlog import LogOptions, RunLogWriter
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    frames = read_frames(sys.stdin.buffer)
+    try:
+        header = json.loads(next(frames))
+    except StopIteration:
+        print("afsmc-hil log writer: no header on stdin", file=sys.stderr)
+        return 2
+    writer = RunLogWriter(
+        header["path"],
+        epoch_offset_ns=header["epoch_offset_ns"],
+        run_info=header["run_info"],
+        config=header["config"],
+        internal_names=header["internal_names"],
+        options=LogOptions(**header["options"]),
+    )
+    summary: dict[str, str] = {"ended": "daemon vanished before closing the log"}
+    for body in frames:
+        item = pickle.loads(body)
+        if isinstance(item, tuple) and len(item) == 2 and item[0] == CLOSE_TAG:
+            summary = item[1]
+            break
+        writer.write(item)
+    writer.close(summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""Optional real-time settings of the control thread: SCHED_FIFO, CPU affinity, mlockall, GC.
+
+Each setting that cannot be applied yields a clear warning and the daemon goes on: a
+development machine without CAP_SYS_NICE must still run the loop, only with more jitter.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+from dataclasses import dataclass, field
+from typing import Literal
+
+GcMode = Literal["normal", "freeze", "disable"]
+
+_MCL_CURRENT = 1
+_MCL_FUTURE = 2
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeSettings:
+    """What to ask of the operating system; the defaults ask nothing."""
+
+    fifo_priority: int | None = None  # 1..99, SCHED_FIFO
+    cpu_affinity: tuple[int, ...] = ()  # CPUs the daemon may run on
+    lock_memory: bool = False  # mlockall(MCL_CURRENT | MCL_FUTURE)
+    gc_mode: GcMode = "normal"  # "freeze": gc.freeze() then collect rarely; "disable": no GC
+
+
+@dataclass(slots=True)
+class AppliedRealtime:
+    """What was applied, and a warning for each setting that was not."""
+
+    applied: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    gc_was_enabled: bool = True
+
+
+def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
+    """Apply the settings to the calling thread/process; never raises for a refused setting."""
+    result = AppliedRealtime(gc_was_enabled=gc.isenabled())
+    if settings.cpu_affinity:
+        try:
+            os.sched_setaffinity(0, set(settings.cpu_affinity))
+            result.applied.append(f"cpu_affinity={sorted(settings.cpu_affinity)}")
+        except (OSError, ValueError) as exc:
+            result.warnings.append(
+                f"cannot set CPU affinity to {sorted(settings.cpu_affinity)}: {exc}; "
+                "running on any CPU"
+            )
+    if settings.fifo_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.fifo_priority))
+            result.applied.append(f"SCHED_FIFO priority {settings.fifo_priority}")
+        except (OSError, AttributeError) as exc:
+            result.warnings.append(
+                f"cannot switch to SCHED_FIFO priority {settings.fifo_priority}: {exc} "
+                "(needs CAP_SYS_NICE or a LimitRTPRIO); running with the default scheduler"
+            )
+    if settings.lock_memory:
+        error = _mlockall()
+        if error is None:
+            result.applied.append("mlockall")
+        else:
+            result.warnings.append(
+                f"cannot lock memory (mlockall): {error} (needs CAP_IPC_LOCK or a large "
+                "LimitMEMLOCK); page faults may add latency"
+            )
+    if settings.gc_mode == "freeze":
+        gc.collect()
+        gc.freeze()
+        result.applied.append("gc frozen")
+    elif settings.gc_mode == "disable":
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        result.applied.append("gc disabled")
+    return result
+
+
+def restore_gc(applied: AppliedRealtime) -> None:
+    """Undo the GC settings once the loop is over (the process may log or analyse afterwards)."""
+    gc.unfreeze()
+    if applied.gc_was_enabled:
+        gc.enable()
+
+
+def _mlockall() -> str | None:
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return "no C library found"
+    libc = ctypes.CDLL(name, use_errno=True)
+    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+        return os.strerror(ctypes.get_errno())
+    return None
