@@ -1,0 +1,58 @@
+"""The zero-order Sugeno system that schedules the AFSMC switching gain (control.md 4.4).
+
+Pure computation, no I/O, no clock, no globals. Two inputs, the normalised error e/G_e and its
+rate e'/G_de, each clamped to [-1, 1] and covered by three triangular sets N, Z, P (N and P are
+shoulders: full membership at the clamp). Rule strength is the product of the memberships; the
+output singletons are Z = 0 and P = 1; `u_f = sum(w_k z_k) / sum(w_k)` lies in [0, 1].
+
+The rule table (rows e, columns e'): the gain is high while the error grows or stands off zero,
+and falls to zero while the error is already converging (e and e' of opposite signs).
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+OUTPUT_Z: Final = 0.0
+OUTPUT_P: Final = 1.0
+
+# RULES[i][j] is the output singleton of the rule (e is set i, e' is set j), sets in order N, Z, P.
+RULES: Final[tuple[tuple[float, float, float], ...]] = (
+    (OUTPUT_P, OUTPUT_P, OUTPUT_Z),  # e is N
+    (OUTPUT_P, OUTPUT_Z, OUTPUT_P),  # e is Z
+    (OUTPUT_Z, OUTPUT_P, OUTPUT_P),  # e is P
+)
+
+
+def memberships(x: float) -> tuple[float, float, float]:
+    """Memberships of `x` (clamped to [-1, 1]) in N = (-1, -1, 0), Z = (-1, 0, 1), P = (0, 1, 1)."""
+    x = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+    if x < 0.0:
+        return -x, 1.0 + x, 0.0
+    return 0.0, 1.0 - x, x
+
+
+def fuzzy_gain(error: float, error_rate: float) -> float:
+    """u_f(e/G_e, e'/G_de): the scheduled share of the fuzzy gain K_f, in [0, 1].
+
+    Both arguments are already normalised; values beyond [-1, 1] are clamped. NaN is rejected by
+    the controllers before they get here. This is `RULES` evaluated with the memberships of
+    `memberships` written out inline, because it runs twice per control step: the rules whose
+    output is P contribute their strength, those whose output is Z contribute nothing.
+    """
+    e = -1.0 if error < -1.0 else (1.0 if error > 1.0 else error)
+    d = -1.0 if error_rate < -1.0 else (1.0 if error_rate > 1.0 else error_rate)
+    if e < 0.0:
+        e_n, e_z, e_p = -e, 1.0 + e, 0.0
+    else:
+        e_n, e_z, e_p = 0.0, 1.0 - e, e
+    if d < 0.0:
+        d_n, d_z, d_p = -d, 1.0 + d, 0.0
+    else:
+        d_n, d_z, d_p = 0.0, 1.0 - d, d
+    # Row e = N: (N, Z) -> P; row e = Z: (N, P) -> P; row e = P: (Z, P) -> P.
+    weighted = e_n * (d_n + d_z) + e_z * (d_n + d_p) + e_p * (d_z + d_p)
+    # Each input's memberships sum to 1, so the total strength is 1 up to rounding; dividing
+    # anyway keeps the formula of the contract and pins the result to [0, 1].
+    u = weighted / ((e_n + e_z + e_p) * (d_n + d_z + d_p))
+    return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)

@@ -1,0 +1,107 @@
+"""Dead reckoning of the robot's pose from wheel encoder counts (control.md 5).
+
+Pure computation, no I/O, no clock, no globals: an `Odometry` holds the last counts and the pose
+and is updated with each sample and the measured sample interval. Counters are signed 32-bit and
+wrap around; the difference of two readings is taken modulo 2^32, so a wrap between samples is
+invisible as long as a wheel turns less than 2^31 counts per sample.
+
+Each step integrates the exact arc of constant curvature through the travels of both wheels:
+the chord `ds * sinc(dtheta / 2)` along the mid heading `theta + dtheta / 2`. When `dtheta` is tiny
+the sinc factor is 1 to machine precision and the step is the second-order Runge-Kutta (midpoint)
+update. The heading is not wrapped, so it stays continuous over many turns.
+"""
+
+from __future__ import annotations
+
+import math
+
+from afsmc_hil.robot import RobotParams, RobotState
+
+_WRAP = 1 << 32
+_HALF = 1 << 31
+# Below this |dtheta| the series 1 - x^2/24 of sin(x/2)/(x/2) equals it to machine precision.
+_SERIES_BELOW_RAD = 1e-4
+
+
+def count_delta(new: int, old: int) -> int:
+    """`new - old` for signed 32-bit counters that may have wrapped in between."""
+    return ((new - old + _HALF) % _WRAP) - _HALF
+
+
+class Odometry:
+    """Pose and velocity estimate from encoder counts and, when present, reported wheel speeds.
+
+    The first `update` only latches the counts: it has no earlier sample to difference with.
+    """
+
+    def __init__(
+        self, robot: RobotParams, x_m: float = 0.0, y_m: float = 0.0, theta_rad: float = 0.0
+    ) -> None:
+        self._right_m_per_count = robot.encoder_sign_right * robot.travel_per_count_m
+        self._left_m_per_count = robot.encoder_sign_left * robot.travel_per_count_m
+        self._sign_right = float(robot.encoder_sign_right)
+        self._sign_left = float(robot.encoder_sign_left)
+        self._half_r = robot.wheel_radius_m / 2.0
+        self._r_over_2l = robot.wheel_radius_m / (2.0 * robot.half_axle_m)
+        self._inv_axle = 1.0 / (2.0 * robot.half_axle_m)
+        self._x = x_m
+        self._y = y_m
+        self._theta = theta_rad
+        self._v = 0.0
+        self._w = 0.0
+        self._last_right: int | None = None
+        self._last_left = 0
+
+    @property
+    def state(self) -> RobotState:
+        """The latest estimate."""
+        return RobotState(self._x, self._y, self._theta, self._v, self._w)
+
+    def update(
+        self,
+        counts_right: int,
+        counts_left: int,
+        period_s: float,
+        speed_right_rad_s: float | None = None,
+        speed_left_rad_s: float | None = None,
+    ) -> RobotState:
+        """Advance by one sample.
+
+        `period_s` is the measured time since the previous sample; it is used only for the
+        velocities when the drivers report no wheel speeds. Reported speeds are the drivers'
+        raw readings and get the same direction sign as the counts.
+        """
+        if self._last_right is None:
+            self._last_right, self._last_left = counts_right, counts_left
+            if speed_right_rad_s is not None and speed_left_rad_s is not None:
+                self._set_velocity_from_speeds(speed_right_rad_s, speed_left_rad_s)
+            return self.state
+
+        ds_right = count_delta(counts_right, self._last_right) * self._right_m_per_count
+        ds_left = count_delta(counts_left, self._last_left) * self._left_m_per_count
+        self._last_right, self._last_left = counts_right, counts_left
+
+        ds = 0.5 * (ds_right + ds_left)
+        dtheta = (ds_right - ds_left) * self._inv_axle
+        half = 0.5 * dtheta
+        if abs(dtheta) < _SERIES_BELOW_RAD:
+            chord = ds * (1.0 - dtheta * dtheta / 24.0)
+        else:
+            chord = ds * math.sin(half) / half
+        mid = self._theta + half
+        self._x += chord * math.cos(mid)
+        self._y += chord * math.sin(mid)
+        self._theta += dtheta
+
+        if speed_right_rad_s is not None and speed_left_rad_s is not None:
+            self._set_velocity_from_speeds(speed_right_rad_s, speed_left_rad_s)
+        elif period_s > 0.0:
+            self._v = ds / period_s
+            self._w = dtheta / period_s
+        return RobotState(self._x, self._y, self._theta, self._v, self._w)
+
+    def _set_velocity_from_speeds(self, right_rad_s: float, left_rad_s: float) -> None:
+        right = self._sign_right * right_rad_s
+        left = self._sign_left * left_rad_s
+        self._v = self._half_r * (right + left)
+        self._w = self._r_over_2l * (right - left)

@@ -1,0 +1,1 @@
+"""Scenario files shipped with afsmc-hil, loaded with importlib.resources."""

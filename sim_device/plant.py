@@ -1,0 +1,327 @@
+"""The emulated robot: rigid-body dynamics of control.md section 2, integrated with RK4.
+
+Pure computation, no I/O, no clock, no globals. `Plant.step(dt_s, tau_right_nm, tau_left_nm)`
+holds both torques over `dt_s` and integrates
+
+    x' = v cos(theta),  y' = v sin(theta),  theta' = w,
+    M_v v' - m_c d w^2 + F_d = (tau_R + tau_L) / R,
+    M_w w' + m_c d w v + T_d = (L / R) (tau_R - tau_L),
+
+with classic RK4 at a fixed internal step (`internal_step_s`, at most 1 ms) whatever the control
+rate: `dt_s` is split into equal steps no longer than that. The drivers limit the torque they
+apply to their own `torque_limit_nm`. The wheel angles follow from the travelled distance and
+the heading, phi_R = (s + L theta) / R and phi_L = (s - L theta) / R, which is exact because both
+are linear in the integrated (v, w). The plant has its own parameters, so the controller's model
+may differ from the robot it drives. The arithmetic is written out on plain floats because it
+runs 1000 times per simulated second.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from afsmc_hil.params import check_params, param
+from sim_device.disturbance import Disturbance, DisturbanceProfile
+from sim_device.sensors import (
+    EncoderReading,
+    NoiseParams,
+    encoder_counts,
+    quantise_wheel_speed,
+    wrap_int32,
+)
+
+_INT32_MIN = -(1 << 31)
+_INT32_MAX = (1 << 31) - 1
+
+_Terms = tuple[float, tuple[tuple[float, float, float], ...]]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The emulated robot and its drivers; by default the robot of control.md section 1."""
+
+    wheel_radius_m: float = param(0.033, "m", "wheel radius R", gt=0)
+    half_axle_m: float = param(0.08, "m", "half the axle length L", gt=0)
+    com_offset_m: float = param(
+        0.02, "m", "distance d from A forward to the chassis centre of mass", ge=0
+    )
+    chassis_mass_kg: float = param(1.0, "kg", "chassis mass m_c", gt=0)
+    wheel_mass_kg: float = param(0.05, "kg", "mass m_w of one wheel with its motor rotor", ge=0)
+    chassis_inertia_kg_m2: float = param(0.01, "kg m^2", "chassis inertia I_c about C", gt=0)
+    wheel_inertia_kg_m2: float = param(2.7e-5, "kg m^2", "wheel inertia I_w about its axle", ge=0)
+    wheel_diameter_inertia_kg_m2: float = param(
+        1.4e-5, "kg m^2", "wheel inertia I_m about a diameter", ge=0
+    )
+    torque_limit_nm: float = param(0.5, "N m", "torque limit each driver enforces", gt=0)
+    encoder_cpr: int = param(4096, "counts", "encoder counts per wheel revolution", gt=0)
+    encoder_sign_right: int = param(
+        1, "", "+1 if the right encoder counts up when driving forward", choices=(1, -1)
+    )
+    encoder_sign_left: int = param(
+        1, "", "+1 if the left encoder counts up when driving forward", choices=(1, -1)
+    )
+    encoder_start_counts: int = param(
+        0, "counts", "both counters' reading at t = 0", ge=_INT32_MIN, le=_INT32_MAX
+    )
+    internal_step_s: float = param(
+        0.001, "s", "longest RK4 step, whatever the control period", gt=0, le=0.001
+    )
+
+    def __post_init__(self) -> None:
+        check_params(self)
+
+    @property
+    def translational_inertia_kg(self) -> float:
+        """M_v = m_c + 2 m_w + 2 I_w / R^2."""
+        return (
+            self.chassis_mass_kg
+            + 2.0 * self.wheel_mass_kg
+            + 2.0 * self.wheel_inertia_kg_m2 / self.wheel_radius_m**2
+        )
+
+    @property
+    def rotational_inertia_kg_m2(self) -> float:
+        """M_w = I_c + m_c d^2 + 2 m_w L^2 + 2 I_m + 2 L^2 I_w / R^2."""
+        half_axle = self.half_axle_m
+        return (
+            self.chassis_inertia_kg_m2
+            + self.chassis_mass_kg * self.com_offset_m**2
+            + 2.0 * self.wheel_mass_kg * half_axle**2
+            + 2.0 * self.wheel_diameter_inertia_kg_m2
+            + 2.0 * half_axle**2 * self.wheel_inertia_kg_m2 / self.wheel_radius_m**2
+        )
+
+
+class PlantState(NamedTuple):
+    """True pose of the axle midpoint A and body velocities."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    v_m_s: float
+    w_rad_s: float
+
+
+class Plant:
+    """The robot's physics, its two drivers' torque limits and their encoder readings."""
+
+    def __init__(
+        self,
+        params: PlantParams,
+        *,
+        x_m: float = 0.0,
+        y_m: float = 0.0,
+        theta_rad: float = 0.0,
+        v_m_s: float = 0.0,
+        w_rad_s: float = 0.0,
+        disturbance: Disturbance | None = None,
+        noise: NoiseParams | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self.params = params
+        self.disturbance = disturbance if disturbance is not None else Disturbance()
+        self.noise = noise if noise is not None else NoiseParams()
+        if rng is None and (self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0):
+            raise ValueError("Plant: noise needs a seeded numpy Generator (rng=...)")
+        self._rng = rng
+        m_v = params.translational_inertia_kg
+        m_w = params.rotational_inertia_kg_m2
+        coupling = params.chassis_mass_kg * params.com_offset_m
+        self._drive_per_nm = 1.0 / (params.wheel_radius_m * m_v)
+        self._turn_per_nm = params.half_axle_m / (params.wheel_radius_m * m_w)
+        self._kappa = coupling / m_v
+        self._mu = coupling / m_w
+        self._inv_m_v = 1.0 / m_v
+        self._inv_m_w = 1.0 / m_w
+        self._m_v = m_v
+        self._m_w = m_w
+        self._x = x_m
+        self._y = y_m
+        self._theta = theta_rad
+        self._theta_start = theta_rad
+        self._travel = 0.0
+        self._v = v_m_s
+        self._w = w_rad_s
+        self._t = 0.0
+        self._force = _as_terms(self.disturbance.force_n)
+        self._torque = _as_terms(self.disturbance.torque_nm)
+        self._disturbed = not self.disturbance.is_zero
+        self._noisy = self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0
+        self._start = params.encoder_start_counts
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the start."""
+        return self._t
+
+    @property
+    def state(self) -> PlantState:
+        """The true pose and velocities."""
+        return PlantState(self._x, self._y, self._theta, self._v, self._w)
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """The true (x, y, theta), without building a PlantState."""
+        return self._x, self._y, self._theta
+
+    @property
+    def wheel_angles_rad(self) -> tuple[float, float]:
+        """(right, left) wheel angles since the start, positive forward."""
+        p = self.params
+        turned = p.half_axle_m * (self._theta - self._theta_start)
+        return (self._travel + turned) / p.wheel_radius_m, (
+            self._travel - turned
+        ) / p.wheel_radius_m
+
+    @property
+    def wheel_speeds_rad_s(self) -> tuple[float, float]:
+        """(right, left) true wheel angular speeds, positive forward."""
+        p = self.params
+        turn = p.half_axle_m * self._w
+        return (self._v + turn) / p.wheel_radius_m, (self._v - turn) / p.wheel_radius_m
+
+    def kinetic_energy_j(self) -> float:
+        """M_v v^2 / 2 + M_w w^2 / 2: constant without torque and disturbance."""
+        return 0.5 * (self._m_v * self._v * self._v + self._m_w * self._w * self._w)
+
+    def accelerations(self, tau_right_nm: float, tau_left_nm: float) -> tuple[float, float]:
+        """(v', w') now, for torques held at these values (after the drivers' limits)."""
+        tau_right_nm, tau_left_nm = self._limited(tau_right_nm, tau_left_nm)
+        f_d = _evaluate(self._force, self._t) * self._inv_m_v
+        t_d = _evaluate(self._torque, self._t) * self._inv_m_w
+        v, w = self._v, self._w
+        return (
+            self._drive_per_nm * (tau_right_nm + tau_left_nm) + self._kappa * w * w - f_d,
+            self._turn_per_nm * (tau_right_nm - tau_left_nm) - self._mu * w * v - t_d,
+        )
+
+    def read_encoders(self) -> EncoderReading:
+        """What both drivers report now: counts and wheel speeds at the protocol's resolution."""
+        p = self.params
+        turned_m = p.half_axle_m * (self._theta - self._theta_start)
+        turn_m_s = p.half_axle_m * self._w
+        rim_right_m = self._travel + turned_m
+        rim_left_m = self._travel - turned_m
+        speed_right = (self._v + turn_m_s) / p.wheel_radius_m
+        speed_left = (self._v - turn_m_s) / p.wheel_radius_m
+        counts_right = encoder_counts(
+            rim_right_m / p.wheel_radius_m, p.encoder_cpr, p.encoder_sign_right, self._start
+        )
+        counts_left = encoder_counts(
+            rim_left_m / p.wheel_radius_m, p.encoder_cpr, p.encoder_sign_left, self._start
+        )
+        if self._noisy:
+            counts_right, counts_left, speed_right, speed_left = self._add_noise(
+                counts_right, counts_left, speed_right, speed_left
+            )
+        return EncoderReading(
+            counts_right,
+            counts_left,
+            quantise_wheel_speed(p.encoder_sign_right * speed_right),
+            quantise_wheel_speed(p.encoder_sign_left * speed_left),
+        )
+
+    def step(self, dt_s: float, tau_right_nm: float, tau_left_nm: float) -> None:
+        """Hold the torques for `dt_s` seconds and integrate the motion."""
+        if not dt_s > 0.0:
+            raise ValueError(f"Plant.step: dt_s must be > 0, got {dt_s!r}")
+        if not (math.isfinite(tau_right_nm) and math.isfinite(tau_left_nm)):
+            raise ValueError(
+                f"Plant.step: torques must be finite, got {tau_right_nm!r}, {tau_left_nm!r}"
+            )
+        tau_right_nm, tau_left_nm = self._limited(tau_right_nm, tau_left_nm)
+        steps = max(1, math.ceil(dt_s / self.params.internal_step_s - 1e-9))
+        h = dt_s / steps
+        half_h = 0.5 * h
+        sixth_h = h / 6.0
+        # Torque and disturbance enter v' and w' as the free terms of each stage: the torque is
+        # held, the disturbance is sampled at the start, middle and end of each step.
+        drive = self._drive_per_nm * (tau_right_nm + tau_left_nm)
+        turn = self._turn_per_nm * (tau_right_nm - tau_left_nm)
+        drive_start = drive_mid = drive_end = drive
+        turn_start = turn_mid = turn_end = turn
+        disturbed = self._disturbed
+        t_start = self._t
+        if disturbed:
+            drive_end, turn_end = self._free_terms(drive, turn, t_start)
+        kappa, mu = self._kappa, self._mu
+        cos, sin = math.cos, math.sin
+        x, y, theta, travel, v, w = self._x, self._y, self._theta, self._travel, self._v, self._w
+        for i in range(steps):
+            if disturbed:
+                drive_start, turn_start = drive_end, turn_end
+                drive_mid, turn_mid = self._free_terms(drive, turn, t_start + (i + 0.5) * h)
+                drive_end, turn_end = self._free_terms(drive, turn, t_start + (i + 1) * h)
+            # Stage 1 at the start; stages 2 and 3 at the middle; stage 4 at the end.
+            a1 = drive_start + kappa * w * w
+            b1 = turn_start - mu * w * v
+            v2 = v + half_h * a1
+            w2 = w + half_h * b1
+            th2 = theta + half_h * w
+            a2 = drive_mid + kappa * w2 * w2
+            b2 = turn_mid - mu * w2 * v2
+            v3 = v + half_h * a2
+            w3 = w + half_h * b2
+            th3 = theta + half_h * w2
+            a3 = drive_mid + kappa * w3 * w3
+            b3 = turn_mid - mu * w3 * v3
+            v4 = v + h * a3
+            w4 = w + h * b3
+            th4 = theta + h * w3
+            a4 = drive_end + kappa * w4 * w4
+            b4 = turn_end - mu * w4 * v4
+            x += sixth_h * (v * cos(theta) + 2.0 * (v2 * cos(th2) + v3 * cos(th3)) + v4 * cos(th4))
+            y += sixth_h * (v * sin(theta) + 2.0 * (v2 * sin(th2) + v3 * sin(th3)) + v4 * sin(th4))
+            theta += sixth_h * (w + 2.0 * (w2 + w3) + w4)
+            travel += sixth_h * (v + 2.0 * (v2 + v3) + v4)
+            v += sixth_h * (a1 + 2.0 * (a2 + a3) + a4)
+            w += sixth_h * (b1 + 2.0 * (b2 + b3) + b4)
+        self._x, self._y, self._theta, self._travel, self._v, self._w = x, y, theta, travel, v, w
+        self._t = t_start + dt_s
+
+    def _free_terms(self, drive: float, turn: float, t_s: float) -> tuple[float, float]:
+        """The torque terms of (v', w') less the disturbance at time `t_s`."""
+        return (
+            drive - _evaluate(self._force, t_s) * self._inv_m_v,
+            turn - _evaluate(self._torque, t_s) * self._inv_m_w,
+        )
+
+    def _add_noise(
+        self, counts_right: int, counts_left: int, speed_right: float, speed_left: float
+    ) -> tuple[int, int, float, float]:
+        rng = self._rng
+        assert rng is not None
+        if self.noise.encoder_counts > 0:
+            noise_right, noise_left = rng.normal(0.0, self.noise.encoder_counts, 2).tolist()
+            counts_right = wrap_int32(counts_right + round(noise_right))
+            counts_left = wrap_int32(counts_left + round(noise_left))
+        if self.noise.wheel_speed_rad_s > 0:
+            noise_right, noise_left = rng.normal(0.0, self.noise.wheel_speed_rad_s, 2).tolist()
+            speed_right += noise_right
+            speed_left += noise_left
+        return counts_right, counts_left, speed_right, speed_left
+
+    def _limited(self, tau_right_nm: float, tau_left_nm: float) -> tuple[float, float]:
+        limit = self.params.torque_limit_nm
+        return (
+            max(-limit, min(limit, tau_right_nm)),
+            max(-limit, min(limit, tau_left_nm)),
+        )
+
+
+def _as_terms(profile: DisturbanceProfile) -> _Terms:
+    """A profile as plain floats: (constant, ((amplitude, frequency, phase), ...))."""
+    return profile.constant, tuple(
+        (s.amplitude, s.frequency_rad_s, s.phase_rad) for s in profile.sines
+    )
+
+
+def _evaluate(terms: _Terms, t_s: float) -> float:
+    total, sines = terms
+    for amplitude, frequency, phase in sines:
+        total += amplitude * math.sin(frequency * t_s + phase)
+    return total

@@ -1,0 +1,102 @@
+"""`afsmc-hil demo` prints the metrics of a lockstep run, as a table or as JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from afsmc_hil.cli import main
+
+METRIC_KEYS = {
+    "settle_time_s",
+    "iae_m_s",
+    "rmse_m",
+    "steady_rmse_m",
+    "steady_max_error_m",
+    "steady_max_heading_error_rad",
+    "torque_tv_per_s",
+    "effort_n2m2s",
+    "peak_torque_nm",
+    "saturation_fraction",
+}
+SHORT = "duration_s = 2.0\n[metrics]\nsteady_start_s = 1.0\n"
+
+
+@pytest.fixture
+def short_scenario(tmp_path: Path) -> Path:
+    path = tmp_path / "short-circle.toml"
+    path.write_text(SHORT, encoding="utf-8")
+    return path
+
+
+def test_json_has_exactly_the_documented_keys(
+    short_scenario: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", "--scenario", str(short_scenario), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert set(record) == {"scenario", "controller", "metrics"}
+    assert (record["scenario"], record["controller"]) == ("short-circle", "afsmc")
+    assert set(record["metrics"]) == METRIC_KEYS
+
+
+def test_defaults_are_the_paper_circle_and_the_afsmc(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert (record["scenario"], record["controller"]) == ("paper-circle", "afsmc")
+    assert record["metrics"]["settle_time_s"] <= 1.5
+
+
+def test_never_settling_is_null_in_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "too-short.toml"
+    path.write_text("duration_s = 0.5\n", encoding="utf-8")
+    assert main(["demo", "--scenario", str(path), "--json", "--controller", "smc"]) == 0
+    metrics = json.loads(capsys.readouterr().out)["metrics"]
+    assert metrics["settle_time_s"] is None
+    assert metrics["steady_max_error_m"] is None
+
+
+def test_compare_prints_every_controller_side_by_side(
+    short_scenario: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", "--scenario", str(short_scenario), "--compare"]) == 0
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if "afsmc" in line and "kanayama" in line)
+    assert header.split() == ["afsmc", "smc", "kanayama"]
+    assert "settling time [s]" in out
+    assert "torque variation (chattering) [N m/s]" in out
+
+
+def test_compare_as_json_prints_one_object_per_controller(
+    short_scenario: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", "--scenario", str(short_scenario), "--compare", "--json"]) == 0
+    records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["controller"] for r in records] == ["afsmc", "smc", "kanayama"]
+
+
+def test_a_bad_scenario_is_one_line_and_exit_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text("[reference]\nradius_m = -1.0\n", encoding="utf-8")
+    assert main(["demo", "--scenario", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("afsmc-hil: error: ") and "reference.radius_m" in err
+
+
+def test_debug_shows_the_exception(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown scenario"):
+        main(["demo", "--scenario", "no-such-scenario", "--debug"])
+
+
+def test_run_is_not_there_yet(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run"]) == 2
+    assert "not there yet" in capsys.readouterr().err
+
+
+def test_no_command_prints_usage_and_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 2
+    assert "demo" in capsys.readouterr().err

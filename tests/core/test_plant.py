@@ -1,0 +1,165 @@
+"""The emulated robot obeys the dynamics of control.md section 2 and reports like the drivers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_device.disturbance import Disturbance, DisturbanceProfile, Sine
+from sim_device.plant import Plant, PlantParams
+from sim_device.sensors import (
+    WHEEL_SPEED_RAW_LIMIT,
+    EncoderReading,
+    NoiseParams,
+    encoder_counts,
+    quantise_wheel_speed,
+    wheel_speed_raw,
+    wrap_int32,
+)
+
+PARAMS = PlantParams()
+
+
+def test_kinetic_energy_is_conserved_without_torque_and_disturbance() -> None:
+    plant = Plant(PARAMS, v_m_s=0.3, w_rad_s=4.0)
+    energy_j = plant.kinetic_energy_j()
+    for _ in range(2000):
+        plant.step(0.005, 0.0, 0.0)
+    # The offset centre of mass trades energy between v and w; their sum must stay put.
+    assert plant.state.v_m_s != pytest.approx(0.3, rel=1e-3)
+    assert plant.kinetic_energy_j() == pytest.approx(energy_j, rel=1e-9)
+
+
+def test_pure_translation_torque_gives_the_analytic_acceleration() -> None:
+    plant = Plant(PARAMS)
+    dv, dw = plant.accelerations(0.1, 0.1)
+    expected = 0.2 / (PARAMS.wheel_radius_m * PARAMS.translational_inertia_kg)
+    assert dv == pytest.approx(expected, rel=1e-12)
+    assert dw == 0.0
+    plant.step(0.5, 0.1, 0.1)
+    # Constant acceleration from rest: RK4 is exact.
+    assert plant.state.v_m_s == pytest.approx(expected * 0.5, rel=1e-12)
+    assert plant.state.w_rad_s == 0.0
+    assert plant.state.x_m == pytest.approx(0.5 * expected * 0.25, rel=1e-12)
+
+
+def test_pure_rotation_torque_gives_the_analytic_acceleration() -> None:
+    plant = Plant(PARAMS)
+    dv, dw = plant.accelerations(0.05, -0.05)
+    expected = PARAMS.half_axle_m / PARAMS.wheel_radius_m * 0.1 / PARAMS.rotational_inertia_kg_m2
+    assert dv == 0.0
+    assert dw == pytest.approx(expected, rel=1e-12)
+    plant.step(0.001, 0.05, -0.05)
+    assert plant.state.w_rad_s / 0.001 == pytest.approx(expected, rel=1e-9)
+
+
+def test_spinning_pushes_the_offset_centre_of_mass_forward() -> None:
+    # M_v v' = m_c d w^2: the centripetal term of an offset centre of mass (departure 1).
+    plant = Plant(PARAMS, w_rad_s=2.0)
+    dv, dw = plant.accelerations(0.0, 0.0)
+    m_c_d = PARAMS.chassis_mass_kg * PARAMS.com_offset_m
+    assert dv == pytest.approx(m_c_d * 4.0 / PARAMS.translational_inertia_kg, rel=1e-12)
+    assert dw == 0.0
+
+
+def test_the_internal_step_does_not_depend_on_the_control_period() -> None:
+    coarse = Plant(PARAMS, x_m=0.1, v_m_s=0.05, w_rad_s=0.3)
+    fine = Plant(PARAMS, x_m=0.1, v_m_s=0.05, w_rad_s=0.3)
+    coarse.step(0.005, 0.2, -0.1)
+    for _ in range(5):
+        fine.step(0.001, 0.2, -0.1)
+    assert coarse.state == pytest.approx(fine.state, rel=1e-12, abs=1e-15)
+    assert coarse.time_s == pytest.approx(0.005)
+
+
+def test_drivers_clamp_the_torque_to_their_limit() -> None:
+    plant = Plant(PARAMS)
+    assert plant.accelerations(5.0, 5.0) == plant.accelerations(0.5, 0.5)
+
+
+def test_disturbance_opposes_the_drive() -> None:
+    disturbance = Disturbance(force_n=DisturbanceProfile(constant=0.2))
+    plant = Plant(PARAMS, disturbance=disturbance)
+    dv, _ = plant.accelerations(0.0, 0.0)
+    assert dv == pytest.approx(-0.2 / PARAMS.translational_inertia_kg)
+
+
+def test_disturbance_profile_is_a_constant_plus_sinusoids() -> None:
+    profile = DisturbanceProfile(
+        constant=0.05, sines=(Sine(amplitude=0.15, frequency_rad_s=3.0, phase_rad=0.5),)
+    )
+    assert profile.value(0.7) == pytest.approx(0.05 + 0.15 * math.sin(2.1 + 0.5))
+    assert DisturbanceProfile().is_zero
+
+
+def test_encoder_counts_step_at_the_edges_half_a_count_from_the_start() -> None:
+    count_rad = math.tau / 4096
+    assert encoder_counts(0.49 * count_rad, 4096, 1) == 0
+    assert encoder_counts(0.51 * count_rad, 4096, 1) == 1
+    assert encoder_counts(-0.51 * count_rad, 4096, 1) == -1
+    assert encoder_counts(math.tau / 4, 4096, 1) == 1024
+
+
+def test_a_reversed_encoder_counts_the_same_edges_the_other_way() -> None:
+    for angle in (0.3, -0.3, 1.0001, 17.25):
+        assert encoder_counts(angle, 4096, -1) == -encoder_counts(angle, 4096, 1)
+
+
+def test_encoder_counter_wraps_as_a_signed_32_bit_integer() -> None:
+    assert wrap_int32(2**31) == -(2**31)
+    assert wrap_int32(-(2**31) - 1) == 2**31 - 1
+    assert encoder_counts(math.tau, 4096, 1, start_counts=2**31 - 100) == -(2**31) + 3996
+
+
+def test_reported_wheel_speed_is_rounded_to_the_protocol_resolution() -> None:
+    assert wheel_speed_raw(1.2344) == 1234
+    assert quantise_wheel_speed(1.2346) == pytest.approx(1.235, abs=1e-12)
+    assert quantise_wheel_speed(-0.00049) == 0.0
+
+
+def test_reported_wheel_speed_saturates_at_the_int16_range() -> None:
+    assert wheel_speed_raw(100.0) == WHEEL_SPEED_RAW_LIMIT
+    assert wheel_speed_raw(-100.0) == -WHEEL_SPEED_RAW_LIMIT
+    assert quantise_wheel_speed(40.0) == pytest.approx(32.767)
+
+
+def test_plant_counts_follow_the_wheel_angles_and_signs() -> None:
+    params = PlantParams(encoder_sign_left=-1, encoder_start_counts=2**31 - 10)
+    plant = Plant(params, v_m_s=0.2)
+    plant.step(0.5, 0.0, 0.0)
+    reading = plant.read_encoders()
+    angle_right, angle_left = plant.wheel_angles_rad
+    assert angle_right == pytest.approx(0.1 / params.wheel_radius_m, rel=1e-12)
+    assert angle_left == angle_right
+    counts = round(angle_right * 4096 / math.tau)
+    assert reading.counts_right == wrap_int32(2**31 - 10 + counts)
+    assert reading.counts_left == wrap_int32(2**31 - 10 - counts)
+    assert reading.speed_right_rad_s == pytest.approx(quantise_wheel_speed(0.2 / 0.033))
+    assert reading.speed_left_rad_s == pytest.approx(-quantise_wheel_speed(0.2 / 0.033))
+
+
+def test_noise_is_reproducible_from_the_seed() -> None:
+    noise = NoiseParams(encoder_counts=2.0, wheel_speed_rad_s=0.01)
+
+    def readings(seed: int) -> list[EncoderReading]:
+        plant = Plant(PARAMS, v_m_s=0.1, noise=noise, rng=np.random.default_rng(seed))
+        out = []
+        for _ in range(20):
+            plant.step(0.005, 0.0, 0.0)
+            out.append(plant.read_encoders())
+        return out
+
+    assert readings(7) == readings(7)
+    assert readings(7) != readings(8)
+
+
+def test_noise_without_a_generator_is_refused() -> None:
+    with pytest.raises(ValueError, match="Generator"):
+        Plant(PARAMS, noise=NoiseParams(encoder_counts=1.0))
+
+
+def test_plant_refuses_non_finite_torque() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        Plant(PARAMS).step(0.005, math.nan, 0.0)
