@@ -22,6 +22,10 @@ _HALF = 1 << 31
 # Below this |dtheta| the series 1 - x^2/24 of sin(x/2)/(x/2) equals it to machine precision.
 _SERIES_BELOW_RAD = 1e-4
 
+# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
+# typing.NamedTuple and costs a third as much, which matters at every control step.
+_new = tuple.__new__
+
 
 def count_delta(new: int, old: int) -> int:
     """`new - old` for signed 32-bit counters that may have wrapped in between."""
@@ -71,34 +75,38 @@ class Odometry:
         velocities when the drivers report no wheel speeds. Reported speeds are the drivers'
         raw readings and get the same direction sign as the counts.
         """
-        if self._last_right is None:
-            self._last_right, self._last_left = counts_right, counts_left
+        last_right, last_left = self._last_right, self._last_left
+        self._last_right, self._last_left = counts_right, counts_left
+        if last_right is None:
             if speed_right_rad_s is not None and speed_left_rad_s is not None:
                 self._set_velocity_from_speeds(speed_right_rad_s, speed_left_rad_s)
             return self.state
 
-        ds_right = count_delta(counts_right, self._last_right) * self._right_m_per_count
-        ds_left = count_delta(counts_left, self._last_left) * self._left_m_per_count
-        self._last_right, self._last_left = counts_right, counts_left
-
+        # count_delta, written out: this runs at every control step.
+        ds_right = (((counts_right - last_right + _HALF) % _WRAP) - _HALF) * self._right_m_per_count
+        ds_left = (((counts_left - last_left + _HALF) % _WRAP) - _HALF) * self._left_m_per_count
         ds = 0.5 * (ds_right + ds_left)
         dtheta = (ds_right - ds_left) * self._inv_axle
         half = 0.5 * dtheta
-        if abs(dtheta) < _SERIES_BELOW_RAD:
+        if -_SERIES_BELOW_RAD < dtheta < _SERIES_BELOW_RAD:
             chord = ds * (1.0 - dtheta * dtheta / 24.0)
         else:
             chord = ds * math.sin(half) / half
-        mid = self._theta + half
-        self._x += chord * math.cos(mid)
-        self._y += chord * math.sin(mid)
-        self._theta += dtheta
+        theta = self._theta
+        mid = theta + half
+        x = self._x = self._x + chord * math.cos(mid)
+        y = self._y = self._y + chord * math.sin(mid)
+        theta = self._theta = theta + dtheta
 
         if speed_right_rad_s is not None and speed_left_rad_s is not None:
-            self._set_velocity_from_speeds(speed_right_rad_s, speed_left_rad_s)
+            right = self._sign_right * speed_right_rad_s
+            left = self._sign_left * speed_left_rad_s
+            self._v = self._half_r * (right + left)
+            self._w = self._r_over_2l * (right - left)
         elif period_s > 0.0:
             self._v = ds / period_s
             self._w = dtheta / period_s
-        return RobotState(self._x, self._y, self._theta, self._v, self._w)
+        return _new(RobotState, (x, y, theta, self._v, self._w))
 
     def _set_velocity_from_speeds(self, right_rad_s: float, left_rad_s: float) -> None:
         right = self._sign_right * right_rad_s

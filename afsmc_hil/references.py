@@ -22,6 +22,10 @@ import numpy as np
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.params import check_params, param, required
 
+# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
+# typing.NamedTuple and costs a third as much, which matters at every control step.
+_new = tuple.__new__
+
 
 class ReferenceSample(NamedTuple):
     """The reference state at one instant: pose of A, body velocities and their derivatives."""
@@ -72,14 +76,17 @@ class CircleReference(Reference):
         r = self.radius_m
         # The tangent of a counter-clockwise circle points a quarter turn ahead of the radius.
         quarter = math.pi / 2.0 if w > 0.0 else -math.pi / 2.0
-        return ReferenceSample(
-            self.center_x_m + r * math.cos(angle),
-            self.center_y_m + r * math.sin(angle),
-            angle + quarter,
-            r * abs(w),
-            w,
-            0.0,
-            0.0,
+        return _new(
+            ReferenceSample,
+            (
+                self.center_x_m + r * math.cos(angle),
+                self.center_y_m + r * math.sin(angle),
+                angle + quarter,
+                r * abs(w),
+                w,
+                0.0,
+                0.0,
+            ),
         )
 
 
@@ -267,7 +274,7 @@ def curve_sample(
     w = cross / speed_sq
     dv = (dx * ddx + dy * ddy) / speed
     dw = (dx * dddy - dy * dddx) / speed_sq - 2.0 * w * dv / speed
-    return ReferenceSample(x, y, math.atan2(dy, dx), speed, w, dv, dw)
+    return _new(ReferenceSample, (x, y, math.atan2(dy, dx), speed, w, dv, dw))
 
 
 def _spline_coefficients(knots_s: np.ndarray, values: np.ndarray, *, periodic: bool) -> np.ndarray:

@@ -94,32 +94,26 @@ def run_scenario(scenario: Scenario, controller_name: str | None = None) -> RunR
     steps = round(scenario.duration_s * scenario.control_rate_hz)
 
     rows: list[tuple[float, ...]] = []
-    internals: list[tuple[float, ...]] = []
     for k in range(steps + 1):
         t_k = k * period_s
-        reading = plant.read_encoders()
-        true_x, true_y, true_theta = plant.pose
-        estimate = odometry.update(
-            reading.counts_right,
-            reading.counts_left,
-            period_s,
-            reading.speed_right_rad_s,
-            reading.speed_left_rad_s,
-        )
+        # 1. Sample both drivers at t_k (the daemon: SYNC, then the ENCODER frames).
+        counts_right, counts_left, speed_right, speed_left = plant.read_encoders()
+        true_pose = plant.pose
+        # 2. Odometry with the measured sample interval, reference at t_k, control law.
+        estimate = odometry.update(counts_right, counts_left, period_s, speed_right, speed_left)
         ref = reference.sample(t_k)
         out = controller.step(estimate, ref)
-        rows.append(
-            (t_k, true_x, true_y, true_theta, *estimate, ref[0], ref[1], ref[2],
-             out.tau_right_nm, out.tau_left_nm, float(out.saturated))
-        )  # fmt: skip
-        internals.append(out.internals)
+        # One flat row per step: numpy converts flat tuples of floats fastest.
+        rows.append((t_k, *true_pose, *estimate, *ref[:3], *out[:3], *out.internals))
+        # 3. The drivers hold the torques until the next sample (the daemon: a TORQUE frame).
         if k < steps:
             plant.step(period_s, out.tau_right_nm, out.tau_left_nm)
 
+    everything = np.array(rows, dtype=float)
     return RunRecord(
         scenario=scenario,
         controller=controller.name,
-        table=np.array(rows, dtype=float),
+        table=everything[:, : len(COLUMNS)],
         internal_names=controller.internal_names,
-        internals=np.array(internals, dtype=float),
+        internals=everything[:, len(COLUMNS) :],
     )

@@ -27,15 +27,16 @@ import numpy as np
 from afsmc_hil.params import check_params, param
 from sim_device.disturbance import Disturbance, DisturbanceProfile
 from sim_device.sensors import (
+    WHEEL_SPEED_RAW_LIMIT,
+    WHEEL_SPEED_RESOLUTION_RAD_S,
     EncoderReading,
     NoiseParams,
-    encoder_counts,
-    quantise_wheel_speed,
-    wrap_int32,
 )
 
 _INT32_MIN = -(1 << 31)
 _INT32_MAX = (1 << 31) - 1
+_HALF = 1 << 31
+_MASK = (1 << 32) - 1
 
 _Terms = tuple[float, tuple[tuple[float, float, float], ...]]
 
@@ -152,6 +153,12 @@ class Plant:
         self._disturbed = not self.disturbance.is_zero
         self._noisy = self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0
         self._start = params.encoder_start_counts
+        self._half_axle_m = params.half_axle_m
+        self._r = params.wheel_radius_m
+        self._cpr = params.encoder_cpr
+        self._sign_right = params.encoder_sign_right
+        self._sign_left = params.encoder_sign_left
+        self._steps_for: tuple[float, int] = (0.0, 1)
 
     @property
     def time_s(self) -> float:
@@ -171,11 +178,8 @@ class Plant:
     @property
     def wheel_angles_rad(self) -> tuple[float, float]:
         """(right, left) wheel angles since the start, positive forward."""
-        p = self.params
-        turned = p.half_axle_m * (self._theta - self._theta_start)
-        return (self._travel + turned) / p.wheel_radius_m, (
-            self._travel - turned
-        ) / p.wheel_radius_m
+        turned_m = self._half_axle_m * (self._theta - self._theta_start)
+        return (self._travel + turned_m) / self._r, (self._travel - turned_m) / self._r
 
     @property
     def wheel_speeds_rad_s(self) -> tuple[float, float]:
@@ -200,29 +204,41 @@ class Plant:
         )
 
     def read_encoders(self) -> EncoderReading:
-        """What both drivers report now: counts and wheel speeds at the protocol's resolution."""
-        p = self.params
-        turned_m = p.half_axle_m * (self._theta - self._theta_start)
-        turn_m_s = p.half_axle_m * self._w
-        rim_right_m = self._travel + turned_m
-        rim_left_m = self._travel - turned_m
-        speed_right = (self._v + turn_m_s) / p.wheel_radius_m
-        speed_left = (self._v - turn_m_s) / p.wheel_radius_m
-        counts_right = encoder_counts(
-            rim_right_m / p.wheel_radius_m, p.encoder_cpr, p.encoder_sign_right, self._start
+        """What both drivers report now: counts and wheel speeds at the protocol's resolution.
+
+        This is `sensors.encoder_counts` and `sensors.quantise_wheel_speed` of the wheel angles
+        and speeds, written out because it runs at every control step.
+        """
+        turned_m = self._half_axle_m * (self._theta - self._theta_start)
+        turn_m_s = self._half_axle_m * self._w
+        r, cpr = self._r, self._cpr
+        counts_right = self._sign_right * math.floor(
+            (self._travel + turned_m) / r * cpr / math.tau + 0.5
         )
-        counts_left = encoder_counts(
-            rim_left_m / p.wheel_radius_m, p.encoder_cpr, p.encoder_sign_left, self._start
+        counts_left = self._sign_left * math.floor(
+            (self._travel - turned_m) / r * cpr / math.tau + 0.5
         )
+        speed_right = self._sign_right * ((self._v + turn_m_s) / r)
+        speed_left = self._sign_left * ((self._v - turn_m_s) / r)
         if self._noisy:
             counts_right, counts_left, speed_right, speed_left = self._add_noise(
                 counts_right, counts_left, speed_right, speed_left
             )
-        return EncoderReading(
-            counts_right,
-            counts_left,
-            quantise_wheel_speed(p.encoder_sign_right * speed_right),
-            quantise_wheel_speed(p.encoder_sign_left * speed_left),
+        step, limit = WHEEL_SPEED_RESOLUTION_RAD_S, WHEEL_SPEED_RAW_LIMIT
+        raw_right = round(speed_right / step)
+        raw_left = round(speed_left / step)
+        # Conditional expressions: min() and max() cost more than the rest of the reading.
+        raw_right = -limit if raw_right < -limit else (limit if raw_right > limit else raw_right)
+        raw_left = -limit if raw_left < -limit else (limit if raw_left > limit else raw_left)
+        # tuple.__new__ skips the Python-level NamedTuple constructor, a third of the cost.
+        return tuple.__new__(
+            EncoderReading,
+            (
+                ((self._start + counts_right + _HALF) & _MASK) - _HALF,
+                ((self._start + counts_left + _HALF) & _MASK) - _HALF,
+                raw_right * step,
+                raw_left * step,
+            ),
         )
 
     def step(self, dt_s: float, tau_right_nm: float, tau_left_nm: float) -> None:
@@ -234,7 +250,10 @@ class Plant:
                 f"Plant.step: torques must be finite, got {tau_right_nm!r}, {tau_left_nm!r}"
             )
         tau_right_nm, tau_left_nm = self._limited(tau_right_nm, tau_left_nm)
-        steps = max(1, math.ceil(dt_s / self.params.internal_step_s - 1e-9))
+        last_dt_s, steps = self._steps_for
+        if dt_s != last_dt_s:
+            steps = max(1, math.ceil(dt_s / self.params.internal_step_s - 1e-9))
+            self._steps_for = (dt_s, steps)
         h = dt_s / steps
         half_h = 0.5 * h
         sixth_h = h / 6.0
@@ -297,8 +316,8 @@ class Plant:
         assert rng is not None
         if self.noise.encoder_counts > 0:
             noise_right, noise_left = rng.normal(0.0, self.noise.encoder_counts, 2).tolist()
-            counts_right = wrap_int32(counts_right + round(noise_right))
-            counts_left = wrap_int32(counts_left + round(noise_left))
+            counts_right += round(noise_right)
+            counts_left += round(noise_left)
         if self.noise.wheel_speed_rad_s > 0:
             noise_right, noise_left = rng.normal(0.0, self.noise.wheel_speed_rad_s, 2).tolist()
             speed_right += noise_right
@@ -308,8 +327,8 @@ class Plant:
     def _limited(self, tau_right_nm: float, tau_left_nm: float) -> tuple[float, float]:
         limit = self.params.torque_limit_nm
         return (
-            max(-limit, min(limit, tau_right_nm)),
-            max(-limit, min(limit, tau_left_nm)),
+            -limit if tau_right_nm < -limit else (limit if tau_right_nm > limit else tau_right_nm),
+            -limit if tau_left_nm < -limit else (limit if tau_left_nm > limit else tau_left_nm),
         )
 
 

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from sim_device.disturbance import Disturbance, DisturbanceProfile, Sine
 from sim_device.plant import Plant, PlantParams
@@ -138,6 +140,34 @@ def test_plant_counts_follow_the_wheel_angles_and_signs() -> None:
     assert reading.counts_left == wrap_int32(2**31 - 10 - counts)
     assert reading.speed_right_rad_s == pytest.approx(quantise_wheel_speed(0.2 / 0.033))
     assert reading.speed_left_rad_s == pytest.approx(-quantise_wheel_speed(0.2 / 0.033))
+
+
+@given(
+    travel_m=st.floats(-1e4, 1e4),
+    turned_rad=st.floats(-1e3, 1e3),
+    v_m_s=st.floats(-2.0, 2.0),
+    w_rad_s=st.floats(-20.0, 20.0),
+    sign_right=st.sampled_from([1, -1]),
+    start=st.integers(-(2**31), 2**31 - 1),
+)
+def test_plant_readings_are_the_sensor_model_of_its_wheels(
+    travel_m: float, turned_rad: float, v_m_s: float, w_rad_s: float, sign_right: int, start: int
+) -> None:
+    params = PlantParams(encoder_sign_right=sign_right, encoder_start_counts=start)
+    plant = Plant(params, theta_rad=0.3, v_m_s=v_m_s, w_rad_s=w_rad_s)
+    plant._travel = travel_m  # place the wheels anywhere without simulating the way there
+    plant._theta += turned_rad
+    reading = plant.read_encoders()
+    (angle_right, angle_left), (speed_right, speed_left) = (
+        plant.wheel_angles_rad,
+        plant.wheel_speeds_rad_s,
+    )
+    assert reading == (
+        encoder_counts(angle_right, 4096, sign_right, start),
+        encoder_counts(angle_left, 4096, 1, start),
+        quantise_wheel_speed(sign_right * speed_right),
+        quantise_wheel_speed(speed_left),
+    )
 
 
 def test_noise_is_reproducible_from_the_seed() -> None:
