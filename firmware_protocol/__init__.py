@@ -1,1 +1,151 @@
-"""firmware_protocol: the wire protocol between the daemon, the motor drivers and the emulator."""
+"""firmware_protocol: the wire protocol between the daemon, the motor drivers and the emulator.
+
+afsmc_drive.dbc is the source of truth for frame layouts; PROTOCOL.md is the specification;
+this package is the Python codec, checked against both. Everything here is pure computation,
+no I/O: frames in, messages out, and back. It does not import a CAN library: ``Frame`` is its
+own ``(arbitration_id, data)`` pair, converted at the transport edge.
+
+    from firmware_protocol import Encoder, Torque, decode
+    frame = Torque(counter=3, left_nm=0.25, right_nm=-0.1).encode()
+    message = decode(frame)
+"""
+
+from .bus_load import BusLoad, bus_load, cycle_bits, frame_bits
+from .e2e_checker import E2EChecker, E2ECounts, encoder_checker, torque_checker
+from .enums import (
+    CommandCode,
+    DriverState,
+    EncoderStatus,
+    FaultCode,
+    ParamId,
+    ParamOperation,
+    ParamStatus,
+    ValueType,
+    WheelSide,
+)
+from .errors import (
+    CounterError,
+    CrcError,
+    FramingError,
+    LengthError,
+    ParameterError,
+    ProtocolError,
+    RangeError,
+    UnknownIdError,
+    VersionError,
+)
+from .frame import Frame
+from .ids import (
+    BROADCAST_NODE_ID,
+    COMMAND_ID,
+    DEFAULT_LEFT_NODE_ID,
+    DEFAULT_RIGHT_NODE_ID,
+    NODE_ID_MAX,
+    NODE_ID_MIN,
+    SYNC_ID,
+    TORQUE_ID,
+    TRUE_POSE_ID,
+    encoder_id,
+    fault_id,
+    heartbeat_id,
+    param_request_id,
+    param_response_id,
+)
+from .messages import (
+    SPEED_MAX_RAD_S,
+    SPEED_MIN_RAD_S,
+    TORQUE_MAX_NM,
+    TORQUE_MIN_NM,
+    Command,
+    Encoder,
+    Fault,
+    Heartbeat,
+    Message,
+    ParamRequest,
+    ParamResponse,
+    Sync,
+    Torque,
+    TruePose,
+    decode,
+    message_name,
+    position_delta_counts,
+    wrap_position_counts,
+)
+from .params import PARAMETERS, ParamSpec, parameter, read_request, write_request
+from .serial_framing import SerialCounts, SerialDecoder, decode_serial, encode_serial
+from .version import PROTOCOL_VERSION, ProtocolVersion, check_compatible, is_compatible
+
+__all__ = [
+    "BROADCAST_NODE_ID",
+    "COMMAND_ID",
+    "DEFAULT_LEFT_NODE_ID",
+    "DEFAULT_RIGHT_NODE_ID",
+    "NODE_ID_MAX",
+    "NODE_ID_MIN",
+    "PARAMETERS",
+    "PROTOCOL_VERSION",
+    "SPEED_MAX_RAD_S",
+    "SPEED_MIN_RAD_S",
+    "SYNC_ID",
+    "TORQUE_ID",
+    "TORQUE_MAX_NM",
+    "TORQUE_MIN_NM",
+    "TRUE_POSE_ID",
+    "BusLoad",
+    "Command",
+    "CommandCode",
+    "CounterError",
+    "CrcError",
+    "DriverState",
+    "E2EChecker",
+    "E2ECounts",
+    "Encoder",
+    "EncoderStatus",
+    "Fault",
+    "FaultCode",
+    "Frame",
+    "FramingError",
+    "Heartbeat",
+    "LengthError",
+    "Message",
+    "ParamId",
+    "ParamOperation",
+    "ParamRequest",
+    "ParamResponse",
+    "ParamSpec",
+    "ParamStatus",
+    "ParameterError",
+    "ProtocolError",
+    "ProtocolVersion",
+    "RangeError",
+    "SerialCounts",
+    "SerialDecoder",
+    "Sync",
+    "Torque",
+    "TruePose",
+    "UnknownIdError",
+    "ValueType",
+    "VersionError",
+    "WheelSide",
+    "bus_load",
+    "check_compatible",
+    "cycle_bits",
+    "decode",
+    "decode_serial",
+    "encode_serial",
+    "encoder_checker",
+    "encoder_id",
+    "fault_id",
+    "frame_bits",
+    "heartbeat_id",
+    "is_compatible",
+    "message_name",
+    "param_request_id",
+    "param_response_id",
+    "parameter",
+    "position_delta_counts",
+    "read_request",
+    "torque_checker",
+    "wrap_position_counts",
+    "write_request",
+]
