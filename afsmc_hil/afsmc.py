@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from afsmc_hil.controllers.sliding import SlidingModeController, SlidingModeGains
 from afsmc_hil.fuzzy import fuzzy_gain
 from afsmc_hil.robot import RobotParams
+from afsmc_hil.sliding_mode import SlidingModeController, SlidingModeGains
 
 if TYPE_CHECKING:
     from afsmc_hil.controllers import ControllerConfig

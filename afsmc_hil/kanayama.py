@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
-from afsmc_hil.controllers.base import Controller, ControlOutput, TorqueMap
+from afsmc_hil.controller import Controller, ControlOutput, TorqueMap
 from afsmc_hil.params import check_params, param
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState

@@ -1,27 +1,28 @@
-"""Trajectory-tracking controllers behind one interface, registered by name.
+"""The controllers by name: the registry, their configuration and a factory.
 
-Pure computation, no I/O, no clock, no globals. `CONTROLLERS` maps the names used by
-`--controller` and by a scenario's `controller.type` to the classes; `make_controller` builds one
-from a robot model and a `ControllerConfig`. Adding a controller is one module plus one line here
-(and a gains table in `ControllerConfig` if it needs new gains).
+Pure computation, no I/O, no clock, no globals. Every controller implements the interface of
+`afsmc_hil.controller`; `CONTROLLERS` maps the names used by `--controller` and by a scenario's
+`controller.type` to the classes, and `make_controller` builds one from a robot model and a
+`ControllerConfig`. Adding a controller is one module plus one line here (and a gains table in
+`ControllerConfig` if it needs new gains).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from afsmc_hil.controllers.afsmc import AfsmcController
-from afsmc_hil.controllers.base import Controller, ControlOutput, TorqueMap
-from afsmc_hil.controllers.kanayama import KanayamaController, KanayamaGains, KanayamaInternals
-from afsmc_hil.controllers.sliding import (
+from afsmc_hil.afsmc import AfsmcController
+from afsmc_hil.controller import Controller, ControlOutput, TorqueMap
+from afsmc_hil.errors import ConfigError
+from afsmc_hil.kanayama import KanayamaController, KanayamaGains, KanayamaInternals
+from afsmc_hil.params import check_params, param, section
+from afsmc_hil.robot import RobotParams
+from afsmc_hil.sliding_mode import (
     SlidingModeController,
     SlidingModeGains,
     SlidingModeInternals,
 )
-from afsmc_hil.controllers.smc import SmcController
-from afsmc_hil.errors import ConfigError
-from afsmc_hil.params import check_params, param, section
-from afsmc_hil.robot import RobotParams
+from afsmc_hil.smc import SmcController
 
 CONTROLLERS: dict[str, type[Controller]] = {
     cls.name: cls for cls in (AfsmcController, SmcController, KanayamaController)

@@ -20,7 +20,7 @@ from abc import abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from afsmc_hil.controllers.base import Controller, ControlOutput, TorqueMap, sign
+from afsmc_hil.controller import Controller, ControlOutput, TorqueMap, sign
 from afsmc_hil.params import check_params, param
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from afsmc_hil.controllers.sliding import SlidingModeController, SlidingModeGains
 from afsmc_hil.robot import RobotParams
+from afsmc_hil.sliding_mode import SlidingModeController, SlidingModeGains
 
 if TYPE_CHECKING:
     from afsmc_hil.controllers import ControllerConfig
