@@ -15,7 +15,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from pathlib import Path
 
 from .enums import (
     CommandCode,
@@ -28,6 +27,7 @@ from .enums import (
     ValueType,
     WheelSide,
 )
+from .files import VECTORS_DIR
 from .messages import (
     Command,
     Encoder,
@@ -44,8 +44,6 @@ from .messages import (
 )
 from .params import PARAMETERS, float32, read_request
 from .serial_framing import encode_serial
-
-VECTORS_DIR = Path(__file__).with_name("vectors")
 
 Vector = dict[str, object]
 
@@ -189,6 +187,7 @@ def _param_response() -> list[Message]:
         vectors.append(
             ParamResponse(_NODES[index % 3], ParamStatus.OK, param_id, value_type, value, index)
         )
+    vectors.append(ParamResponse(1, ParamStatus.OK, ParamId.NODE_ID, ValueType.UINT32, 1, 255))
     return vectors
 
 

@@ -245,8 +245,8 @@ PARAMETERS: dict[ParamId, ParamSpec] = {
             reboot_required=True,
             choices=(125, 250, 500, 1000),
         ),
-        _ro(P.FIRMWARE_VERSION, "", "firmware version, major << 16 | minor << 8 | patch"),
-        _ro(P.PROTOCOL_VERSION, "", "protocol version, major << 8 | minor (as in HEARTBEAT)"),
+        _ro(P.FIRMWARE_VERSION, "", "firmware version, (major << 16) + (minor << 8) + patch"),
+        _ro(P.PROTOCOL_VERSION, "", "protocol version, (major << 8) + minor, as in HEARTBEAT"),
         _ro(P.SERIAL_NUMBER, "", "serial number of the driver"),
         _ro(P.UPTIME_MS, "ms", "time since boot, wraps after 2^32 ms"),
     )
@@ -336,3 +336,32 @@ def pack_firmware_version(major: int, minor: int, patch: int) -> int:
 def unpack_firmware_version(value: int) -> tuple[int, int, int]:
     """``(major, minor, patch)`` of a FIRMWARE_VERSION value."""
     return (value >> 16) & 0xFF, (value >> 8) & 0xFF, value & 0xFF
+
+
+def _number(value: int | float | None) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def parameter_table() -> str:
+    """The parameter table of PROTOCOL.md (Markdown), one row per parameter."""
+    lines = [
+        "| id | name | type | unit | range | default | access | description |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for spec in PARAMETERS.values():
+        if spec.choices is not None:
+            allowed = ", ".join(str(choice) for choice in spec.choices)
+        else:
+            allowed = f"{_number(spec.minimum)} .. {_number(spec.maximum)}"
+        access = "read-only" if spec.read_only else "read/write"
+        if spec.reboot_required:
+            access += ", after save + reboot"
+        lines.append(
+            f"| {int(spec.param_id)} | `{spec.name}` | {spec.value_type.name} | {spec.unit or '-'} "
+            f"| {allowed} | {_number(spec.default)} | {access} | {spec.description} |"
+        )
+    return "\n".join(lines)

@@ -4,18 +4,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import cantools
 import pytest
 
-import firmware_protocol
+from firmware_protocol.files import DBC_PATH, VECTORS_DIR
 from firmware_protocol.ids import NODE_BASES
-
-PACKAGE_DIR = Path(firmware_protocol.__file__).parent
-DBC_PATH = PACKAGE_DIR / "afsmc_drive.dbc"
-VECTORS_DIR = PACKAGE_DIR / "vectors"
 
 
 @pytest.fixture(scope="session")
