@@ -92,9 +92,10 @@ def format_table(scenario: Scenario, results: dict[str, TrackingMetrics]) -> str
     """A plain-text table: one row per figure of merit, one column per controller."""
     header = (
         f"scenario {scenario.name}: {scenario.description}\n"
-        f"{scenario.duration_s:g} s at {scenario.control_rate_hz:g} Hz, encoder odometry; "
-        f"metrics on the true pose, settling band {scenario.metrics.settle_band_m * 1e3:g} mm, "
-        f"steady window from {scenario.metrics.steady_start_s:g} s"
+        f"{scenario.duration_s:g} s at {scenario.control_rate_hz:g} Hz with encoder odometry; "
+        "metrics on the true pose\n"
+        f"(settling band {scenario.metrics.settle_band_m * 1e3:g} mm, "
+        f"steady window from t = {scenario.metrics.steady_start_s:g} s)"
     )
     labels = [f"{label} [{unit}]" for _, label, unit, _ in _ROWS]
     width = max(len(text) for text in labels)

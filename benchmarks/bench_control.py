@@ -16,6 +16,7 @@ import argparse
 import platform
 import statistics
 import time
+import timeit
 from collections.abc import Callable
 
 from afsmc_hil.controllers import CONTROLLERS, make_controller
@@ -68,6 +69,9 @@ def main() -> None:
         f"{platform.python_implementation()} {platform.python_version()}, {SCENARIO}, "
         f"{scenario.control_rate_hz:g} Hz, {steps} steps, best (median) of {args.repeat}"
     )
+    # A yardstick of the machine, to compare figures taken on different machines.
+    yardstick_s = min(timeit.repeat("sum(range(1000))", number=1000, repeat=7)) / 1000
+    print(f"yardstick: sum(range(1000)) takes {yardstick_s * 1e6:.1f} us")
 
     def replay(name: str | None) -> Callable[[], None]:
         def run() -> None:

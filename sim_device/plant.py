@@ -36,6 +36,7 @@ from sim_device.sensors import (
 _INT32_MIN = -(1 << 31)
 _INT32_MAX = (1 << 31) - 1
 _HALF = 1 << 31
+_INF = math.inf
 _MASK = (1 << 32) - 1
 
 _Terms = tuple[float, tuple[tuple[float, float, float], ...]]
@@ -155,6 +156,7 @@ class Plant:
         self._start = params.encoder_start_counts
         self._half_axle_m = params.half_axle_m
         self._r = params.wheel_radius_m
+        self._torque_limit_nm = params.torque_limit_nm
         self._cpr = params.encoder_cpr
         self._sign_right = params.encoder_sign_right
         self._sign_left = params.encoder_sign_left
@@ -245,11 +247,18 @@ class Plant:
         """Hold the torques for `dt_s` seconds and integrate the motion."""
         if not dt_s > 0.0:
             raise ValueError(f"Plant.step: dt_s must be > 0, got {dt_s!r}")
-        if not (math.isfinite(tau_right_nm) and math.isfinite(tau_left_nm)):
+        # Chained comparisons are false for NaN as well as for infinities.
+        if not (-_INF < tau_right_nm < _INF and -_INF < tau_left_nm < _INF):
             raise ValueError(
                 f"Plant.step: torques must be finite, got {tau_right_nm!r}, {tau_left_nm!r}"
             )
-        tau_right_nm, tau_left_nm = self._limited(tau_right_nm, tau_left_nm)
+        limit = self._torque_limit_nm
+        tau_right_nm = (
+            -limit if tau_right_nm < -limit else (limit if tau_right_nm > limit else tau_right_nm)
+        )
+        tau_left_nm = (
+            -limit if tau_left_nm < -limit else (limit if tau_left_nm > limit else tau_left_nm)
+        )
         last_dt_s, steps = self._steps_for
         if dt_s != last_dt_s:
             steps = max(1, math.ceil(dt_s / self.params.internal_step_s - 1e-9))
@@ -325,7 +334,7 @@ class Plant:
         return counts_right, counts_left, speed_right, speed_left
 
     def _limited(self, tau_right_nm: float, tau_left_nm: float) -> tuple[float, float]:
-        limit = self.params.torque_limit_nm
+        limit = self._torque_limit_nm
         return (
             -limit if tau_right_nm < -limit else (limit if tau_right_nm > limit else tau_right_nm),
             -limit if tau_left_nm < -limit else (limit if tau_left_nm > limit else tau_left_nm),

@@ -2,8 +2,9 @@
 
 Pure computation, no I/O, no clock, no globals. Counters are signed 32-bit and wrap around; the
 wheel speed travels as a signed 16-bit number of 0.001 rad/s steps, so it is rounded to that
-resolution and saturates at +-32.767 rad/s. Noise, when asked for, comes from a numpy Generator
-the caller seeds, so a noisy run is reproducible.
+resolution and saturates at +-32.767 rad/s (symmetrically: -32768 is left unused, so a reversed
+encoder reports exactly the negative of a forward one). Noise, when asked for, comes from a numpy
+Generator the caller seeds, so a noisy run is reproducible.
 """
 
 from __future__ import annotations

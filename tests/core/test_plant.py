@@ -9,10 +9,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from firmware_protocol import SPEED_MAX_RAD_S
 from sim_device.disturbance import Disturbance, DisturbanceProfile, Sine
 from sim_device.plant import Plant, PlantParams
 from sim_device.sensors import (
     WHEEL_SPEED_RAW_LIMIT,
+    WHEEL_SPEED_RESOLUTION_RAD_S,
     EncoderReading,
     NoiseParams,
     encoder_counts,
@@ -193,3 +195,7 @@ def test_noise_without_a_generator_is_refused() -> None:
 def test_plant_refuses_non_finite_torque() -> None:
     with pytest.raises(ValueError, match="finite"):
         Plant(PARAMS).step(0.005, math.nan, 0.0)
+
+
+def test_wheel_speed_signal_matches_the_wire_protocol() -> None:
+    assert pytest.approx(SPEED_MAX_RAD_S) == WHEEL_SPEED_RAW_LIMIT * WHEEL_SPEED_RESOLUTION_RAD_S
