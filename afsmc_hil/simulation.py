@@ -10,6 +10,7 @@ and the figures of merit use the true pose (control.md 6).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,13 +104,17 @@ def run_scenario(scenario: Scenario, controller_name: str | None = None) -> RunR
         estimate = odometry.update(counts_right, counts_left, period_s, speed_right, speed_left)
         ref = reference.sample(t_k)
         out = controller.step(estimate, ref)
-        # One flat row per step: numpy converts flat tuples of floats fastest.
+        # One flat row per step: the cheapest record to build and to convert.
         rows.append((t_k, *true_pose, *estimate, *ref[:3], *out[:3], *out.internals))
         # 3. The drivers hold the torques until the next sample (the daemon: a TORQUE frame).
         if k < steps:
             plant.step(period_s, out.tau_right_nm, out.tau_left_nm)
 
-    everything = np.array(rows, dtype=float)
+    # fromiter over the chained rows is the quickest way from Python floats to one array.
+    width = len(rows[0])
+    everything = np.fromiter(
+        itertools.chain.from_iterable(rows), dtype=float, count=len(rows) * width
+    ).reshape(len(rows), width)
     return RunRecord(
         scenario=scenario,
         controller=controller.name,
