@@ -1,4 +1,4 @@
-"""Closed-loop results of issue 3 at 200 Hz with encoder odometry, metrics on the true pose."""
+"""What the control core must show at 200 Hz with encoder odometry, metrics on the true pose."""
 
 from __future__ import annotations
 

@@ -59,7 +59,7 @@ def test_json_keys_are_the_demo_contract() -> None:
 def test_settling_time_is_the_first_time_after_which_the_error_stays_in_the_band() -> None:
     t = np.arange(0.0, 10.0, 0.5)
     error = np.where(t < 3.0, 0.02, 0.001)
-    error[4] = 0.001  # a brief dip inside the band before leaving it again
+    error[4] = 0.001  # a short dip inside the band before leaving it again
     assert metrics(error, t=t).settle_time_s == 3.0
 
 
