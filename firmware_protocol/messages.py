@@ -81,6 +81,8 @@ _INT20 = (-(2**19), 2**19 - 1)
 _UINT32_MAX = 2**32 - 1
 
 _new = tuple.__new__
+_round = float.__round__
+"""``round`` of a float without the builtin's dispatch (a quotient is always a float)."""
 _BYTE = tuple(bytes((value,)) for value in range(256))
 
 _STATES = members(DriverState)
@@ -226,8 +228,8 @@ class Torque(NamedTuple):
         """The TORQUE frame (6 bytes) with its CRC."""
         counter, left_nm, right_nm = self
         try:
-            left = round(left_nm / 0.001)
-            right = round(right_nm / 0.001)
+            left = _round(left_nm / 0.001)
+            right = _round(right_nm / 0.001)
             if 0 <= counter <= 15:
                 crc = _TQ_K[counter] ^ _TQ_L[left] ^ _TQ_R[right]
                 return _new(Frame, (TORQUE_ID, _pack_torque(crc, counter, left, right)))
@@ -301,7 +303,7 @@ class Encoder(NamedTuple):
         """The ENCODER frame (8 bytes) with its CRC."""
         node_id, counter, position, speed_rad_s, status = self
         try:
-            speed = round(speed_rad_s / 0.001)
+            speed = _round(speed_rad_s / 0.001)
             if 0 <= counter <= 15 and 0 <= status <= 15 and 0 < node_id < 32:
                 flags = counter | (status << 4)
                 crc = (

@@ -1,0 +1,162 @@
+"""Encode + decode time per frame of ENCODER and TORQUE: this project's codec against cantools.
+
+Both sides do the same work on the same frames: encode the signals, compute the E2E Profile 2
+CRC, decode, and check the CRC. Times are the best of several rounds, per frame. Prints figures;
+asserts nothing. Goal: at most 2 us per frame and at least 10 times faster than cantools.
+
+    .venv/bin/python benchmarks/bench_codec.py
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import random
+import time
+from collections.abc import Callable
+from typing import Any
+
+import cantools
+from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
+
+from firmware_protocol import Encoder, EncoderStatus, Torque, decode
+from firmware_protocol.e2e import data_id
+from firmware_protocol.files import DBC_PATH
+
+FRAMES = 2000
+ROUNDS = 7
+GOAL_US = 2.0
+GOAL_RATIO = 10.0
+
+
+def _encoders(rng: random.Random) -> list[Encoder]:
+    return [
+        Encoder(
+            rng.choice((1, 2)),
+            index % 16,
+            rng.randrange(-(2**31), 2**31),
+            rng.randrange(-32768, 32768) * 0.001,
+            EncoderStatus(rng.randrange(16)),
+        )
+        for index in range(FRAMES)
+    ]
+
+
+def _torques(rng: random.Random) -> list[Torque]:
+    return [
+        Torque(
+            index % 16, rng.randrange(-32768, 32768) * 0.001, rng.randrange(-32768, 32768) * 0.001
+        )
+        for index in range(FRAMES)
+    ]
+
+
+def _best_per_frame_us(run: Callable[[], None]) -> float:
+    best = float("inf")
+    for _ in range(ROUNDS):
+        start = time.perf_counter()
+        run()
+        best = min(best, time.perf_counter() - start)
+    return best / FRAMES * 1e6
+
+
+def _codec_run(messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
+    def run() -> None:
+        for message in messages:
+            decode(message.encode())
+
+    return run
+
+
+def _codec_encode_run(messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
+    def run() -> None:
+        for message in messages:
+            message.encode()
+
+    return run
+
+
+def _codec_decode_run(messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
+    frames = [message.encode() for message in messages]
+
+    def run() -> None:
+        for frame in frames:
+            decode(frame)
+
+    return run
+
+
+def _noop_call_ns() -> float:
+    """The cost of one no-op Python call here, to compare this machine with another."""
+
+    def noop() -> None:
+        pass
+
+    def run() -> None:
+        for _ in range(FRAMES):
+            noop()
+
+    return _best_per_frame_us(run) * 1000
+
+
+def _cantools_run(db: Any, messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
+    cases = []
+    for message in messages:
+        frame = message.encode()
+        dbc_message = db.get_message_by_frame_id(0x041 if isinstance(message, Encoder) else 0x002)
+        signals = {"crc": 0, **message.signals()}
+        cases.append((dbc_message, signals, data_id(frame.arbitration_id, message.counter)))
+
+    def run() -> None:
+        for dbc_message, signals, ident in cases:
+            data = apply_profile2_crc(dbc_message.encode(signals), ident)
+            if data is None or not check_profile2_crc(bytes(data), ident):
+                raise AssertionError("cantools rejected its own CRC")
+            dbc_message.decode(data, decode_choices=False)
+
+    return run
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def main() -> None:
+    rng = random.Random(1)
+    db = cantools.database.load_file(str(DBC_PATH))
+    print(
+        f"machine: {_cpu_model()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
+        f"{platform.python_version()}, cantools {cantools.__version__}"
+    )
+    print(f"calibration: a loop step calling a no-op function takes {_noop_call_ns():.0f} ns here")
+    print(f"{FRAMES} frames, best of {ROUNDS} rounds; encode + E2E CRC + decode + CRC check")
+    print("message     codec us  (encode  decode)  cantools us   ratio")
+    met = True
+    for name, messages in (("ENCODER", _encoders(rng)), ("TORQUE", _torques(rng))):
+        for message in messages:  # the two sides must agree on every frame before timing
+            assert decode(message.encode()) == message
+        codec_us = _best_per_frame_us(_codec_run(messages))
+        encode_us = _best_per_frame_us(_codec_encode_run(messages))
+        decode_us = _best_per_frame_us(_codec_decode_run(messages))
+        cantools_us = _best_per_frame_us(_cantools_run(db, messages))
+        ratio = cantools_us / codec_us
+        met = met and codec_us <= GOAL_US and ratio >= GOAL_RATIO
+        print(
+            f"{name:<10}{codec_us:>10.2f}{encode_us:>9.2f}{decode_us:>9.2f}"
+            f"{cantools_us:>13.2f}{ratio:>7.1f}x"
+        )
+    print(
+        f"goal (<= {GOAL_US} us per frame, >= {GOAL_RATIO:.0f}x cantools): "
+        f"{'met' if met else 'NOT met'}"
+    )
+
+
+if __name__ == "__main__":
+    main()
