@@ -91,12 +91,13 @@ def run_scenario(scenario: Scenario, controller_name: str | None = None) -> RunR
     )
     odometry = Odometry(scenario.robot, start.x_m, start.y_m, start.theta_rad)
     reference = scenario.reference
-    period_s = 1.0 / scenario.control_rate_hz
-    steps = round(scenario.duration_s * scenario.control_rate_hz)
+    rate_hz = scenario.control_rate_hz
+    period_s = 1.0 / rate_hz
+    steps = round(scenario.duration_s * rate_hz)
 
     rows: list[tuple[float, ...]] = []
     for k in range(steps + 1):
-        t_k = k * period_s
+        t_k = k / rate_hz  # k / rate is exact where k * period would round (230 * 0.005)
         # 1. Sample both drivers at t_k (the daemon: SYNC, then the ENCODER frames).
         counts_right, counts_left, speed_right, speed_left = plant.read_encoders()
         true_pose = plant.pose
