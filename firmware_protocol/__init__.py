@@ -34,6 +34,7 @@ from .errors import (
     UnknownIdError,
     VersionError,
 )
+from .files import C_DIR, DBC_PATH, SPEC_PATH, VECTORS_DIR
 from .frame import Frame
 from .ids import (
     BROADCAST_NODE_ID,
@@ -78,12 +79,15 @@ from .version import PROTOCOL_VERSION, ProtocolVersion, check_compatible, is_com
 __all__ = [
     "BROADCAST_NODE_ID",
     "COMMAND_ID",
+    "C_DIR",
+    "DBC_PATH",
     "DEFAULT_LEFT_NODE_ID",
     "DEFAULT_RIGHT_NODE_ID",
     "NODE_ID_MAX",
     "NODE_ID_MIN",
     "PARAMETERS",
     "PROTOCOL_VERSION",
+    "SPEC_PATH",
     "SPEED_MAX_RAD_S",
     "SPEED_MIN_RAD_S",
     "SYNC_ID",
@@ -91,6 +95,7 @@ __all__ = [
     "TORQUE_MAX_NM",
     "TORQUE_MIN_NM",
     "TRUE_POSE_ID",
+    "VECTORS_DIR",
     "BusLoad",
     "Command",
     "CommandCode",

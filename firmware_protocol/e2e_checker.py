@@ -135,10 +135,16 @@ class E2EChecker(Generic[M]):
 
 
 def torque_checker(*, max_delta: int = DEFAULT_MAX_DELTA) -> E2EChecker[Torque]:
-    """The checker a driver runs on TORQUE frames (only accepted ones feed its watchdog)."""
+    """The checker a driver runs on TORQUE frames; only accepted ones feed its watchdog.
+
+    Pass the last SYNC counter received as ``expected_counter`` to ``accept``.
+    """
     return E2EChecker("TORQUE", TORQUE_ID, Torque.decode, max_delta=max_delta)
 
 
 def encoder_checker(node_id: int, *, max_delta: int = DEFAULT_MAX_DELTA) -> E2EChecker[Encoder]:
-    """The checker the host runs on the ENCODER frames of ``node_id``."""
+    """The checker the host runs on the ENCODER frames of ``node_id``.
+
+    Pass the counter of the SYNC just sent as ``expected_counter`` to ``accept``.
+    """
     return E2EChecker("ENCODER", encoder_id(node_id), Encoder.decode, max_delta=max_delta)

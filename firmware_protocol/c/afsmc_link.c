@@ -82,7 +82,8 @@ enum afsmc_e2e_result afsmc_e2e_receive(struct afsmc_e2e_receiver *receiver,
                                         uint16_t arbitration_id,
                                         const uint8_t *data,
                                         size_t length,
-                                        size_t expected_length)
+                                        size_t expected_length,
+                                        uint8_t expected_counter)
 {
     uint8_t counter;
     uint8_t delta;
@@ -96,13 +97,17 @@ enum afsmc_e2e_result afsmc_e2e_receive(struct afsmc_e2e_receiver *receiver,
         return AFSMC_E2E_CRC;
     }
     counter = (uint8_t)(data[1] & 0x0Fu);
+    if (expected_counter != AFSMC_E2E_ANY_COUNTER && counter != (expected_counter & 0x0Fu)) {
+        receiver->unexpected++;
+        return AFSMC_E2E_UNEXPECTED;
+    }
     if (receiver->has_last) {
         delta = (uint8_t)((counter - receiver->last_counter) & 0x0Fu);
         if (delta == 0u) {
             receiver->repeated++;
             return AFSMC_E2E_REPEATED;
         }
-        if (delta > receiver->max_delta) {
+        if (delta > receiver->max_delta && expected_counter == AFSMC_E2E_ANY_COUNTER) {
             receiver->out_of_sequence++;
             receiver->last_counter = counter;
             return AFSMC_E2E_OUT_OF_SEQUENCE;

@@ -54,10 +54,14 @@ uint8_t afsmc_e2e_crc(uint16_t arbitration_id, const uint8_t *data, size_t lengt
 /** Put counter (0..15) in the low nibble of data[1] and the CRC in data[0]; call after packing. */
 void afsmc_e2e_protect(uint16_t arbitration_id, uint8_t *data, size_t length, uint8_t counter);
 
+/** Pass as expected_counter when the receiver does not know the cycle's counter. */
+#define AFSMC_E2E_ANY_COUNTER (0xFFu)
+
 enum afsmc_e2e_result {
     AFSMC_E2E_OK = 0,
     AFSMC_E2E_LENGTH,          /* wrong data length */
     AFSMC_E2E_CRC,             /* CRC mismatch */
+    AFSMC_E2E_UNEXPECTED,      /* not the counter of this cycle */
     AFSMC_E2E_REPEATED,        /* counter equals the last accepted one */
     AFSMC_E2E_OUT_OF_SEQUENCE, /* counter went back or jumped by more than max_delta */
 };
@@ -71,22 +75,26 @@ struct afsmc_e2e_receiver {
     uint32_t lost;        /* frames missing between accepted ones */
     uint32_t length_errors;
     uint32_t crc_errors;
+    uint32_t unexpected;
     uint32_t repeated;
     uint32_t out_of_sequence;
 };
 
 void afsmc_e2e_receiver_init(struct afsmc_e2e_receiver *receiver, uint8_t max_delta);
 
-/** Check one frame of the stream and count the outcome. A frame is accepted (AFSMC_E2E_OK)
- *  when length == expected_length, the CRC matches and the counter advanced by 1..max_delta
- *  since the last accepted frame (any counter for the first). After AFSMC_E2E_OUT_OF_SEQUENCE
- *  the received counter becomes the reference, so the next frame resynchronises the stream.
- *  A driver feeds its watchdog only on AFSMC_E2E_OK for TORQUE. */
+/** Check one frame of the stream and count the outcome (PROTOCOL.md section 7.2). A frame is
+ *  accepted (AFSMC_E2E_OK) when length == expected_length, the CRC matches, and its counter
+ *  differs from the last accepted one and either equals expected_counter (the low 4 bits of
+ *  the last SYNC counter) or, with AFSMC_E2E_ANY_COUNTER, advanced by 1..max_delta since the
+ *  last accepted frame. After AFSMC_E2E_OUT_OF_SEQUENCE the received counter becomes the
+ *  reference, so that the stream resynchronises. A driver applies a TORQUE frame and feeds its
+ *  watchdog only on AFSMC_E2E_OK. */
 enum afsmc_e2e_result afsmc_e2e_receive(struct afsmc_e2e_receiver *receiver,
                                         uint16_t arbitration_id,
                                         const uint8_t *data,
                                         size_t length,
-                                        size_t expected_length);
+                                        size_t expected_length,
+                                        uint8_t expected_counter);
 
 /* ------------------------------------------------------------------ serial framing */
 

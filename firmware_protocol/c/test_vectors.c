@@ -423,6 +423,8 @@ static void torque_frame(uint8_t *data, uint8_t counter)
     afsmc_e2e_protect(AFSMC_TORQUE_ID, data, AFSMC_TORQUE_LENGTH, counter);
 }
 
+#define ANY AFSMC_E2E_ANY_COUNTER
+
 static void self_checks(void)
 {
     static const uint8_t check[] = "123456789";
@@ -441,29 +443,46 @@ static void self_checks(void)
 
     afsmc_e2e_receiver_init(&receiver, 3u);
     torque_frame(data, 0u);
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u) == AFSMC_E2E_OK, "first");
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u) == AFSMC_E2E_REPEATED,
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, ANY) == AFSMC_E2E_OK, "first");
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, ANY) == AFSMC_E2E_REPEATED,
            "repeated counter rejected");
     torque_frame(data, 1u);
     data[3] ^= 0x01u;
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u) == AFSMC_E2E_CRC,
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, ANY) == AFSMC_E2E_CRC,
            "bad CRC rejected");
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 5u, 6u) == AFSMC_E2E_LENGTH,
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 5u, 6u, ANY) == AFSMC_E2E_LENGTH,
            "wrong length rejected");
     torque_frame(data, 3u);
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u) == AFSMC_E2E_OK,
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, ANY) == AFSMC_E2E_OK,
            "advance by 3 accepted");
     torque_frame(data, 8u);
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u)
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, ANY)
                == AFSMC_E2E_OUT_OF_SEQUENCE,
            "jump by 5 rejected");
     torque_frame(data, 9u);
-    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u) == AFSMC_E2E_OK,
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, ANY) == AFSMC_E2E_OK,
            "resynchronised after a jump");
     expect(receiver.accepted == 3u && receiver.repeated == 1u && receiver.crc_errors == 1u
                && receiver.length_errors == 1u && receiver.out_of_sequence == 1u
                && receiver.lost == 2u,
            "E2E counts");
+
+    /* A driver knows the cycle: the low 4 bits of the last SYNC counter. */
+    afsmc_e2e_receiver_init(&receiver, 3u);
+    torque_frame(data, 4u);
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0x24u) == AFSMC_E2E_OK,
+           "counter of this cycle accepted");
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0x25u)
+               == AFSMC_E2E_UNEXPECTED,
+           "counter of another cycle rejected");
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0x24u)
+               == AFSMC_E2E_REPEATED,
+           "second frame of a cycle rejected");
+    torque_frame(data, 12u);
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0x2Cu) == AFSMC_E2E_OK,
+           "a gap of cycles is no error when the counter matches the cycle");
+    expect(receiver.accepted == 2u && receiver.unexpected == 1u && receiver.repeated == 1u,
+           "E2E counts with a known cycle");
 
     written = afsmc_serial_encode(0x7FFu, zeros, 8u, wire, sizeof(wire));
     expect(written == AFSMC_SERIAL_MAX_WIRE, "longest serial frame");
