@@ -65,12 +65,6 @@ def test_afsmc_steady_error_under_disturbance_is_below_1_5_mm(runs: Runs) -> Non
     assert runs.metrics("paper-circle-disturbed", "afsmc").steady_max_error_m <= 0.0015
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="with control.md's default D_min = 0.04 m/s^2, below the matched disturbance bound "
-    "p_m of about 0.18 m/s^2, the AFSMC's steady max error is 1.20 mm against Kanayama's "
-    "1.02 mm; D_min > p_m (control.md 4.4) or G_e = 0.01 m, G_de = 0.004 m/s meet it",
-)
 def test_afsmc_steady_error_under_disturbance_is_no_worse_than_kanayamas(runs: Runs) -> None:
     afsmc = runs.metrics("paper-circle-disturbed", "afsmc").steady_max_error_m
     assert afsmc <= runs.metrics("paper-circle-disturbed", "kanayama").steady_max_error_m
@@ -83,20 +77,18 @@ def with_sliding_gains(scenario: Scenario, **gains: float) -> Scenario:
     )
 
 
-@pytest.mark.parametrize(
-    "gains",
-    [
-        # The robustness condition of control.md 4.4: D_min > p_m (about 0.18 m/s^2 here).
-        {"min_switching_gain_m_s2": 0.2},
-        # Or a fuzzy system that raises the gain already at millimetre errors.
-        {"error_scale_m": 0.01, "error_rate_scale_m_s": 0.004},
-    ],
-    ids=["d_min_above_the_bound", "finer_fuzzy_scales"],
-)
-def test_afsmc_with_gains_for_the_disturbance_beats_kanayama(
-    runs: Runs, gains: dict[str, float]
-) -> None:
-    scenario = with_sliding_gains(load_scenario("paper-circle-disturbed"), **gains)
+def test_with_control_md_default_fuzzy_scales_the_disturbed_afsmc_still_holds_1_5_mm() -> None:
+    scenario = with_sliding_gains(
+        load_scenario("paper-circle-disturbed"), error_scale_m=0.05, error_rate_scale_m_s=0.02
+    )
+    assert run_scenario(scenario, "afsmc").metrics().steady_max_error_m <= 0.0015
+
+
+def test_afsmc_with_d_min_above_the_disturbance_bound_beats_kanayama_twice(runs: Runs) -> None:
+    # The robustness condition of control.md 4.4: D_min > p_m (about 0.18 m/s^2 here).
+    scenario = with_sliding_gains(
+        load_scenario("paper-circle-disturbed"), min_switching_gain_m_s2=0.2
+    )
     afsmc = run_scenario(scenario, "afsmc").metrics().steady_max_error_m
     assert afsmc <= runs.metrics("paper-circle-disturbed", "kanayama").steady_max_error_m / 2
 

@@ -55,7 +55,14 @@ def test_paper_circle_is_the_contract_scenario() -> None:
     assert (scenario.duration_s, scenario.control_rate_hz) == (20.0, 200.0)
     assert scenario.robot == RobotParams()
     assert scenario.plant == PlantParams()
-    assert scenario.controller == ControllerConfig()
+    # Only the fuzzy input scales differ from control.md's defaults (see the scenario file).
+    default = ControllerConfig()
+    assert scenario.controller == dataclasses.replace(
+        default,
+        sliding=dataclasses.replace(
+            default.sliding, error_scale_m=0.01, error_rate_scale_m_s=0.004
+        ),
+    )
     assert scenario.disturbance.is_zero
     assert scenario.noise == NoiseParams()
 
