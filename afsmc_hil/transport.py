@@ -1,0 +1,162 @@
+"""Transports: how protocol frames reach the drivers. A python-can bus, or a serial link.
+
+Everything above this module deals in `firmware_protocol.Frame` only and does not know which
+transport is in use. `open_transport` builds one from a name, python-can style: "serial" is the
+protocol's COBS framing over pyserial, every other name is a python-can interface ("socketcan",
+"virtual", "pcan", ...). A received frame that the protocol cannot carry (extended identifier,
+remote or error frame, CAN FD) is counted in `rejected` and skipped, never passed up.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any, Protocol
+
+import can
+
+from firmware_protocol import Frame, SerialDecoder, encode_serial
+
+
+class TransportError(OSError):
+    """The bus or link failed: cannot open, cannot send, went away."""
+
+
+class Transport(Protocol):
+    """A bidirectional stream of protocol frames."""
+
+    #: received frames that the protocol cannot carry, skipped
+    rejected: int
+
+    def send(self, frame: Frame) -> None:
+        """Send one frame; raise TransportError if it cannot be sent."""
+        ...
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        """The next received frame, or None once `timeout_s` passes (0: do not wait)."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class CanTransport:
+    """A python-can bus carrying classic CAN frames with 11-bit identifiers."""
+
+    def __init__(self, bus: can.BusABC, *, owns_bus: bool = True) -> None:
+        self.bus = bus
+        self._owns_bus = owns_bus
+        self.rejected = 0
+
+    def send(self, frame: Frame) -> None:
+        message = can.Message(
+            arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False
+        )
+        try:
+            self.bus.send(message)
+        except (can.CanError, OSError) as exc:
+            raise TransportError(
+                f"cannot send {frame!r} on {self.bus.channel_info}: {exc}"
+            ) from exc
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            try:
+                message = self.bus.recv(timeout_s)
+            except (can.CanError, OSError) as exc:
+                raise TransportError(f"receive failed on {self.bus.channel_info}: {exc}") from exc
+            if message is None:
+                return None
+            if (
+                message.is_extended_id
+                or message.is_remote_frame
+                or message.is_error_frame
+                or message.is_fd
+            ):
+                self.rejected += 1
+                if deadline is not None:
+                    timeout_s = max(0.0, deadline - time.monotonic())
+                continue
+            return Frame(message.arbitration_id, bytes(message.data))
+
+    def close(self) -> None:
+        if self._owns_bus:
+            self.bus.shutdown()
+
+
+class SerialTransport:
+    """The protocol's serial framing (COBS packets with CRC-16) over a pyserial port."""
+
+    def __init__(self, port: Any) -> None:
+        self.port = port
+        self.decoder = SerialDecoder()
+        self._pending: deque[Frame] = deque()
+        self.rejected = 0
+
+    def send(self, frame: Frame) -> None:
+        try:
+            self.port.write(encode_serial(frame))
+        except Exception as exc:  # pyserial raises SerialException, OSError or ValueError
+            raise TransportError(f"cannot write to {self.port.port}: {exc}") from exc
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        if self._pending:
+            return self._pending.popleft()
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                self.port.timeout = remaining
+                first = self.port.read(1)
+                waiting = self.port.in_waiting if first else 0
+                chunk = first + (self.port.read(waiting) if waiting else b"")
+            except Exception as exc:
+                raise TransportError(f"cannot read from {self.port.port}: {exc}") from exc
+            if chunk:
+                self._pending.extend(self.decoder.feed(chunk))
+                if self._pending:
+                    return self._pending.popleft()
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    @property
+    def dropped(self) -> int:
+        """Packets the serial decoder threw away (garbage, bad CRC, overlong)."""
+        return self.decoder.counts.dropped_packets
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def _open_serial(channel: str, baud: int) -> SerialTransport:
+    import serial  # only the serial transport needs pyserial at run time
+
+    try:
+        port = serial.serial_for_url(channel, baudrate=baud, timeout=0)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise TransportError(f"cannot open serial port {channel}: {exc}") from exc
+    return SerialTransport(port)
+
+
+def _open_can(interface: str, channel: str, bitrate: int | None) -> CanTransport:
+    kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
+    if bitrate is not None and interface not in ("virtual", "socketcan"):
+        kwargs["bitrate"] = bitrate
+    if interface == "virtual":
+        kwargs["receive_own_messages"] = False
+    try:
+        bus = can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise TransportError(
+            f"cannot open CAN interface {interface} channel {channel}: {exc}"
+        ) from exc
+    return CanTransport(bus)
+
+
+def open_transport(
+    interface: str, channel: str, *, bitrate: int | None = None, serial_baud: int = 1_000_000
+) -> Transport:
+    """A transport by name: "serial", or any python-can interface name."""
+    if interface == "serial":
+        return _open_serial(channel, serial_baud)
+    return _open_can(interface, channel, bitrate)

@@ -1,0 +1,67 @@
+"""Transports carry protocol frames over python-can and over a serial link alike."""
+
+from __future__ import annotations
+
+import os
+import uuid
+
+import can
+import pytest
+import serial
+
+from afsmc_hil.transport import CanTransport, SerialTransport, TransportError, open_transport
+from firmware_protocol import Frame, encode_serial
+
+
+def test_virtual_can_transports_exchange_frames_both_ways() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    a = open_transport("virtual", channel)
+    b = open_transport("virtual", channel)
+    try:
+        a.send(Frame(0x001, b"\x07"))
+        assert b.recv(1.0) == Frame(0x001, b"\x07")
+        b.send(Frame(0x041, bytes(8)))
+        assert a.recv(1.0) == Frame(0x041, bytes(8))
+        assert a.recv(0.0) is None
+    finally:
+        a.close()
+        b.close()
+
+
+def test_frames_the_protocol_cannot_carry_are_counted_and_skipped() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    raw = can.Bus(interface="virtual", channel=channel)
+    ours = CanTransport(can.Bus(interface="virtual", channel=channel))
+    try:
+        raw.send(can.Message(arbitration_id=0x1234567, data=b"\x01", is_extended_id=True))
+        raw.send(can.Message(arbitration_id=0x001, is_remote_frame=True, is_extended_id=False))
+        raw.send(can.Message(arbitration_id=0x002, data=b"\x02", is_extended_id=False))
+        assert ours.recv(1.0) == Frame(0x002, b"\x02")
+        assert ours.rejected == 2
+    finally:
+        raw.shutdown()
+        ours.close()
+
+
+def test_serial_transport_reads_frames_through_garbage_on_a_pty() -> None:
+    controller, device = os.openpty()
+    port = serial.Serial(os.ttyname(device), timeout=0)
+    transport = SerialTransport(port)
+    try:
+        os.write(controller, b"\x13\x37garbage\x00" + encode_serial(Frame(0x041, bytes(8))))
+        assert transport.recv(1.0) == Frame(0x041, bytes(8))
+        assert transport.dropped == 1
+        transport.send(Frame(0x002, b"\x01\x02"))
+        assert os.read(controller, 64) == encode_serial(Frame(0x002, b"\x01\x02"))
+        assert transport.recv(0.05) is None
+    finally:
+        transport.close()
+        os.close(controller)
+        os.close(device)
+
+
+def test_opening_a_missing_interface_names_it() -> None:
+    with pytest.raises(TransportError, match="serial port /dev/does-not-exist"):
+        open_transport("serial", "/dev/does-not-exist")
+    with pytest.raises(TransportError, match="CAN interface no-such-interface"):
+        open_transport("no-such-interface", "can0")
