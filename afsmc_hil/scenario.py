@@ -131,6 +131,12 @@ def load_scenario(name_or_path: str) -> Scenario:
     The argument is a path when it ends in `.toml`, contains a path separator or names an
     existing file; otherwise it names a shipped scenario.
     """
+    table, source, name = read_scenario_table(name_or_path)
+    return parse_scenario(table, source=source, name=name)
+
+
+def read_scenario_table(name_or_path: str) -> tuple[dict[str, object], str, str]:
+    """The parsed TOML of a scenario file or shipped scenario, with its source and name."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or "/" in name_or_path or path.is_file():
         try:
@@ -139,16 +145,15 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise ScenarioError(
                 f"{name_or_path}: cannot read the scenario: {exc.strerror}"
             ) from None
-        return _parse_text(text, source=str(path), name=path.stem)
+        return _parse_toml(text, source=str(path)), str(path), path.stem
     resource = resources.files(SHIPPED_PACKAGE) / f"{name_or_path}.toml"
     if not resource.is_file():
         raise ScenarioError(
             f"unknown scenario {name_or_path!r}; shipped scenarios: "
             f"{', '.join(shipped_scenarios())}; or give the path of a .toml file"
         )
-    return _parse_text(
-        resource.read_text(encoding="utf-8"), source=str(resource), name=name_or_path
-    )
+    text = resource.read_text(encoding="utf-8")
+    return _parse_toml(text, source=str(resource)), str(resource), name_or_path
 
 
 def shipped_scenarios() -> list[str]:
@@ -249,12 +254,11 @@ def _row_text(row: SchemaRow) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def _parse_text(text: str, *, source: str, name: str) -> Scenario:
+def _parse_toml(text: str, *, source: str) -> dict[str, object]:
     try:
-        table = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
-    return parse_scenario(table, source=source, name=name)
 
 
 def _table(value: object, key: str, source: str) -> dict[str, object]:
