@@ -1,0 +1,122 @@
+"""Fixtures for the tests that need a real SocketCAN vcan0, marked `vcan`.
+
+On a host without vcan0 they are skipped; `make test-vcan` runs them inside a VM that has one
+(vcan/run_guest.py), where AFSMC_VCAN_REQUIRED makes a missing vcan0 a failure, not a skip.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from tests.vcan.capture import CandumpCapture, candump_capture
+
+VCAN_CHANNEL = "vcan0"
+ARPHRD_CAN = 280
+IFF_UP = 0x1
+
+
+def missing_vcan_reason(channel: str = VCAN_CHANNEL) -> str | None:
+    """Why `channel` cannot carry frames here, or None when it can."""
+    interface = Path("/sys/class/net") / channel
+    if not interface.exists():
+        return (
+            f"no SocketCAN interface {channel} here ({interface} is missing); "
+            "`make test-vcan` runs these tests in a VM that has one"
+        )
+    link_type = int((interface / "type").read_text())
+    if link_type != ARPHRD_CAN:
+        return f"{channel} is not a CAN interface (link type {link_type}, CAN is {ARPHRD_CAN})"
+    if not int((interface / "flags").read_text(), 16) & IFF_UP:
+        return f"{channel} is down: `ip link set up {channel}`"
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as error:
+        return f"this kernel opens no CAN_RAW socket: {error}"
+    return None
+
+
+@pytest.fixture(autouse=True)
+def _require_vcan(request: pytest.FixtureRequest) -> None:
+    if request.node.get_closest_marker("vcan") is None:
+        return
+    reason = missing_vcan_reason()
+    if reason is None:
+        return
+    if os.environ.get("AFSMC_VCAN_REQUIRED"):
+        pytest.fail(f"AFSMC_VCAN_REQUIRED is set but {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_threads_or_processes() -> Iterator[None]:
+    threads_before = set(threading.enumerate())
+    children_before = _child_pids()
+    yield
+    leaked_threads = [t.name for t in threading.enumerate() if t not in threads_before]
+    leaked_children = sorted(_child_pids() - children_before)
+    if leaked_threads or leaked_children:
+        pytest.fail(f"the test left threads {leaked_threads} and child processes {leaked_children}")
+
+
+def _child_pids() -> set[int]:
+    """Live (not zombie) processes whose parent is this one, from /proc."""
+    children = set()
+    me = os.getpid()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:  # It exited while we looked.
+            continue
+        # The command name in parentheses may hold spaces: the fields after it are fixed.
+        state, parent = stat[stat.rindex(")") + 2 :].split()[:2]
+        if int(parent) == me and state != "Z":
+            children.add(int(entry.name))
+    return children
+
+
+@pytest.fixture
+def vcan_channel() -> str:
+    return VCAN_CHANNEL
+
+
+@pytest.fixture
+def open_vcan_bus(vcan_channel: str) -> Iterator[Callable[[], can.BusABC]]:
+    """Opens python-can socketcan buses on vcan0; every one is shut down after the test."""
+    buses: list[can.BusABC] = []
+
+    def open_bus() -> can.BusABC:
+        bus = can.Bus(interface="socketcan", channel=vcan_channel)
+        buses.append(bus)
+        return bus
+
+    yield open_bus
+    for bus in buses:
+        bus.shutdown()
+
+
+@pytest.fixture
+def artefact_dir(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
+    """A folder for what the test leaves behind: kept under AFSMC_VCAN_ARTEFACTS when set."""
+    root = os.environ.get("AFSMC_VCAN_ARTEFACTS")
+    if not root:
+        return tmp_path
+    folder = Path(root) / "tests" / re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.name)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+@pytest.fixture
+def candump(artefact_dir: Path, vcan_channel: str) -> Iterator[CandumpCapture]:
+    """`candump -L vcan0` running into <artefact_dir>/candump.log for the test."""
+    with candump_capture(artefact_dir / "candump.log", vcan_channel) as capture:
+        yield capture
