@@ -46,9 +46,14 @@ class LogSink(Protocol):
     """What the loop needs from a log: hand over a record, close with a summary."""
 
     drops: int
+    """Records dropped because the queue was full."""
 
     def put(self, record: Record) -> bool:
         """Hand over one record; False if it was dropped."""
+        ...
+
+    def put_batch(self, records: list[Record]) -> bool:
+        """Hand over the records of one cycle at once; False if they were dropped."""
         ...
 
     def close(self, summary: Mapping[str, str] | None = None) -> None: ...
@@ -69,6 +74,11 @@ class InlineLogSink:
 
     def put(self, record: Record) -> bool:
         self._writer.write(record)
+        return True
+
+    def put_batch(self, records: list[Record]) -> bool:
+        for record in records:
+            self._writer.write(record)
         return True
 
     def close(self, summary: Mapping[str, str] | None = None) -> None:
@@ -117,15 +127,22 @@ class ProcessLogSink:
         self._closed = False
 
     def put(self, record: Record) -> bool:
-        data = pickle.dumps(_clip(record), protocol=pickle.HIGHEST_PROTOCOL)
+        return self._send(_clip(record), 1)
+
+    def put_batch(self, records: list[Record]) -> bool:
+        """One pickle and one write for a whole cycle: the cheapest hand-off there is."""
+        return self._send([_clip(r) for r in records], len(records))
+
+    def _send(self, item: object, count: int) -> bool:
+        data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
         frame = _LENGTH.pack(len(data)) + data
         if len(frame) > _PIPE_BUF:
-            self.drops += 1
+            self.drops += count
             return False
         try:
             os.write(self._fd, frame)
         except (BlockingIOError, BrokenPipeError):
-            self.drops += 1
+            self.drops += count
             return False
         return True
 

@@ -39,7 +39,11 @@ def main() -> int:
         if isinstance(item, tuple) and len(item) == 2 and item[0] == CLOSE_TAG:
             summary = item[1]
             break
-        writer.write(item)
+        if isinstance(item, list):
+            for record in item:
+                writer.write(record)
+        else:
+            writer.write(item)
     writer.close(summary)
     return 0
 

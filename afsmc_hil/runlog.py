@@ -59,6 +59,7 @@ class CycleRecord(NamedTuple):
     """Everything one control cycle hands to the logger. Times are on the loop's clock."""
 
     cycle: int
+    t_s: float  # time on the reference trajectory (0 at the first RUNNING cycle)
     deadline_ns: int
     lateness_ns: int  # wake-up time minus deadline
     compute_ns: int  # wake-up to TORQUE sent
@@ -210,7 +211,11 @@ TIMING_SCHEMA: dict[str, Any] = {
 
 def controller_schema(internal_names: Sequence[str]) -> dict[str, Any]:
     """afsmc.ControllerState: fixed fields plus the controller's own internals (all numbers)."""
-    props: dict[str, Any] = {"timestamp": _time_schema(), "cycle": {"type": "integer"}}
+    props: dict[str, Any] = {
+        "timestamp": _time_schema(),
+        "cycle": {"type": "integer"},
+        "t_s": {"type": "number", "description": "time on the reference, 0 when RUNNING starts"},
+    }
     for name in (*CONTROLLER_FIELDS, *internal_names):
         props[name] = {"type": "number"}
     return {
@@ -351,10 +356,9 @@ class RunLogWriter:
         stamp = _stamp(t_ns)
         self._add(self._ch_est, t_ns, _pose(t_ns, rec.x_m, rec.y_m, rec.theta_rad))
         self._add(self._ch_ref, t_ns, _pose(t_ns, rec.ref_x_m, rec.ref_y_m, rec.ref_theta_rad))
-        ctrl: dict[str, Any] = {"timestamp": stamp, "cycle": rec.cycle}
-        values = rec[6:18]
-        for name, value in zip(CONTROLLER_FIELDS, values, strict=True):
-            ctrl[name] = _finite(value)
+        ctrl: dict[str, Any] = {"timestamp": stamp, "cycle": rec.cycle, "t_s": rec.t_s}
+        for name in CONTROLLER_FIELDS:
+            ctrl[name] = _finite(getattr(rec, name))
         for name, value in zip(self.internal_names, rec.internals, strict=True):
             ctrl[name] = _finite(value)
         self._add(self._ch_ctrl, t_ns, ctrl)

@@ -42,6 +42,7 @@ def _cycle(k: int) -> CycleRecord:
     t = k * PERIOD_NS / 1e9
     return CycleRecord(
         cycle=k,
+        t_s=t,
         deadline_ns=k * PERIOD_NS,
         lateness_ns=1000 + k,
         compute_ns=20_000,
