@@ -1,0 +1,82 @@
+"""The daemon's configuration: scenario plus bus, loop, safety and log, checked before the bus."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from afsmc_hil.config import config_for_scenario, config_schema_markdown, load_config
+from afsmc_hil.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "robot.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_the_shipped_example_config_loads() -> None:
+    config = load_config(REPO / "config" / "example.toml")
+    assert config.settings.bus.channel == "can0"
+    assert config.rate_hz == 200.0
+    assert config.duration_s is None  # forever = true
+    assert config.settings.loop.realtime.cpu_affinity == (1,)
+    assert config.scenario.reference.name == "circle"
+
+
+def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:
+    path = write(
+        tmp_path,
+        'scenario = "paper-circle"\n[loop]\nrate_hz = 1000\n[controller]\ntype = "smc"\n'
+        "[controller.sliding]\nsurface_gain_per_s = 4.0\n",
+    )
+    config = load_config(path)
+    assert config.rate_hz == 1000.0
+    assert config.scenario.controller.type == "smc"
+    assert config.scenario.controller.sliding.surface_gain_per_s == 4.0
+    # untouched scenario keys keep the scenario's values
+    assert config.scenario.controller.sliding.error_scale_m == 0.01
+    assert config.duration_s == 20.0
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[bus]\nchanel = 'can0'\n", "robot.toml: unknown key 'bus.chanel'"),
+        ("[loop]\nrate_hz = 'fast'\n", "robot.toml: key 'loop.rate_hz': expected number"),
+        ("[loop]\nmiss_limit = 0\n", "key 'loop.miss_limit': expected a number [1, 1000], got 0"),
+        ("[safety]\ntorque_limit_nm = -1\n", "key 'safety.torque_limit_nm'"),
+        ("[bus]\nleft_node_id = 2\n", "left_node_id and right_node_id must differ"),
+        ("[robot]\ntorque_limit_nm = 0.8\n", "above safety.torque_limit_nm 0.5 N m"),
+        ("[loop.realtime]\ngc = 'sometimes'\n", "key 'loop.realtime.gc'"),
+        ("[wheels]\nx = 1\n", "robot.toml: unknown key 'wheels'"),
+        ("scenario = 'no-such-scenario'\n", "unknown scenario 'no-such-scenario'"),
+        ("[loop\n", "robot.toml: not valid TOML"),
+    ],
+)
+def test_a_bad_config_is_an_error_naming_file_and_key(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, text))
+    assert message in str(info.value)
+
+
+def test_a_missing_config_file_is_named(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"nope\.toml: cannot read"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_the_schema_documents_every_daemon_key_with_unit_and_default() -> None:
+    table = config_schema_markdown()
+    assert "| `loop.rate_hz` | number | Hz | 0.0 |" in table
+    assert "`safety.driver_watchdog_ms` | integer | ms | 25 |" in table
+    assert "`log.flush_interval_s`" in table
+
+
+def test_demo_configs_take_tables_as_dicts() -> None:
+    config = config_for_scenario("paper-circle", bus={"interface": "virtual", "channel": "x"})
+    assert config.settings.bus.interface == "virtual"
