@@ -22,6 +22,7 @@ from afsmc_hil.params import SchemaRow, check_params, from_table, param, schema_
 from afsmc_hil.references import REFERENCES, CircleReference, Reference
 from afsmc_hil.robot import RobotParams
 from sim_device.disturbance import Disturbance
+from sim_device.faults import Faults
 from sim_device.plant import PlantParams
 from sim_device.sensors import NoiseParams
 
@@ -53,12 +54,14 @@ class MetricsParams:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One lockstep run: reference, start, duration, rate, robot, plant, controller, noise."""
+    """One run: reference, start, duration, rate, robot, plant, controller, noise, faults."""
 
     description: str = param("", "", "one line saying what the scenario shows")
     duration_s: float = param(20.0, "s", "simulated duration of the run", gt=0)
     control_rate_hz: float = param(200.0, "Hz", "control rate", gt=0, le=10000)
-    seed: int = param(0, "", "seed of the noise generator (numpy default_rng)", ge=0)
+    seed: int = param(
+        0, "", "seed of the noise generator (numpy default_rng) and of the random faults", ge=0
+    )
     initial_pose: InitialPose = field(
         default_factory=InitialPose, metadata=section("start pose of the robot, at rest")
     )
@@ -84,6 +87,10 @@ class Scenario:
     )
     metrics: MetricsParams = field(
         default_factory=MetricsParams, metadata=section("figures of merit")
+    )
+    faults: Faults = field(
+        default_factory=Faults,
+        metadata=section("faults the emulator (afsmc-sim) injects; all off by default"),
     )
     name: str = ""
     """The scenario's name: the file name without `.toml`."""
