@@ -80,3 +80,8 @@ def test_the_schema_documents_every_daemon_key_with_unit_and_default() -> None:
 def test_demo_configs_take_tables_as_dicts() -> None:
     config = config_for_scenario("paper-circle", bus={"interface": "virtual", "channel": "x"})
     assert config.settings.bus.interface == "virtual"
+
+
+def test_the_schema_document_is_current() -> None:
+    text = (REPO / "config" / "SCHEMA.md").read_text(encoding="utf-8")
+    assert config_schema_markdown() in text, "regenerate config/SCHEMA.md"
