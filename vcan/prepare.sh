@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # Prepares everything `vcan/run_guest.py` boots from, once: the host packages (QEMU, busybox,
 # kmod, can-utils), a Debian 6.1 kernel with CAN support unpacked into a cache folder and pruned
-# to vmlinuz plus the modules the guest needs, and virtme-ng in the project's venv. Idempotent: a
-# run with a warm cache checks and returns in seconds and downloads nothing.
+# to vmlinuz plus the modules the guest needs (and the uncompressed vmlinux, which boots faster),
+# and virtme-ng in the project's venv. Idempotent: a run with a warm cache checks and returns in
+# well under a second and downloads nothing.
+#
+# Cache layout: kernel/boot/vmlinu[xz]-VERSION, kernel/lib/modules/VERSION/, kernel/VERSION and
+# kernel/MODULES (what was kept: a change of the lists below rebuilds the kernel folder).
 #
 # The kernel package is unpacked, never installed on the host. udev is never installed: on this
 # kind of host it pulls a systemd upgrade.
@@ -52,7 +56,7 @@ has_candidate() { # PACKAGE: true when apt knows a version of it that it could i
 ensure_host_packages() {
 	local missing=() pkg
 	for pkg in "${HOST_PACKAGES[@]}"; do
-		dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q 'install ok installed' ||
+		[[ $(dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null || true) == 'install ok installed' ]] ||
 			missing+=("$pkg")
 	done
 	[[ ${#missing[@]} == 0 ]] && return 0
@@ -76,8 +80,8 @@ ensure_host_packages() {
 }
 
 newest_kernel_package() {
-	apt-cache pkgnames linux-image-6.1. 2>/dev/null |
-		grep -E '^linux-image-6\.1\.[0-9]+-[0-9]+-amd64$' | sort -V | tail -n 1
+	{ apt-cache pkgnames linux-image-6.1. 2>/dev/null || true; } |
+		{ grep -E '^linux-image-6\.1\.[0-9]+-[0-9]+-amd64$' || true; } | sort -V | tail -n 1
 }
 
 # Keeps the modules named in KEEP_MODULES and everything they depend on; prints the kept
@@ -157,7 +161,7 @@ ensure_kernel() {
 	for name in vcan can_raw 9pnet_virtio; do
 		grep -Eq "/${name//_/[_-]}\.ko" <<<"$keep" || die "$pkg has no module $name"
 	done
-	(cd "$moddir" && find kernel -name '*.ko*' -type f) | grep -vxF -f <(printf '%s\n' "$keep") |
+	(cd "$moddir" && find kernel -name '*.ko*' -type f) | { grep -vxF -f <(printf '%s\n' "$keep") || true; } |
 		(cd "$moddir" && xargs -r rm -f)
 	find "$moddir" -mindepth 1 -type d -empty -delete
 	find "$stage" -mindepth 1 -maxdepth 1 ! -name boot ! -name lib -exec rm -rf {} +

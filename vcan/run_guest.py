@@ -116,11 +116,13 @@ class Layout:
 
 @dataclass
 class Timeline:
-    """Seconds since vng was launched, on the host's clock, when the host saw each event."""
+    """Seconds since vng was launched, on the host's clock, when the host saw each event;
+    `problem` says what went wrong with the VM itself, if anything did."""
 
     guest_started_s: float | None = None
     vcan0_ready_s: float | None = None
     vm_exited_s: float | None = None
+    problem: str | None = None
 
 
 def log(message: str) -> None:
@@ -316,7 +318,7 @@ def vng_command(layout: Layout, script: Path, cpus: int, memory: str) -> list[st
 def run_vm(
     layout: Layout, guest_records: list[StepRecord], command: list[str], timeout_s: float
 ) -> Timeline:
-    """Runs vng until the VM powers off, reporting the guest's progress as it appears."""
+    """Runs vng until the VM powers off or `timeout_s` passes, showing the guest's progress."""
     env = dict(os.environ)
     env["PATH"] = f"{layout.venv / 'bin'}:{env.get('PATH', GUEST_SYSTEM_PATH)}"
     console = layout.artefacts / "console.log"
@@ -350,14 +352,16 @@ def run_vm(
                     timeline.vm_exited_s = time.monotonic() - launched
                     running = [r.step.name for r in guest_records if r.outcome == "unfinished"]
                     during = f" during step {running[0]!r}" if running else ""
-                    raise VcanError(
-                        f"the VM did not finish within {timeout_s:g} s{during}; "
-                        f"console: {console}, guest log: {layout.artefacts / 'guest.log'}"
+                    timeline.problem = (
+                        f"the VM did not finish within {timeout_s:g} s{during} and was stopped"
                     )
+                    break
                 time.sleep(POLL_PERIOD_S)
         finally:
             if process.poll() is None:
                 _stop(process)
+    if timeline.problem is None and timeline.guest_started_s is None:
+        timeline.problem = f"the guest script never started (vng exit code {process.returncode})"
     return timeline
 
 
@@ -395,17 +399,26 @@ def _apply_event(
 
 
 def _stop(process: subprocess.Popen[bytes]) -> None:
-    """Ends vng and the QEMU it started: they share the session vng was started in."""
+    """Ends vng and the QEMU it started: every process of the session vng leads."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(process.pid, sig)
         except ProcessLookupError:
-            return
-        try:
-            process.wait(timeout=STOP_GRACE_S)
-            return
-        except subprocess.TimeoutExpired:
-            continue
+            break
+        deadline = time.monotonic() + STOP_GRACE_S
+        while time.monotonic() < deadline:
+            if process.poll() is not None and not _group_alive(process.pid):
+                return
+            time.sleep(POLL_PERIOD_S)
+    process.wait()
+
+
+def _group_alive(group: int) -> bool:
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def run_host_steps(records: Sequence[StepRecord], layout: Layout) -> None:
@@ -438,12 +451,11 @@ def run_host_steps(records: Sequence[StepRecord], layout: Layout) -> None:
 def report(records: Sequence[StepRecord], timeline: Timeline, layout: Layout) -> int:
     """Prints the timings, writes timings.json and returns the exit status of the run."""
     width = max(len(record.step.name) for record in records)
-    log(f"{'step':<{width}}  {'where':<5}  {'result':<10}  {'time_s':>7}")
+    log(f"{'step':<{width}}  where  {'result':<10}  time_s")
     for record in records:
-        duration = "" if record.duration_s is None else f"{record.duration_s:7.1f}"
-        log(
-            f"{record.step.name:<{width}}  {record.step.where:<5}  {record.outcome:<10}  {duration}"
-        )
+        duration = "" if record.duration_s is None else f"{record.duration_s:6.1f}"
+        name, where, outcome = record.step.name, record.step.where, record.outcome
+        log(f"{name:<{width}}  {where:<5}  {outcome:<10}  {duration}".rstrip())
     for label, value in (
         ("vng launch to guest script", timeline.guest_started_s),
         ("vng launch to vcan0 ready", timeline.vcan0_ready_s),
@@ -474,9 +486,18 @@ def report(records: Sequence[StepRecord], timeline: Timeline, layout: Layout) ->
     failed = len(records) - passed - not_run
     log(f"{passed} passed, {failed} failed, {not_run} skipped")
     failure = next((r for r in records if r.outcome not in ("passed", "not run")), None)
+    if timeline.problem is not None:
+        _print_tail(failure.log if failure else layout.artefacts / "console.log")
+        log(f"error: {timeline.problem}; console: {layout.artefacts / 'console.log'}")
+        return 1
     if failure is not None:
         _print_tail(failure.log)
-        detail = "" if failure.exit_code is None else f" (exit code {failure.exit_code})"
+        if failure.outcome == "timed out":
+            detail = f" after its {failure.step.timeout_s:g} s"
+        elif failure.exit_code is not None:
+            detail = f" with exit code {failure.exit_code}"
+        else:
+            detail = ""
         log(f"error: step {failure.step.name!r} {failure.outcome}{detail}; log: {failure.log}")
         return 1
     if not_run:
@@ -490,6 +511,9 @@ def _print_tail(path: Path) -> None:
     try:
         lines = path.read_text(errors="replace").splitlines()
     except OSError:
+        return
+    if not lines:
+        log(f"{path.name} is empty")
         return
     log(f"last lines of {path.name}:")
     for line in lines[-LOG_TAIL_LINES:]:
@@ -519,18 +543,8 @@ def run(arguments: argparse.Namespace) -> int:
     log(f"booting {layout.kernel.name} under QEMU (emulated, {arguments.cpus} vCPUs)")
     log(f"artefacts: {layout.artefacts}")
 
-    timeline = Timeline()
-    try:
-        timeline = run_vm(layout, guest_records, command, arguments.timeout_s)
-    except VcanError as error:
-        report(records, timeline, layout)
-        raise error
-    if timeline.guest_started_s is None:
-        _print_tail(layout.artefacts / "console.log")
-        raise VcanError(
-            f"the guest script never started; console: {layout.artefacts / 'console.log'}"
-        )
-    if all(record.outcome == "passed" for record in guest_records):
+    timeline = run_vm(layout, guest_records, command, arguments.timeout_s)
+    if timeline.problem is None and all(record.outcome == "passed" for record in guest_records):
         run_host_steps(host_records, layout)
     return report(records, timeline, layout)
 

@@ -51,7 +51,7 @@ def _require_vcan(request: pytest.FixtureRequest) -> None:
     if reason is None:
         return
     if os.environ.get("AFSMC_VCAN_REQUIRED"):
-        pytest.fail(f"AFSMC_VCAN_REQUIRED is set but {reason}")
+        pytest.fail(f"AFSMC_VCAN_REQUIRED is set but {reason}", pytrace=False)
     pytest.skip(reason)
 
 
