@@ -1,15 +1,229 @@
-"""`afsmc-sim`: the motor-driver and robot emulator as a bus peer."""
+"""`afsmc-sim`: the motor-driver and robot emulator as a bus peer.
+
+    afsmc-sim [--interface NAME] [--channel CHANNEL] [--bitrate BIT_S] | [--serial-pty]
+              [--scenario NAME_OR_PATH] [--lockstep] [--left-node-id N] [--right-node-id N]
+              [--flash-dir DIR] [fault flags]
+
+Serves the two drivers of the scenario's robot (default `paper-circle`) on any python-can
+interface (`socketcan` on `vcan0` by default, `virtual`, ...), on a serial port
+(`--interface serial --channel /dev/ttyUSB0`), or on a new pseudo-terminal (`--serial-pty`,
+whose device path is the one line printed on stdout). The fault flags, one per key of the
+scenario's `[faults]` table, override it. SIGINT and SIGTERM stop it cleanly (exit 0); an error
+is one line on stderr and exit 1, bad usage exit 2.
+"""
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import signal
+import sys
+import threading
+import typing
 from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
 
-from afsmc_hil.cli_support import make_parser, not_built_yet
+from afsmc_hil.cli_support import EXIT_FAILED, make_parser
+from afsmc_hil.errors import AfsmcHilError, ConfigError
+from afsmc_hil.params import spec_of
+from afsmc_hil.scenario import load_scenario
+from afsmc_hil.transport import Transport, TransportError, open_transport
+from firmware_protocol import (
+    DEFAULT_LEFT_NODE_ID,
+    DEFAULT_RIGHT_NODE_ID,
+    NODE_ID_MAX,
+    NODE_ID_MIN,
+)
+from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.faults import Faults
+from sim_device.pty_link import open_pty_link
 
 PROG = "afsmc-sim"
+DEFAULT_SCENARIO = "paper-circle"
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_CHANNEL = "vcan0"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.serial_pty and (args.interface is not None or args.channel is not None):
+        parser.error("--serial-pty opens its own link: give it without --interface/--channel")
+    if args.left_node_id == args.right_node_id:
+        parser.error(f"--left-node-id and --right-node-id are both {args.left_node_id}")
+    overrides = _fault_overrides(parser, args)
+    try:
+        return serve(args, overrides)
+    except (AfsmcHilError, TransportError) as exc:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser, fault flags included."""
     parser = make_parser(PROG, "Emulator of two AFSMC motor drivers and the robot they move.")
-    parser.parse_args(argv)
-    return not_built_yet(PROG, "the emulator")
+    link = parser.add_argument_group("link")
+    link.add_argument(
+        "--interface",
+        metavar="NAME",
+        help=f"python-can interface, or 'serial' (default: {DEFAULT_INTERFACE})",
+    )
+    link.add_argument(
+        "--channel",
+        metavar="CHANNEL",
+        help=f"bus channel or serial port (default: {DEFAULT_CHANNEL})",
+    )
+    link.add_argument("--bitrate", type=int, metavar="BIT_S", help="CAN bit rate in bit/s")
+    link.add_argument(
+        "--serial-baud",
+        type=int,
+        default=1_000_000,
+        metavar="BAUD",
+        help="baud rate of --interface serial (default: 1000000)",
+    )
+    link.add_argument(
+        "--serial-pty",
+        action="store_true",
+        help="serve the serial framing on a new pseudo-terminal; print its device path",
+    )
+    robot = parser.add_argument_group("robot")
+    robot.add_argument(
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        metavar="NAME_OR_PATH",
+        help=f"a shipped scenario name or a .toml file (default: {DEFAULT_SCENARIO})",
+    )
+    robot.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance the robot one control period per SYNC instead of with the wall clock",
+    )
+    robot.add_argument(
+        "--left-node-id",
+        type=_node_id,
+        default=DEFAULT_LEFT_NODE_ID,
+        metavar="N",
+        help=f"node id of the left driver (default: {DEFAULT_LEFT_NODE_ID})",
+    )
+    robot.add_argument(
+        "--right-node-id",
+        type=_node_id,
+        default=DEFAULT_RIGHT_NODE_ID,
+        metavar="N",
+        help=f"node id of the right driver (default: {DEFAULT_RIGHT_NODE_ID})",
+    )
+    robot.add_argument(
+        "--flash-dir",
+        type=Path,
+        metavar="DIR",
+        help="keep the drivers' saved parameters here (default: in memory only)",
+    )
+    faults = parser.add_argument_group(
+        "fault injection", "each flag overrides the key of the same name in the scenario's [faults]"
+    )
+    hints = typing.get_type_hints(Faults)
+    for f in dataclasses.fields(Faults):
+        spec = spec_of(f)
+        assert spec is not None
+        unit = f" [{spec.unit}]" if spec.unit else ""
+        faults.add_argument(
+            _flag(f.name),
+            type=hints[f.name],
+            dest=f"fault_{f.name}",
+            metavar=_metavar(f.name),
+            help=f"{spec.description}{unit}",
+        )
+    return parser
+
+
+def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
+    """Build the emulator the arguments describe and serve until SIGINT or SIGTERM."""
+    scenario = load_scenario(args.scenario)
+    try:
+        faults = dataclasses.replace(scenario.faults, **fault_overrides)
+        config = EmulatorConfig.from_scenario(
+            scenario,
+            left_node_id=args.left_node_id,
+            right_node_id=args.right_node_id,
+            flash_dir=args.flash_dir,
+            faults=faults,
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{scenario.source}: {exc}") from None
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    transport: Transport
+    try:
+        if args.serial_pty:
+            transport, where = open_pty_link()
+            print(where, flush=True)
+        else:
+            interface = args.interface or DEFAULT_INTERFACE
+            channel = args.channel or DEFAULT_CHANNEL
+            transport = open_transport(
+                interface, channel, bitrate=args.bitrate, serial_baud=args.serial_baud
+            )
+            where = f"{interface} channel {channel}"
+        try:
+            emulator = RobotEmulator(transport, config, lockstep=args.lockstep)
+            clock = "lockstep" if args.lockstep else "real time"
+            print(
+                f"{PROG}: drivers {config.left_node_id} (left) and {config.right_node_id} "
+                f"(right) of scenario {scenario.name} on {where}, {clock}",
+                file=sys.stderr,
+                flush=True,
+            )
+            emulator.run(stop)
+        finally:
+            transport.close()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def _fault_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:
+    """The fault flags given, checked one by one so that an error names its flag."""
+    overrides: dict[str, Any] = {}
+    for f in dataclasses.fields(Faults):
+        value = getattr(args, f"fault_{f.name}")
+        if value is None:
+            continue
+        try:
+            Faults(**{f.name: value})
+        except ConfigError as exc:
+            parser.error(f"{_flag(f.name)}: {exc}")
+        overrides[f.name] = value
+    return overrides
+
+
+def _metavar(name: str) -> str:
+    if name.endswith("node_id"):
+        return "NODE"
+    return "SECONDS" if name.endswith("_s") else "P"
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _node_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not NODE_ID_MIN <= value <= NODE_ID_MAX:
+        raise argparse.ArgumentTypeError(f"{value} is outside [{NODE_ID_MIN}, {NODE_ID_MAX}]")
+    return value
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""The drivers' non-volatile memory: their writable parameters, one JSON file per driver.
+
+A driver reads its flash at boot and writes it on SAVE_PARAMETERS. `FileFlash` keeps the
+parameters in `<flash_dir>/<name>.json`, written to a temporary file and renamed over the old
+one, so a save cut short leaves the previous parameters intact; `MemoryFlash` keeps them for the
+life of the emulator only (no flash directory given). The file holds parameter names and values:
+
+    {"format": "afsmc-sim driver flash 1", "parameters": {"node_id": 1, "torque_limit_nm": 0.5}}
+
+`decode_parameters` checks what was read against the parameter table of firmware_protocol; a
+driver whose stored parameters do not pass boots with its defaults and reports FAULT PARAMETERS.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Protocol
+
+from firmware_protocol import PARAMETERS, ParamId, RangeError
+
+FLASH_FORMAT = "afsmc-sim driver flash 1"
+
+ParamValues = dict[ParamId, int | float]
+"""Writable parameters by id, as a driver holds them."""
+
+_WRITABLE = {spec.name: spec for spec in PARAMETERS.values() if not spec.read_only}
+
+
+class FlashError(ValueError):
+    """Stored parameters that cannot be used; the message names the file and the key."""
+
+
+class Flash(Protocol):
+    """Where one driver keeps its parameters across reboots."""
+
+    def load(self) -> ParamValues | None:
+        """The stored parameters; None when nothing was ever saved. FlashError if invalid."""
+        ...
+
+    def save(self, values: Mapping[ParamId, int | float]) -> None:
+        """Store `values`; OSError when the memory cannot be written."""
+        ...
+
+
+class MemoryFlash:
+    """Parameters kept in memory: they survive a REBOOT, not a restart of the emulator."""
+
+    def __init__(self) -> None:
+        self._values: ParamValues | None = None
+
+    def load(self) -> ParamValues | None:
+        return None if self._values is None else dict(self._values)
+
+    def save(self, values: Mapping[ParamId, int | float]) -> None:
+        self._values = dict(values)
+
+
+class FileFlash:
+    """Parameters kept in a JSON file, so they survive a restart of the emulator."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def load(self) -> ParamValues | None:
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return None
+        except OSError as exc:
+            raise FlashError(f"{self.path}: cannot read the flash: {exc.strerror}") from None
+        try:
+            document = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise FlashError(f"{self.path}: not valid JSON: {exc}") from None
+        if not isinstance(document, dict) or document.get("format") != FLASH_FORMAT:
+            raise FlashError(f"{self.path}: not a flash file of format {FLASH_FORMAT!r}")
+        return decode_parameters(document.get("parameters"), source=str(self.path))
+
+    def save(self, values: Mapping[ParamId, int | float]) -> None:
+        document = {"format": FLASH_FORMAT, "parameters": encode_parameters(values)}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        partial = self.path.with_name(self.path.name + ".partial")
+        partial.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+        os.replace(partial, self.path)
+
+
+def encode_parameters(values: Mapping[ParamId, int | float]) -> dict[str, int | float]:
+    """Parameter name -> value, in id order, for the flash file."""
+    return {PARAMETERS[param_id].name: values[param_id] for param_id in sorted(values)}
+
+
+def decode_parameters(table: object, *, source: str) -> ParamValues:
+    """The writable parameters of a flash file's `parameters` table, each checked.
+
+    A parameter the table does not hold is left out (the driver keeps its default for it).
+    """
+    if not isinstance(table, dict):
+        raise FlashError(f"{source}: 'parameters' is not a table")
+    values: ParamValues = {}
+    for name, value in table.items():
+        spec = _WRITABLE.get(name)
+        if spec is None:
+            raise FlashError(f"{source}: '{name}' is not a writable parameter")
+        try:
+            values[spec.param_id] = spec.check(value)
+        except RangeError as exc:
+            raise FlashError(f"{source}: {exc}") from None
+    return values
