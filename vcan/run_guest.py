@@ -23,6 +23,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -56,6 +57,7 @@ TREE_MOUNT_OPTIONS = "ro,trans=virtio,version=9p2000.L,cache=loose,msize=512000"
 # Trees that must stay on the guest's own mounts: /usr holds the modules virtme mounts for modprobe.
 UNMOUNTABLE_TREES = (Path("/"), Path("/usr"))
 POLL_PERIOD_S = 0.2
+KEPT_DEFAULT_ARTEFACTS = 10  # runs kept under <cache>/artefacts; older ones are removed
 STOP_GRACE_S = 10.0
 LOG_TAIL_LINES = 25
 TIMED_OUT_EXIT_CODES = (124, 137)  # timeout(1): the limit passed; the limit and its grace passed
@@ -520,6 +522,16 @@ def _print_tail(path: Path) -> None:
         print(f"    {line}")
 
 
+def _remove_old_artefacts(layout: Layout) -> None:
+    """Keeps the newest runs in the default artefact folder; a folder given by name is left be."""
+    default_root = layout.cache / "artefacts"
+    if layout.artefacts.parent != default_root or not default_root.is_dir():
+        return
+    runs = sorted(path for path in default_root.iterdir() if path.is_dir())
+    for old in runs[: max(0, len(runs) - (KEPT_DEFAULT_ARTEFACTS - 1))]:
+        shutil.rmtree(old)
+
+
 def run(arguments: argparse.Namespace) -> int:
     steps = load_steps(Path(arguments.steps))
     layout = find_layout(arguments.artefacts)
@@ -533,6 +545,7 @@ def run(arguments: argparse.Namespace) -> int:
     guest_records = records[: len(guest_steps)]
     host_records = records[len(guest_steps) :]
 
+    _remove_old_artefacts(layout)
     layout.artefacts.mkdir(parents=True, exist_ok=True)
     if any(layout.artefacts.iterdir()):
         raise VcanError(f"the artefact folder {layout.artefacts} is not empty")
