@@ -70,6 +70,7 @@ from .messages import (
     decode,
     message_name,
     position_delta_counts,
+    unwrap_true_position,
     wrap_position_counts,
 )
 from .params import PARAMETERS, ParamSpec, parameter, read_request, write_request
@@ -151,6 +152,7 @@ __all__ = [
     "position_delta_counts",
     "read_request",
     "torque_checker",
+    "unwrap_true_position",
     "wrap_position_counts",
     "write_request",
 ]

@@ -6,6 +6,8 @@ Each file is a list of ``{"message", "signals", "id", "data", "serial"}``: the p
 DBC signal values (raw for integers and enumerations, physical for scaled signals, as cantools
 decodes them), the arbitration id, the CAN data and the serial-link bytes (delimiter included),
 both in hex. The values sit on the edges of every signal's range and walk every E2E counter.
+TRUE_POSE is also built from inputs that wrap (8-bit SYNC counters, positions beyond the int22
+range); its vectors hold what the frame carries, so they pin the wrapping bit for bit.
 The tests check that the files are what this script writes, and that cantools and the C code
 agree with every entry. Building the vectors is pure computation; only ``main`` writes files.
 """
@@ -29,6 +31,8 @@ from .enums import (
 )
 from .files import VECTORS_DIR
 from .messages import (
+    HEADING_SCALE_RAD,
+    POSE_SCALE_M,
     Command,
     Encoder,
     Fault,
@@ -191,12 +195,28 @@ def _param_response() -> list[Message]:
     return vectors
 
 
+_POSE_RAWS = (
+    *(0, 1, -1, 2**21 - 1, -(2**21), 123456, -654321),
+    # Beyond the int22 range: each is sent as the raw congruent to it modulo 2^22.
+    *(2**21, -(2**21) - 1, 2**22, 2**22 + 1, -(2**22) - 1, 3 * 2**22 - 7, -(100 * 2**22) + 4321),
+)
+"""Raw x and y (10 um steps)."""
+_POSE_COUNTERS = (0, 15, 16, 255, 37, 128, 1, 254, 7, 8, 14, 200, 31, 240)
+"""SYNC counters: the frame carries their low 4 bits."""
+_HEADING_RAWS = (0, 31416, -31416, 32767, -32768, 1, -1)
+
+
 def _true_pose() -> list[Message]:
-    xs = (0, 1, -1, 2**19 - 1, -(2**19), 1234)
-    thetas = (0, 31416, -31416, 32767, -32768, 1)
     return [
-        TruePose((0, 255, 37, 128, 1, 254)[index], x * 0.001, y * 0.001, theta * 0.0001)
-        for index, (x, y, theta) in enumerate(zip(xs, reversed(xs), thetas, strict=True))
+        TruePose(
+            counter,
+            x * POSE_SCALE_M,
+            y * POSE_SCALE_M,
+            _HEADING_RAWS[index % len(_HEADING_RAWS)] * HEADING_SCALE_RAD,
+        )
+        for index, (counter, x, y) in enumerate(
+            zip(_POSE_COUNTERS, _POSE_RAWS, reversed(_POSE_RAWS), strict=True)
+        )
     ]
 
 

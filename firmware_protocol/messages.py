@@ -6,10 +6,11 @@ that the frame is of that message, ``decode(frame)`` dispatches on the identifie
 those of afsmc_drive.dbc.
 
 Encoding a value outside its signal's range, or of the wrong type, raises RangeError; it never
-wraps or clips. Decoding checks the identifier (UnknownIdError), the data length (LengthError),
-the E2E CRC of ENCODER and TORQUE (CrcError) and enumeration values (RangeError). Whether an E2E
-counter is fresh is the receiver's business: see ``e2e_checker``. Reserved bits are sent as zero
-and ignored on receipt (they are still covered by the CRC).
+clips, and wraps only the signals defined to wrap: TRUE_POSE's counter (masked to 4 bits) and
+position (modulo ``POSE_SPAN_M``). Decoding checks the identifier (UnknownIdError), the data
+length (LengthError), the E2E CRC of ENCODER and TORQUE (CrcError) and enumeration values
+(RangeError). Whether an E2E counter is fresh is the receiver's business: see ``e2e_checker``.
+Reserved bits are sent as zero and ignored on receipt (they are still covered by the CRC).
 
 Scaled signals follow the DBC: raw = round(value / scale), value = raw * scale, as cantools
 computes them, so both agree bit for bit. Pure computation, no I/O.
@@ -55,8 +56,10 @@ from .signal_values import (
     enum_from_raw,
     enum_to_raw,
     int_to_raw,
+    masked_int_to_raw,
     members,
     scaled_to_raw,
+    wrapped_scaled_to_raw,
 )
 from .version import PROTOCOL_VERSION
 
@@ -64,7 +67,7 @@ from .version import PROTOCOL_VERSION
 SPEED_SCALE_RAD_S = 0.001
 TORQUE_SCALE_NM = 0.001
 SUPPLY_VOLTAGE_SCALE_V = 0.25
-POSE_SCALE_M = 0.001
+POSE_SCALE_M = 0.00001
 HEADING_SCALE_RAD = 0.0001
 
 SPEED_MIN_RAD_S = -32768 * SPEED_SCALE_RAD_S
@@ -73,11 +76,12 @@ TORQUE_MIN_NM = -32768 * TORQUE_SCALE_NM
 TORQUE_MAX_NM = 32767 * TORQUE_SCALE_NM
 POSITION_MIN_COUNTS = -(2**31)
 POSITION_MAX_COUNTS = 2**31 - 1
-POSE_MIN_M = -(2**19) * POSE_SCALE_M
-POSE_MAX_M = (2**19 - 1) * POSE_SCALE_M
+POSE_MIN_M = -(2**21) * POSE_SCALE_M
+POSE_MAX_M = (2**21 - 1) * POSE_SCALE_M
+POSE_SPAN_M = 2**22 * POSE_SCALE_M
+"""TRUE_POSE carries x and y modulo this span (41.94304 m), decoded to [POSE_MIN_M, POSE_MAX_M]."""
 
 _INT16 = (-(2**15), 2**15 - 1)
-_INT20 = (-(2**19), 2**19 - 1)
 _UINT32_MAX = 2**32 - 1
 
 _new = tuple.__new__
@@ -108,6 +112,20 @@ def position_delta_counts(new_counts: int, old_counts: int) -> int:
     return wrap_position_counts(new_counts - old_counts)
 
 
+def unwrap_true_position(previous_m: float, wrapped_m: float) -> float:
+    """The position congruent to ``wrapped_m`` modulo ``POSE_SPAN_M`` nearest ``previous_m``.
+
+    A TRUE_POSE receiver keeps the last unwrapped x (and y), starting from the configured initial
+    pose, and passes each decoded ``x_m`` here with it. Correct while the robot moves less than
+    half the span (20.97152 m) between two received frames. The result is on the 10 um grid, as
+    ``x_m`` is, so a position round-trips exactly: ``unwrap(prev, decoded x) == x``. Both
+    arguments must be finite (ValueError or OverflowError otherwise).
+    """
+    raw = round(wrapped_m / POSE_SCALE_M)
+    turns = round((previous_m / POSE_SCALE_M - raw) / 2**22)
+    return (raw + turns * 2**22) * POSE_SCALE_M
+
+
 def _check_length(message: str, data: bytes, length: int) -> None:
     if len(data) != length:
         raise LengthError(message, length, len(data))
@@ -126,8 +144,8 @@ def _signed16(raw: int) -> int:
     return (raw ^ 0x8000) - 0x8000
 
 
-def _signed20(raw: int) -> int:
-    return (raw ^ 0x80000) - 0x80000
+def _signed22(raw: int) -> int:
+    return (raw ^ 0x200000) - 0x200000
 
 
 # ---------------------------------------------------------------------------------------- SYNC
@@ -699,39 +717,69 @@ def _decode_param_response(arbitration_id: int, data: bytes) -> ParamResponse:
 # ----------------------------------------------------------------------------------- TRUE_POSE
 
 _UINT64 = struct.Struct("<Q")
+_pack_u64 = _UINT64.pack
+_unpack_u64 = _UINT64.unpack
 
 
 class TruePose(NamedTuple):
     """EMULATOR ONLY, not part of real driver firmware: the robot's true pose from the physics.
 
-    Sampled at the SYNC instant of cycle ``sync_counter``, sent at most at 200 Hz.
+    Latched at the SYNC instant of its cycle, sent at most at 200 Hz. Two signals wrap by design,
+    so ``encode`` never refuses them: the counter is masked to its 4 bits and x and y are sent
+    modulo ``POSE_SPAN_M`` (41.94304 m). ``decode`` gives the counter in 0..15 and x and y in
+    [-20.97152, 20.97151] m; a receiver unwraps them with ``unwrap_true_position``.
     """
 
     sync_counter: int
+    """Low 4 bits of the SYNC counter of the cycle the pose was latched in. Encoding masks it
+    (``sync_counter & 0xF``), so the full 8-bit SYNC counter may be given."""
     x_m: float
+    """World-frame x; any finite value, sent modulo ``POSE_SPAN_M`` in 10 um steps."""
     y_m: float
+    """World-frame y; any finite value, sent modulo ``POSE_SPAN_M`` in 10 um steps."""
     theta_rad: float
     """Heading, wrapped to [-pi, pi]."""
 
     def encode(self) -> Frame:
-        """The TRUE_POSE frame (8 bytes)."""
+        """The TRUE_POSE frame (8 bytes): counter masked, x and y wrapped, theta range-checked."""
+        counter, x_m, y_m, theta_rad = self
+        try:
+            theta = _round(theta_rad / 0.0001)
+            if -32768 <= theta <= 32767:
+                packed = (
+                    (counter & 0xF)
+                    | (_round(x_m / 0.00001) & 0x3FFFFF) << 4
+                    | (_round(y_m / 0.00001) & 0x3FFFFF) << 26
+                    | (theta & 0xFFFF) << 48
+                )
+                return _new(Frame, (TRUE_POSE_ID, _pack_u64(packed)))
+        except (TypeError, ValueError, OverflowError):
+            pass
+        return self._encode_checked()
+
+    def _encode_checked(self) -> Frame:
+        """``encode`` with every conversion checked, for the values the fast path cannot take.
+
+        Raises the RangeError that names the bad signal; wraps even a position too large to be
+        divided by the scale in floating point (above about 1e303 m).
+        """
         m = "TRUE_POSE"
-        counter = int_to_raw(m, "sync_counter", self.sync_counter, 0, 255)
-        x = scaled_to_raw(m, "x_m", self.x_m, POSE_SCALE_M, *_INT20, "m")
-        y = scaled_to_raw(m, "y_m", self.y_m, POSE_SCALE_M, *_INT20, "m")
+        counter = masked_int_to_raw(m, "sync_counter", self.sync_counter, 4)
+        x = wrapped_scaled_to_raw(m, "x_m", self.x_m, POSE_SCALE_M, 22)
+        y = wrapped_scaled_to_raw(m, "y_m", self.y_m, POSE_SCALE_M, 22)
         theta = scaled_to_raw(m, "theta_rad", self.theta_rad, HEADING_SCALE_RAD, *_INT16, "rad")
-        packed = counter | (x & 0xFFFFF) << 8 | (y & 0xFFFFF) << 28 | (theta & 0xFFFF) << 48
-        return _new(Frame, (TRUE_POSE_ID, _UINT64.pack(packed)))
+        packed = counter | (x & 0x3FFFFF) << 4 | (y & 0x3FFFFF) << 26 | (theta & 0xFFFF) << 48
+        return _new(Frame, (TRUE_POSE_ID, _pack_u64(packed)))
 
     @classmethod
     def decode(cls, frame: Frame) -> TruePose:
-        """The TRUE_POSE in ``frame``."""
+        """The TRUE_POSE in ``frame``: counter 0..15, x and y wrapped to [-20.97152, 20.97151] m."""
         if frame[0] != TRUE_POSE_ID:
             raise UnknownIdError(frame[0], "TRUE_POSE")
         return _decode_true_pose(frame[0], frame[1])
 
     def signals(self) -> dict[str, int | float]:
-        """DBC signal name -> value."""
+        """DBC signal name -> value: the fields as given (as the frame has them once decoded)."""
         return {
             "sync_counter": self.sync_counter,
             "x_m": self.x_m,
@@ -741,15 +789,17 @@ class TruePose(NamedTuple):
 
 
 def _decode_true_pose(arbitration_id: int, data: bytes) -> TruePose:
-    _check_length("TRUE_POSE", data, 8)
-    (packed,) = _UINT64.unpack(data)
+    try:
+        (packed,) = _unpack_u64(data)
+    except struct.error:
+        raise LengthError("TRUE_POSE", 8, len(data)) from None
     return _new(
         TruePose,
         (
-            packed & 0xFF,
-            _signed20((packed >> 8) & 0xFFFFF) * POSE_SCALE_M,
-            _signed20((packed >> 28) & 0xFFFFF) * POSE_SCALE_M,
-            _signed16(packed >> 48) * HEADING_SCALE_RAD,
+            packed & 0xF,
+            _signed22(packed >> 4 & 0x3FFFFF) * 0.00001,
+            _signed22(packed >> 26 & 0x3FFFFF) * 0.00001,
+            _signed16(packed >> 48) * 0.0001,
         ),
     )
 
@@ -844,6 +894,7 @@ __all__ = [
     "POSE_MAX_M",
     "POSE_MIN_M",
     "POSE_SCALE_M",
+    "POSE_SPAN_M",
     "POSITION_MAX_COUNTS",
     "POSITION_MIN_COUNTS",
     "SPEED_MAX_RAD_S",
@@ -867,5 +918,6 @@ __all__ = [
     "is_protocol_id",
     "message_name",
     "position_delta_counts",
+    "unwrap_true_position",
     "wrap_position_counts",
 ]

@@ -55,6 +55,36 @@ def scaled_to_raw(
     return raw
 
 
+def masked_int_to_raw(message: str, signal: str, value: object, bits: int) -> int:
+    """The low ``bits`` bits of an integer: any integer is accepted, the rest is dropped."""
+    if not isinstance(value, int):
+        raise RangeError(message, signal, value, reason="is not an integer")
+    return int(value) & ((1 << bits) - 1)
+
+
+def wrapped_scaled_to_raw(message: str, signal: str, value: object, scale: float, bits: int) -> int:
+    """The raw integer ``round(value / scale)`` wrapped to a two's-complement ``bits``-wide int.
+
+    For a signal that carries its value modulo ``2**bits * scale``: every finite number is
+    encoded, however large, as an int32 count wraps. Only a value that is not a finite number
+    raises RangeError.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise RangeError(message, signal, value, reason="is not a number")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise RangeError(message, signal, value, reason="is beyond the float range") from None
+    if not math.isfinite(number):
+        raise RangeError(message, signal, value, reason="is not finite")
+    quotient = number / scale
+    if math.isinf(quotient):
+        # Only above ~1e303 scale units; fmod by the span is exact and keeps the congruence.
+        quotient = math.fmod(number, (1 << bits) * scale) / scale
+    half = 1 << (bits - 1)
+    return (round(quotient) + half) % (1 << bits) - half
+
+
 def enum_to_raw(message: str, signal: str, value: object, enum_type: type[enum.IntEnum]) -> int:
     """The number of an enumeration member (or of an int that is one of its values)."""
     if isinstance(value, int) and not isinstance(value, bool):

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc as _cantools_crc
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from firmware_protocol import (
@@ -38,10 +38,18 @@ from firmware_protocol import (
     decode,
     message_name,
     position_delta_counts,
+    unwrap_true_position,
     wrap_position_counts,
 )
 from firmware_protocol.e2e import data_id
-from firmware_protocol.messages import MESSAGE_LENGTHS
+from firmware_protocol.messages import (
+    HEADING_SCALE_RAD,
+    MESSAGE_LENGTHS,
+    POSE_MAX_M,
+    POSE_MIN_M,
+    POSE_SCALE_M,
+    POSE_SPAN_M,
+)
 
 # ------------------------------------------------------------------------------- strategies
 
@@ -119,7 +127,10 @@ param_responses = st.builds(
     typed_values(),
     u8,
 )
-true_poses = st.builds(TruePose, u8, scaled(20, 0.001), scaled(20, 0.001), scaled(16, 0.0001))
+true_poses = st.builds(
+    TruePose, counters, scaled(22, 0.00001), scaled(22, 0.00001), scaled(16, 0.0001)
+)
+"""TRUE_POSE as decoded (counter 0..15, x and y wrapped); see the TRUE_POSE tests for the wrap."""
 
 MESSAGE_STRATEGIES: dict[str, st.SearchStrategy[Any]] = {
     "SYNC": syncs,
@@ -291,9 +302,9 @@ def test_encoder_encoding_rounds_like_cantools(
 
 
 @given(
-    counter=u8,
-    x_m=st.floats(-524.288, 524.287),
-    y_m=st.floats(-524.288, 524.287),
+    counter=counters,
+    x_m=st.floats(POSE_MIN_M, POSE_MAX_M),
+    y_m=st.floats(POSE_MIN_M, POSE_MAX_M),
     theta_rad=st.floats(-3.2768, 3.2767),
 )
 @settings(max_examples=200, deadline=None)
@@ -340,8 +351,13 @@ def test_true_pose_encoding_rounds_like_cantools(
         (ParamRequest(1, ParamOperation.WRITE, 6, ValueType.FLOAT32, math.nan), "value_float32"),
         (ParamRequest(1, ParamOperation.WRITE, 256, ValueType.UINT32, 0), "param_id"),
         (ParamResponse(1, ParamStatus.OK, 1, ValueType.UINT32, 1, tag=256), "tag"),
-        (TruePose(0, 524.288, 0.0, 0.0), "x_m"),
+        (TruePose(0, math.nan, 0.0, 0.0), "x_m"),
+        (TruePose(0, 0.0, -math.inf, 0.0), "y_m"),
+        (TruePose(0, "1", 0.0, 0.0), "x_m"),  # type: ignore[arg-type]
+        (TruePose(0, 10**400, 0.0, 0.0), "x_m"),
+        (TruePose(1.5, 0.0, 0.0, 0.0), "sync_counter"),  # type: ignore[arg-type]
         (TruePose(0, 0.0, 0.0, 3.5), "theta_rad"),
+        (TruePose(0, 0.0, 0.0, math.nan), "theta_rad"),
     ],
 )
 def test_encoding_an_out_of_range_value_raises_a_range_error_naming_it(
@@ -424,12 +440,119 @@ def test_type_specific_decode_rejects_another_message() -> None:
             0x061,
             "0206030900 00c03f",
         ),
+        (TruePose(3, 0.00001, -0.00001, 0.0001), 0x7F0, "130000fc ffff0100"),
+        (TruePose(255, 20.97152, -20.97153, 0.0), 0x7F0, "0f0000fe ff7f0000"),
     ],
 )
 def test_known_messages_encode_to_these_exact_bytes(
     message: Message, arbitration_id: int, data: str
 ) -> None:
     assert message.encode() == Frame(arbitration_id, bytes.fromhex(data.replace(" ", "")))
+
+
+# ------------------------------------------------------------------------------- TRUE_POSE
+
+pose_raws = st.integers(-(2**36), 2**36)
+"""Positions in 10 um steps, to +-687 km: far beyond the int22 range."""
+headings = st.integers(-(2**15), 2**15 - 1)
+
+
+def wrapped22(raw: int) -> int:
+    """The two's-complement int22 congruent to ``raw``: what the frame carries."""
+    return (raw + 2**21) % 2**22 - 2**21
+
+
+@given(counter=u8, x=pose_raws, y=pose_raws, theta=headings)
+@settings(max_examples=300, deadline=None)
+def test_true_pose_round_trips_over_the_whole_range_with_the_counter_and_position_wrapped(
+    counter: int, x: int, y: int, theta: int
+) -> None:
+    pose = TruePose(counter, x * POSE_SCALE_M, y * POSE_SCALE_M, theta * HEADING_SCALE_RAD)
+    decoded = decode(pose.encode())
+    assert decoded == TruePose(
+        counter & 0xF,
+        wrapped22(x) * POSE_SCALE_M,
+        wrapped22(y) * POSE_SCALE_M,
+        theta * HEADING_SCALE_RAD,
+    )
+    assert decoded.encode() == pose.encode()
+
+
+@given(
+    counter=st.integers(-(2**40), 2**40),
+    x_m=st.floats(-1e9, 1e9),
+    y_m=st.floats(-1e9, 1e9),
+    theta_rad=st.floats(-3.2768, 3.2767),
+)
+@settings(max_examples=300, deadline=None)
+def test_true_pose_wraps_any_position_as_cantools_packs_the_congruent_raw_value(
+    counter: int, x_m: float, y_m: float, theta_rad: float, dbc_message: Callable[[str], Any]
+) -> None:
+    raw = {
+        "sync_counter": counter & 0xF,
+        "x_m": wrapped22(round(x_m / POSE_SCALE_M)),
+        "y_m": wrapped22(round(y_m / POSE_SCALE_M)),
+        "theta_rad": round(theta_rad / HEADING_SCALE_RAD),
+    }
+    expected = dbc_message("TRUE_POSE").encode(raw, scaling=False, strict=True)
+    assert TruePose(counter, x_m, y_m, theta_rad).encode().data == expected
+
+
+@given(x_m=finite, y_m=finite)
+def test_true_pose_encodes_every_finite_position_and_decodes_it_into_the_wrapped_range(
+    x_m: float, y_m: float
+) -> None:
+    decoded = decode(TruePose(0, x_m, y_m, 0.0).encode())
+    assert isinstance(decoded, TruePose)
+    assert POSE_MIN_M <= decoded.x_m <= POSE_MAX_M
+    assert POSE_MIN_M <= decoded.y_m <= POSE_MAX_M
+
+
+@pytest.mark.parametrize("sync_counter", [0, 5, 15, 16, 37, 200, 255, 256, -1])
+def test_true_pose_sends_the_low_4_bits_of_the_sync_counter(sync_counter: int) -> None:
+    frame = TruePose(sync_counter, 1.0, -2.0, 0.5).encode()
+    assert frame == TruePose(sync_counter & 0xF, 1.0, -2.0, 0.5).encode()
+    assert TruePose.decode(frame).sync_counter == sync_counter & 0xF
+
+
+def test_true_pose_position_wraps_from_the_top_of_the_range_to_the_bottom() -> None:
+    assert TruePose.decode(TruePose(0, 20.97152, 0.0, 0.0).encode()).x_m == POSE_MIN_M
+    assert TruePose.decode(TruePose(0, -20.97153, 0.0, 0.0).encode()).x_m == POSE_MAX_M
+    assert TruePose(0, POSE_SPAN_M + 1.5, 0.0, 0.0).encode() == TruePose(0, 1.5, 0.0, 0.0).encode()
+
+
+@given(x=st.integers(-(2**36), 2**36), offset_m=st.floats(-POSE_SPAN_M / 2, POSE_SPAN_M / 2))
+@settings(max_examples=500, deadline=None)
+def test_unwrapping_a_decoded_position_near_the_previous_one_gives_the_position_back(
+    x: int, offset_m: float
+) -> None:
+    x_m = x * POSE_SCALE_M
+    previous_m = x_m + offset_m
+    # At exactly half a span two candidates one span apart can both be nearer than half a span
+    # once rounded to floats (|x| ~ 1e4 m has a 2e-12 m ulp), so the tie is kept 1 nm clear.
+    assume(abs(x_m - previous_m) < POSE_SPAN_M / 2 - 1e-9)
+    wrapped = TruePose.decode(TruePose(0, x_m, 0.0, 0.0).encode()).x_m
+    assert unwrap_true_position(previous_m, wrapped) == x_m
+
+
+@given(previous_m=st.floats(-1e6, 1e6), wrapped=st.integers(-(2**21), 2**21 - 1))
+def test_unwrapped_position_is_congruent_to_the_wrapped_one_and_within_half_a_span(
+    previous_m: float, wrapped: int
+) -> None:
+    unwrapped_m = unwrap_true_position(previous_m, wrapped * POSE_SCALE_M)
+    assert (round(unwrapped_m / POSE_SCALE_M) - wrapped) % 2**22 == 0
+    assert abs(unwrapped_m - previous_m) <= POSE_SPAN_M / 2 + 1e-9
+
+
+def test_a_receiver_unwraps_a_long_drive_by_continuity_from_the_initial_pose() -> None:
+    initial_m = -3.25
+    unwrapped_m = initial_m
+    for cycle in range(0, 200_000, 7):  # 7 cm a frame, 2 km in all: 47 wraps
+        x_m = initial_m + cycle * 0.01
+        received = TruePose.decode(TruePose(cycle, x_m, -x_m, 0.0).encode())
+        unwrapped_m = unwrap_true_position(unwrapped_m, received.x_m)
+        assert unwrapped_m == pytest.approx(x_m, abs=POSE_SCALE_M)
+    assert unwrapped_m > 47 * POSE_SPAN_M
 
 
 # ------------------------------------------------------------------------------- helpers

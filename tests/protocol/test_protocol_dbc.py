@@ -24,7 +24,14 @@ from firmware_protocol import (
     WheelSide,
 )
 from firmware_protocol.ids import FIXED_IDS, NODE_BASES
-from firmware_protocol.messages import MESSAGE_LENGTHS, POSE_MAX_M, POSE_MIN_M
+from firmware_protocol.messages import (
+    HEADING_SCALE_RAD,
+    MESSAGE_LENGTHS,
+    POSE_MAX_M,
+    POSE_MIN_M,
+    POSE_SCALE_M,
+    POSE_SPAN_M,
+)
 
 
 def _layout(message: Any) -> list[tuple[object, ...]]:
@@ -121,6 +128,38 @@ def test_true_pose_is_marked_as_emulator_only(dbc_message: Callable[[str], Any])
     assert dbc_message("TRUE_POSE").senders == ["EMULATOR"]
 
 
+def test_true_pose_fills_its_8_bytes_with_a_4_bit_counter_and_10_um_positions(
+    dbc_message: Callable[[str], Any],
+) -> None:
+    layout = [
+        (s.name, s.start, s.length, s.is_signed, s.scale) for s in dbc_message("TRUE_POSE").signals
+    ]
+    assert layout == [
+        ("sync_counter", 0, 4, False, 1),
+        ("x_m", 4, 22, True, POSE_SCALE_M),
+        ("y_m", 26, 22, True, POSE_SCALE_M),
+        ("theta_rad", 48, 16, True, HEADING_SCALE_RAD),
+    ]
+    assert sum(length for _, _, length, _, _ in layout) == 64
+    assert POSE_SCALE_M == 0.00001
+    assert POSE_SPAN_M == 41.94304
+
+
+def test_true_pose_comments_say_how_the_position_wraps_and_is_unwrapped(
+    dbc_message: Callable[[str], Any],
+) -> None:
+    message = dbc_message("TRUE_POSE")
+    assert "modulo 2^22 * 1e-5 m = 41.94304 m" in message.comment
+    assert "unwraps them by continuity, starting from the configured initial pose" in (
+        message.comment
+    )
+    for name in ("x_m", "y_m"):
+        comment = message.get_signal_by_name(name).comment
+        assert "modulo 41.94304 m" in comment
+        assert "wraps from 20.97151 to -20.97152" in comment
+    assert "Low 4 bits of the SYNC counter" in message.get_signal_by_name("sync_counter").comment
+
+
 def test_cycle_times_are_those_of_the_default_cycle(dbc_message: Callable[[str], Any]) -> None:
     assert dbc_message("SYNC").cycle_time == 5
     assert dbc_message("TORQUE").cycle_time == 5
@@ -135,6 +174,7 @@ def test_cycle_times_are_those_of_the_default_cycle(dbc_message: Callable[[str],
         ("TORQUE", "left_nm", TORQUE_MIN_NM, TORQUE_MAX_NM),
         ("TORQUE", "right_nm", TORQUE_MIN_NM, TORQUE_MAX_NM),
         ("TRUE_POSE", "x_m", POSE_MIN_M, POSE_MAX_M),
+        ("TRUE_POSE", "y_m", POSE_MIN_M, POSE_MAX_M),
         ("ENCODER", "position_counts", -(2**31), 2**31 - 1),
     ],
 )

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 
@@ -79,3 +81,16 @@ def test_spec_examples_are_what_the_codec_produces() -> None:
 
 def test_spec_marks_true_pose_as_not_part_of_real_firmware() -> None:
     assert "**Not part of real motor-driver firmware.**" in SPEC
+
+
+def test_spec_true_pose_table_has_the_dbc_layout(dbc_message: Callable[[str], Any]) -> None:
+    for signal in dbc_message("TRUE_POSE").signals:
+        kind = ("int" if signal.is_signed else "uint") + str(signal.length)
+        assert f"| {signal.start}, {signal.length} | `{signal.name}` | {kind} |" in SPEC
+
+
+def test_spec_tells_a_true_pose_receiver_to_unwrap_from_the_initial_pose() -> None:
+    text = " ".join(SPEC.split())  # the phrases, wherever the lines break
+    assert "The receiver unwraps by continuity, starting from the configured initial pose" in text
+    assert "`unwrap_true_position(previous_m, wrapped_m)`" in text
+    assert "masks `sync_counter` to its low 4 bits" in text

@@ -76,6 +76,7 @@ def test_vectors_reach_both_ends_of_every_integer_signal(
         for signal in dbc_msg.signals:
             if signal.is_float or signal.name == "crc":
                 continue
-            values = seen.get(signal.name, set())
-            assert signal.minimum in values, f"{name}.{signal.name} minimum {signal.minimum}"
-            assert signal.maximum in values, f"{name}.{signal.name} maximum {signal.maximum}"
+            # In raw steps: the DBC writes 20.97151 for the 2097151 * 1e-5 a decoder computes.
+            raws = {round(value / signal.scale) for value in seen.get(signal.name, set())}
+            assert round(signal.minimum / signal.scale) in raws, f"{name}.{signal.name} minimum"
+            assert round(signal.maximum / signal.scale) in raws, f"{name}.{signal.name} maximum"
