@@ -100,7 +100,8 @@ class StepRecord:
             return "unfinished"
         if self.exit_code == 0:
             return "passed"
-        if self.exit_code in TIMED_OUT_EXIT_CODES:
+        duration_s = self.duration_s or 0.0
+        if self.exit_code in TIMED_OUT_EXIT_CODES and duration_s >= self.step.timeout_s:
             return "timed out"
         return "failed"
 
@@ -401,7 +402,7 @@ def _apply_event(
 
 
 def _stop(process: subprocess.Popen[bytes]) -> None:
-    """Ends vng and the QEMU it started: every process of the session vng leads."""
+    """Ends `process` and everything in the session it leads (vng and its QEMU, a host step)."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(process.pid, sig)
@@ -431,19 +432,21 @@ def run_host_steps(records: Sequence[StepRecord], layout: Layout) -> None:
         log(f"host step {record.step.name} started")
         record.started_s = time.monotonic()
         with record.log.open("wb") as output:
+            process = subprocess.Popen(
+                ["/bin/sh", "-c", record.step.run],
+                cwd=REPO,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=output,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
             try:
-                record.exit_code = subprocess.run(
-                    ["/bin/sh", "-c", record.step.run],
-                    cwd=REPO,
-                    env=env,
-                    stdin=subprocess.DEVNULL,
-                    stdout=output,
-                    stderr=subprocess.STDOUT,
-                    timeout=record.step.timeout_s,
-                    check=False,
-                ).returncode
+                record.exit_code = process.wait(timeout=record.step.timeout_s)
             except subprocess.TimeoutExpired:
                 record.exit_code = TIMED_OUT_EXIT_CODES[0]
+            finally:
+                _stop(process)
         record.finished_s = time.monotonic()
         log(f"host step {record.step.name} {record.outcome} ({record.duration_s:.1f} s)")
         if record.exit_code != 0:
