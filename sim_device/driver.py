@@ -402,6 +402,10 @@ class DriverFirmware:
             spec = PARAMETERS[ParamId(param_id)]
             self._params[spec.param_id] = spec.check(request.value)
             self._apply_params()
+            if spec.param_id is ParamId.HEARTBEAT_PERIOD_MS:
+                self._heartbeat_due_ns = min(
+                    self._heartbeat_due_ns, t_ns + self._heartbeat_period_ns
+                )
             if spec.param_id in _LIMIT_PARAMS:
                 self._check_conditions(t_ns)
         value = self._value(param_id, t_ns)
