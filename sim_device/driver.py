@@ -161,7 +161,10 @@ class DriverFirmware:
         self._flash = flash
         self._send = send
         self._wheel_counts = wheel_counts
-        self._factory: ParamValues = defaults()
+        # Held as the firmware holds them: FLOAT32 parameters rounded to float32.
+        self._factory: ParamValues = {
+            param_id: PARAMETERS[param_id].check(value) for param_id, value in defaults().items()
+        }
         self._factory[ParamId.NODE_ID] = hardware.factory_node_id
         self._factory[ParamId.WHEEL_SIDE] = int(hardware.mounted_side)
         self._factory[ParamId.COUNTS_PER_REV] = hardware.encoder_cpr

@@ -7,6 +7,7 @@ import math
 import pytest
 
 from firmware_protocol import CommandCode, EncoderStatus
+from firmware_protocol.params import float32
 from sim_device.plant import Plant
 from tests.sim.rig import LEFT, RIGHT, config, encoders, lockstep_host, scenario
 
@@ -50,7 +51,7 @@ def test_the_current_loop_follows_a_step_with_its_time_constant() -> None:
         for _ in range(3):
             host.sync((0.2, 0.2))
             applied.append(host.emulator.drivers[LEFT].applied_torque_nm)
-        assert applied == pytest.approx([0.2 * (1 - math.exp(-n)) for n in (1, 2, 3)], rel=1e-9)
+        assert applied == pytest.approx([0.2 * (1 - math.exp(-n)) for n in (1, 2, 3)], rel=1e-6)
         host.command(0, CommandCode.DISABLE)
         host.write_ok(LEFT, "current_loop_time_constant_s", 0.01)
         host.enable()
@@ -59,7 +60,7 @@ def test_the_current_loop_follows_a_step_with_its_time_constant() -> None:
         slow = host.emulator.drivers[LEFT].applied_torque_nm
         fast = host.emulator.drivers[RIGHT].applied_torque_nm
     assert slow == pytest.approx(0.2 * (1 - math.exp(-0.1)), rel=1e-6)
-    assert fast == pytest.approx(0.2 * (1 - math.exp(-1)), rel=1e-9)
+    assert fast == pytest.approx(0.2 * (1 - math.exp(-1)), rel=1e-6)
 
 
 def test_the_plant_gets_the_mean_of_the_lagged_torque_over_each_substep() -> None:
@@ -70,12 +71,13 @@ def test_the_plant_gets_the_mean_of_the_lagged_torque_over_each_substep() -> Non
         host.enable()
         host.sync((0.3, 0.1))
         left_nm = right_nm = 0.0
-        decay = math.exp(-1.0)  # over one 1 ms step with tau = 1 ms
+        tau_s = float32(0.001)  # the default, as a FLOAT32 parameter holds it
+        decay = math.exp(-0.001 / tau_s)
         for _ in range(50):
             host.sync((0.3, 0.1))
             # Each torque rises as 1 - exp(-t / tau); the plant gets its mean over the step.
-            left_mean_nm = 0.3 + (left_nm - 0.3) * (1 - decay)
-            right_mean_nm = 0.1 + (right_nm - 0.1) * (1 - decay)
+            left_mean_nm = 0.3 + (left_nm - 0.3) * (1 - decay) * tau_s / 0.001
+            right_mean_nm = 0.1 + (right_nm - 0.1) * (1 - decay) * tau_s / 0.001
             left_nm = 0.3 + (left_nm - 0.3) * decay
             right_nm = 0.1 + (right_nm - 0.1) * decay
             reference.step(0.001, right_mean_nm, left_mean_nm)
