@@ -21,6 +21,7 @@ from firmware_protocol import (
     Message,
     ParamResponse,
     ParamStatus,
+    ProtocolError,
     Sync,
     Torque,
     TruePose,
@@ -73,9 +74,15 @@ class Host:
             received.append(frame)
         return received
 
-    def messages(self) -> list[Message]:
-        """The messages of `frames()`, also kept in `last`."""
-        self.last = [decode(frame) for frame in self.frames()]
+    def messages(self, *, strict: bool = True) -> list[Message]:
+        """The messages of `frames()`, kept in `last` too; `strict=False` skips undecodable ones."""
+        self.last = []
+        for frame in self.frames():
+            try:
+                self.last.append(decode(frame))
+            except ProtocolError:
+                if strict:
+                    raise
         return self.last
 
     def sync(self, torque: tuple[float, float] | None = None) -> list[Message]:
@@ -161,7 +168,7 @@ def lockstep_host(emulator_config: EmulatorConfig | None = None) -> Iterator[Hos
     try:
         emulator = RobotEmulator(device_end, emulator_config or config(), lockstep=True)
         host = Host(host_end, emulator)
-        host.messages()  # the boot heartbeats, kept in host.last
+        host.messages(strict=False)  # the boot heartbeats, kept in host.last
         yield host
     finally:
         host_end.close()
