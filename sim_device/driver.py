@@ -44,7 +44,6 @@ from firmware_protocol import (
     Torque,
     WheelSide,
     torque_checker,
-    wrap_position_counts,
 )
 from firmware_protocol.params import defaults, evaluate_request, pack_firmware_version, response
 from sim_device.flash import Flash, FlashError, ParamValues
@@ -54,6 +53,7 @@ NEVER_NS = 1 << 62
 
 _NS_PER_MS = 1_000_000
 _UINT32_MASK = 0xFFFFFFFF
+_HALF = 1 << 31
 _DETAIL_MAX = 0xFFFF
 _STATUS = tuple(EncoderStatus(bits) for bits in range(16))
 _ENABLED_BIT = int(EncoderStatus.ENABLED)
@@ -227,15 +227,18 @@ class DriverFirmware:
         target, applied = self._target_nm, self._applied_nm
         if applied == target:
             return applied
-        tau = self._time_constant_s
-        decay = math.exp(-h_s / tau)
+        if h_s != self._lag_step_s:  # the substep is nearly always the same: cache its factors
+            tau = self._time_constant_s
+            self._lag_step_s = h_s
+            self._lag_decay = math.exp(-h_s / tau)
+            self._lag_mean_gain = (1.0 - self._lag_decay) * tau / h_s
         gap = applied - target
-        self._applied_nm = applied = target + gap * decay
+        self._applied_nm = applied = target + gap * self._lag_decay
         if applied > self._trip_nm or applied < -self._trip_nm:
             current_a = abs(applied) / self._params[ParamId.TORQUE_CONSTANT_NM_PER_A]
             self._fault(FaultCode.OVERCURRENT, min(round(current_a * 100), _DETAIL_MAX), t_end_ns)
             self._flush(t_end_ns)
-        return target + gap * (1.0 - decay) * tau / h_s
+        return target + gap * self._lag_mean_gain
 
     # ----------------------------------------------------------------------------- boot
 
@@ -311,9 +314,10 @@ class DriverFirmware:
         if stuck:
             speed_rad_s = 0.0
         else:
-            delta = wrap_position_counts(raw_counts - self._last_raw)
+            # wrap_position_counts, written out: int32 differences and sums across the wrap.
+            delta = ((raw_counts - self._last_raw + _HALF) & _UINT32_MASK) - _HALF
             self._last_raw = raw_counts
-            self._count = wrap_position_counts(self._count + direction * delta)
+            self._count = ((self._count + direction * delta + _HALF) & _UINT32_MASK) - _HALF
             speed_rad_s *= direction * self._speed_scale
             if speed_rad_s > SPEED_MAX_RAD_S:
                 speed_rad_s = SPEED_MAX_RAD_S
@@ -458,6 +462,9 @@ class DriverFirmware:
         self._encoder_direction = int(p[ParamId.ENCODER_DIRECTION])
         self._speed_scale = hardware.encoder_cpr / int(p[ParamId.COUNTS_PER_REV])
         self._time_constant_s = float(p[ParamId.CURRENT_LOOP_TIME_CONSTANT_S])
+        self._lag_step_s = 0.0  # recompute the lag factors at the next substep
+        self._lag_decay = 0.0
+        self._lag_mean_gain = 0.0
         self._watchdog_timeout_ns = int(p[ParamId.WATCHDOG_TIMEOUT_MS]) * _NS_PER_MS
         self._heartbeat_period_ns = int(p[ParamId.HEARTBEAT_PERIOD_MS]) * _NS_PER_MS
         self._trip_nm = float(p[ParamId.CURRENT_LIMIT_A]) * float(

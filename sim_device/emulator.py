@@ -297,7 +297,9 @@ class RobotEmulator:
         def wheel_counts() -> int:
             return self._noise_free_counts(slot)
 
-        return DriverFirmware(hardware, flash, send, wheel_counts)
+        faulty = config.faults.on_frames or slot in (self._mute_slot, self._silent_heartbeat_slot)
+        # A driver without faults to inject sends straight on: one call less per frame.
+        return DriverFirmware(hardware, flash, send if faulty else self._transmit, wheel_counts)
 
     # ------------------------------------------------------------------------- service
 

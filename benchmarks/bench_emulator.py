@@ -1,0 +1,169 @@
+"""Lockstep throughput of the emulator with its plant: control periods served per wall second.
+
+    .venv/bin/python benchmarks/bench_emulator.py [--cycles N] [--repeat N]
+
+A host in one thread drives a lockstep `RobotEmulator` through a `PumpedTransport`, as the
+daemon does in lockstep: each cycle sends SYNC, reads both ENCODER frames and TRUE_POSE, and
+sends a TORQUE frame whose torques change every cycle (so the current loop never settles).
+Measured on python-can's `virtual` interface (goal: >= 20000 periods/s) and on the in-process
+`frame_pipe`, at the paper-circle rate (200 Hz: five 1 ms physics substeps per period) and at
+1 kHz (one substep). The breakdown says where a period's time goes: the bus (python-can's
+virtual interface copies each frame for each receiver), the plant, and the rest of the
+emulator and host. Each figure is the best of `--repeat` runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import platform
+import time
+import timeit
+import uuid
+from collections.abc import Callable
+
+from afsmc_hil.scenario import load_scenario
+from afsmc_hil.transport import Transport, open_transport
+from firmware_protocol import Command, CommandCode, Frame, Sync, Torque
+from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.lockstep import PumpedTransport, frame_pipe
+from sim_device.plant import Plant
+
+SCENARIO = "paper-circle"
+GOAL_PERIODS_PER_S = 20000
+
+
+def serve_cycles(
+    make_link: Callable[[], tuple[Transport, Transport]], rate_hz: float, cycles: int
+) -> float:
+    """Wall seconds to serve `cycles` lockstep periods at `rate_hz` over a fresh link."""
+    scenario = dataclasses.replace(load_scenario(SCENARIO), control_rate_hz=rate_hz)
+    host_end, device_end = make_link()
+    try:
+        emulator = RobotEmulator(device_end, EmulatorConfig.from_scenario(scenario), lockstep=True)
+        link = PumpedTransport(host_end, emulator.service)
+        while link.recv(0.0) is not None:  # the boot heartbeats
+            pass
+        link.send(Command(0, CommandCode.ENABLE).encode())
+        while link.recv(0.0) is not None:
+            pass
+        torques = [0.2 * math.sin(0.01 * k) for k in range(256)]
+        every = emulator.config.true_pose_every
+        recv, send = link.recv, link.send
+        start_s = time.perf_counter()
+        for k in range(cycles):
+            send(Sync(k & 0xFF).encode())
+            replies = 0
+            expected = 3 if k % every == 0 else 2  # two ENCODERs, TRUE_POSE at <= 200 Hz
+            while replies < expected:  # (heartbeats come on top)
+                frame = recv(0.0)
+                if frame is None:
+                    raise RuntimeError(f"cycle {k}: the emulator did not answer")
+                if frame.arbitration_id < 0x0A0 or frame.arbitration_id == 0x7F0:
+                    replies += 1
+            tau_nm = torques[k & 0xFF]
+            send(Torque(k & 0x0F, tau_nm, -tau_nm).encode())
+        elapsed_s = time.perf_counter() - start_s
+        e2e = emulator.drivers[1].torque_e2e
+        if e2e.accepted != cycles - 1 or emulator.counters.internal_errors:  # last one pending
+            raise RuntimeError(f"the run went wrong: {e2e}, {emulator.counters}")
+        return elapsed_s
+    finally:
+        host_end.close()
+        device_end.close()
+
+
+def virtual_link() -> tuple[Transport, Transport]:
+    channel = f"bench-{uuid.uuid4()}"
+    return open_transport("virtual", channel), open_transport("virtual", channel)
+
+
+def pipe_link() -> tuple[Transport, Transport]:
+    return frame_pipe()
+
+
+def virtual_frame_us(repeat: int) -> float:
+    """One frame sent and received over python-can's virtual interface, in microseconds."""
+    sender, receiver = virtual_link()
+    frame = Frame(0x041, bytes(8))
+    try:
+
+        def hop() -> None:
+            sender.send(frame)
+            receiver.recv(0.0)
+
+        return min(timeit.repeat(hop, number=5000, repeat=repeat)) / 5000 * 1e6
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def empty_recv_us(repeat: int) -> float:
+    """An empty, non-waiting receive on python-can's virtual interface, in microseconds."""
+    sender, receiver = virtual_link()
+    try:
+        return min(timeit.repeat(lambda: receiver.recv(0.0), number=5000, repeat=repeat)) * 200
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def plant_step_us(repeat: int) -> float:
+    """One 1 ms physics substep (Plant.step with a varying torque), in microseconds."""
+    plant = Plant(load_scenario(SCENARIO).plant)
+    step = plant.step
+
+    def substeps() -> None:
+        for i in range(1000):
+            step(0.001, 0.1 + 1e-5 * i, 0.1)
+
+    return min(timeit.repeat(substeps, number=1, repeat=repeat)) * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=20000, help="periods per run")
+    parser.add_argument("--repeat", type=int, default=5, help="runs per figure (default 5)")
+    args = parser.parse_args()
+    print(
+        f"{platform.python_implementation()} {platform.python_version()}, {SCENARIO}, "
+        f"{args.cycles} periods per run, best of {args.repeat}"
+    )
+    yardstick_s = min(timeit.repeat("sum(range(1000))", number=1000, repeat=7)) / 1000
+    print(f"yardstick: sum(range(1000)) takes {yardstick_s * 1e6:.1f} us")
+    results: dict[tuple[str, float], float] = {}
+    for link_name, make_link in (("virtual bus", virtual_link), ("frame pipe", pipe_link)):
+        for rate_hz in (200.0, 1000.0):
+            best_s = min(serve_cycles(make_link, rate_hz, args.cycles) for _ in range(args.repeat))
+            per_s = args.cycles / best_s
+            results[(link_name, rate_hz)] = best_s / args.cycles * 1e6
+            verdict = "meets" if per_s >= GOAL_PERIODS_PER_S else "misses"
+            print(
+                f"{link_name:>11}, {rate_hz:6g} Hz: {per_s:8.0f} periods/s "
+                f"({best_s / args.cycles * 1e6:6.1f} us per period; {verdict} "
+                f"the {GOAL_PERIODS_PER_S} goal)"
+            )
+    frame_us = virtual_frame_us(args.repeat)
+    empty_us = empty_recv_us(args.repeat)
+    step_us = plant_step_us(args.repeat)
+    print("\nbreakdown of one 200 Hz period on the virtual bus:")
+    bus_us = 5 * frame_us + 2 * empty_us
+    physics_us = 5 * step_us
+    total_us = results[("virtual bus", 200.0)]
+    print(
+        f"  bus: 5 frames x {frame_us:.1f} us + 2 empty receives x {empty_us:.1f} us"
+        f" = {bus_us:.1f} us"
+    )
+    print(f"  plant: 5 substeps x {step_us:.2f} us = {physics_us:.1f} us")
+    print(
+        f"  drivers, codec, host and the rest: {total_us - bus_us - physics_us:.1f} us "
+        f"(of {total_us:.1f} us)"
+    )
+    print(
+        f"  the frame pipe instead of the bus: {results[('frame pipe', 200.0)]:.1f} us per period"
+    )
+
+
+if __name__ == "__main__":
+    main()
