@@ -150,6 +150,20 @@ class DriverFirmware:
     noise-free reading now (the count a reboot restarts from).
     """
 
+    # Read on the hot paths; `_apply_params` sets them from the parameters.
+    _wheel_side: WheelSide
+    _limit_nm: float
+    _motor_gain: int
+    _encoder_direction: int
+    _speed_scale: float
+    _time_constant_s: float
+    _lag_step_s: float
+    _lag_decay: float
+    _lag_mean_gain: float
+    _watchdog_timeout_ns: int
+    _heartbeat_period_ns: int
+    _trip_nm: float
+
     def __init__(
         self,
         hardware: DriverHardware,
