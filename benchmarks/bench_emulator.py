@@ -36,13 +36,22 @@ GOAL_PERIODS_PER_S = 20000
 
 def serve_cycles(
     make_link: Callable[[], tuple[Transport, Transport]], rate_hz: float, cycles: int
-) -> float:
-    """Wall seconds to serve `cycles` lockstep periods at `rate_hz` over a fresh link."""
+) -> tuple[float, float]:
+    """Wall seconds to serve `cycles` lockstep periods at `rate_hz` over a fresh link, and the
+    part of them spent in the emulator's `service()`."""
     scenario = dataclasses.replace(load_scenario(SCENARIO), control_rate_hz=rate_hz)
     host_end, device_end = make_link()
     try:
         emulator = RobotEmulator(device_end, EmulatorConfig.from_scenario(scenario), lockstep=True)
-        link = PumpedTransport(host_end, emulator.service)
+        in_service_s = 0.0
+
+        def pump() -> None:
+            nonlocal in_service_s
+            started_s = time.perf_counter()
+            emulator.service()
+            in_service_s += time.perf_counter() - started_s
+
+        link = PumpedTransport(host_end, pump)
         while link.recv(0.0) is not None:  # the boot heartbeats
             pass
         link.send(Command(0, CommandCode.ENABLE).encode())
@@ -68,7 +77,7 @@ def serve_cycles(
         e2e = emulator.drivers[1].torque_e2e
         if e2e.accepted != cycles - 1 or emulator.counters.internal_errors:  # last one pending
             raise RuntimeError(f"the run went wrong: {e2e}, {emulator.counters}")
-        return elapsed_s
+        return elapsed_s, in_service_s
     finally:
         host_end.close()
         device_end.close()
@@ -132,12 +141,16 @@ def main() -> None:
     )
     yardstick_s = min(timeit.repeat("sum(range(1000))", number=1000, repeat=7)) / 1000
     print(f"yardstick: sum(range(1000)) takes {yardstick_s * 1e6:.1f} us")
-    results: dict[tuple[str, float], float] = {}
+    per_period_us: dict[tuple[str, float], tuple[float, float]] = {}
     for link_name, make_link in (("virtual bus", virtual_link), ("frame pipe", pipe_link)):
         for rate_hz in (200.0, 1000.0):
-            best_s = min(serve_cycles(make_link, rate_hz, args.cycles) for _ in range(args.repeat))
+            runs = [serve_cycles(make_link, rate_hz, args.cycles) for _ in range(args.repeat)]
+            best_s, in_service_s = min(runs)
+            per_period_us[(link_name, rate_hz)] = (
+                best_s / args.cycles * 1e6,
+                in_service_s / args.cycles * 1e6,
+            )
             per_s = args.cycles / best_s
-            results[(link_name, rate_hz)] = best_s / args.cycles * 1e6
             verdict = "meets" if per_s >= GOAL_PERIODS_PER_S else "misses"
             print(
                 f"{link_name:>11}, {rate_hz:6g} Hz: {per_s:8.0f} periods/s "
@@ -147,22 +160,19 @@ def main() -> None:
     frame_us = virtual_frame_us(args.repeat)
     empty_us = empty_recv_us(args.repeat)
     step_us = plant_step_us(args.repeat)
-    print("\nbreakdown of one 200 Hz period on the virtual bus:")
-    bus_us = 5 * frame_us + 2 * empty_us
-    physics_us = 5 * step_us
-    total_us = results[("virtual bus", 200.0)]
+    bus_total_us, _ = per_period_us[("virtual bus", 200.0)]
+    pipe_total_us, pipe_service_us = per_period_us[("frame pipe", 200.0)]
+    print("\nwhere one 200 Hz period goes:")
     print(
-        f"  bus: 5 frames x {frame_us:.1f} us + 2 empty receives x {empty_us:.1f} us"
-        f" = {bus_us:.1f} us"
-    )
-    print(f"  plant: 5 substeps x {step_us:.2f} us = {physics_us:.1f} us")
-    print(
-        f"  drivers, codec, host and the rest: {total_us - bus_us - physics_us:.1f} us "
-        f"(of {total_us:.1f} us)"
+        f"  python-can virtual bus: {bus_total_us - pipe_total_us:.1f} us (virtual bus less "
+        f"frame pipe); alone, 5 frames x {frame_us:.1f} us + 2 empty receives x "
+        f"{empty_us:.1f} us = {5 * frame_us + 2 * empty_us:.1f} us"
     )
     print(
-        f"  the frame pipe instead of the bus: {results[('frame pipe', 200.0)]:.1f} us per period"
+        f"  emulator service(): {pipe_service_us:.1f} us, of which the plant is 5 substeps x "
+        f"{step_us:.2f} us = {5 * step_us:.1f} us"
     )
+    print(f"  host side of the benchmark: {pipe_total_us - pipe_service_us:.1f} us")
 
 
 if __name__ == "__main__":

@@ -230,7 +230,7 @@ class DriverFirmware:
                 due_ns = t_ns + period_ns
             self._heartbeat_due_ns = due_ns
             self._heartbeat_pending = True
-        self._flush(t_ns)
+        self._flush()
 
     def current_step(self, h_s: float, t_end_ns: int) -> float:
         """Run the current loop over one physics substep of `h_s` seconds ending at `t_end_ns`.
@@ -251,7 +251,7 @@ class DriverFirmware:
         if applied > self._trip_nm or applied < -self._trip_nm:
             current_a = abs(applied) / self._params[ParamId.TORQUE_CONSTANT_NM_PER_A]
             self._fault(FaultCode.OVERCURRENT, min(round(current_a * 100), _DETAIL_MAX), t_end_ns)
-            self._flush(t_end_ns)
+            self._flush()
         return target + gap * self._lag_mean_gain
 
     # ----------------------------------------------------------------------------- boot
@@ -282,7 +282,7 @@ class DriverFirmware:
         self._send_heartbeat()
         if self._boot_end_ns <= t_ns:
             self._finish_boot(t_ns)
-            self._flush(t_ns)
+            self._flush()
 
     def _load_flash(self) -> None:
         self._params = dict(self._factory)
@@ -409,7 +409,7 @@ class DriverFirmware:
                 self._fault(FaultCode.PARAMETERS, 1, t_ns)
             else:
                 self._saved = dict(self._params)
-        self._flush(t_ns)
+        self._flush()
 
     def on_param_request(self, request: ParamRequest, t_ns: int) -> None:
         """A decoded PARAM_REQUEST for this driver: answered with one PARAM_RESPONSE."""
@@ -431,7 +431,7 @@ class DriverFirmware:
                 self._check_conditions(t_ns)
         value = self._value(param_id, t_ns)
         self._send(response(request, status, value).encode())
-        self._flush(t_ns)
+        self._flush()
 
     # ----------------------------------------------------------------------- snapshots
 
@@ -565,7 +565,7 @@ class DriverFirmware:
     def _uptime_ms(self, t_ns: int) -> int:
         return ((t_ns - self._boot_ns) // _NS_PER_MS) & _UINT32_MASK
 
-    def _flush(self, t_ns: int) -> None:
+    def _flush(self) -> None:
         if self._heartbeat_pending:
             self._heartbeat_pending = False
             self._send_heartbeat()

@@ -84,7 +84,7 @@ TRUE_POSE_MAX_RATE_HZ = 200.0
 _LEFT, _RIGHT = 0, 1
 _NS_PER_S = 1_000_000_000
 _NODE_BASE_MASK = 0x7E0
-_REAL_TIME_MAX_WAIT_S = 0.05
+_MAX_WAIT_S = 0.05
 """Longest wait for a frame in `run`, so that `stop` is noticed promptly."""
 _SERIAL_NUMBER_BASE = 0x5E000000
 
@@ -413,13 +413,13 @@ class RobotEmulator:
 
     def _wait_s(self) -> float:
         if self.lockstep:
-            return _REAL_TIME_MAX_WAIT_S
+            return _MAX_WAIT_S
         with self._lock:
             next_ns = self._next_event_ns()
             if self._outbox:
                 next_ns = min(next_ns, self._outbox[0][0])
             now_ns = time.monotonic_ns() - self._t0_ns
-        return max(0.0, min(_REAL_TIME_MAX_WAIT_S, (next_ns - now_ns) / _NS_PER_S))
+        return max(0.0, min(_MAX_WAIT_S, (next_ns - now_ns) / _NS_PER_S))
 
     def _receive(self, timeout_s: float) -> Frame | None:
         try:
@@ -428,7 +428,7 @@ class RobotEmulator:
             self._tally["receive_errors"] += 1
             logger.debug("afsmc-sim: receive failed: %s", exc)
             if timeout_s > 0:
-                time.sleep(min(timeout_s, _REAL_TIME_MAX_WAIT_S))  # no busy loop on a dead bus
+                time.sleep(min(timeout_s, _MAX_WAIT_S))  # no busy loop on a dead bus
             return None
 
     def _handle(self, frame: Frame) -> None:
