@@ -1,11 +1,14 @@
-"""`afsmc-hil demo`: run a scenario in lockstep and print its figures of merit.
+"""`afsmc-hil demo`: the daemon against the emulator on an in-process CAN bus; its metrics.
 
-    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller afsmc|smc|kanayama] [--json] [--compare]
+    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller afsmc|smc|kanayama] [--json]
+                   [--compare] [--realtime] [--duration S] [--log-dir DIR]
 
 The scenario is a shipped name (`paper-circle`, the default) or the path of a TOML file;
-`--controller` overrides the scenario's `controller.type`. `--json` prints one JSON object
-`{"scenario", "controller", "metrics"}`; with `--compare`, all controllers run and the text
-output is one table with a column per controller (with `--json`, one object per line).
+`--controller` overrides the scenario's `controller.type`. The daemon and the emulator exchange
+only CAN frames on python-can's virtual bus, lockstep unless `--realtime`, and each run writes
+one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario", "controller",
+"metrics", "timing", "log"}`; with `--compare`, every controller runs and the text output is one
+table with a column per controller (with `--json`, one object per line).
 """
 
 from __future__ import annotations
@@ -13,12 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
+from pathlib import Path
 from typing import Any
 
+from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
+from afsmc_hil.errors import ConfigError
+from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
-from afsmc_hil.scenario import Scenario, load_scenario
-from afsmc_hil.simulation import run_scenario
+from afsmc_hil.scenario import Scenario
 
 DEFAULT_SCENARIO = "paper-circle"
 
@@ -62,6 +69,22 @@ def add_parser(commands: Any) -> None:
         "--compare", action="store_true", help="run every controller and show them side by side"
     )
     parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run on the wall clock, the emulator in its own thread (default: lockstep)",
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="cut the scenario short after S seconds"
+    )
+    parser.add_argument(
+        "--log-dir",
+        type=Path,
+        default=Path("runs"),
+        metavar="DIR",
+        help="where the MCAP run logs go (default: ./runs)",
+    )
+    parser.add_argument("--no-log", action="store_true", help="write no run log")
+    parser.add_argument(
         "--debug",
         action="store_true",
         default=argparse.SUPPRESS,
@@ -71,21 +94,60 @@ def add_parser(commands: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """The `demo` command: 0 on success; errors propagate as AfsmcHilError."""
-    scenario = load_scenario(args.scenario)
+    """The `demo` command: 0 when every run ended in a safe stop; errors raise AfsmcHilError."""
+    loop: dict[str, object] = {}
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ConfigError(
+                f"--duration: expected a positive number of seconds, got {args.duration}"
+            )
+        loop["duration_s"] = args.duration
+    base = config_for_scenario(args.scenario, bus={"interface": "virtual"}, loop=loop)
+    scenario = base.scenario
     names = list(CONTROLLERS) if args.compare else [args.controller or scenario.controller.type]
-    results = {name: run_scenario(scenario, name).metrics() for name in names}
+    runs: dict[str, EmulatorRun] = {}
+    for name in names:
+        config = config_for_scenario(
+            args.scenario, bus={"interface": "virtual"}, loop=loop, controller={"type": name}
+        )
+        run = run_on_emulator(
+            config, realtime=args.realtime, log_dir=None if args.no_log else args.log_dir
+        )
+        if run.result.exit_code != 0 or run.metrics is None:
+            print(
+                f"afsmc-hil demo: {name} run ended in {run.result.state.value}: "
+                f"{run.result.message}",
+                file=sys.stderr,
+            )
+            return 1
+        runs[name] = run
     if args.json:
-        for name, metrics in results.items():
-            print(json.dumps(json_record(scenario, name, metrics)))
+        for name, run in runs.items():
+            print(json.dumps(json_record(scenario, name, run)))
     else:
-        print(format_table(scenario, results))
+        print(
+            format_table(scenario, {name: run.metrics for name, run in runs.items() if run.metrics})
+        )
+        for name, run in runs.items():
+            t = run.result.timing
+            print(
+                f"{name}: {t['cycles']} cycles at {t['rate_hz']:g} Hz, compute p99 "
+                f"{t['compute_p99_us']:.0f} us, encoder misses {t['encoder_misses']}, "
+                f"log {run.log_path or 'off'}"
+            )
     return 0
 
 
-def json_record(scenario: Scenario, controller: str, metrics: TrackingMetrics) -> dict[str, Any]:
+def json_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[str, Any]:
     """The JSON object the demo prints for one run."""
-    return {"scenario": scenario.name, "controller": controller, "metrics": metrics.as_dict()}
+    assert run.metrics is not None
+    return {
+        "scenario": scenario.name,
+        "controller": controller,
+        "metrics": run.metrics.as_dict(),
+        "timing": run.result.timing,
+        "log": str(run.log_path) if run.log_path else None,
+    }
 
 
 def format_table(scenario: Scenario, results: dict[str, TrackingMetrics]) -> str:

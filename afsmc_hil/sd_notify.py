@@ -22,6 +22,8 @@ class Notifier:
         self._socket: socket.socket | None = None
         if self._address is not None:
             self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # Never block the control loop on a slow or stuck service manager.
+            self._socket.setblocking(False)
         self.watchdog_interval_s = _watchdog_interval_s(env)
         self.send_errors = 0
 

@@ -25,8 +25,10 @@ class TransportError(OSError):
 class Transport(Protocol):
     """A bidirectional stream of protocol frames."""
 
-    #: received frames that the protocol cannot carry, skipped
-    rejected: int
+    @property
+    def rejected(self) -> int:
+        """Received frames that the protocol cannot carry, skipped."""
+        ...
 
     def send(self, frame: Frame) -> None:
         """Send one frame; raise TransportError if it cannot be sent."""

@@ -62,6 +62,16 @@ def test_a_vanished_manager_is_counted_not_raised(tmp_path: Path) -> None:
     assert notifier.send_errors == 1
 
 
+def test_a_full_manager_socket_never_blocks_the_sender(
+    manager: tuple[socket.socket, str],
+) -> None:
+    _sock, path = manager
+    notifier = Notifier({"NOTIFY_SOCKET": path})
+    for _ in range(10_000):  # nobody reads: the socket's queue fills up
+        notifier.watchdog()
+    assert notifier.send_errors > 0
+
+
 def test_watchdog_interval_is_half_of_watchdog_usec_for_this_process() -> None:
     mine = Notifier({"WATCHDOG_USEC": "2000000", "WATCHDOG_PID": str(os.getpid())})
     assert mine.watchdog_interval_s == pytest.approx(1.0)

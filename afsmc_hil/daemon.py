@@ -1,0 +1,815 @@
+"""The control daemon: connect to both drivers, run the fixed-rate loop, stop safely.
+
+One cycle (architecture.md): at the absolute deadline t_k send SYNC(k); collect both drivers'
+ENCODER replies until the receive window closes; odometry, reference at t_k, controller;
+check the torques; send one TORQUE frame; hand the cycle's records to the logger. A missing,
+late or rejected reply is a miss (the cycle goes on with the last good sample); `miss_limit`
+consecutive misses of one driver is a fault. Overruns are counted and the loop skips ahead.
+
+States: INIT -> CONNECTING (both HEARTBEATs, protocol version, parameters pushed, SYNC running,
+ENABLE sent) -> ARMED (both drivers ENABLED, zero torque, READY=1) -> RUNNING -> STOPPING (zero
+torque, DISABLE) -> DONE; any state -> FAULT, which sends zero torque, disables the drivers,
+records the reason and ends the run with a non-zero exit code.
+
+The loop runs on any `Clock`: the monotonic wall clock on a robot, or a lockstep clock against
+the emulator, where the same code runs a 20 s scenario in well under a second.
+"""
+
+from __future__ import annotations
+
+import array
+import enum
+import math
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from afsmc_hil.clock import Clock
+from afsmc_hil.config import DaemonConfig
+from afsmc_hil.controller import ControlOutput
+from afsmc_hil.controllers import make_controller
+from afsmc_hil.log_sink import LogSink
+from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
+from afsmc_hil.odometry import Odometry
+from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc
+from afsmc_hil.references import ReferenceSample
+from afsmc_hil.robot import RobotState
+from afsmc_hil.runlog import CanRecord, CycleRecord, LogLevel, LogRecord, Record, TruePoseRecord
+from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.transport import Transport, TransportError
+from firmware_protocol import (
+    BROADCAST_NODE_ID,
+    Command,
+    CommandCode,
+    DriverState,
+    Encoder,
+    Fault,
+    FaultCode,
+    Frame,
+    Heartbeat,
+    ParamResponse,
+    ParamStatus,
+    ProtocolError,
+    ProtocolVersion,
+    Sync,
+    Torque,
+    TruePose,
+    WheelSide,
+    decode,
+    encoder_checker,
+    is_compatible,
+    unwrap_true_position,
+    write_request,
+)
+from firmware_protocol import PROTOCOL_VERSION as HOST_PROTOCOL_VERSION
+
+
+class DaemonState(enum.Enum):
+    INIT = "INIT"
+    CONNECTING = "CONNECTING"
+    ARMED = "ARMED"
+    RUNNING = "RUNNING"
+    STOPPING = "STOPPING"
+    DONE = "DONE"
+    FAULT = "FAULT"
+
+
+class FaultCause(enum.Enum):
+    """Why a run ended in FAULT; the value is what the log and the exit message say."""
+
+    CONNECT_TIMEOUT = "driver not found"
+    PROTOCOL_VERSION = "incompatible protocol version"
+    WHEEL_SIDE = "driver wheel side does not match its node id"
+    PARAMETER = "parameter not accepted"
+    ARM_TIMEOUT = "driver not enabled"
+    ENCODER_MISSES = "encoder frames missed"
+    HEARTBEAT_STALE = "heartbeat stale"
+    DRIVER_FAULT = "driver fault"
+    TORQUE_INVALID = "computed torque not finite or out of range"
+    RUNAWAY = "tracking error beyond the safety limit"
+    TRANSPORT = "bus failure"
+    INTERNAL = "internal error"
+
+
+#: The process exit code of each way a run can end (DONE is 0).
+EXIT_FAULT = 1
+EXIT_CONFIG = 2
+
+
+class DaemonFault(Exception):
+    """Raised inside the daemon to enter FAULT; carries the cause and a message naming things."""
+
+    def __init__(self, cause: FaultCause, message: str) -> None:
+        super().__init__(f"{cause.value}: {message}")
+        self.cause = cause
+        self.message = message
+
+
+@dataclass(slots=True)
+class DriverLink:
+    """What the daemon knows about one driver."""
+
+    node_id: int
+    side: WheelSide
+    checker: Any
+    heartbeat: Heartbeat | None = None
+    heartbeat_ns: int = 0
+    misses_in_a_row: int = 0
+    misses: int = 0
+    counts: int = 0
+    speed_rad_s: float = 0.0
+    fresh: bool = False  # an accepted ENCODER this cycle
+    fault_frame: Fault | None = None
+
+    @property
+    def state(self) -> DriverState | None:
+        return None if self.heartbeat is None else self.heartbeat.state
+
+    @property
+    def name(self) -> str:
+        return f"{self.side.name.lower()} driver (node {self.node_id})"
+
+
+@dataclass
+class Timing:
+    """Per-cycle timing of the RUNNING phase, kept compactly for the summary."""
+
+    lateness_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
+    compute_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
+    overruns: int = 0
+
+    def summary(self, rate_hz: float, **counts: int) -> dict[str, float | int]:
+        late = np.frombuffer(self.lateness_ns, dtype=np.int64) / 1e3
+        comp = np.frombuffer(self.compute_ns, dtype=np.int64) / 1e3
+
+        def pct(values: np.ndarray, q: float) -> float:
+            return float(np.percentile(values, q)) if values.size else 0.0
+
+        return {
+            "rate_hz": rate_hz,
+            "cycles": int(late.size),
+            "overruns": self.overruns,
+            "jitter_p50_us": pct(late, 50),
+            "jitter_p99_us": pct(late, 99),
+            "jitter_max_us": float(late.max()) if late.size else 0.0,
+            "compute_p50_us": pct(comp, 50),
+            "compute_p99_us": pct(comp, 99),
+            **counts,
+        }
+
+
+@dataclass
+class Trace:
+    """The RUNNING cycles' samples the figures of merit are computed from."""
+
+    t_s: list[float] = field(default_factory=list)
+    est: list[tuple[float, float, float]] = field(default_factory=list)
+    ref: list[tuple[float, float, float]] = field(default_factory=list)
+    true: list[tuple[float, float, float]] = field(default_factory=list)
+    torque: list[tuple[float, float]] = field(default_factory=list)
+
+
+@dataclass
+class RunResult:
+    """How a run ended, with its timing summary and what the metrics need."""
+
+    state: DaemonState
+    cause: FaultCause | None
+    message: str
+    timing: dict[str, float | int]
+    trace: Trace
+    log_drops: int
+    warnings: list[str]
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.state is DaemonState.DONE else EXIT_FAULT
+
+
+def metrics_from_trace(trace: Trace, config: DaemonConfig) -> TrackingMetrics:
+    """The figures of merit of a run: on the true pose where the emulator sent it, else on the
+    estimate (control.md section 6)."""
+    t = np.asarray(trace.t_s)
+    ref = np.asarray(trace.ref).reshape(-1, 3)
+    true = np.asarray(trace.true).reshape(-1, 3)
+    pose = true if true.size and not np.isnan(true).all() else np.asarray(trace.est)
+    pose = pose.reshape(-1, 3)
+    keep = ~np.isnan(pose).any(axis=1)
+    tau = np.asarray(trace.torque).reshape(-1, 2)
+    scenario = config.scenario
+    return tracking_metrics(
+        time_s=t[keep],
+        x_m=pose[keep, 0],
+        y_m=pose[keep, 1],
+        theta_rad=pose[keep, 2],
+        x_ref_m=ref[keep, 0],
+        y_ref_m=ref[keep, 1],
+        theta_ref_rad=ref[keep, 2],
+        tau_right_nm=tau[keep, 0],
+        tau_left_nm=tau[keep, 1],
+        torque_limit_nm=scenario.robot.torque_limit_nm,
+        settle_band_m=scenario.metrics.settle_band_m,
+        steady_start_s=scenario.metrics.steady_start_s,
+    )
+
+
+class ControlDaemon:
+    """One run of the controller over a transport, from connect to safe stop."""
+
+    def __init__(
+        self,
+        config: DaemonConfig,
+        transport: Transport,
+        clock: Clock,
+        *,
+        log: LogSink | None = None,
+        notifier: Notifier | None = None,
+        report: Callable[[str], None] | None = None,
+    ) -> None:
+        self.config = config
+        self.transport = transport
+        self.clock = clock
+        self.log = log
+        self.notifier = notifier or Notifier({})
+        self._report = report or (lambda _line: None)
+        s = config.settings
+        self.period_ns = round(1e9 / config.rate_hz)
+        self.rate_hz = config.rate_hz
+        self.left = DriverLink(
+            s.bus.left_node_id, WheelSide.LEFT, encoder_checker(s.bus.left_node_id)
+        )
+        self.right = DriverLink(
+            s.bus.right_node_id, WheelSide.RIGHT, encoder_checker(s.bus.right_node_id)
+        )
+        self.drivers = (self.left, self.right)
+        self._by_node = {d.node_id: d for d in self.drivers}
+        self.state = DaemonState.INIT
+        self.timing = Timing()
+        self.trace = Trace()
+        self.warnings: list[str] = []
+        self._stop_requested = False
+        self._records: list[Record] = []
+        self._param_answers: dict[int, ParamResponse] = {}
+        self._true_xy = (config.scenario.initial_pose.x_m, config.scenario.initial_pose.y_m)
+        self._true_rows: dict[int, int] = {}  # 4-bit SYNC counter -> trace row awaiting it
+        self._row_deadline: list[int] = []
+        self._pending_true: tuple[float, float, float] | None = None
+        self._unknown_frames = 0
+        self._cycle = 0
+        self._deadline = 0
+
+    # ------------------------------------------------------------------ public
+
+    def request_stop(self) -> None:
+        """Ask for the safe stop at the next cycle (signal handlers call this)."""
+        self._stop_requested = True
+
+    def run(self) -> RunResult:
+        """Run until DONE or FAULT. Never raises for anything that happens on the bus."""
+        cause: FaultCause | None = None
+        message = ""
+        applied = apply_realtime(self._realtime_settings())
+        for warning in applied.warnings:
+            self._warn(warning)
+        try:
+            self._connect()
+            self._loop()
+            self._set_state(DaemonState.DONE, "safe stop complete")
+        except DaemonFault as fault:
+            cause, message = fault.cause, fault.message
+            self._enter_fault(fault)
+        except Exception as exc:  # any bug must still end in zero torque
+            cause, message = FaultCause.INTERNAL, f"{type(exc).__name__}: {exc}"
+            self._log(LogLevel.FATAL, "traceback", traceback.format_exc())
+            self._enter_fault(DaemonFault(cause, message))
+        finally:
+            restore_gc(applied)
+        return RunResult(
+            self.state,
+            cause,
+            message,
+            self.timing_summary(),
+            self.trace,
+            self.log.drops if self.log else 0,
+            self.warnings,
+        )
+
+    def timing_summary(self) -> dict[str, float | int]:
+        return self.timing.summary(
+            self.rate_hz,
+            encoder_misses=sum(d.misses for d in self.drivers),
+            crc_errors=sum(d.checker.counts.crc for d in self.drivers),
+            log_drops=self.log.drops if self.log else 0,
+        )
+
+    # ------------------------------------------------------------------ states
+
+    def _realtime_settings(self) -> RealtimeSettings:
+        rt = self.config.settings.loop.realtime
+        if not self.clock.realtime:
+            return RealtimeSettings()
+        return RealtimeSettings(
+            fifo_priority=rt.fifo_priority or None,
+            cpu_affinity=rt.cpu_affinity,
+            lock_memory=rt.lock_memory,
+            gc_mode=rt.gc,  # type: ignore[arg-type]
+        )
+
+    def _set_state(self, state: DaemonState, why: str) -> None:
+        self.state = state
+        level = LogLevel.ERROR if state is DaemonState.FAULT else LogLevel.INFO
+        self._log(level, "state", f"{state.value}: {why}")
+        self._report(f"{state.value}: {why}")
+
+    def _connect(self) -> None:
+        """CONNECTING up to the start of the cycles: HEARTBEATs, version, side, parameters."""
+        safety = self.config.settings.safety
+        self._set_state(DaemonState.CONNECTING, "waiting for both drivers' heartbeats")
+        self._wait_for(
+            lambda: all(
+                d.state in (DriverState.IDLE, DriverState.FAULT, DriverState.ENABLED)
+                for d in self.drivers
+            ),
+            safety.connect_timeout_s,
+            lambda: DaemonFault(
+                FaultCause.CONNECT_TIMEOUT,
+                "no HEARTBEAT in IDLE or FAULT within "
+                f"{safety.connect_timeout_s} s from "
+                + ", ".join(
+                    d.name for d in self.drivers if d.state is None or d.state is DriverState.BOOT
+                ),
+            ),
+        )
+        for d in self.drivers:
+            hb = d.heartbeat
+            assert hb is not None
+            version = ProtocolVersion(hb.protocol_major, hb.protocol_minor)
+            if not is_compatible(version, HOST_PROTOCOL_VERSION):
+                raise DaemonFault(
+                    FaultCause.PROTOCOL_VERSION,
+                    f"{d.name} speaks protocol {version}, the daemon {HOST_PROTOCOL_VERSION}",
+                )
+            if hb.wheel_side is not d.side:
+                raise DaemonFault(
+                    FaultCause.WHEEL_SIDE,
+                    f"{d.name} reports wheel side {hb.wheel_side.name}; set its wheel_side "
+                    "parameter or swap bus.left_node_id and bus.right_node_id",
+                )
+        if any(d.state is DriverState.ENABLED for d in self.drivers):
+            # Left enabled by an earlier run that died: start from a known state.
+            self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
+        tag = 0
+        for d in self.drivers:
+            for name, value in (
+                ("torque_limit_nm", safety.torque_limit_nm),
+                ("watchdog_timeout_ms", safety.driver_watchdog_ms),
+            ):
+                tag += 1
+                self._write_param(d, name, value, tag)
+
+    def _write_param(self, d: DriverLink, name: str, value: float, tag: int) -> None:
+        """One PARAM write, answered OK, or a PARAMETER fault naming driver and parameter."""
+        self._send(write_request(d.node_id, name, value, tag).encode())
+        self._wait_for(
+            lambda: tag in self._param_answers,
+            self.config.settings.safety.connect_timeout_s,
+            lambda: DaemonFault(
+                FaultCause.PARAMETER, f"{d.name} did not answer the write of {name}"
+            ),
+        )
+        answer = self._param_answers.pop(tag)
+        if answer.status is not ParamStatus.OK:
+            raise DaemonFault(
+                FaultCause.PARAMETER, f"{d.name} refused {name} = {value}: {answer.status.name}"
+            )
+
+    def _wait_for(
+        self, done: Callable[[], bool], timeout_s: float, fault: Callable[[], DaemonFault]
+    ) -> None:
+        """Handle frames until `done()`; outside the cycles, before SYNC runs."""
+        deadline = time.monotonic() + timeout_s
+        reply_timeout = self.config.settings.loop.lockstep_reply_timeout_s
+        while not done():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise fault()
+            frame = self.transport.recv(
+                min(remaining, 0.05) if self.clock.realtime else min(remaining, reply_timeout)
+            )
+            if frame is None:
+                if not self.clock.realtime:
+                    raise fault()  # in lockstep nothing arrives that has not arrived by now
+                continue
+            self._handle(frame, self.clock.now_ns(), expected_counter=None)
+
+    def _loop(self) -> None:
+        """The cycles: arming in CONNECTING, ARMED, RUNNING, and the safe stop."""
+        settings = self.config.settings
+        period = self.period_ns
+        window_ns = int(settings.loop.receive_window * period)
+        duration = self.config.duration_s
+        run_cycles = None if duration is None else round(duration * self.rate_hz) + 1
+        scenario = self.config.scenario
+        controller = make_controller(scenario.robot, scenario.controller)
+        start = scenario.initial_pose
+        odometry = Odometry(scenario.robot, start.x_m, start.y_m, start.theta_rad)
+        reference = scenario.reference
+        torque_limit = settings.safety.torque_limit_nm + 1e-9
+        max_error = settings.safety.max_position_error_m
+        realtime = self.clock.realtime
+        perf = time.perf_counter_ns
+        status_every = status_window(self.rate_hz)
+
+        arm_deadline = 0
+        stop_deadline = 0
+        running_cycles = 0
+        last_sample_ns: int | None = None
+        last_watchdog_s = -math.inf
+
+        t0 = self.clock.now_ns()
+        k = 0
+        while True:
+            deadline = t0 + k * period
+            self.clock.sleep_until(deadline)
+            wake = self.clock.now_ns()
+            self._cycle, self._deadline = k, deadline
+            self._pending_true = None
+            t_a = perf()
+            self._send(Sync(k & 0xFF).encode(), wake)
+            t_b = perf()
+            for d in self.drivers:
+                d.fresh = False
+            self._receive(k, wake, deadline + window_ns)
+            t_c = perf()
+            self._check_drivers(wake)
+
+            if self.left.fresh and self.right.fresh:
+                sample_s = period / 1e9 if last_sample_ns is None else (wake - last_sample_ns) / 1e9
+                last_sample_ns = wake
+                estimate = odometry.update(
+                    self.right.counts,
+                    self.left.counts,
+                    sample_s,
+                    self.right.speed_rad_s,
+                    self.left.speed_rad_s,
+                )
+            else:
+                estimate = odometry.state  # a miss: go on with the last good sample
+
+            if self._stop_requested and self.state is not DaemonState.STOPPING:
+                self._begin_stop("stop requested (SIGTERM or SIGINT)")
+                stop_deadline = wake + int(settings.safety.stop_timeout_s * 1e9)
+
+            state = self.state
+            if state is DaemonState.CONNECTING:
+                if k == 0:
+                    self._enable(wake)
+                    arm_deadline = wake + int(settings.safety.arm_timeout_s * 1e9)
+                elif all(d.state is DriverState.ENABLED for d in self.drivers):
+                    self._set_state(DaemonState.ARMED, "both drivers enabled, zero torque")
+                    self.notifier.ready(self._status_line())
+                elif wake > arm_deadline:
+                    raise DaemonFault(
+                        FaultCause.ARM_TIMEOUT,
+                        f"not ENABLED within {settings.safety.arm_timeout_s} s: "
+                        + ", ".join(
+                            self._driver_problem(d)
+                            for d in self.drivers
+                            if d.state is not DriverState.ENABLED
+                        ),
+                    )
+            elif state is DaemonState.ARMED:
+                self._set_state(DaemonState.RUNNING, f"tracking with {controller.name}")
+
+            if self.state is DaemonState.RUNNING:
+                t_s = running_cycles / self.rate_hz
+                ref = reference.sample(t_s)
+                out = controller.step(estimate, ref)
+                tau_right, tau_left = out.tau_right_nm, out.tau_left_nm
+                if not (
+                    math.isfinite(tau_right)
+                    and math.isfinite(tau_left)
+                    and abs(tau_right) <= torque_limit
+                    and abs(tau_left) <= torque_limit
+                ):
+                    raise DaemonFault(
+                        FaultCause.TORQUE_INVALID,
+                        f"{controller.name} computed right {tau_right!r} N m, left "
+                        f"{tau_left!r} N m (limit {settings.safety.torque_limit_nm} N m); "
+                        "not sent",
+                    )
+                error_m = math.hypot(estimate.x_m - ref.x_m, estimate.y_m - ref.y_m)
+                if error_m > max_error:
+                    raise DaemonFault(
+                        FaultCause.RUNAWAY,
+                        f"estimated position {error_m:.3f} m from the reference "
+                        f"(limit {max_error} m)",
+                    )
+                self._send(Torque(k & 0x0F, tau_left, tau_right).encode(), wake)
+                t_d = perf()
+                compute_ns = (t_b - t_a) + (t_d - t_c)
+                overrun = realtime and self.clock.now_ns() > deadline + period
+                self._record_cycle(
+                    k, t_s, deadline, wake - deadline, compute_ns, overrun, estimate, ref, out
+                )
+                running_cycles += 1
+                if run_cycles is not None and running_cycles >= run_cycles:
+                    self._begin_stop(f"duration of {duration:g} s reached")
+                    stop_deadline = wake + int(settings.safety.stop_timeout_s * 1e9)
+            else:
+                # Zero torque outside RUNNING: it feeds the watchdog of an enabled driver.
+                self._send(Torque(k & 0x0F, 0.0, 0.0).encode(), wake)
+                if self.state is DaemonState.STOPPING:
+                    if all(d.state is not DriverState.ENABLED for d in self.drivers):
+                        self._flush_records()
+                        return
+                    if wake > stop_deadline:
+                        self._warn(
+                            "safe stop: not every driver reported IDLE within "
+                            f"{settings.safety.stop_timeout_s} s after DISABLE; "
+                            "zero torque was sent"
+                        )
+                        self._flush_records()
+                        return
+            self._flush_records()
+
+            if self.notifier.enabled:
+                now_s = time.monotonic()
+                interval = self.notifier.watchdog_interval_s
+                # Healthy: armed or tracking, this deadline met, both heartbeats fresh (checked
+                # above). systemd arms its watchdog at READY=1, so none is due before ARMED.
+                healthy = self.state in (DaemonState.ARMED, DaemonState.RUNNING) and (
+                    self.clock.now_ns() <= deadline + period
+                )
+                if interval is not None and healthy and now_s - last_watchdog_s >= interval:
+                    self.notifier.watchdog()
+                    last_watchdog_s = now_s
+                if k % status_every == 0:
+                    self.notifier.status(self._status_line())
+
+            # Next deadline; after an overrun skip ahead instead of bursting to catch up.
+            k += 1
+            now = self.clock.now_ns()
+            if now > t0 + k * period:
+                behind = (now - t0) // period + 1
+                self.timing.overruns += behind - k
+                k = behind
+
+    def _check_drivers(self, now_ns: int) -> None:
+        """The faults that end any phase: misses, stale heartbeats, a driver that dropped out."""
+        settings = self.config.settings
+        limit = settings.loop.miss_limit
+        timeout_ns = int(settings.safety.heartbeat_timeout_s * 1e9)
+        for d in self.drivers:
+            if d.fresh:
+                d.misses_in_a_row = 0
+            else:
+                d.misses += 1
+                d.misses_in_a_row += 1
+                if d.misses_in_a_row >= limit:
+                    raise DaemonFault(
+                        FaultCause.ENCODER_MISSES,
+                        f"{d.name}: {d.misses_in_a_row} consecutive cycles without a good "
+                        f"ENCODER (limit {limit}); E2E counts {d.checker.counts}",
+                    )
+            age_ns = now_ns - d.heartbeat_ns
+            if age_ns > timeout_ns:
+                raise DaemonFault(
+                    FaultCause.HEARTBEAT_STALE,
+                    f"{d.name}: last HEARTBEAT {age_ns / 1e6:.0f} ms ago "
+                    f"(limit {settings.safety.heartbeat_timeout_s * 1e3:.0f} ms)",
+                )
+        if self.state in (DaemonState.ARMED, DaemonState.RUNNING):
+            for d in self.drivers:
+                if d.state is not DriverState.ENABLED or d.fault_frame is not None:
+                    raise DaemonFault(FaultCause.DRIVER_FAULT, self._driver_problem(d))
+
+    def _enable(self, now_ns: int) -> None:
+        """Clear a leftover watchdog fault, then ENABLE (zero TORQUE follows in this cycle)."""
+        if any(d.state is DriverState.FAULT for d in self.drivers):
+            self._clear_faults_or_refuse()
+        self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode(), now_ns)
+
+    def _begin_stop(self, why: str) -> None:
+        self._set_state(DaemonState.STOPPING, why)
+        self.notifier.stopping(self._status_line())
+        self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
+
+    def _clear_faults_or_refuse(self) -> None:
+        """A watchdog fault is what an earlier run leaves when it dies; anything else needs a
+        person (afsmc-bringup clear-faults)."""
+        for d in self.drivers:
+            hb = d.heartbeat
+            if (
+                d.state is DriverState.FAULT
+                and hb is not None
+                and hb.fault_code is not FaultCode.WATCHDOG
+            ):
+                raise DaemonFault(
+                    FaultCause.DRIVER_FAULT,
+                    f"{d.name} is in FAULT {hb.fault_code.name} at start-up; find the cause, "
+                    "then clear it with afsmc-bringup clear-faults",
+                )
+        self._send(Command(BROADCAST_NODE_ID, CommandCode.CLEAR_FAULTS).encode())
+        for d in self.drivers:
+            d.fault_frame = None
+
+    def _enter_fault(self, fault: DaemonFault) -> None:
+        """Zero torque, drivers disabled, reason recorded. Never raises."""
+        try:
+            self._send(Torque(self._cycle & 0x0F, 0.0, 0.0).encode())
+            self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
+        except DaemonFault:
+            pass  # the bus is gone; the drivers' watchdogs stop the motors
+        self._set_state(DaemonState.FAULT, str(fault))
+        self.notifier.stopping(f"state=FAULT {fault}")
+        self._flush_records()
+
+    def _driver_problem(self, d: DriverLink) -> str:
+        if d.fault_frame is not None:
+            f = d.fault_frame
+            return f"{d.name} sent FAULT {f.fault_code.name} (detail {f.detail})"
+        hb = d.heartbeat
+        if hb is None:
+            return f"{d.name} never sent a HEARTBEAT"
+        if hb.state is DriverState.FAULT:
+            return f"{d.name} is in FAULT {hb.fault_code.name}"
+        return f"{d.name} is {hb.state.name}"
+
+    def _status_line(self) -> str:
+        late = self.timing.lateness_ns[-status_window(self.rate_hz) :]
+        jitter_max = max(late) / 1e3 if late else 0.0
+        drivers = " ".join(
+            f"{d.side.name.lower()}={d.state.name if d.state is not None else '?'}"
+            for d in self.drivers
+        )
+        return (
+            f"state={self.state.value} rate={self.rate_hz:g}Hz jitter_max={jitter_max:.0f}us "
+            f"overruns={self.timing.overruns} misses={sum(d.misses for d in self.drivers)} "
+            f"{drivers}"
+        )
+
+    # ------------------------------------------------------------------ frames
+
+    def _receive(self, k: int, wake_ns: int, window_end_ns: int) -> None:
+        """Take frames until both ENCODERs of cycle k are in or the receive window closes."""
+        transport = self.transport
+        left, right = self.left, self.right
+        if self.clock.realtime:
+            while not (left.fresh and right.fresh):
+                remaining = (window_end_ns - self.clock.now_ns()) / 1e9
+                if remaining <= 0:
+                    break
+                frame = transport.recv(remaining)
+                if frame is None:
+                    break
+                self._handle(frame, self.clock.now_ns(), k)
+        else:
+            timeout = self.config.settings.loop.lockstep_reply_timeout_s
+            while not (left.fresh and right.fresh):
+                frame = transport.recv(timeout)
+                if frame is None:
+                    break
+                self._handle(frame, wake_ns, k)
+        # Whatever else is already there (TRUE_POSE, heartbeats), without waiting.
+        while True:
+            frame = transport.recv(0.0)
+            if frame is None:
+                return
+            self._handle(frame, self.clock.now_ns() if self.clock.realtime else wake_ns, k)
+
+    def _handle(self, frame: Frame, now_ns: int, expected_counter: int | None) -> None:
+        """Dispatch one received frame. Bad frames are counted, never raised."""
+        self._records.append(CanRecord(now_ns, False, frame.arbitration_id, frame.data))
+        arbitration_id = frame.arbitration_id
+        for d in self.drivers:
+            if arbitration_id == d.checker.arbitration_id:
+                if expected_counter is None:
+                    return  # outside the cycles nobody asked for it
+                try:
+                    enc: Encoder = d.checker.accept(frame, expected_counter & 0x0F)
+                except ProtocolError:
+                    return  # counted by the checker; the cycle treats it as a miss
+                d.counts = enc.position_counts
+                d.speed_rad_s = enc.speed_rad_s
+                d.fresh = True
+                return
+        try:
+            message = decode(frame)
+        except ProtocolError:
+            self._unknown_frames += 1
+            return
+        if isinstance(message, Heartbeat):
+            sender = self._by_node.get(message.node_id)
+            if sender is not None:
+                sender.heartbeat = message
+                sender.heartbeat_ns = now_ns
+        elif isinstance(message, Fault):
+            sender = self._by_node.get(message.node_id)
+            if sender is not None:
+                sender.fault_frame = message
+                self._log(LogLevel.ERROR, "driver", self._driver_problem(sender))
+        elif isinstance(message, ParamResponse):
+            self._param_answers[message.tag] = message
+        elif isinstance(message, TruePose):
+            self._take_true_pose(message, now_ns)
+
+    def _take_true_pose(self, pose: TruePose, now_ns: int) -> None:
+        """Pair the emulator's true pose with the cycle it was latched in (its SYNC counter)."""
+        x = unwrap_true_position(self._true_xy[0], pose.x_m)
+        y = unwrap_true_position(self._true_xy[1], pose.y_m)
+        self._true_xy = (x, y)
+        counter = pose.sync_counter & 0x0F
+        true = (x, y, pose.theta_rad)
+        t_ns = now_ns
+        if counter == self._cycle & 0x0F:
+            self._pending_true = true  # this cycle's row is written after the controller
+            t_ns = self._deadline
+        else:
+            row = self._true_rows.pop(counter, None)
+            if row is not None:
+                self.trace.true[row] = true
+                t_ns = self._row_deadline[row]
+        self._records.append(TruePoseRecord(t_ns, *true))
+
+    def _send(self, frame: Frame, now_ns: int | None = None) -> None:
+        try:
+            self.transport.send(frame)
+        except TransportError as exc:
+            raise DaemonFault(FaultCause.TRANSPORT, str(exc)) from exc
+        self._records.append(
+            CanRecord(self.clock.now_ns() if now_ns is None else now_ns, True, *frame)
+        )
+
+    # ------------------------------------------------------------------ records
+
+    def _record_cycle(
+        self,
+        k: int,
+        t_s: float,
+        deadline: int,
+        lateness: int,
+        compute: int,
+        overrun: bool,
+        est: RobotState,
+        ref: ReferenceSample,
+        out: ControlOutput,
+    ) -> None:
+        trace = self.trace
+        row = len(trace.t_s)
+        trace.t_s.append(t_s)
+        trace.est.append((est.x_m, est.y_m, est.theta_rad))
+        trace.ref.append((ref.x_m, ref.y_m, ref.theta_rad))
+        trace.torque.append((out.tau_right_nm, out.tau_left_nm))
+        self._row_deadline.append(deadline)
+        if self._pending_true is not None:
+            trace.true.append(self._pending_true)
+            self._pending_true = None
+        else:
+            trace.true.append((math.nan, math.nan, math.nan))
+            self._true_rows[k & 0x0F] = row  # its TRUE_POSE may still come, late
+        self.timing.lateness_ns.append(lateness)
+        self.timing.compute_ns.append(compute)
+        self._records.append(
+            CycleRecord(
+                k,
+                t_s,
+                deadline,
+                lateness,
+                compute,
+                overrun,
+                sum(1 for d in self.drivers if not d.fresh),
+                *est,
+                ref.x_m,
+                ref.y_m,
+                ref.theta_rad,
+                ref.v_m_s,
+                ref.w_rad_s,
+                out.tau_right_nm,
+                out.tau_left_nm,
+                tuple(out.internals),
+            )
+        )
+
+    def _flush_records(self) -> None:
+        if self._records:
+            if self.log is not None:
+                self.log.put_batch(self._records)
+            self._records = []
+
+    def _log(self, level: LogLevel, name: str, message: str) -> None:
+        self._records.append(LogRecord(self.clock.now_ns(), int(level), name, message))
+
+    def _warn(self, message: str) -> None:
+        self.warnings.append(message)
+        self._log(LogLevel.WARNING, "daemon", message)
+        self._report(f"warning: {message}")
+
+
+def status_window(rate_hz: float) -> int:
+    """Cycles in one second."""
+    return max(1, round(rate_hz))

@@ -1,0 +1,193 @@
+"""Run the daemon against the emulator in one process, on python-can's virtual bus.
+
+This is the demo, the closed-loop tests and the sweeps: the real daemon and the real emulator,
+talking only CAN frames over an in-process bus. In lockstep (the default) the emulator is
+serviced from inside the daemon's receive calls, one control period per SYNC, so a run is fast
+and a pure function of its configuration and seed. With `realtime=True` the emulator runs in
+its own thread on the wall clock, as a robot would.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import uuid
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import can
+
+from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
+from afsmc_hil.config import DaemonConfig
+from afsmc_hil.controllers import make_controller
+from afsmc_hil.daemon import ControlDaemon, RunResult, metrics_from_trace
+from afsmc_hil.log_sink import InlineLogSink, LogSink, ProcessLogSink
+from afsmc_hil.metrics import TrackingMetrics
+from afsmc_hil.runlog import LogOptions, RunLogWriter
+from afsmc_hil.transport import CanTransport, Transport
+from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.faults import Faults
+from sim_device.lockstep import PumpedTransport
+
+
+@dataclass(frozen=True)
+class EmulatorRun:
+    """The outcome of one daemon run on the emulator."""
+
+    result: RunResult
+    metrics: TrackingMetrics | None
+    """None when the run never reached RUNNING."""
+    log_path: Path | None
+    controller: str
+
+
+def run_log_path(directory: Path, scenario: str, controller: str) -> Path:
+    """A new file name for a run log: UTC start time, scenario and controller."""
+    directory.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    base = f"{stamp}-{scenario}-{controller}"
+    path = directory / f"{base}.mcap"
+    n = 1
+    while path.exists():
+        n += 1
+        path = directory / f"{base}-{n}.mcap"
+    return path
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def open_run_log(
+    config: DaemonConfig,
+    path: Path,
+    *,
+    clock: Clock,
+    controller: str,
+    internal_names: tuple[str, ...],
+    on_emulator: bool,
+) -> LogSink:
+    """The log sink of a run: a writer process on the wall clock, inline in lockstep."""
+    log = config.settings.log
+    options = LogOptions(
+        chunk_size_bytes=log.chunk_size_bytes, flush_interval_s=log.flush_interval_s
+    )
+    # Log times are epoch nanoseconds: the loop's clock plus this offset, fixed at start.
+    epoch_offset_ns = time.time_ns() - clock.now_ns()
+    run_info = {
+        "controller": controller,
+        "scenario": config.scenario.name,
+        "rate_hz": repr(config.rate_hz),
+        "clock": "realtime" if clock.realtime else "lockstep",
+        "on_emulator": "true" if on_emulator else "false",
+        "torque_limit_nm": repr(config.scenario.robot.torque_limit_nm),
+        "settle_band_m": repr(config.scenario.metrics.settle_band_m),
+        "steady_start_s": repr(config.scenario.metrics.steady_start_s),
+        "config_source": config.source,
+    }
+    document = _jsonable(config.document)
+    if clock.realtime:
+        return ProcessLogSink(
+            path,
+            epoch_offset_ns=epoch_offset_ns,
+            run_info=run_info,
+            config=document,
+            internal_names=internal_names,
+            options=options,
+        )
+    writer = RunLogWriter(
+        path,
+        epoch_offset_ns=epoch_offset_ns,
+        run_info=run_info,
+        config=document,
+        internal_names=internal_names,
+        options=options,
+    )
+    return InlineLogSink(writer)
+
+
+def summary_metadata(result: RunResult, metrics: TrackingMetrics | None) -> dict[str, str]:
+    """What the run log's `afsmc.summary` record says about how the run ended."""
+    out = {
+        "state": result.state.value,
+        "cause": result.cause.value if result.cause else "",
+        "message": result.message,
+        "timing": json.dumps(result.timing),
+    }
+    if metrics is not None:
+        out["metrics"] = json.dumps(metrics.as_dict())
+    return out
+
+
+def run_on_emulator(
+    config: DaemonConfig,
+    *,
+    realtime: bool = False,
+    log_dir: Path | None = None,
+    faults: Faults | None = None,
+    report: Callable[[str], None] | None = None,
+    before_run: Callable[[ControlDaemon, RobotEmulator], None] | None = None,
+) -> EmulatorRun:
+    """One run of the daemon against the emulator; the log goes to `log_dir` if given."""
+    bus = config.settings.bus
+    channel = f"afsmc-hil-{uuid.uuid4()}"
+    emulator_side = CanTransport(can.Bus(interface="virtual", channel=channel))
+    daemon_side = CanTransport(can.Bus(interface="virtual", channel=channel))
+    emulator = RobotEmulator(
+        emulator_side,
+        EmulatorConfig.from_scenario(
+            config.scenario,
+            left_node_id=bus.left_node_id,
+            right_node_id=bus.right_node_id,
+            faults=faults,
+        ),
+        lockstep=not realtime,
+    )
+    clock: Clock
+    transport: Transport
+    if realtime:
+        clock = MonotonicClock()
+        transport = daemon_side
+        emulator.start()
+    else:
+        clock = LockstepClock()
+        transport = PumpedTransport(daemon_side, lambda: emulator.service(0.0))
+    controller = make_controller(config.scenario.robot, config.scenario.controller)
+    log: LogSink | None = None
+    log_path: Path | None = None
+    result: RunResult | None = None
+    metrics: TrackingMetrics | None = None
+    try:
+        if log_dir is not None and config.settings.log.enabled:
+            log_path = run_log_path(log_dir, config.scenario.name, controller.name)
+            log = open_run_log(
+                config,
+                log_path,
+                clock=clock,
+                controller=controller.name,
+                internal_names=controller.internal_names,
+                on_emulator=True,
+            )
+        daemon = ControlDaemon(config, transport, clock, log=log, report=report)
+        if before_run is not None:
+            before_run(daemon, emulator)
+        result = daemon.run()
+        if result.trace.t_s:
+            metrics = metrics_from_trace(result.trace, config)
+    finally:
+        emulator.stop()
+        daemon_side.close()
+        emulator_side.close()
+        if log is not None:
+            log.close(summary_metadata(result, metrics) if result is not None else None)
+    if log is not None:
+        result = dataclasses.replace(result, log_drops=log.drops)
+    return EmulatorRun(result, metrics, log_path, controller.name)

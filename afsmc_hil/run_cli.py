@@ -1,0 +1,114 @@
+"""`afsmc-hil run --config FILE`: the control daemon, as systemd starts it on the robot.
+
+The configuration is read and checked completely before the bus is opened: a bad file exits 2
+having touched nothing. SIGTERM and SIGINT start the safe stop (zero torque, drivers disabled,
+log closed) and the exit code is 0; a FAULT exits 1 so that systemd's Restart=on-failure acts.
+State changes go to stderr, one line each (the journal), and to the run log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
+from afsmc_hil.config import load_config
+from afsmc_hil.controllers import make_controller
+from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
+from afsmc_hil.harness import open_run_log, run_log_path, summary_metadata
+from afsmc_hil.log_sink import LogSink
+from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.transport import open_transport
+
+PROG = "afsmc-hil run"
+
+
+def add_parser(commands: Any) -> None:
+    parser: argparse.ArgumentParser = commands.add_parser(
+        "run",
+        help="run the control daemon on a CAN bus or serial link",
+        description="Connect to both motor drivers, track the configured reference at a "
+        "fixed rate and log the run to one MCAP file, until the duration ends or SIGTERM.",
+    )
+    parser.add_argument("--config", required=True, type=Path, metavar="FILE", help="TOML config")
+    parser.add_argument(
+        "--log-dir",
+        type=Path,
+        metavar="DIR",
+        help="where the MCAP goes (default: $AFSMC_LOG_DIR, else the config's log.directory)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulated time: each cycle waits for the replies (against `afsmc-sim --lockstep`)",
+    )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the full traceback when the command fails",
+    )
+    parser.set_defaults(handler=run)
+
+
+def _report(line: str) -> None:
+    print(f"afsmc-hil: {line}", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    """The `run` command's exit code: 0 after a safe stop, 1 after a FAULT."""
+    config = load_config(args.config)  # ConfigError: reported by the CLI, exit 2
+    log_settings = config.settings.log
+    log_dir = args.log_dir or Path(os.environ.get("AFSMC_LOG_DIR") or log_settings.directory)
+    bus = config.settings.bus
+    clock: Clock = LockstepClock() if args.lockstep else MonotonicClock()
+    controller = make_controller(config.scenario.robot, config.scenario.controller)
+    transport = open_transport(
+        bus.interface, bus.channel, bitrate=bus.bitrate, serial_baud=bus.serial_baud
+    )
+    log: LogSink | None = None
+    try:
+        if log_settings.enabled:
+            path = run_log_path(log_dir, config.scenario.name, controller.name)
+            log = open_run_log(
+                config,
+                path,
+                clock=clock,
+                controller=controller.name,
+                internal_names=controller.internal_names,
+                on_emulator=False,
+            )
+            _report(f"logging to {path}")
+        daemon = ControlDaemon(
+            config, transport, clock, log=log, notifier=Notifier(), report=_report
+        )
+
+        def stop(signum: int, _frame: object) -> None:
+            daemon.request_stop()
+
+        previous = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            result = daemon.run()
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        metrics = metrics_from_trace(result.trace, config) if result.trace.t_s else None
+        if log is not None:
+            log.close(summary_metadata(result, metrics))
+            log = None
+    finally:
+        if log is not None:
+            log.close({"state": "FAULT", "message": "the daemon failed before the run ended"})
+        transport.close()
+    t = result.timing
+    _report(
+        f"{result.state.value}: {t['cycles']} cycles, overruns {t['overruns']}, jitter p99 "
+        f"{t['jitter_p99_us']:.0f} us, compute p99 {t['compute_p99_us']:.0f} us, "
+        f"encoder misses {t['encoder_misses']}, crc errors {t['crc_errors']}, "
+        f"log drops {result.log_drops}"
+    )
+    return result.exit_code

@@ -1,0 +1,237 @@
+"""The daemon against the emulator over a CAN bus: tracking, faults, safe stops, sd_notify."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from afsmc_hil.config import DaemonConfig, config_for_scenario
+from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.metrics import TrackingMetrics
+from afsmc_hil.sd_notify import Notifier
+from firmware_protocol import (
+    SYNC_ID,
+    TORQUE_ID,
+    Command,
+    CommandCode,
+    Frame,
+    Torque,
+    decode,
+)
+from sim_device.emulator import RobotEmulator
+from sim_device.faults import Faults
+
+
+def config(scenario: str = "paper-circle", **tables: Any) -> DaemonConfig:
+    return config_for_scenario(scenario, bus={"interface": "virtual"}, **tables)
+
+
+class Runs:
+    """Each (scenario, controller) closed loop once per module."""
+
+    def __init__(self) -> None:
+        self._runs: dict[tuple[str, str], EmulatorRun] = {}
+
+    def metrics(self, scenario: str, controller: str) -> TrackingMetrics:
+        key = (scenario, controller)
+        if key not in self._runs:
+            self._runs[key] = run_on_emulator(config(scenario, controller={"type": controller}))
+        run = self._runs[key]
+        assert run.result.state is DaemonState.DONE, run.result.message
+        assert run.metrics is not None
+        return run.metrics
+
+
+@pytest.fixture(scope="module")
+def runs() -> Runs:
+    return Runs()
+
+
+def settle(m: TrackingMetrics) -> float:
+    assert m.settle_time_s is not None, "never settled"
+    return m.settle_time_s
+
+
+def test_through_the_bus_the_afsmc_meets_the_control_core_bounds(runs: Runs) -> None:
+    afsmc = runs.metrics("paper-circle", "afsmc")
+    smc = runs.metrics("paper-circle", "smc")
+    kanayama = runs.metrics("paper-circle", "kanayama")
+    assert settle(afsmc) <= 1.5
+    assert settle(afsmc) <= settle(kanayama)
+    assert settle(afsmc) <= 1.1 * settle(smc)
+    assert afsmc.torque_tv_per_s <= smc.torque_tv_per_s / 3
+    assert afsmc.steady_max_error_m <= 0.001
+
+
+def test_through_the_bus_the_afsmc_holds_the_disturbance_better_than_kanayama(
+    runs: Runs,
+) -> None:
+    afsmc = runs.metrics("paper-circle-disturbed", "afsmc")
+    kanayama = runs.metrics("paper-circle-disturbed", "kanayama")
+    assert afsmc.steady_max_error_m <= 0.0015
+    assert afsmc.steady_max_error_m <= kanayama.steady_max_error_m
+
+
+def test_a_lockstep_run_is_deterministic() -> None:
+    a = run_on_emulator(config(loop={"duration_s": 2.0}))
+    b = run_on_emulator(config(loop={"duration_s": 2.0}))
+    assert a.result.trace == b.result.trace
+    assert a.result.timing["cycles"] == 401
+
+
+class BusSpy:
+    """Wraps the daemon's transport and keeps every frame it sends."""
+
+    def __init__(self, inner: Any, silent_after_syncs: int | None = None) -> None:
+        self.inner = inner
+        self.sent: list[Frame] = []
+        self.rejected = 0
+        self.syncs = 0
+        self.silent_after_syncs = silent_after_syncs
+
+    def send(self, frame: Frame) -> None:
+        self.sent.append(frame)
+        self.syncs += frame.arbitration_id == SYNC_ID
+        self.inner.send(frame)
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        if self.silent_after_syncs is not None and self.syncs > self.silent_after_syncs:
+            return None  # the emulator has gone: nothing arrives any more
+        frame: Frame | None = self.inner.recv(timeout_s)
+        return frame
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def torques(self) -> list[Torque]:
+        return [decode(f) for f in self.sent if f.arbitration_id == TORQUE_ID]  # type: ignore[misc]
+
+    def commands(self) -> list[CommandCode]:
+        return [
+            decode(f).command  # type: ignore[union-attr]
+            for f in self.sent
+            if isinstance(decode(f), Command)
+        ]
+
+
+def run_with_spy(
+    cfg: DaemonConfig, faults: Faults | None = None, silent_after_syncs: int | None = None
+) -> tuple[EmulatorRun, BusSpy]:
+    spies: list[BusSpy] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spy = BusSpy(daemon.transport, silent_after_syncs)
+        daemon.transport = spy
+        spies.append(spy)
+
+    run = run_on_emulator(cfg, faults=faults, before_run=install)
+    return run, spies[0]
+
+
+def assert_stopped_safely(spy: BusSpy) -> None:
+    torques = spy.torques()
+    assert torques, "no TORQUE was ever sent"
+    assert torques[-1].left_nm == 0.0 and torques[-1].right_nm == 0.0
+    assert spy.commands()[-1] is CommandCode.DISABLE
+
+
+def test_an_emulator_that_stops_answering_is_a_fault_within_the_miss_limit() -> None:
+    run, spy = run_with_spy(config(loop={"miss_limit": 3}), silent_after_syncs=300)
+    assert run.result.state is DaemonState.FAULT
+    assert run.result.cause is FaultCause.ENCODER_MISSES
+    assert "3 consecutive cycles" in run.result.message
+    # the third silent cycle is the fault: no more SYNCs after it
+    assert spy.syncs == 303
+    assert_stopped_safely(spy)
+    assert run.result.exit_code == 1
+
+
+def test_a_driver_that_never_answers_stops_the_start_up() -> None:
+    run, spy = run_with_spy(config(), Faults(mute_node_id=2))
+    assert run.result.state is DaemonState.FAULT
+    assert "right driver (node 2)" in run.result.message
+    assert not run.result.trace.t_s  # never reached RUNNING
+    assert CommandCode.ENABLE not in spy.commands()
+
+
+def test_stale_heartbeats_are_a_fault() -> None:
+    run, spy = run_with_spy(config(), Faults(heartbeat_stop_node_id=1, heartbeat_stop_at_s=2.0))
+    assert run.result.cause is FaultCause.HEARTBEAT_STALE
+    assert "left driver (node 1)" in run.result.message
+    assert 2.0 <= run.result.trace.t_s[-1] <= 2.0 + 0.35 + 0.1 + 0.02
+    assert_stopped_safely(spy)
+
+
+def test_a_driver_reset_is_a_fault_with_a_safe_stop() -> None:
+    run, spy = run_with_spy(config(), Faults(reset_node_id=2, reset_at_s=1.5))
+    assert run.result.cause is FaultCause.DRIVER_FAULT
+    assert "node 2" in run.result.message
+    assert_stopped_safely(spy)
+
+
+def test_a_run_to_its_duration_ends_in_a_safe_stop() -> None:
+    run, spy = run_with_spy(config(loop={"duration_s": 1.0}))
+    assert run.result.state is DaemonState.DONE
+    assert run.result.exit_code == 0
+    assert_stopped_safely(spy)
+    assert spy.commands()[0] is CommandCode.ENABLE
+
+
+@pytest.fixture
+def manager(tmp_path: Path) -> Iterator[tuple[list[str], str]]:
+    """A stand-in for systemd: an AF_UNIX datagram socket read by a thread."""
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(0.05)
+    received: list[str] = []
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            try:
+                received.append(sock.recv(4096).decode())
+            except TimeoutError:
+                continue
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    yield received, path
+    stop.set()
+    reader.join(timeout=2)
+    sock.close()
+
+
+def test_sd_notify_says_ready_when_armed_then_watchdog_status_and_stopping(
+    manager: tuple[list[str], str],
+) -> None:
+    received, path = manager
+
+    notifiers: list[Notifier] = []
+
+    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        # a ping every 50 ms of wall time
+        daemon.notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
+        notifiers.append(daemon.notifier)
+
+    run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach)
+    assert run.result.state is DaemonState.DONE
+    assert notifiers[0].send_errors == 0
+    time.sleep(0.2)
+    kinds = [m.split("\n", 1)[0].split("=", 1)[0] for m in received]
+    ready = kinds.index("READY")
+    assert set(kinds[:ready]) <= {"STATUS"}  # only status lines while connecting
+    assert "state=CONNECTING" in received[0]
+    assert "state=ARMED" in received[ready]
+    assert "WATCHDOG" in kinds and "STATUS" in kinds
+    assert kinds[-1] == "STOPPING"
+    assert kinds.count("READY") == 1 and kinds.count("STOPPING") == 1
+    status = next(m for m in received if m.startswith("STATUS=state=RUNNING"))
+    assert "rate=200Hz" in status and "left=ENABLED right=ENABLED" in status
