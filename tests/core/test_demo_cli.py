@@ -22,6 +22,25 @@ METRIC_KEYS = {
     "saturation_fraction",
 }
 SHORT = "duration_s = 2.0\n[metrics]\nsteady_start_s = 1.0\n"
+TIMING_KEYS = {
+    "rate_hz",
+    "cycles",
+    "overruns",
+    "jitter_p50_us",
+    "jitter_p99_us",
+    "jitter_max_us",
+    "compute_p50_us",
+    "compute_p99_us",
+    "encoder_misses",
+    "crc_errors",
+    "log_drops",
+}
+
+
+@pytest.fixture(autouse=True)
+def _logs_in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the demo's default log folder is ./runs: keep the tests' logs out of the work tree
+    monkeypatch.chdir(tmp_path)
 
 
 @pytest.fixture
@@ -36,9 +55,12 @@ def test_json_has_exactly_the_documented_keys(
 ) -> None:
     assert main(["demo", "--scenario", str(short_scenario), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
-    assert set(record) == {"scenario", "controller", "metrics"}
+    assert set(record) == {"scenario", "controller", "metrics", "timing", "log"}
     assert (record["scenario"], record["controller"]) == ("short-circle", "afsmc")
     assert set(record["metrics"]) == METRIC_KEYS
+    assert set(record["timing"]) == TIMING_KEYS
+    assert record["timing"]["cycles"] == 401 and record["timing"]["encoder_misses"] == 0
+    assert Path(record["log"]).stat().st_size > 0
 
 
 def test_defaults_are_the_paper_circle_and_the_afsmc(capsys: pytest.CaptureFixture[str]) -> None:
@@ -76,12 +98,12 @@ def test_compare_as_json_prints_one_object_per_controller(
     assert [r["controller"] for r in records] == ["afsmc", "smc", "kanayama"]
 
 
-def test_a_bad_scenario_is_one_line_and_exit_1(
+def test_a_bad_scenario_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "bad.toml"
     path.write_text("[reference]\nradius_m = -1.0\n", encoding="utf-8")
-    assert main(["demo", "--scenario", str(path)]) == 1
+    assert main(["demo", "--scenario", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert err.startswith("afsmc-hil: error: ") and "reference.radius_m" in err
@@ -92,9 +114,14 @@ def test_debug_shows_the_exception(tmp_path: Path) -> None:
         main(["demo", "--scenario", "no-such-scenario", "--debug"])
 
 
-def test_run_is_not_there_yet(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run"]) == 2
-    assert "not there yet" in capsys.readouterr().err
+def test_the_demo_writes_one_mcap_log_per_run_where_asked(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    assert main(["demo", "--duration", "0.5", "--compare", "--log-dir", str(logs)]) == 0
+    assert sorted(p.name.split("-", 1)[1] for p in logs.iterdir()) == [
+        "paper-circle-afsmc.mcap",
+        "paper-circle-kanayama.mcap",
+        "paper-circle-smc.mcap",
+    ]
 
 
 def test_no_command_prints_usage_and_exits_2(capsys: pytest.CaptureFixture[str]) -> None:

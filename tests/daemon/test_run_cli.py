@@ -1,0 +1,175 @@
+"""`afsmc-hil run` as systemd runs it: a separate process, here against `afsmc-sim --serial-pty`."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
+from afsmc_hil.cli import main
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture
+def emulator() -> Iterator[tuple[subprocess.Popen[str], str]]:
+    """`afsmc-sim` on a pseudo-terminal, in real time; yields the process and the pty path."""
+    proc = subprocess.Popen(
+        [str(BIN / "afsmc-sim"), "--serial-pty", "--scenario", "paper-circle"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    path = proc.stdout.readline().strip()
+    assert path.startswith("/dev/"), f"afsmc-sim printed {path!r}"
+    yield proc, path
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=10)
+    proc.stdout.close()
+    assert proc.stderr is not None
+    proc.stderr.close()
+
+
+def write_config(tmp_path: Path, device: str, extra: str = "") -> Path:
+    path = tmp_path / "robot.toml"
+    path.write_text(
+        'scenario = "paper-circle"\n'
+        f'[bus]\ninterface = "serial"\nchannel = "{device}"\n'
+        "[loop]\nforever = true\n"
+        # the pty and a shared machine add latency that a real serial driver link would not
+        "receive_window = 0.8\nmiss_limit = 20\n"
+        "[safety]\nheartbeat_timeout_s = 1.0\n" + extra,
+        encoding="utf-8",
+    )
+    return path
+
+
+def start_daemon(config: Path, log_dir: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [str(BIN / "afsmc-hil"), "run", "--config", str(config), "--log-dir", str(log_dir)],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, like a systemd unit's cgroup
+    )
+
+
+def wait_for_running(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> list[str]:
+    """The daemon's stderr lines up to RUNNING."""
+    assert proc.stderr is not None
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "RUNNING" in line:
+            return lines
+    raise AssertionError("the daemon never reached RUNNING:\n" + "".join(lines))
+
+
+def only_log(log_dir: Path) -> Path:
+    logs = list(log_dir.glob("*.mcap"))
+    assert len(logs) == 1, logs
+    return logs[0]
+
+
+def test_a_config_error_exits_2_before_the_bus_is_touched(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "robot.toml"
+    # the bus named here does not exist: a config error must be found before it is opened
+    path.write_text('[bus]\ninterface = "socketcan"\nchannel = "can9"\n[loop]\nrate_hz = -5\n')
+    assert main(["run", "--config", str(path), "--log-dir", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "robot.toml: key 'loop.rate_hz'" in err
+    assert not (tmp_path / "logs").exists()
+
+
+def test_a_bus_that_cannot_be_opened_is_one_line_and_exit_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = write_config(tmp_path, "/dev/no-such-tty")
+    assert main(["run", "--config", str(path), "--log-dir", str(tmp_path)]) == 1
+    assert "cannot open serial port /dev/no-such-tty" in capsys.readouterr().err
+
+
+def test_sigterm_mid_run_stops_safely_and_leaves_a_complete_log(
+    tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
+) -> None:
+    _sim, device = emulator
+    daemon = start_daemon(write_config(tmp_path, device), tmp_path)
+    try:
+        wait_for_running(daemon)
+        time.sleep(1.5)
+        daemon.send_signal(signal.SIGTERM)
+        _out, err = daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+    assert daemon.returncode == 0, err
+    assert "STOPPING: stop requested" in err and "DONE" in err
+    with only_log(tmp_path).open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert summary is not None and summary.statistics is not None  # indexed, complete
+    assert metadata["afsmc.summary"]["state"] == "DONE"
+    cycles = json.loads(metadata["afsmc.summary"]["timing"])["cycles"]
+    assert cycles > 100
+
+
+def test_sigkill_mid_run_leaves_the_completed_chunks_readable(
+    tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
+) -> None:
+    _sim, device = emulator
+    daemon = start_daemon(write_config(tmp_path, device), tmp_path)
+    try:
+        wait_for_running(daemon)
+        time.sleep(2.0)
+    finally:
+        os.killpg(daemon.pid, signal.SIGKILL)  # the daemon and its log writer at once
+        daemon.wait(timeout=10)
+        assert daemon.stderr is not None
+        daemon.stderr.close()
+    messages = 0
+    with only_log(tmp_path).open("rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                messages += isinstance(record, Message)
+        except (McapError, EOFError):
+            pass  # the cut-off end: expected
+    assert messages > 500  # about 2 s of 200 Hz cycles, less the last flush interval
+
+
+def test_an_emulator_that_goes_away_makes_the_daemon_fault_and_exit_1(
+    tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
+) -> None:
+    sim, device = emulator
+    daemon = start_daemon(write_config(tmp_path, device), tmp_path)
+    try:
+        wait_for_running(daemon)
+        sim.send_signal(signal.SIGTERM)
+        _out, err = daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+    assert daemon.returncode == 1
+    assert "FAULT" in err
+    with only_log(tmp_path).open("rb") as f:
+        metadata = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert metadata["afsmc.summary"]["state"] == "FAULT"
