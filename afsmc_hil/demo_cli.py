@@ -111,7 +111,10 @@ def run(args: argparse.Namespace) -> int:
             args.scenario, bus={"interface": "virtual"}, loop=loop, controller={"type": name}
         )
         run = run_on_emulator(
-            config, realtime=args.realtime, log_dir=None if args.no_log else args.log_dir
+            config,
+            realtime=args.realtime,
+            log_dir=None if args.no_log else args.log_dir,
+            stop_on_signals=True,
         )
         if run.result.exit_code != 0 or run.metrics is None:
             print(

@@ -9,11 +9,13 @@ its own thread on the wall clock, as a robot would.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import signal
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -127,6 +129,21 @@ def summary_metadata(result: RunResult, metrics: TrackingMetrics | None) -> dict
     return out
 
 
+@contextlib.contextmanager
+def stop_signals(daemon: ControlDaemon) -> Iterator[None]:
+    """SIGINT and SIGTERM start the daemon's safe stop while inside the block."""
+
+    def stop(_signum: int, _frame: object) -> None:
+        daemon.request_stop()
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def run_on_emulator(
     config: DaemonConfig,
     *,
@@ -135,8 +152,13 @@ def run_on_emulator(
     faults: Faults | None = None,
     report: Callable[[str], None] | None = None,
     before_run: Callable[[ControlDaemon, RobotEmulator], None] | None = None,
+    stop_on_signals: bool = False,
 ) -> EmulatorRun:
-    """One run of the daemon against the emulator; the log goes to `log_dir` if given."""
+    """One run of the daemon against the emulator; the log goes to `log_dir` if given.
+
+    With `stop_on_signals`, SIGINT and SIGTERM start the daemon's safe stop (the CLI's demo);
+    call it from the main thread then.
+    """
     bus = config.settings.bus
     channel = f"afsmc-hil-{uuid.uuid4()}"
     emulator_side = CanTransport(can.Bus(interface="virtual", channel=channel))
@@ -179,7 +201,8 @@ def run_on_emulator(
         daemon = ControlDaemon(config, transport, clock, log=log, report=report)
         if before_run is not None:
             before_run(daemon, emulator)
-        result = daemon.run()
+        with stop_signals(daemon) if stop_on_signals else contextlib.nullcontext():
+            result = daemon.run()
         if result.trace.t_s:
             metrics = metrics_from_trace(result.trace, config)
     finally:

@@ -9,8 +9,8 @@ State changes go to stderr, one line each (the journal), and to the run log.
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,7 @@ from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
 from afsmc_hil.config import load_config
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
-from afsmc_hil.harness import open_run_log, run_log_path, summary_metadata
+from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
 from afsmc_hil.log_sink import LogSink
 from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import open_transport
@@ -40,6 +40,11 @@ def add_parser(commands: Any) -> None:
         type=Path,
         metavar="DIR",
         help="where the MCAP goes (default: $AFSMC_LOG_DIR, else the config's log.directory)",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="at the end print one JSON object: state, cause, message, timing, metrics, log",
     )
     parser.add_argument(
         "--lockstep",
@@ -71,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         bus.interface, bus.channel, bitrate=bus.bitrate, serial_baud=bus.serial_baud
     )
     log: LogSink | None = None
+    path: Path | None = None
     try:
         if log_settings.enabled:
             path = run_log_path(log_dir, config.scenario.name, controller.name)
@@ -87,15 +93,8 @@ def run(args: argparse.Namespace) -> int:
             config, transport, clock, log=log, notifier=Notifier(), report=_report
         )
 
-        def stop(signum: int, _frame: object) -> None:
-            daemon.request_stop()
-
-        previous = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
-        try:
+        with stop_signals(daemon):
             result = daemon.run()
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
         metrics = metrics_from_trace(result.trace, config) if result.trace.t_s else None
         if log is not None:
             log.close(summary_metadata(result, metrics))
@@ -111,4 +110,14 @@ def run(args: argparse.Namespace) -> int:
         f"encoder misses {t['encoder_misses']}, crc errors {t['crc_errors']}, "
         f"log drops {result.log_drops}"
     )
+    if args.json:
+        record = {
+            "state": result.state.value,
+            "cause": result.cause.value if result.cause else None,
+            "message": result.message,
+            "timing": {**t, "log_drops": result.log_drops},
+            "metrics": metrics.as_dict() if metrics is not None else None,
+            "log": str(path) if path is not None else None,
+        }
+        print(json.dumps(record), flush=True)
     return result.exit_code

@@ -103,7 +103,11 @@ def main() -> None:
         f"  ({scenario.duration_s / median:.0f}x)"
     )
     for name in CONTROLLERS:
-        best, median = best_of(args.repeat, lambda n=name: run_scenario(scenario, n).metrics())
+
+        def whole_run(controller: str = name) -> None:
+            run_scenario(scenario, controller).metrics()
+
+        best, median = best_of(args.repeat, whole_run)
         print(
             f"  {'whole run, ' + name:<30} {scenario.duration_s / best:7.0f}x"
             f"  ({scenario.duration_s / median:.0f}x)"

@@ -1,0 +1,154 @@
+"""Real-time loop timing of the daemon at 200 Hz and 1 kHz, next to cyclictest on this machine.
+
+    python benchmarks/bench_daemon.py [--seconds 10] [--fifo 0]
+
+For each rate it runs the daemon on the wall clock against the emulator, in two set-ups:
+- `virtual`: python-can's in-process virtual bus, the emulator in a thread of the same process
+  (what `afsmc-hil demo --realtime` does; the two share one interpreter lock);
+- `pty`: `afsmc-sim --serial-pty` in its own process, the daemon over the protocol's serial
+  framing (the same separation as a robot's drivers, without a CAN bus on this kernel);
+each with the run log on and off. cyclictest (Debian's rt-tests) measures the machine's own
+wake-up latency at the same interval and scheduling policy. Printed: wake-up lateness p99 and
+max of the daemon and of cyclictest, their ratio, and the daemon's compute p99.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from afsmc_hil.config import config_for_scenario, parse_config
+from afsmc_hil.harness import run_on_emulator
+
+BIN = Path(sys.executable).parent
+
+
+def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
+    """p99 and max wake-up latency in us from cyclictest's histogram."""
+    exe = shutil.which("cyclictest")
+    if exe is None:
+        raise SystemExit("cyclictest not found: apt-get install rt-tests")
+    loops = int(seconds * 1e6 / interval_us)
+    cmd = [exe, "-q", "-m", "-t1", f"-i{interval_us}", f"-l{loops}", "-h20000"]
+    if fifo:
+        cmd.append(f"-p{fifo}")
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    hist: list[tuple[int, int]] = []
+    maximum = 0.0
+    for line in out.splitlines():
+        if line.startswith("# Max Latencies"):
+            maximum = float(line.split(":")[1].split()[0])
+        elif line and not line.startswith("#"):
+            fields = line.split()
+            hist.append((int(fields[0]), int(fields[1])))
+    total = sum(c for _, c in hist)
+    seen = 0
+    p99 = 0.0
+    for bucket, count in hist:
+        seen += count
+        if seen >= 0.99 * total:
+            p99 = float(bucket)
+            break
+    return {"p99_us": p99, "max_us": maximum}
+
+
+def _tables(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
+    return {
+        "loop": {
+            "rate_hz": rate_hz,
+            "duration_s": seconds,
+            "realtime": {"fifo_priority": fifo, "gc": "freeze"},
+        },
+        "log": {"enabled": log},
+    }
+
+
+def run_virtual(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
+    config = config_for_scenario(
+        "paper-circle", bus={"interface": "virtual"}, **_tables(rate_hz, seconds, log, fifo)
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        run = run_on_emulator(config, realtime=True, log_dir=Path(tmp))
+    return {**run.result.timing, "state": run.result.state.value}
+
+
+def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
+    sim = subprocess.Popen(
+        [str(BIN / "afsmc-sim"), "--serial-pty"], stdout=subprocess.PIPE, text=True
+    )
+    assert sim.stdout is not None
+    device = sim.stdout.readline().strip()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            tables = _tables(rate_hz, seconds, log, fifo)
+            tables["bus"] = {"interface": "serial", "channel": device}
+            doc = {"scenario": "paper-circle", **tables}
+            parse_config(doc, source="<bench>")  # fail here, not in the child, on a bad table
+            path = Path(tmp) / "bench.toml"
+            path.write_text(_toml(doc), encoding="utf-8")
+            daemon = subprocess.run(
+                [str(BIN / "afsmc-hil"), "run", "--json", "--config", str(path), "--log-dir", tmp],
+                capture_output=True,
+                text=True,
+                timeout=seconds + 60,
+            )
+            if not daemon.stdout.strip():
+                raise SystemExit(f"the daemon printed no summary; its stderr:\n{daemon.stderr}")
+            record = json.loads(daemon.stdout.strip().splitlines()[-1])
+            return {**record["timing"], "state": record["state"]}
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.wait(timeout=10)
+
+
+def _toml(doc: dict[str, Any], prefix: str = "") -> str:
+    """Just enough TOML for the benchmark's config."""
+    scalars = {k: v for k, v in doc.items() if not isinstance(v, dict)}
+    tables = {k: v for k, v in doc.items() if isinstance(v, dict)}
+    lines = [f"[{prefix}]"] if prefix and scalars else []
+    lines += [f"{k} = {json.dumps(v)}" for k, v in scalars.items()]
+    text = "\n".join(lines) + "\n"
+    for k, v in tables.items():
+        text += _toml(v, f"{prefix}.{k}" if prefix else k)
+    return text
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of each run")
+    parser.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
+    parser.add_argument("--setups", default="virtual,pty", help="virtual, pty or both")
+    args = parser.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}")
+    print(
+        "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
+        "  p99_ratio  compute_p99_us"
+    )
+    for rate in (200.0, 1000.0):
+        ref = cyclictest(int(1e6 / rate), args.seconds, args.fifo)
+        for setup in args.setups.split(","):
+            runner = run_virtual if setup == "virtual" else run_pty
+            for log in (True, False):
+                t = runner(rate, args.seconds, log, args.fifo)
+                ratio = t["jitter_p99_us"] / ref["p99_us"] if ref["p99_us"] else float("inf")
+                print(
+                    f"{setup:7} {rate:6.0f} {'on' if log else 'off':>4} {t['state']:>6} "
+                    f"{int(t['cycles']):7d} {int(t['overruns']):8d} {int(t['encoder_misses']):6d} "
+                    f"{t['jitter_p99_us']:7.0f} {t['jitter_max_us']:7.0f} {ref['p99_us']:8.0f} "
+                    f"{ref['max_us']:7.0f} {ratio:10.2f} {t['compute_p99_us']:15.0f}",
+                    flush=True,
+                )
+                time.sleep(0.5)
+
+
+if __name__ == "__main__":
+    main()
