@@ -1,15 +1,92 @@
-"""`afsmc-bringup`: motor-driver bring-up over CAN or serial."""
+"""`afsmc-bringup`: motor-driver bring-up over CAN or serial.
+
+    afsmc-bringup COMMAND [bus options] [arguments]
+
+One module per subcommand under `tools/bringup/`, each registering its parser here; the bus
+options (`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--timeout`, `--json`,
+`--log FILE.mcap`, `--debug`) are the same for every one (`tools.bringup.session`). An error is
+one line on stderr: exit 1 for an operation that failed (a driver that does not answer names its
+node and what was asked), 2 for bad usage; `--debug` shows the traceback.
+"""
 
 from __future__ import annotations
 
+import argparse
+import sys
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import make_parser, not_built_yet
+from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
+from afsmc_hil.errors import AfsmcHilError
+from firmware_protocol import ProtocolError
+
+from .bringup import (
+    check_direction,
+    command,
+    identify,
+    info,
+    monitor,
+    params,
+    save,
+    scan,
+    set_node_id,
+    spin,
+)
+from .bringup.errors import BringupError, UsageError
+from .bringup.session import bus_options, open_session
 
 PROG = "afsmc-bringup"
+EXIT_INTERRUPTED = 130
+
+SUBCOMMANDS = (
+    scan,
+    info,
+    params,
+    save,
+    command,
+    set_node_id,
+    monitor,
+    spin,
+    check_direction,
+    identify,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = make_parser(PROG, "Bring up AFSMC motor drivers over CAN or serial.")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    parent = bus_options()
+    for module in SUBCOMMANDS:
+        module.add_parser(commands, parent)
+    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = make_parser(PROG, "Bring up AFSMC motor drivers over CAN or serial.")
-    parser.parse_args(argv)
-    return not_built_yet(PROG, "motor-driver bring-up")
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(arguments)
+    try:
+        check = getattr(args, "check", None)
+        if check is not None:
+            check(args)
+        with open_session(args, arguments) as session:
+            code: int = args.run(args, session)
+            return code
+    except UsageError as exc:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (BringupError, ProtocolError, AfsmcHilError, OSError) as exc:
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

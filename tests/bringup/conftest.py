@@ -1,0 +1,83 @@
+"""Fixtures of the bring-up tests: the emulator in a thread on a fresh `virtual` channel, and the
+CLI run in-process against it. Every test fails if it leaves a thread, a child process, a
+virtual bus or an open file descriptor behind (the emulator tests' check)."""
+
+from __future__ import annotations
+
+import dataclasses
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from afsmc_hil.scenario import load_scenario
+from afsmc_hil.transport import open_transport
+from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.plant import PlantParams
+from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
+from tools.bringup_cli import main
+
+
+@dataclass(frozen=True)
+class Result:
+    code: int
+    out: str
+    err: str
+
+
+@contextmanager
+def running_emulator(channel: str, config: EmulatorConfig) -> Iterator[RobotEmulator]:
+    """The emulator serving `channel` in a thread, on the wall clock."""
+    transport = open_transport("virtual", channel)
+    try:
+        with RobotEmulator(transport, config, lockstep=False) as emulator:
+            yield emulator
+    finally:
+        transport.close()
+
+
+def emulator_config(
+    flash_dir: Path | None = None, plant: PlantParams | None = None
+) -> EmulatorConfig:
+    config = EmulatorConfig.from_scenario(load_scenario("paper-circle"), flash_dir=flash_dir)
+    return config if plant is None else dataclasses.replace(config, plant=plant)
+
+
+class Bench:
+    """The emulator on a virtual channel and the CLI pointed at it."""
+
+    def __init__(self, capsys: pytest.CaptureFixture[str], flash_dir: Path) -> None:
+        self.capsys = capsys
+        self.channel = f"bringup-{uuid.uuid4()}"
+        self.flash_dir = flash_dir
+
+    @property
+    def bus(self) -> list[str]:
+        return ["--interface", "virtual", "--channel", self.channel]
+
+    def run(self, *argv: str) -> Result:
+        """`afsmc-bringup ARGV --interface virtual --channel CHANNEL`, in this process."""
+        return self.run_raw(*argv, *self.bus)
+
+    def run_raw(self, *argv: str) -> Result:
+        """`afsmc-bringup ARGV`, in this process."""
+        self.capsys.readouterr()
+        try:
+            code = main(list(argv))
+        except SystemExit as exc:  # argparse usage errors
+            code = int(exc.code or 0)
+        captured = self.capsys.readouterr()
+        return Result(code, captured.out, captured.err)
+
+
+@pytest.fixture
+def bench(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> Iterator[tuple[Bench, RobotEmulator]]:
+    made = Bench(capsys, tmp_path / "flash")
+    made.flash_dir.mkdir()
+    with running_emulator(made.channel, emulator_config(made.flash_dir)) as emulator:
+        yield made, emulator

@@ -1,0 +1,53 @@
+"""`info NODE`: what `scan` says about one driver, plus every parameter with its unit."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from firmware_protocol import PARAMETERS, ProtocolVersion, check_compatible
+from firmware_protocol.errors import VersionError
+
+from .output import (
+    format_value,
+    heartbeat_fields,
+    mapping_lines,
+    print_json,
+    table,
+)
+from .session import Session, node_id_arg
+
+
+def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
+    parser = commands.add_parser(
+        "info",
+        parents=[parent],
+        help="state, versions and every parameter of one driver",
+        description="Wait for the driver's HEARTBEAT, then read every parameter.",
+    )
+    parser.add_argument("node", type=node_id_arg, metavar="NODE", help="driver node id")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    node_id: int = args.node
+    heartbeat = session.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
+    status: dict[str, Any] = heartbeat_fields(heartbeat)
+    try:
+        check_compatible(ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor))
+        status["compatible"] = True
+    except VersionError as exc:
+        status["compatible"] = False
+        status["compatibility"] = str(exc)
+    values = {spec.name: session.read(node_id, spec.name) for spec in PARAMETERS.values()}
+    if args.json:
+        print_json({**status, "parameters": values})
+        return 0
+    print(mapping_lines({k: v for k, v in status.items() if k != "node_id"} | {"node": node_id}))
+    print()
+    rows = []
+    for spec in PARAMETERS.values():
+        access = "ro" if spec.read_only else ("rw, reboot" if spec.reboot_required else "rw")
+        rows.append((spec.name, format_value(spec, values[spec.name]), spec.unit or "-", access))
+    print(table(("parameter", "value", "unit", "access"), rows))
+    return 0

@@ -1,0 +1,188 @@
+"""`params get|set|dump|restore`: the parameter service, typed and checked before anything is sent.
+
+A value is parsed by the parameter's type (an integer for UINT32 and INT32, a number for
+FLOAT32) and checked against the range of `firmware_protocol.PARAMETERS`, so a bad value is a
+usage error (exit 2) and never reaches the bus. `dump` prints JSON that `restore` reads back:
+
+    {"node_id": 1, "parameters": {"wheel_side": 0, ...}, "read_only": {"uptime_ms": ...}}
+
+`restore` writes every writable parameter of the file except `node_id` (a dump of one driver
+restored to another must not give both the same id; use `set-node-id`), all checked first.
+Writes take effect at once in RAM; `save NODE` keeps them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from firmware_protocol import (
+    PARAMETERS,
+    ParameterError,
+    ParamSpec,
+    RangeError,
+    ValueType,
+    parameter,
+)
+
+from .errors import BringupError, UsageError
+from .output import format_value, print_json, table
+from .session import Session, node_id_arg
+
+NOT_RESTORED = frozenset({"node_id"})
+
+
+def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
+    parser = commands.add_parser(
+        "params",
+        help="read, write, dump and restore parameters",
+        description=__doc__.split("\n")[0],
+    )
+    verbs = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    get = verbs.add_parser("get", parents=[parent], help="read parameters")
+    get.add_argument("node", type=node_id_arg, metavar="NODE")
+    get.add_argument("names", nargs="+", metavar="NAME", help="parameter names")
+    get.set_defaults(run=run_get, check=check_get)
+    set_ = verbs.add_parser("set", parents=[parent], help="write one parameter")
+    set_.add_argument("node", type=node_id_arg, metavar="NODE")
+    set_.add_argument("name", metavar="NAME")
+    set_.add_argument("value", metavar="VALUE")
+    set_.set_defaults(run=run_set, check=check_set)
+    dump = verbs.add_parser("dump", parents=[parent], help="every parameter as JSON on stdout")
+    dump.add_argument("node", type=node_id_arg, metavar="NODE")
+    dump.set_defaults(run=run_dump)
+    restore = verbs.add_parser(
+        "restore", parents=[parent], help="write the parameters of a dump (node_id excepted)"
+    )
+    restore.add_argument("node", type=node_id_arg, metavar="NODE")
+    restore.add_argument("file", type=Path, metavar="FILE.json")
+    restore.set_defaults(run=run_restore, check=check_restore)
+
+
+def spec_of(name: str) -> ParamSpec:
+    """The parameter called `name`, or a usage error listing the names."""
+    try:
+        return parameter(name)
+    except ParameterError:
+        names = ", ".join(spec.name for spec in PARAMETERS.values())
+        raise UsageError(f"{name!r} is not a parameter; the parameters are {names}") from None
+
+
+def parse_value(spec: ParamSpec, text: str) -> int | float:
+    """`text` as a value of `spec`, checked against its range (UsageError otherwise)."""
+    if spec.read_only:
+        raise UsageError(f"parameter {spec.name} is read-only")
+    try:
+        value: int | float = float(text) if spec.value_type is ValueType.FLOAT32 else int(text, 0)
+    except ValueError:
+        kind = "a number" if spec.value_type is ValueType.FLOAT32 else "an integer"
+        raise UsageError(f"parameter {spec.name}: {text!r} is not {kind}") from None
+    return checked(spec, value)
+
+
+def checked(spec: ParamSpec, value: object) -> int | float:
+    try:
+        return spec.check(value)
+    except RangeError as exc:
+        raise UsageError(f"parameter {exc}") from None
+
+
+def check_get(args: argparse.Namespace) -> None:
+    for name in args.names:
+        spec_of(name)
+
+
+def run_get(args: argparse.Namespace, session: Session) -> int:
+    specs = [spec_of(name) for name in args.names]
+    values = {spec.name: session.read(args.node, spec.name) for spec in specs}
+    if args.json:
+        print_json(values)
+    elif len(specs) == 1:
+        print(format_value(specs[0], values[specs[0].name]))
+    else:
+        print(
+            table(
+                ("parameter", "value", "unit"),
+                [(s.name, format_value(s, values[s.name]), s.unit or "-") for s in specs],
+            )
+        )
+    return 0
+
+
+def check_set(args: argparse.Namespace) -> None:
+    parse_value(spec_of(args.name), args.value)
+
+
+def run_set(args: argparse.Namespace, session: Session) -> int:
+    spec = spec_of(args.name)
+    held = session.write(args.node, spec.name, parse_value(spec, args.value))
+    if args.json:
+        print_json({spec.name: held})
+    else:
+        unit = f" {spec.unit}" if spec.unit else ""
+        after = " (takes effect after save and reboot)" if spec.reboot_required else ""
+        print(f"node {args.node}: {spec.name} = {format_value(spec, held)}{unit}{after}")
+    return 0
+
+
+def dump(session: Session, node_id: int) -> dict[str, Any]:
+    """Every parameter of `node_id`, in the dump format."""
+    writable: dict[str, int | float] = {}
+    read_only: dict[str, int | float] = {}
+    for spec in PARAMETERS.values():
+        (read_only if spec.read_only else writable)[spec.name] = session.read(node_id, spec.name)
+    return {"node_id": node_id, "parameters": writable, "read_only": read_only}
+
+
+def run_dump(args: argparse.Namespace, session: Session) -> int:
+    print_json(dump(session, args.node))
+    return 0
+
+
+def load_dump(path: Path) -> dict[str, int | float]:
+    """The writable parameters of a dump file, each checked; BringupError naming the file."""
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise BringupError(f"{path}: cannot read: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise BringupError(f"{path}: not valid JSON: {exc}") from None
+    table_ = document.get("parameters") if isinstance(document, dict) else None
+    if not isinstance(table_, dict):
+        raise BringupError(f'{path}: no "parameters" object (write one with params dump)')
+    values: dict[str, int | float] = {}
+    for name, value in table_.items():
+        try:
+            spec = parameter(name)
+        except ParameterError:
+            raise BringupError(f"{path}: {name!r} is not a parameter") from None
+        if spec.read_only:
+            raise BringupError(f"{path}: parameter {name} is read-only")
+        try:
+            values[spec.name] = spec.check(value)
+        except RangeError as exc:
+            raise BringupError(f"{path}: parameter {exc}") from None
+    return values
+
+
+def check_restore(args: argparse.Namespace) -> None:
+    load_dump(args.file)
+
+
+def run_restore(args: argparse.Namespace, session: Session) -> int:
+    values = load_dump(args.file)
+    written = {
+        name: session.write(args.node, name, value)
+        for name, value in values.items()
+        if name not in NOT_RESTORED
+    }
+    if args.json:
+        print_json(written)
+    else:
+        print(
+            f"node {args.node}: wrote {len(written)} parameters from {args.file}; "
+            f"'save {args.node}' keeps them"
+        )
+    return 0

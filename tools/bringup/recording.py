@@ -1,0 +1,39 @@
+"""`--log FILE.mcap`: every frame the tool sends and receives, in the project's run-log format.
+
+Frames go to `/afsmc/can/tx` and `/afsmc/can/rx`, what the tool says to `/afsmc/log`, so
+`afsmc-analyze` and Foxglove read a bring-up session as they read a daemon run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from afsmc_hil.runlog import CanRecord, LogLevel, LogRecord, RunLogWriter
+from firmware_protocol import Frame
+
+
+class FrameRecorder:
+    """Writes the frames of one session to an MCAP file; timestamps on the monotonic clock."""
+
+    def __init__(self, path: Path, argv: Sequence[str]) -> None:
+        self.path = path
+        self._writer = RunLogWriter(
+            path,
+            epoch_offset_ns=time.time_ns() - time.monotonic_ns(),
+            run_info={"tool": "afsmc-bringup", "command": " ".join(argv)},
+            config={"argv": list(argv)},
+            internal_names=(),
+        )
+
+    def frame(self, frame: Frame, *, tx: bool) -> None:
+        self._writer.write(
+            CanRecord(time.monotonic_ns(), tx, frame.arbitration_id, bytes(frame.data))
+        )
+
+    def note(self, message: str, level: LogLevel = LogLevel.INFO) -> None:
+        self._writer.write(LogRecord(time.monotonic_ns(), int(level), "afsmc-bringup", message))
+
+    def close(self) -> None:
+        self._writer.close()

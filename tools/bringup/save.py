@@ -1,0 +1,52 @@
+"""`save NODE`: SAVE_PARAMETERS, confirmed by a HEARTBEAT without `params_unsaved`."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from firmware_protocol import CommandCode, DriverState, FaultCode, Heartbeat
+
+from .errors import BringupError
+from .output import print_json
+from .session import Session, node_id_arg
+
+
+def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
+    parser = commands.add_parser(
+        "save",
+        parents=[parent],
+        help="write the parameters to the driver's non-volatile memory",
+    )
+    parser.add_argument("node", type=node_id_arg, metavar="NODE")
+    parser.set_defaults(run=run)
+
+
+def save(session: Session, node_id: int) -> Heartbeat:
+    """Save the parameters of `node_id`; BringupError if it refuses or fails."""
+    session.command(node_id, CommandCode.SAVE_PARAMETERS)
+
+    def settled(h: Heartbeat) -> bool:
+        return h.node_id == node_id and (
+            not h.params_unsaved
+            or h.state is DriverState.ENABLED
+            or h.fault_code is FaultCode.PARAMETERS
+        )
+
+    heartbeat = session.wait_for(
+        Heartbeat, settled, node_id=node_id, what="SAVE_PARAMETERS with a saved HEARTBEAT"
+    )
+    if heartbeat.state is DriverState.ENABLED:
+        raise BringupError(f"node {node_id} is ENABLED: SAVE_PARAMETERS ignored; disable it first")
+    if heartbeat.fault_code is FaultCode.PARAMETERS:
+        raise BringupError(f"node {node_id}: SAVE_PARAMETERS failed (FAULT PARAMETERS)")
+    return heartbeat
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    save(session, args.node)
+    if args.json:
+        print_json({"node_id": args.node, "saved": True})
+    else:
+        print(f"node {args.node}: parameters saved")
+    return 0

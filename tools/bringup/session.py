@@ -1,0 +1,329 @@
+"""The host end of the bus for every subcommand: shared options, the parameter service, commands.
+
+`add_bus_arguments` declares the options every subcommand takes (python-can's `cli.py` style):
+`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--timeout`, `--json`,
+`--log FILE.mcap`. `open_session(args)` opens the transport they describe and yields a
+`Session`, closed on the way out whatever happens.
+
+A `Session` sends protocol messages and reads what comes back, keeping the last HEARTBEAT of
+every driver it has heard. Whatever waits for a driver waits at most `timeout_s` and then raises
+`DriverTimeout`, naming the node and what was asked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TypeVar
+
+from afsmc_hil.runlog import LogLevel
+from afsmc_hil.transport import Transport, open_transport
+from firmware_protocol import (
+    NODE_ID_MAX,
+    NODE_ID_MIN,
+    Command,
+    CommandCode,
+    DriverState,
+    Fault,
+    Frame,
+    Heartbeat,
+    Message,
+    ParamRequest,
+    ParamResponse,
+    ParamStatus,
+    ProtocolError,
+    decode,
+    parameter,
+    read_request,
+    write_request,
+)
+
+from .errors import BringupError, DriverTimeout
+from .recording import FrameRecorder
+
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_CHANNEL = "can0"
+DEFAULT_BAUD = 1_000_000
+DEFAULT_TIMEOUT_S = 0.5
+PARAM_RETRY_S = 0.05
+"""PROTOCOL.md section 8: a request may be repeated, with the same tag, after 50 ms."""
+BOOT_TIMEOUT_S = 1.5
+"""BOOT must end within 1 s (PROTOCOL.md section 5); a little more for the bus."""
+
+M = TypeVar("M", bound=Message)
+
+
+def node_id_arg(text: str) -> int:
+    """An argparse type: a driver node id, 1..31."""
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"node id {text!r} is not an integer") from None
+    if not NODE_ID_MIN <= value <= NODE_ID_MAX:
+        raise argparse.ArgumentTypeError(
+            f"node id {value} is outside [{NODE_ID_MIN}, {NODE_ID_MAX}]"
+        )
+    return value
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text} is not > 0")
+    return value
+
+
+def bus_options() -> argparse.ArgumentParser:
+    """A parent parser with the options every subcommand shares."""
+    parent = argparse.ArgumentParser(add_help=False)
+    bus = parent.add_argument_group("bus")
+    bus.add_argument(
+        "--interface",
+        default=DEFAULT_INTERFACE,
+        metavar="NAME",
+        help=f"python-can interface: socketcan, virtual, pcan, ... (default: {DEFAULT_INTERFACE})",
+    )
+    bus.add_argument(
+        "--channel",
+        default=DEFAULT_CHANNEL,
+        metavar="CHANNEL",
+        help=f"CAN channel (default: {DEFAULT_CHANNEL})",
+    )
+    bus.add_argument("--bitrate", type=int, metavar="BIT_S", help="CAN bit rate, where it is set")
+    bus.add_argument(
+        "--serial",
+        metavar="PORT",
+        help="use the protocol's serial framing on PORT instead of CAN (/dev/ttyACM0, a pty)",
+    )
+    bus.add_argument(
+        "--baud",
+        type=int,
+        default=DEFAULT_BAUD,
+        metavar="N",
+        help=f"baud rate of --serial (default: {DEFAULT_BAUD})",
+    )
+    out = parent.add_argument_group("output")
+    out.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=DEFAULT_TIMEOUT_S,
+        metavar="S",
+        help=f"how long to wait for a driver's answer (default: {DEFAULT_TIMEOUT_S} s)",
+    )
+    out.add_argument("--json", action="store_true", help="print data as JSON")
+    out.add_argument(
+        "--log", type=Path, metavar="FILE.mcap", help="record every frame sent and received"
+    )
+    out.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the full traceback when a command fails",
+    )
+    return parent
+
+
+def open_bus(args: argparse.Namespace) -> Transport:
+    """The transport the bus options describe."""
+    if args.serial is not None:
+        return open_transport("serial", args.serial, serial_baud=args.baud)
+    return open_transport(args.interface, args.channel, bitrate=args.bitrate)
+
+
+@contextmanager
+def open_session(args: argparse.Namespace, argv: list[str]) -> Iterator[Session]:
+    """A session on the bus of `args`, recording to `--log` if given; closed on the way out."""
+    transport = open_bus(args)
+    recorder: FrameRecorder | None = None
+    try:
+        if args.log is not None:
+            recorder = FrameRecorder(args.log, argv)
+        yield Session(transport, timeout_s=args.timeout, recorder=recorder)
+    finally:
+        try:
+            transport.close()
+        finally:
+            if recorder is not None:
+                recorder.close()
+
+
+class Session:
+    """The host side of one bring-up session on one bus."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        *,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        recorder: FrameRecorder | None = None,
+    ) -> None:
+        self.transport = transport
+        self.timeout_s = timeout_s
+        self.recorder = recorder
+        self.heartbeats: dict[int, Heartbeat] = {}
+        """The last HEARTBEAT heard from each node."""
+        self.heartbeat_times_s: dict[int, float] = {}
+        self.faults: list[Fault] = []
+        """Every FAULT frame heard, in order."""
+        self.undecodable = 0
+        """Frames that failed to decode (bad CRC, bad length, unknown identifier)."""
+        self._tag = 0
+
+    # ------------------------------------------------------------------------ frames
+
+    def send_frame(self, frame: Frame) -> None:
+        self.transport.send(frame)
+        if self.recorder is not None:
+            self.recorder.frame(frame, tx=True)
+
+    def send(self, message: Message) -> None:
+        self.send_frame(message.encode())
+
+    def receive_frame(self, timeout_s: float) -> Frame | None:
+        """The next frame, or None after `timeout_s`; recorded, not decoded."""
+        frame = self.transport.recv(timeout_s)
+        if frame is not None and self.recorder is not None:
+            self.recorder.frame(frame, tx=False)
+        return frame
+
+    def decode(self, frame: Frame) -> Message | None:
+        """The message in `frame`, noted in the session; None (counted) if it does not decode."""
+        try:
+            message = decode(frame)
+        except ProtocolError:
+            self.undecodable += 1
+            return None
+        if isinstance(message, Heartbeat):
+            self.heartbeats[message.node_id] = message
+            self.heartbeat_times_s[message.node_id] = time.monotonic()
+        elif isinstance(message, Fault):
+            self.faults.append(message)
+        return message
+
+    def receive(self, timeout_s: float) -> Message | None:
+        """The next decodable message, or None once `timeout_s` passes."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            frame = self.receive_frame(max(0.0, deadline - time.monotonic()))
+            if frame is None:
+                return None
+            message = self.decode(frame)
+            if message is not None:
+                return message
+            if time.monotonic() >= deadline:
+                return None
+
+    def note(self, message: str, level: LogLevel = LogLevel.INFO) -> None:
+        """Put a line in the `--log` file, if there is one."""
+        if self.recorder is not None:
+            self.recorder.note(message, level)
+
+    # ------------------------------------------------------------------------ waiting
+
+    def wait_for(
+        self,
+        kind: type[M],
+        accept: Callable[[M], bool],
+        *,
+        node_id: int,
+        what: str,
+        timeout_s: float | None = None,
+    ) -> M:
+        """The first message of `kind` that `accept` takes, or DriverTimeout naming `node_id`."""
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            message = self.receive(remaining)
+            if isinstance(message, kind) and accept(message):
+                return message
+        raise DriverTimeout(node_id, what, timeout_s)
+
+    def listen(self, duration_s: float) -> list[Message]:
+        """Every message heard for `duration_s`."""
+        heard: list[Message] = []
+        deadline = time.monotonic() + duration_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            message = self.receive(remaining)
+            if message is not None:
+                heard.append(message)
+        return heard
+
+    def heartbeat(
+        self,
+        node_id: int,
+        states: tuple[DriverState, ...] | None = None,
+        *,
+        what: str = "with a HEARTBEAT",
+        timeout_s: float | None = None,
+    ) -> Heartbeat:
+        """The next HEARTBEAT of `node_id` (in one of `states`, if given)."""
+        return self.wait_for(
+            Heartbeat,
+            lambda h: h.node_id == node_id and (states is None or h.state in states),
+            node_id=node_id,
+            what=what,
+            timeout_s=timeout_s,
+        )
+
+    # ------------------------------------------------------------------- parameters
+
+    def request(self, request: ParamRequest, what: str) -> ParamResponse:
+        """Send `request`, repeat it every 50 ms, and return its answer (or DriverTimeout)."""
+        node_id = request.node_id
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            self.send(request)
+            retry = min(deadline, time.monotonic() + PARAM_RETRY_S)
+            while (remaining := retry - time.monotonic()) > 0:
+                message = self.receive(remaining)
+                if (
+                    isinstance(message, ParamResponse)
+                    and message.node_id == node_id
+                    and message.param_id == request.param_id
+                    and message.tag == request.tag
+                ):
+                    return message
+            if time.monotonic() >= deadline:
+                raise DriverTimeout(node_id, what, self.timeout_s)
+
+    def _next_tag(self) -> int:
+        self._tag = (self._tag + 1) & 0xFF
+        return self._tag
+
+    def read(self, node_id: int, name: str) -> int | float:
+        """The value of parameter `name` on `node_id`."""
+        spec = parameter(name)
+        response = self.request(
+            read_request(node_id, spec.name, self._next_tag()), f"a READ of {spec.name}"
+        )
+        if response.status is not ParamStatus.OK:
+            raise BringupError(f"node {node_id}: reading {spec.name}: {response.status.name}")
+        return response.value
+
+    def write(self, node_id: int, name: str, value: object) -> int | float:
+        """Write `value` (checked against the parameter table first); the value the driver holds."""
+        spec = parameter(name)
+        request = write_request(node_id, spec.name, value, self._next_tag())
+        response = self.request(request, f"a WRITE of {spec.name} = {value}")
+        if response.status is not ParamStatus.OK:
+            hint = (
+                " (disable the driver first)" if response.status is ParamStatus.WRONG_STATE else ""
+            )
+            raise BringupError(
+                f"node {node_id}: writing {spec.name} = {value}: {response.status.name}{hint}"
+            )
+        return response.value
+
+    # --------------------------------------------------------------------- commands
+
+    def command(self, node_id: int, command: CommandCode) -> None:
+        """Send one COMMAND (node 0: every driver)."""
+        self.note(f"COMMAND {command.name} to node {node_id}")
+        self.send(Command(node_id, command))

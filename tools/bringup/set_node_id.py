@@ -1,0 +1,66 @@
+"""`set-node-id NODE NEW`: write `node_id`, save, reboot, and find the driver under its new id.
+
+The node id takes effect only after save and reboot (PROTOCOL.md section 8), so the command does
+all three unless `--no-reboot`. It refuses an id another driver on the bus already answers to.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from firmware_protocol import CommandCode, DriverState
+
+from .errors import BringupError, UsageError
+from .output import print_json
+from .save import save
+from .session import BOOT_TIMEOUT_S, Session, node_id_arg
+
+HEARD_S = 0.3
+
+
+def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
+    parser = commands.add_parser(
+        "set-node-id",
+        parents=[parent],
+        help="give a driver a new node id (write, save, reboot)",
+        description=__doc__.split("\n")[0],
+    )
+    parser.add_argument("node", type=node_id_arg, metavar="NODE", help="its id now")
+    parser.add_argument("new", type=node_id_arg, metavar="NEW", help="its id from now on")
+    parser.add_argument(
+        "--no-reboot", action="store_true", help="write and save only; the id changes at next boot"
+    )
+    parser.set_defaults(run=run, check=check)
+
+
+def check(args: argparse.Namespace) -> None:
+    if args.node == args.new:
+        raise UsageError(f"node {args.node} already has node id {args.new}")
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    node_id, new = args.node, args.new
+    session.listen(HEARD_S)
+    if new in session.heartbeats:
+        raise BringupError(f"node id {new} is taken: a driver on the bus answers to it")
+    session.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
+    session.write(node_id, "node_id", new)
+    save(session, node_id)
+    rebooted = False
+    if not args.no_reboot:
+        session.command(node_id, CommandCode.REBOOT)
+        session.heartbeat(
+            new,
+            (DriverState.IDLE, DriverState.FAULT),
+            what=f"after REBOOT under its new id (was node {node_id})",
+            timeout_s=BOOT_TIMEOUT_S,
+        )
+        rebooted = True
+    if args.json:
+        print_json({"old_node_id": node_id, "node_id": new, "rebooted": rebooted})
+    elif rebooted:
+        print(f"node {node_id} is now node {new}")
+    else:
+        print(f"node {node_id} becomes node {new} at its next boot")
+    return 0
