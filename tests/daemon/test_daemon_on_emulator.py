@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import socket
 import threading
 import time
@@ -235,3 +236,33 @@ def test_sd_notify_says_ready_when_armed_then_watchdog_status_and_stopping(
     assert kinds.count("READY") == 1 and kinds.count("STOPPING") == 1
     status = next(m for m in received if m.startswith("STATUS=state=RUNNING"))
     assert "rate=200Hz" in status and "left=ENABLED right=ENABLED" in status
+
+
+class _NanController:
+    """A controller whose law breaks after a second: what a bug would look like."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+        self.name = inner.name
+        self.internal_names = inner.internal_names
+        self.steps = 0
+
+    def step(self, state: Any, reference: Any) -> Any:
+        out = self._inner.step(state, reference)
+        self.steps += 1
+        return out._replace(tau_right_nm=float("nan")) if self.steps > 200 else out
+
+
+def test_a_torque_that_is_not_finite_is_never_sent(monkeypatch: pytest.MonkeyPatch) -> None:
+    import afsmc_hil.daemon as daemon_module
+    from afsmc_hil.controllers import make_controller
+
+    monkeypatch.setattr(
+        daemon_module, "make_controller", lambda *a, **k: _NanController(make_controller(*a, **k))
+    )
+    run, spy = run_with_spy(config())
+    assert run.result.cause is FaultCause.TORQUE_INVALID
+    assert "nan" in run.result.message
+    torques = spy.torques()
+    assert all(math.isfinite(t.left_nm) and math.isfinite(t.right_nm) for t in torques)
+    assert_stopped_safely(spy)
