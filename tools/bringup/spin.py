@@ -1,10 +1,114 @@
-"""placeholder"""
+"""`spin NODE --torque T --seconds S --yes`: open-loop torque on one wheel, then stop.
+
+The torque must be within `--max-torque` and the driver's `torque_limit_nm`; the duration is
+capped by `--max-seconds` (5 s). The driver is fed TORQUE frames every cycle (E2E counter from
+the SYNC counter) and always ends at zero torque and DISABLE: on completion, on Ctrl-C and on
+any error. Without `--yes` nothing is sent.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
+
+from firmware_protocol import WheelSide, position_delta_counts
+
+from .cycle import Sample, powered
+from .errors import BringupError, UsageError
+from .motion_options import add_motion_arguments, require_yes
+from .output import mapping_lines, print_json
+from .session import Session, node_id_arg, positive_float
+
+DEFAULT_MAX_SECONDS = 5.0
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
-    pass
+    parser = commands.add_parser(
+        "spin",
+        parents=[parent],
+        help="open-loop torque on one wheel for a few seconds",
+        description=__doc__.split("\n")[0],
+    )
+    parser.add_argument("node", type=node_id_arg, metavar="NODE")
+    parser.add_argument("--torque", type=float, required=True, metavar="NM", help="wheel torque")
+    parser.add_argument(
+        "--seconds", type=positive_float, required=True, metavar="S", help="how long"
+    )
+    parser.add_argument(
+        "--max-seconds",
+        type=positive_float,
+        default=DEFAULT_MAX_SECONDS,
+        metavar="S",
+        help=f"refuse longer spins (default: {DEFAULT_MAX_SECONDS:g} s)",
+    )
+    add_motion_arguments(parser)
+    parser.set_defaults(run=run, check=check)
+
+
+def check(args: argparse.Namespace) -> None:
+    require_yes(args, "spin")
+    if args.seconds > args.max_seconds:
+        raise UsageError(f"--seconds {args.seconds:g} is above --max-seconds {args.max_seconds:g}")
+    if not (math.isfinite(args.torque) and abs(args.torque) <= args.max_torque):
+        raise UsageError(f"--torque {args.torque:g} N m is beyond --max-torque {args.max_torque:g}")
+
+
+def spin(
+    session: Session,
+    node_id: int,
+    torque_nm: float,
+    seconds: float,
+    *,
+    rate_hz: float,
+    max_torque_nm: float,
+) -> list[Sample]:
+    """Apply `torque_nm` to one wheel for `seconds`; the samples of the run."""
+    samples: list[Sample] = []
+    with powered(session, [node_id], rate_hz=rate_hz, max_torque_nm=max_torque_nm) as motion:
+        if abs(torque_nm) > motion.torque_limit_nm:
+            raise BringupError(
+                f"--torque {torque_nm:g} N m is beyond node {node_id}'s torque_limit_nm "
+                f"{motion.torque_limit_nm:g} N m"
+            )
+        left = motion.sides[node_id] is WheelSide.LEFT
+        torque = (torque_nm, 0.0) if left else (0.0, torque_nm)
+        cycles = max(1, round(seconds * rate_hz))
+        for _ in range(cycles):
+            samples.append(motion.step(*torque))
+    return samples
+
+
+def summary(samples: list[Sample], node_id: int, counts_per_rev: int) -> dict[str, Any]:
+    measured = [s.encoders[node_id] for s in samples if node_id in s.encoders]
+    if len(measured) < 2:
+        raise BringupError(f"node {node_id} sent fewer than 2 ENCODER frames while spinning")
+    moved = position_delta_counts(measured[-1].position_counts, measured[0].position_counts)
+    return {
+        "node_id": node_id,
+        "cycles": len(samples),
+        "encoder_frames": len(measured),
+        "moved_counts": moved,
+        "moved_rev": moved / counts_per_rev,
+        "final_speed_rad_s": measured[-1].speed_rad_s,
+        "peak_speed_rad_s": max((m.speed_rad_s for m in measured), key=abs),
+    }
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    counts_per_rev = int(session.read(args.node, "counts_per_rev"))
+    samples = spin(
+        session,
+        args.node,
+        args.torque,
+        args.seconds,
+        rate_hz=args.rate_hz,
+        max_torque_nm=args.max_torque,
+    )
+    result = summary(samples, args.node, counts_per_rev)
+    if args.json:
+        print_json(result)
+    else:
+        print(mapping_lines({k: v for k, v in result.items()}))
+        print(f"node {args.node}: zero torque, disabled")
+    return 0

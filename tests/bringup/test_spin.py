@@ -1,0 +1,140 @@
+"""spin on the emulator: it refuses without --yes, turns the wheel, and whatever ends it (time,
+Ctrl-C, a fault) leaves zero torque as the last TORQUE frame on the bus and the driver IDLE."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from afsmc_hil.transport import Transport, open_transport
+from firmware_protocol import (
+    COMMAND_ID,
+    TORQUE_ID,
+    Command,
+    CommandCode,
+    DriverState,
+    Frame,
+    Torque,
+)
+from sim_device.emulator import RobotEmulator
+from tests.bringup.conftest import Bench
+
+Rig = tuple[Bench, RobotEmulator]
+
+
+@contextmanager
+def listener(channel: str) -> Iterator[Transport]:
+    """A third node on the bus that only listens."""
+    transport = open_transport("virtual", channel)
+    try:
+        yield transport
+    finally:
+        transport.close()
+
+
+def heard(transport: Transport) -> list[Frame]:
+    frames = []
+    while (frame := transport.recv(0.0)) is not None:
+        frames.append(frame)
+    return frames
+
+
+def torques(frames: list[Frame]) -> list[Torque]:
+    return [Torque.decode(f) for f in frames if f.arbitration_id == TORQUE_ID]
+
+
+def commands(frames: list[Frame]) -> list[Command]:
+    return [Command.decode(f) for f in frames if f.arbitration_id == COMMAND_ID]
+
+
+def assert_stopped_safely(frames: list[Frame], emulator: RobotEmulator, node_id: int) -> None:
+    sent = torques(frames)
+    assert any(t.left_nm != 0.0 for t in sent), "the wheel was never driven"
+    assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
+    assert Command(node_id, CommandCode.DISABLE) in commands(frames)
+    last_disable = max(i for i, f in enumerate(frames) if f.arbitration_id == COMMAND_ID)
+    after = torques(frames[last_disable:])
+    assert after and all(t.left_nm == t.right_nm == 0.0 for t in after)
+    assert emulator.drivers[node_id].state is DriverState.IDLE
+
+
+def test_spin_refuses_without_yes_and_sends_nothing(bench: Rig) -> None:
+    rig, emulator = bench
+    result = rig.run("spin", "1", "--torque", "0.05", "--seconds", "0.2")
+    assert result.code == 2
+    assert "--yes" in result.err
+    assert emulator.counters.frames_received == 0
+
+
+def test_spin_refuses_a_torque_or_a_duration_above_its_caps(bench: Rig) -> None:
+    rig, _ = bench
+    too_strong = rig.run("spin", "1", "--torque", "0.8", "--seconds", "1", "--yes")
+    assert too_strong.code == 2 and "--max-torque 0.5" in too_strong.err
+    too_long = rig.run("spin", "1", "--torque", "0.05", "--seconds", "6", "--yes")
+    assert too_long.code == 2 and "--max-seconds 5" in too_long.err
+
+
+def test_spin_refuses_a_torque_above_the_drivers_limit(bench: Rig) -> None:
+    rig, emulator = bench
+    assert rig.run("params", "set", "1", "torque_limit_nm", "0.02").code == 0
+    result = rig.run("spin", "1", "--torque", "0.05", "--seconds", "0.2", "--yes")
+    assert result.code == 1
+    assert "torque_limit_nm 0.02" in result.err
+    assert emulator.drivers[1].state is DriverState.IDLE
+
+
+def test_spin_turns_the_wheel_forward_then_stops_at_zero_torque(bench: Rig) -> None:
+    rig, emulator = bench
+    with listener(rig.channel) as bus:
+        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.4", "--yes", "--json")
+        assert result.code == 0, result.err
+        frames = heard(bus)
+    report = json.loads(result.out)
+    assert report["moved_counts"] > 100
+    assert report["encoder_frames"] >= 0.9 * report["cycles"]
+    assert_stopped_safely(frames, emulator, 1)
+
+
+def test_spin_stops_on_sigint_with_zero_torque_last(bench: Rig) -> None:
+    rig, emulator = bench
+    timer = threading.Timer(0.4, os.kill, (os.getpid(), signal.SIGINT))
+    with listener(rig.channel) as bus:
+        timer.start()
+        try:
+            result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "3", "--yes")
+        finally:
+            timer.cancel()
+            timer.join()
+        frames = heard(bus)
+    assert result.code == 130
+    assert result.err.strip() == "afsmc-bringup: interrupted"
+    driven = [t for t in torques(frames) if t.left_nm != 0.0]
+    assert len(driven) < 200, "the spin ran on after SIGINT"
+    assert_stopped_safely(frames, emulator, 1)
+
+
+def test_spin_stops_when_the_driver_faults_mid_run(bench: Rig) -> None:
+    rig, emulator = bench
+
+    def estop() -> None:
+        with listener(rig.channel) as other:
+            other.send(Command(1, CommandCode.EMERGENCY_STOP).encode())
+
+    timer = threading.Timer(0.3, estop)
+    with listener(rig.channel) as bus:
+        timer.start()
+        try:
+            result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "2", "--yes")
+        finally:
+            timer.join()
+        frames = heard(bus)
+    assert result.code == 1
+    assert "node 1 left ENABLED: FAULT (EMERGENCY_STOP" in result.err
+    sent = torques(frames)
+    assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
+    assert Command(1, CommandCode.DISABLE) in commands(frames)
+    assert emulator.drivers[1].state is DriverState.FAULT

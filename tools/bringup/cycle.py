@@ -1,0 +1,313 @@
+"""The control cycle of anything that moves a wheel, and the guard that always stops it.
+
+`CycleLoop.cycle` is one cycle of PROTOCOL.md section 4: at the absolute deadline
+`t_0 + k T` send SYNC k, collect the ENCODER replies of the drivers (E2E checked against
+counter k mod 16) until the receive window closes, then send TORQUE k mod 16, which feeds the
+drivers' watchdogs. After an overrun the loop skips to the next deadline.
+
+`powered(...)` is the only way the tool applies torque. It refuses drivers that are not IDLE or
+speak an incompatible protocol, enables them with zero-torque TORQUE frames from the same cycle
+on, and on the way out (completion, any error, Ctrl-C, a dying driver) sends zero torque, then
+DISABLE, then zero torque again. While it runs, SIGINT only sets a flag that the next cycle
+turns into KeyboardInterrupt, so the stop sequence itself cannot be interrupted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+from firmware_protocol import (
+    CommandCode,
+    DriverState,
+    E2EChecker,
+    Encoder,
+    FaultCode,
+    Frame,
+    Heartbeat,
+    ProtocolError,
+    ProtocolVersion,
+    Sync,
+    Torque,
+    WheelSide,
+    encoder_checker,
+    is_compatible,
+)
+from firmware_protocol.ids import ENCODER_BASE
+
+from .errors import BringupError, DriverTimeout
+from .session import Session
+
+DEFAULT_RATE_HZ = 200.0
+RECEIVE_WINDOW = 0.6
+"""Fraction of the period the host waits for the ENCODER replies."""
+ENABLE_TIMEOUT_S = 0.5
+MISSED_LIMIT_S = 0.1
+"""A driver whose ENCODER is missing this long is lost: stop."""
+STOP_CYCLES = 3
+"""Zero-torque cycles before and after DISABLE."""
+
+
+@dataclass(frozen=True)
+class Sample:
+    """What one cycle measured and commanded. Times on the host's monotonic clock."""
+
+    k: int
+    t_s: float
+    """When SYNC k was sent, seconds since the loop started."""
+    encoders: dict[int, Encoder]
+    """The accepted ENCODER of each driver that answered in time."""
+    left_nm: float | None
+    right_nm: float | None
+    """The torques sent after this sample (held until the next cycle's TORQUE); None: none."""
+
+
+@dataclass
+class LinkCounts:
+    """Per-driver ENCODER counts of a loop."""
+
+    received: int = 0
+    missed: int = 0
+    consecutive_missed: int = 0
+
+
+class CycleLoop:
+    """SYNC, ENCODER, TORQUE at a fixed rate on one session."""
+
+    def __init__(self, session: Session, node_ids: Sequence[int], rate_hz: float) -> None:
+        self.session = session
+        self.node_ids = tuple(node_ids)
+        self.period_s = 1.0 / rate_hz
+        self.checkers: dict[int, E2EChecker[Encoder]] = {n: encoder_checker(n) for n in node_ids}
+        self.counts = {n: LinkCounts() for n in node_ids}
+        self.overruns = 0
+        self._k = 0
+        self._t0_s: float | None = None
+        self.last_sent: tuple[float, float] | None = None
+
+    def _wait_until(self, t_s: float) -> None:
+        """Read (and note) whatever arrives until `t_s`."""
+        while (remaining := t_s - time.monotonic()) > 0:
+            frame = self.session.receive_frame(remaining)
+            if frame is not None:
+                self.session.decode(frame)
+
+    def cycle(
+        self,
+        torque: tuple[float, float] | None,
+        before_torque: Callable[[], None] | None = None,
+    ) -> Sample:
+        """One cycle; `torque` is (left, right) N m, None to send no TORQUE frame."""
+        now = time.monotonic()
+        if self._t0_s is None:
+            self._t0_s = now
+        deadline = self._t0_s + self._k * self.period_s
+        if now > deadline + self.period_s:
+            skipped = int((now - self._t0_s) / self.period_s) + 1
+            self.overruns += 1
+            self._k = skipped
+            deadline = self._t0_s + skipped * self.period_s
+        self._wait_until(deadline)
+        k = self._k
+        self._k += 1
+        sent_s = time.monotonic()
+        self.session.send(Sync(k & 0xFF))
+        encoders = self._collect(k, sent_s + RECEIVE_WINDOW * self.period_s)
+        if before_torque is not None:
+            before_torque()
+        if torque is not None:
+            left, right = torque
+            self.session.send(Torque(k & 0x0F, left, right))
+            self.last_sent = (left, right)
+        return Sample(
+            k,
+            sent_s - self._t0_s,
+            encoders,
+            None if torque is None else torque[0],
+            None if torque is None else torque[1],
+        )
+
+    def _collect(self, k: int, window_end_s: float) -> dict[int, Encoder]:
+        found: dict[int, Encoder] = {}
+        session = self.session
+        while len(found) < len(self.node_ids):
+            remaining = window_end_s - time.monotonic()
+            if remaining <= 0:
+                break
+            frame = session.receive_frame(remaining)
+            if frame is None:
+                break
+            node_id = _encoder_node(frame)
+            if node_id in self.checkers:
+                with contextlib.suppress(ProtocolError):  # counted by the checker
+                    found[node_id] = self.checkers[node_id].accept(frame, k & 0x0F)
+            else:
+                session.decode(frame)
+        for node_id in self.node_ids:
+            counts = self.counts[node_id]
+            if node_id in found:
+                counts.received += 1
+                counts.consecutive_missed = 0
+            else:
+                counts.missed += 1
+                counts.consecutive_missed += 1
+        return found
+
+
+def _encoder_node(frame: Frame) -> int | None:
+    offset = frame.arbitration_id - ENCODER_BASE
+    return offset if 1 <= offset <= 31 else None
+
+
+@dataclass
+class Motion:
+    """The drivers `powered` enabled: step them with torques within the limit."""
+
+    loop: CycleLoop
+    sides: dict[int, WheelSide]
+    torque_limit_nm: float
+    interrupted: threading.Event = field(default_factory=threading.Event)
+
+    def step(self, left_nm: float, right_nm: float) -> Sample:
+        """One cycle applying (left, right); KeyboardInterrupt once Ctrl-C was pressed."""
+        if self.interrupted.is_set():
+            raise KeyboardInterrupt
+        for name, value in (("left", left_nm), ("right", right_nm)):
+            if not abs(value) <= self.torque_limit_nm:
+                raise BringupError(
+                    f"{name} torque {value:g} N m is beyond the limit {self.torque_limit_nm:g} N m"
+                )
+        sample = self.loop.cycle((left_nm, right_nm))
+        self._check(sample)
+        return sample
+
+    def _check(self, sample: Sample) -> None:
+        session = self.loop.session
+        for node_id in self.sides:
+            encoder = sample.encoders.get(node_id)
+            if encoder is not None and (encoder.fault or not encoder.enabled):
+                heartbeat = session.heartbeats.get(node_id)
+                why = _fault_of(session, node_id)
+                state = "FAULT" if encoder.fault else "not ENABLED"
+                if heartbeat is not None and not encoder.fault:
+                    state = heartbeat.state.name
+                raise BringupError(f"node {node_id} left ENABLED: {state}{why}")
+            if self.loop.counts[node_id].consecutive_missed * self.loop.period_s > MISSED_LIMIT_S:
+                raise DriverTimeout(node_id, "SYNC with its ENCODER", MISSED_LIMIT_S)
+
+
+def _fault_of(session: Session, node_id: int) -> str:
+    for fault in reversed(session.faults):
+        if fault.node_id == node_id:
+            return f" ({fault.fault_code.name}, detail {fault.detail})"
+    heartbeat = session.heartbeats.get(node_id)
+    if heartbeat is not None and heartbeat.fault_code is not FaultCode.NONE:
+        return f" ({heartbeat.fault_code.name})"
+    return ""
+
+
+def ready_heartbeat(session: Session, node_id: int) -> Heartbeat:
+    """The HEARTBEAT of a driver that may be enabled: IDLE and compatible; else BringupError."""
+    heartbeat = session.heartbeat(node_id, timeout_s=max(session.timeout_s, 1.2))
+    version = ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor)
+    if not is_compatible(version):
+        raise BringupError(f"node {node_id} speaks protocol {version}: not enabling it")
+    if heartbeat.state is DriverState.FAULT:
+        raise BringupError(
+            f"node {node_id} is in FAULT ({heartbeat.fault_code.name}): run clear-faults first"
+        )
+    if heartbeat.state is not DriverState.IDLE:
+        raise BringupError(f"node {node_id} is {heartbeat.state.name}, not IDLE: not enabling it")
+    return heartbeat
+
+
+@contextmanager
+def sigint_sets(flag: threading.Event) -> Iterator[None]:
+    """While inside, SIGINT sets `flag` instead of raising (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        flag.set()
+
+    previous: Any = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextmanager
+def powered(
+    session: Session,
+    node_ids: Sequence[int],
+    *,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    max_torque_nm: float,
+) -> Iterator[Motion]:
+    """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE."""
+    sides: dict[int, WheelSide] = {}
+    limit = max_torque_nm
+    for node_id in node_ids:
+        sides[node_id] = ready_heartbeat(session, node_id).wheel_side
+        limit = min(limit, float(session.read(node_id, "torque_limit_nm")))
+    loop = CycleLoop(session, node_ids, rate_hz)
+    motion = Motion(loop, sides, limit)
+    with sigint_sets(motion.interrupted):
+        try:
+            _enable(session, loop, node_ids)
+            session.note(f"enabled nodes {list(node_ids)}")
+            yield motion
+        finally:
+            _stop(session, loop, node_ids)
+
+
+def _enable(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
+    def send_enable() -> None:
+        for node_id in node_ids:
+            session.command(node_id, CommandCode.ENABLE)
+
+    loop.cycle((0.0, 0.0), before_torque=send_enable)
+    deadline = time.monotonic() + ENABLE_TIMEOUT_S
+    waiting = set(node_ids)
+    while waiting:
+        sample = loop.cycle((0.0, 0.0))
+        for node_id in list(waiting):
+            encoder = sample.encoders.get(node_id)
+            if encoder is not None and encoder.enabled:
+                waiting.discard(node_id)
+            elif encoder is not None and encoder.fault:
+                raise BringupError(f"node {node_id} faulted on ENABLE{_fault_of(session, node_id)}")
+        if waiting and time.monotonic() > deadline:
+            raise DriverTimeout(min(waiting), "ENABLE with an ENABLED ENCODER", ENABLE_TIMEOUT_S)
+
+
+def _stop(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
+    """Zero torque, DISABLE, zero torque: each step tried whatever the one before did."""
+    failure: BaseException | None = None
+    for _ in range(STOP_CYCLES):
+        try:
+            loop.cycle((0.0, 0.0))
+        except Exception as exc:
+            failure = failure or exc
+    for node_id in node_ids:
+        try:
+            session.command(node_id, CommandCode.DISABLE)
+        except Exception as exc:
+            failure = failure or exc
+    for _ in range(STOP_CYCLES):
+        try:
+            loop.cycle((0.0, 0.0))
+        except Exception as exc:
+            failure = failure or exc
+    session.note(f"zero torque, DISABLE sent to nodes {list(node_ids)}")
+    if failure is not None:
+        raise BringupError(f"while stopping: {failure}; check the drivers") from failure

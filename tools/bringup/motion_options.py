@@ -1,0 +1,40 @@
+"""Options shared by the subcommands that move a motor: `--yes`, torque cap, loop rate."""
+
+from __future__ import annotations
+
+import argparse
+
+from .cycle import DEFAULT_RATE_HZ
+from .errors import UsageError
+from .session import positive_float
+
+DEFAULT_MAX_TORQUE_NM = 0.5
+"""control.md's tau_max: the tool never asks more of a wheel unless told to."""
+
+
+def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("motion")
+    group.add_argument(
+        "--yes", action="store_true", help="confirm that the wheels may turn (required)"
+    )
+    group.add_argument(
+        "--max-torque",
+        type=positive_float,
+        default=DEFAULT_MAX_TORQUE_NM,
+        metavar="NM",
+        help="refuse torques above this; the driver's torque_limit_nm also applies "
+        f"(default: {DEFAULT_MAX_TORQUE_NM} N m)",
+    )
+    group.add_argument(
+        "--rate-hz",
+        type=positive_float,
+        default=DEFAULT_RATE_HZ,
+        metavar="HZ",
+        help=f"control rate: SYNC, ENCODER, TORQUE (default: {DEFAULT_RATE_HZ:g} Hz)",
+    )
+
+
+def require_yes(args: argparse.Namespace, what: str) -> None:
+    """UsageError unless `--yes`."""
+    if not args.yes:
+        raise UsageError(f"{what} moves the motors: make sure the wheels are free and add --yes")
