@@ -145,21 +145,29 @@ class Timing:
     def summary(self, rate_hz: float, **counts: int) -> dict[str, float | int]:
         late = np.frombuffer(self.lateness_ns, dtype=np.int64) / 1e3
         comp = np.frombuffer(self.compute_ns, dtype=np.int64) / 1e3
-
-        def pct(values: np.ndarray, q: float) -> float:
-            return float(np.percentile(values, q)) if values.size else 0.0
-
         return {
             "rate_hz": rate_hz,
             "cycles": int(late.size),
             "overruns": self.overruns,
-            "jitter_p50_us": pct(late, 50),
-            "jitter_p99_us": pct(late, 99),
-            "jitter_max_us": float(late.max()) if late.size else 0.0,
-            "compute_p50_us": pct(comp, 50),
-            "compute_p99_us": pct(comp, 99),
+            **loop_time_figures(late, comp),
             **counts,
         }
+
+
+def loop_time_figures(lateness_us: np.ndarray, compute_us: np.ndarray) -> dict[str, float]:
+    """Percentiles of wake-up lateness and compute time, in microseconds; 0 for no cycles.
+    Pure computation: the daemon's summary and the log analysis both use it."""
+
+    def pct(values: np.ndarray, q: float) -> float:
+        return float(np.percentile(values, q)) if values.size else 0.0
+
+    return {
+        "jitter_p50_us": pct(lateness_us, 50),
+        "jitter_p99_us": pct(lateness_us, 99),
+        "jitter_max_us": float(lateness_us.max()) if lateness_us.size else 0.0,
+        "compute_p50_us": pct(compute_us, 50),
+        "compute_p99_us": pct(compute_us, 99),
+    }
 
 
 @dataclass

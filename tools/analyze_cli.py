@@ -1,15 +1,41 @@
-"""`afsmc-analyze`: metrics, plots and checks from the daemon's MCAP run logs."""
+"""`afsmc-analyze`: metrics, plots and checks from the daemon's MCAP run logs.
+
+    afsmc-analyze info RUN.mcap
+    afsmc-analyze report RUN.mcap --out DIR [--json]
+    afsmc-analyze compare A.mcap B.mcap [...] --out DIR
+    afsmc-analyze check RUN.mcap --max-settle-s 2 --max-steady-error-m 0.001 ...
+    afsmc-analyze export RUN.mcap --csv DIR | --candump FILE
+"""
 
 from __future__ import annotations
 
+import sys
+import traceback
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import make_parser, not_built_yet
+from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
+from afsmc_tools.analyze import check, compare, export, info, report
+from afsmc_tools.analyze.errors import AnalysisError, UnreadableLog
 
 PROG = "afsmc-analyze"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser(PROG, "Analyse afsmc-hil MCAP run logs.")
-    parser.parse_args(argv)
-    return not_built_yet(PROG, "log analysis")
+    subparsers = parser.add_subparsers(dest="name", required=True, metavar="COMMAND")
+    for module in (info, report, compare, check, export):
+        module.add_parser(subparsers)
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.command(args)
+        return code
+    except UnreadableLog as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (AnalysisError, OSError, ValueError) as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return EXIT_FAILED

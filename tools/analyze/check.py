@@ -1,0 +1,87 @@
+"""`afsmc-analyze check`: acceptance bounds on one run; exit 0 when all hold, 1 otherwise."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from afsmc_hil.cli_support import EXIT_USAGE
+from afsmc_tools.analyze.report import figures_of, open_for_report
+
+
+@dataclass(frozen=True)
+class Bound:
+    option: str
+    section: str
+    key: str
+    unit: str
+    help: str
+
+
+BOUNDS = (
+    Bound("--max-settle-s", "metrics", "settle_time_s", "s", "settling time"),
+    Bound("--max-iae-m-s", "metrics", "iae_m_s", "m s", "integral of the position error"),
+    Bound("--max-rmse-m", "metrics", "rmse_m", "m", "RMS position error over the run"),
+    Bound("--max-steady-error-m", "metrics", "steady_max_error_m", "m", "steady max error"),
+    Bound("--max-steady-rmse-m", "metrics", "steady_rmse_m", "m", "steady RMS error"),
+    Bound(
+        "--max-steady-heading-error-rad",
+        "metrics",
+        "steady_max_heading_error_rad",
+        "rad",
+        "steady max heading error",
+    ),
+    Bound("--max-torque-tv-per-s", "metrics", "torque_tv_per_s", "N m/s", "chattering"),
+    Bound("--max-peak-torque-nm", "metrics", "peak_torque_nm", "N m", "peak torque"),
+    Bound("--max-saturation", "metrics", "saturation_fraction", "", "fraction at the limit"),
+    Bound("--max-jitter-p99-us", "timing", "jitter_p99_us", "µs", "99th pct wake-up lateness"),
+    Bound("--max-jitter-us", "timing", "jitter_max_us", "µs", "largest wake-up lateness"),
+    Bound("--max-compute-p99-us", "timing", "compute_p99_us", "µs", "99th pct compute time"),
+    Bound("--max-overruns", "timing", "overruns", "", "skipped cycles"),
+    Bound("--max-encoder-misses", "timing", "encoder_misses", "", "missed ENCODER frames"),
+    Bound("--max-crc-errors", "timing", "crc_errors", "", "ENCODER CRC rejections"),
+)
+
+
+def _dest(bound: Bound) -> str:
+    return bound.option.lstrip("-").replace("-", "_")
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("check", help="exit 0 when every given bound holds, else 1")
+    p.add_argument("run", type=Path, help="run log (.mcap)")
+    for b in BOUNDS:
+        p.add_argument(b.option, type=float, metavar="X", help=f"upper bound on {b.help}")
+    p.set_defaults(command=run_command)
+
+
+def evaluate(record: dict[str, Any], limits: dict[str, float]) -> list[tuple[bool, str]]:
+    """One (holds, line) per bound given; a missing figure (never settled) fails."""
+    out = []
+    for b in BOUNDS:
+        limit = limits.get(_dest(b))
+        if limit is None:
+            continue
+        value = record[b.section][b.key]
+        holds = value is not None and not math.isnan(float(value)) and float(value) <= limit
+        shown = "none" if value is None else f"{float(value):.6g}"
+        unit = f" {b.unit}" if b.unit else ""
+        verdict = "ok  " if holds else "FAIL"
+        out.append((holds, f"{verdict} {b.key} = {shown}{unit} (bound <= {limit:g}{unit})"))
+    return out
+
+
+def run_command(args: argparse.Namespace) -> int:
+    limits = {_dest(b): getattr(args, _dest(b)) for b in BOUNDS}
+    if all(v is None for v in limits.values()):
+        print("afsmc-analyze check: give at least one bound, e.g. --max-settle-s 2", file=sys.stderr)
+        return EXIT_USAGE
+    record = figures_of(open_for_report(args.run))
+    results = evaluate(record, {k: v for k, v in limits.items() if v is not None})
+    for _, line in results:
+        print(line)
+    return 0 if all(holds for holds, _ in results) else 1

@@ -1,0 +1,74 @@
+"""`afsmc-analyze compare`: runs side by side, a table and overlaid plots.
+
+With an SMC and an AFSMC run of the paper circle the plots are the paper's Figs. 4-8: the
+reference and the two actual trajectories, and the tracking along X and along Y.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from afsmc_tools.analyze import figures, plots
+from afsmc_tools.analyze.errors import AnalysisError
+from afsmc_tools.analyze.report import figures_of, open_for_report
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("compare", help="a side-by-side table and overlaid plots")
+    p.add_argument("runs", type=Path, nargs="+", metavar="RUN", help="run logs (.mcap)")
+    p.add_argument("--out", type=Path, required=True, help="directory for the comparison")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.set_defaults(command=run_command)
+
+
+def table(labels: list[str], records: list[dict[str, Any]]) -> list[str]:
+    """A Markdown table: one row per figure, one column per run."""
+    lines = ["| figure | " + " | ".join(labels) + " |", "| --- |" + " --- |" * len(labels)]
+    for section in ("metrics", "timing"):
+        for key in records[0][section]:
+            cells = []
+            for r in records:
+                v = r[section].get(key)
+                cells.append("none" if v is None else f"{v:.6g}" if isinstance(v, float) else str(v))
+            lines.append(f"| `{key}` | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _labels(records: list[dict[str, Any]]) -> list[str]:
+    labels = [str(r["controller"]) for r in records]
+    if len(set(labels)) < len(labels):
+        labels = [f"{r['controller']} ({Path(r['log']).stem})" for r in records]
+    return labels
+
+
+def run_command(args: argparse.Namespace) -> int:
+    if len(args.runs) < 2:
+        raise AnalysisError("compare needs at least two run logs")
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [open_for_report(p) for p in args.runs]
+    records = [figures_of(r) for r in runs]
+    labels = _labels(records)
+    samples = [(label, figures.samples(r)) for label, r in zip(labels, runs, strict=True)]
+    scenarios = sorted({r.scenario for r in runs})
+    title = f"{', '.join(scenarios)}: " + " vs ".join(labels)
+    images = [
+        plots.trajectory(samples, out / "trajectories.png", title),
+        plots.tracking(samples, 0, out / "tracking_x.png"),
+        plots.tracking(samples, 1, out / "tracking_y.png"),
+        plots.errors(samples, out / "errors.png"),
+        plots.torques(samples, out / "torques.png"),
+    ]
+    rows = table(labels, records)
+    page = [f"# Comparison: {title}", "", *rows, "", "## Plots", ""]
+    page += [f"![{p.stem}]({p.name})" for p in images]
+    (out / "compare.md").write_text("\n".join(page) + "\n")
+    if args.json:
+        print(json.dumps({label: r for label, r in zip(labels, records, strict=True)}))
+    else:
+        print("\n".join(rows))
+        print(f"comparison written to {out / 'compare.md'}")
+    return 0

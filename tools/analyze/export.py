@@ -1,0 +1,114 @@
+"""`afsmc-analyze export`: one CSV per channel, or the raw CAN frames as a candump log.
+
+CSV values are read with Python's own float parser, so they are exactly the logged numbers
+(written with `repr`). The candump log uses `candump -L` lines, `(sec.usec) can0 ID#DATA`,
+which `cantools decode` reads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CAN_TX, TOPIC_LOG
+from afsmc_tools.analyze.errors import AnalysisError
+from afsmc_tools.analyze.loading import open_run
+from afsmc_tools.analyze.run_log import ALL_TOPICS, RunLog
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("export", help="CSV per channel, or the CAN frames for candump")
+    p.add_argument("run", type=Path, help="run log (.mcap)")
+    p.add_argument("--csv", type=Path, metavar="DIR", help="write one CSV per channel to DIR")
+    p.add_argument("--candump", type=Path, metavar="FILE", help="write the CAN frames to FILE")
+    p.add_argument("--interface", default="can0", help="interface name in the candump log")
+    p.set_defaults(command=run_command)
+
+
+def csv_name(topic: str) -> str:
+    return topic.strip("/").replace("/", "_") + ".csv"
+
+
+def _cell(value: float, integer: bool) -> str:
+    if np.isnan(value):
+        return ""
+    return str(int(value)) if integer else repr(float(value))
+
+
+def write_csv(run: RunLog, directory: Path) -> list[Path]:
+    directory.mkdir(parents=True, exist_ok=True)
+    written = []
+    for topic, cols in run.topics.items():
+        path = directory / csv_name(topic)
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            if topic == TOPIC_LOG:
+                w.writerow(["log_time_ns", "level", "name", "message"])
+                for line in run.log_lines:
+                    w.writerow([line.t_ns, line.level, line.name, line.message])
+            else:
+                names = ["log_time_ns", *run.field_names.get(topic, [])]
+                names = [n for n in names if n in cols]
+                has_data = topic in run.can_data
+                w.writerow(names + (["data"] if has_data else []))
+                integer = [cols[n].dtype.kind == "i" or n in _INTEGER for n in names]
+                for i in range(cols["log_time_ns"].size):
+                    row = [_cell(cols[n][i], integer[j]) for j, n in enumerate(names)]
+                    if has_data:
+                        row.append(run.can_data[topic][i, : int(cols["dlc"][i])].tobytes().hex())
+                    w.writerow(row)
+        written.append(path)
+    return written
+
+
+_INTEGER = {
+    "timestamp.sec",
+    "timestamp.nsec",
+    "cycle",
+    "deadline_ns",
+    "id",
+    "dlc",
+    "encoder_missed",
+    "overrun",
+}
+
+
+def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
+    """Every logged CAN frame, received and sent, in log time order."""
+    rows: list[tuple[int, int, bytes]] = []
+    for topic in (TOPIC_CAN_RX, TOPIC_CAN_TX):
+        cols = run.columns(topic)
+        if "id" not in cols:
+            continue
+        data = run.can_data[topic]
+        for t, ident, dlc, payload in zip(
+            cols["log_time_ns"].tolist(),
+            cols["id"].astype(np.int64).tolist(),
+            cols["dlc"].astype(np.int64).tolist(),
+            data,
+            strict=True,
+        ):
+            rows.append((t, ident, payload[:dlc].tobytes()))
+    rows.sort(key=lambda r: r[0])
+    return [
+        f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
+        f"{ident:03X}#{payload.hex().upper()}"
+        for t, ident, payload in rows
+    ]
+
+
+def run_command(args: argparse.Namespace) -> int:
+    if args.csv is None and args.candump is None:
+        raise AnalysisError("export needs --csv DIR or --candump FILE (or both)")
+    topics = ALL_TOPICS if args.csv is not None else (TOPIC_CAN_RX, TOPIC_CAN_TX)
+    run = open_run(args.run, topics=topics, exact=True)
+    if args.csv is not None:
+        for path in write_csv(run, args.csv):
+            print(f"wrote {path}")
+    if args.candump is not None:
+        args.candump.write_text("\n".join(candump_lines(run, args.interface)) + "\n")
+        print(f"wrote {args.candump}")
+    return 0

@@ -1,0 +1,180 @@
+"""The figures of a run read from its log: tracking metrics, loop timing, frame loss and CRC.
+
+Pure computation on a `RunLog` already in memory. The tracking metrics come from
+`afsmc_hil.metrics.tracking_metrics` on the same samples the demo uses: the true pose where the
+emulator's TRUE_POSE was logged at a cycle's log time, else the estimate. The timing figures
+come from the daemon's own `loop_time_figures`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from afsmc_hil.daemon import loop_time_figures
+from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
+from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_POSE_TRUE, TOPIC_TIMING
+from afsmc_tools.analyze.errors import AnalysisError
+from afsmc_tools.analyze.run_log import RunLog
+from firmware_protocol import e2e, encoder_id
+
+
+@dataclass(frozen=True)
+class Samples:
+    """One row per RUNNING cycle: what the metrics and the plots are drawn from."""
+
+    t_s: np.ndarray
+    estimate: np.ndarray  # (n, 3) x, y, theta
+    reference: np.ndarray  # (n, 3)
+    true: np.ndarray  # (n, 3), NaN where no TRUE_POSE was logged at the cycle's log time
+    torque: np.ndarray  # (n, 2) right, left
+
+    @property
+    def has_true(self) -> bool:
+        return bool(self.true.size) and not bool(np.isnan(self.true).all())
+
+
+def samples(run: RunLog) -> Samples:
+    ctrl = run.columns(TOPIC_CONTROLLER)
+    if "t_s" not in ctrl or ctrl["t_s"].size < 2:
+        raise AnalysisError(f"{run.path}: fewer than two control cycles were logged")
+
+    def stack(*names: str) -> np.ndarray:
+        return np.column_stack([ctrl[n] for n in names])
+
+    true = np.full((ctrl["t_s"].size, 3), np.nan)
+    pose = run.columns(TOPIC_POSE_TRUE)
+    if pose.get("log_time_ns", np.zeros(0)).size:
+        order = np.argsort(pose["log_time_ns"], kind="stable")
+        times = pose["log_time_ns"][order]
+        # The daemon keeps the last TRUE_POSE paired with a cycle: take the last at each time.
+        at = np.searchsorted(times, ctrl["log_time_ns"], side="right") - 1
+        hit = (at >= 0) & (times[np.maximum(at, 0)] == ctrl["log_time_ns"])
+        rows = order[at[hit]]
+        theta = 2.0 * np.arctan2(pose["pose.orientation.z"][rows], pose["pose.orientation.w"][rows])
+        true[hit] = np.column_stack(
+            [pose["pose.position.x"][rows], pose["pose.position.y"][rows], theta]
+        )
+    return Samples(
+        t_s=ctrl["t_s"],
+        estimate=stack("x_m", "y_m", "theta_rad"),
+        reference=stack("ref_x_m", "ref_y_m", "ref_theta_rad"),
+        true=true,
+        torque=stack("torque_right_nm", "torque_left_nm"),
+    )
+
+
+def _info_float(run: RunLog, key: str, default: float) -> float:
+    value = run.run_info.get(key)
+    return default if value is None else float(value)
+
+
+def metrics(run: RunLog, s: Samples | None = None) -> TrackingMetrics:
+    """control.md section 6 on the true pose when logged, else on the estimate."""
+    s = s or samples(run)
+    pose = s.true if s.has_true else s.estimate
+    keep = ~np.isnan(pose).any(axis=1)
+    if np.count_nonzero(keep) < 2:
+        raise AnalysisError(f"{run.path}: fewer than two cycles with a pose")
+    return tracking_metrics(
+        time_s=s.t_s[keep],
+        x_m=pose[keep, 0],
+        y_m=pose[keep, 1],
+        theta_rad=pose[keep, 2],
+        x_ref_m=s.reference[keep, 0],
+        y_ref_m=s.reference[keep, 1],
+        theta_ref_rad=s.reference[keep, 2],
+        tau_right_nm=s.torque[keep, 0],
+        tau_left_nm=s.torque[keep, 1],
+        torque_limit_nm=_info_float(run, "torque_limit_nm", math.inf),
+        settle_band_m=_info_float(run, "settle_band_m", 0.005),
+        steady_start_s=_info_float(run, "steady_start_s", 10.0),
+    )
+
+
+def encoder_ids(run: RunLog) -> tuple[int, int]:
+    bus = run.config.get("bus", {})
+    return encoder_id(int(bus.get("left_node_id", 1))), encoder_id(int(bus.get("right_node_id", 2)))
+
+
+def crc_failures(ids: np.ndarray, dlc: np.ndarray, data: np.ndarray) -> np.ndarray:
+    """Whether each frame's byte 0 is not its E2E Profile 2 CRC (with the codec's tables)."""
+    bad = np.zeros(ids.size, dtype=bool)
+    for length in np.unique(dlc).tolist():
+        if length < 2:
+            continue
+        rows = np.flatnonzero(dlc == length)
+        counter = data[rows, 1] & 0x0F
+        data_id = (ids[rows] + 16 * counter) & 0xFF
+        crc_input = np.column_stack([data[rows, 1:length], data_id]).astype(np.intp)
+        crc = np.full(rows.size, e2e.crc8(bytes(length)), dtype=np.uint8)
+        for position in range(length):
+            table = np.frombuffer(e2e.byte_table(length, position), dtype=np.uint8)
+            crc ^= table[crc_input[:, position]]
+        bad[rows] = crc != data[rows, 0]
+    return bad
+
+
+@dataclass(frozen=True)
+class FrameHealth:
+    """Frame loss and CRC rejections, per second of log time from the first cycle."""
+
+    second: np.ndarray
+    encoder_missed: np.ndarray
+    crc_rejections: np.ndarray
+
+
+def _encoder_crc_times(run: RunLog) -> np.ndarray:
+    rx = run.columns(TOPIC_CAN_RX)
+    if "id" not in rx:
+        return np.zeros(0, dtype=np.int64)
+    ids = rx["id"].astype(np.int64)
+    encoder = np.isin(ids, encoder_ids(run))
+    data = run.can_data[TOPIC_CAN_RX][encoder]
+    bad = crc_failures(ids[encoder], rx["dlc"].astype(np.int64)[encoder], data)
+    return np.asarray(rx["log_time_ns"][encoder][bad])
+
+
+def frame_health(run: RunLog) -> FrameHealth:
+    timing = run.columns(TOPIC_TIMING)
+    t0 = int(timing["log_time_ns"][0]) if timing.get("log_time_ns", np.zeros(0)).size else 0
+    crc_times = _encoder_crc_times(run)
+    last = max(
+        int(timing["log_time_ns"][-1]) if "log_time_ns" in timing and timing["log_time_ns"].size else t0,
+        int(crc_times.max()) if crc_times.size else t0,
+    )
+    n = max(1, (last - t0) // 1_000_000_000 + 1)
+    missed = np.zeros(n)
+    if "encoder_missed" in timing:
+        sec = np.clip((timing["log_time_ns"] - t0) // 1_000_000_000, 0, n - 1)
+        missed = np.bincount(sec, weights=timing["encoder_missed"], minlength=n)
+    crc_sec = np.clip((crc_times - t0) // 1_000_000_000, 0, n - 1)
+    crc = np.bincount(crc_sec, minlength=n).astype(float)
+    return FrameHealth(np.arange(n), missed, crc)
+
+
+def timing(run: RunLog) -> dict[str, Any]:
+    """The demo's "timing" keys, computed from the logged cycles; `log_drops` is only known
+    from a summary record (a drop is a record that never reached the file)."""
+    cols = run.columns(TOPIC_TIMING)
+    late = cols.get("lateness_us", np.zeros(0))
+    comp = cols.get("compute_us", np.zeros(0))
+    cycle = cols.get("cycle", np.zeros(0))
+    skipped = int(np.sum(np.diff(cycle) - 1)) if cycle.size > 1 else 0
+    recorded: dict[str, Any] = {}
+    if run.summary and run.summary.get("timing"):
+        import json
+
+        recorded = json.loads(run.summary["timing"])
+    return {
+        "rate_hz": run.rate_hz,
+        "cycles": int(late.size),
+        "overruns": skipped,
+        **loop_time_figures(late, comp),
+        "encoder_misses": int(np.sum(cols.get("encoder_missed", np.zeros(0)))),
+        "crc_errors": int(_encoder_crc_times(run).size),
+        "log_drops": int(recorded.get("log_drops", 0)),
+    }

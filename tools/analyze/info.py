@@ -1,0 +1,55 @@
+"""`afsmc-analyze info`: what a run log holds, in a few lines."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from afsmc_hil.runlog import TOPIC_CONTROLLER, TOPIC_LOG
+from afsmc_tools.analyze.loading import loss_line, open_run
+from afsmc_tools.analyze.run_log import RunLog
+
+_LEVELS = {1: "DEBUG", 2: "INFO", 3: "WARNING", 4: "ERROR", 5: "FATAL"}
+
+
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("info", help="duration, rate, channels, state changes and faults")
+    p.add_argument("run", type=Path, help="run log (.mcap)")
+    p.set_defaults(command=run_command)
+
+
+def describe(run: RunLog) -> list[str]:
+    ctrl = run.columns(TOPIC_CONTROLLER)
+    times = ctrl.get("log_time_ns")
+    duration = (int(times[-1]) - int(times[0])) / 1e9 if times is not None and times.size else 0.0
+    lines = [
+        f"file:        {run.path} ({run.file_size} bytes)",
+        f"complete:    {'yes' if run.complete else 'no'}",
+        f"controller:  {run.controller}",
+        f"scenario:    {run.scenario}",
+        f"rate:        {run.rate_hz:g} Hz, clock {run.run_info.get('clock', '?')}",
+        f"on emulator: {run.run_info.get('on_emulator', '?')}",
+        f"duration:    {duration:.3f} s of RUNNING cycles",
+        "channels:",
+    ]
+    lines += [f"  {topic:<24} {count:>10} messages" for topic, count in run.message_counts.items()]
+    lines.append("state changes and faults:")
+    for line in run.log_lines:
+        rel = (line.t_ns - run.log_lines[0].t_ns) / 1e9
+        level = _LEVELS.get(line.level, str(line.level))
+        lines.append(f"  {rel:9.3f} s {level:<7} {line.name}: {line.message}")
+    if run.summary is not None:
+        cause = run.summary.get("cause") or "none"
+        lines.append(f"ended:       {run.summary.get('state', '?')} (fault cause: {cause})")
+    else:
+        lines.append("ended:       no summary record (the run did not end in order)")
+    loss = loss_line(run)
+    if loss is not None:
+        lines.append(loss)
+    return lines
+
+
+def run_command(args: argparse.Namespace) -> int:
+    run = open_run(args.run, topics=(TOPIC_CONTROLLER, TOPIC_LOG), wanted={TOPIC_CONTROLLER: ()})
+    print("\n".join(describe(run)))
+    return 0

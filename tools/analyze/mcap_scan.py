@@ -1,0 +1,254 @@
+"""A linear scan of an MCAP file's data section that survives a file cut short.
+
+It walks the top-level records from the start (it never needs the summary section, which a
+crashed writer never wrote), decompresses each chunk once, and finds each channel's messages
+through the message index records that follow the chunk, so message data is sliced out with
+numpy rather than record by record. A chunk without its message indexes (the last one of a cut
+file) is walked record by record instead. Whatever follows the last complete record is counted
+as lost, with the time span the partial chunk's header announced if that much was written.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import zstandard
+
+from afsmc_tools.analyze.errors import UnreadableLog
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_MESSAGE_INDEX = 0x07
+OP_METADATA = 0x0C
+OP_DATA_END = 0x0F
+
+_RECORD_HEAD = struct.Struct("<BQ")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+# opcode, record length, channel id, sequence, log time, publish time: then the data.
+_MESSAGE_DATA_START = 1 + 8 + 2 + 4 + 8 + 8
+_MESSAGE_FIXED = _MESSAGE_DATA_START - 9
+
+
+@dataclass(frozen=True, slots=True)
+class Channel:
+    id: int
+    topic: str
+    message_encoding: str
+    schema_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class Loss:
+    """What a cut-short file lost after its last complete record."""
+
+    bytes_lost: int
+    start_ns: int | None  # the partial chunk's announced message times, when readable
+    end_ns: int | None
+
+
+@dataclass
+class ChunkMessages:
+    """The messages of one chunk, by channel: log times and slices of the chunk's bytes."""
+
+    data: np.ndarray  # the decompressed chunk, uint8
+    by_channel: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]  # times, starts, ends
+    channels: dict[int, Channel]  # every channel met so far
+
+
+@dataclass
+class ScanResult:
+    profile: str
+    library: str
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    complete: bool = False  # the footer was reached
+    loss: Loss | None = None
+    file_size: int = 0
+
+
+def _string(buf: memoryview, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    pos += 4
+    return bytes(buf[pos : pos + n]).decode(), pos + n
+
+
+def _string_map(buf: memoryview, pos: int) -> tuple[dict[str, str], int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    pos += 4
+    end = pos + n
+    out: dict[str, str] = {}
+    while pos < end:
+        key, pos = _string(buf, pos)
+        value, pos = _string(buf, pos)
+        out[key] = value
+    return out, end
+
+
+def _channel(content: memoryview) -> Channel:
+    channel_id, schema_id = struct.unpack_from("<HH", content, 0)
+    topic, pos = _string(content, 4)
+    encoding, pos = _string(content, pos)
+    return Channel(channel_id, topic, encoding, schema_id)
+
+
+def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
+    if compression == "":
+        return bytes(payload)
+    if compression == "zstd":
+        return bytes(zstandard.ZstdDecompressor().decompress(payload, max_output_size=size))
+    if compression == "lz4":
+        raise UnreadableLog("lz4-compressed chunks are not written by afsmc-hil")
+    raise UnreadableLog(f"unknown chunk compression {compression!r}")
+
+
+def _walk_chunk(
+    data: bytes, channels: dict[int, Channel]
+) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Message positions of a chunk found by walking its records; notes its channels."""
+    view = memoryview(data)
+    rows: dict[int, list[tuple[int, int, int]]] = {}
+    pos = 0
+    while pos + 9 <= len(data):
+        opcode, length = _RECORD_HEAD.unpack_from(view, pos)
+        content = pos + 9
+        if content + length > len(data):
+            break
+        if opcode == OP_MESSAGE:
+            channel_id, _, log_time = struct.unpack_from("<HIQ", view, content)
+            rows.setdefault(channel_id, []).append(
+                (log_time, pos + _MESSAGE_DATA_START, content + length)
+            )
+        elif opcode == OP_CHANNEL:
+            ch = _channel(view[content : content + length])
+            channels[ch.id] = ch
+        pos = content + length
+    out = {}
+    for channel_id, items in rows.items():
+        arr = np.array(items, dtype=np.int64).reshape(-1, 3)
+        out[channel_id] = (arr[:, 0], arr[:, 1], arr[:, 2])
+    return out
+
+
+def _from_indexes(
+    data: bytes, indexes: dict[int, bytes], channels: dict[int, Channel]
+) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Message positions of a chunk from its message index records, vectorised."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    out = {}
+    covered = 0
+    for channel_id, raw in indexes.items():
+        pairs = np.frombuffer(raw, dtype="<u8").reshape(-1, 2)
+        times = pairs[:, 0].astype(np.int64)
+        offsets = pairs[:, 1].astype(np.int64)
+        length_bytes = buf[(offsets + 1)[:, None] + np.arange(8)]
+        lengths = length_bytes.copy().view("<u8").reshape(-1).astype(np.int64)
+        starts = offsets + _MESSAGE_DATA_START
+        ends = offsets + 9 + lengths
+        covered += int(np.sum(lengths)) + 9 * lengths.size
+        out[channel_id] = (times, starts, ends)
+    if covered != len(data) or not channels:
+        # Schemas and channels share the chunk with messages: walk it once to find them.
+        return _walk_chunk(data, channels)
+    return out
+
+
+def scan(
+    raw: bytes,
+    on_chunk: Callable[[ChunkMessages], None],
+    progress: Callable[[int, int], None] | None = None,
+) -> ScanResult:
+    """Walk `raw` (the whole file), calling `on_chunk` for each complete chunk."""
+    if not raw.startswith(MAGIC):
+        raise UnreadableLog("not an MCAP file (no MCAP magic at the start)")
+    view = memoryview(raw)
+    size = len(raw)
+    pos = len(MAGIC)
+    result: ScanResult | None = None
+    pending: tuple[bytes, dict[int, bytes]] | None = None
+
+    def finish_chunk() -> None:
+        nonlocal pending
+        if pending is not None:
+            data, indexes = pending
+            assert result is not None
+            by_channel = (
+                _from_indexes(data, indexes, result.channels)
+                if indexes
+                else _walk_chunk(data, result.channels)
+            )
+            on_chunk(
+                ChunkMessages(np.frombuffer(data, dtype=np.uint8), by_channel, result.channels)
+            )
+            pending = None
+
+    while True:
+        if pos + 9 > size:
+            break
+        opcode, length = _RECORD_HEAD.unpack_from(view, pos)
+        content_start = pos + 9
+        content_end = content_start + length
+        if content_end > size:
+            break
+        content = view[content_start:content_end]
+        if result is None:
+            if opcode != OP_HEADER:
+                raise UnreadableLog("not an MCAP file (no header record)")
+            profile, p = _string(content, 0)
+            library, _ = _string(content, p)
+            result = ScanResult(profile, library, file_size=size)
+        elif opcode == OP_CHUNK:
+            finish_chunk()
+            _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
+            compression, p = _string(content, _CHUNK_HEAD.size)
+            (n,) = struct.unpack_from("<Q", content, p)
+            payload = content[p + 8 : p + 8 + n]
+            pending = (_decompress(compression, payload, uncompressed_size), {})
+        elif opcode == OP_MESSAGE_INDEX:
+            if pending is not None:
+                (channel_id,) = struct.unpack_from("<H", content, 0)
+                (n,) = struct.unpack_from("<I", content, 2)
+                pending[1][channel_id] = bytes(content[6 : 6 + n])
+        else:
+            finish_chunk()
+            if opcode == OP_CHANNEL:
+                ch = _channel(content)
+                result.channels[ch.id] = ch
+            elif opcode == OP_METADATA:
+                name, p = _string(content, 0)
+                result.metadata[name], _ = _string_map(content, p)
+            elif opcode == OP_DATA_END:
+                result.complete = True
+                pos = content_end
+                break
+        pos = content_end
+        if progress is not None:
+            progress(pos, size)
+    if result is None:
+        raise UnreadableLog("not an MCAP file (cut short inside its header)")
+    finish_chunk()
+    if not result.complete:
+        start_ns = end_ns = None
+        if pos + 9 + _CHUNK_HEAD.size <= size and raw[pos] == OP_CHUNK:
+            start_ns, end_ns, _, _ = _CHUNK_HEAD.unpack_from(view, pos + 9)
+        result.loss = Loss(size - pos, start_ns, end_ns)
+    if progress is not None:
+        progress(size, size)
+    return result
+
+
+def message_slices(chunk: ChunkMessages, channel_id: int) -> Iterator[bytes]:
+    """Each message's data on one channel, as bytes (the slow path, for small channels)."""
+    entry = chunk.by_channel.get(channel_id)
+    if entry is None:
+        return
+    data = chunk.data
+    for start, end in zip(entry[1].tolist(), entry[2].tolist(), strict=True):
+        yield data[start:end].tobytes()

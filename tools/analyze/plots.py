@@ -1,0 +1,164 @@
+"""The report's and the comparison's PNG figures, drawn with matplotlib's Agg backend.
+
+Long runs are thinned to at most `MAX_POINTS` points per line before drawing: a figure a few
+hundred pixels wide cannot show more, and the figures of merit are computed on every sample.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from afsmc_hil.runlog import TOPIC_CONTROLLER, TOPIC_TIMING  # noqa: E402
+from afsmc_tools.analyze.figures import FrameHealth, Samples  # noqa: E402
+from afsmc_tools.analyze.run_log import RunLog  # noqa: E402
+
+MAX_POINTS = 20_000
+
+
+def _thin(n: int) -> slice:
+    return slice(None, None, max(1, n // MAX_POINTS))
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def trajectory(runs: Sequence[tuple[str, Samples]], path: Path, title: str) -> Path:
+    """The reference and each run's path in the plane (true pose when logged)."""
+    fig, ax = plt.subplots(figsize=(6, 6))
+    _, first = runs[0]
+    k = _thin(first.t_s.size)
+    ax.plot(first.reference[k, 0], first.reference[k, 1], "k--", label="reference")
+    for label, s in runs:
+        k = _thin(s.t_s.size)
+        ax.plot(s.estimate[k, 0], s.estimate[k, 1], label=f"{label} estimate")
+        if s.has_true:
+            ax.plot(s.true[k, 0], s.true[k, 1], ":", label=f"{label} true pose")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True)
+    return _save(fig, path)
+
+
+def _actual(s: Samples) -> np.ndarray:
+    return s.true if s.has_true else s.estimate
+
+
+def tracking(runs: Sequence[tuple[str, Samples]], axis: int, path: Path) -> Path:
+    """x(t) or y(t) of each run against the reference."""
+    name = "xy"[axis]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    _, first = runs[0]
+    k = _thin(first.t_s.size)
+    ax.plot(first.t_s[k], first.reference[k, axis], "k--", label=f"reference {name}_r")
+    for label, s in runs:
+        k = _thin(s.t_s.size)
+        ax.plot(s.t_s[k], _actual(s)[k, axis], label=f"{label} {name}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"{name} [m]")
+    ax.set_title(f"tracking along {name.upper()}")
+    ax.legend()
+    ax.grid(True)
+    return _save(fig, path)
+
+
+def errors(runs: Sequence[tuple[str, Samples]], path: Path) -> Path:
+    """Position error e_A and wrapped heading error over time."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for label, s in runs:
+        k = _thin(s.t_s.size)
+        pose = _actual(s)
+        e = np.hypot(pose[:, 0] - s.reference[:, 0], pose[:, 1] - s.reference[:, 1])
+        heading = np.remainder(s.reference[:, 2] - pose[:, 2] + np.pi, 2 * np.pi) - np.pi
+        top.plot(s.t_s[k], e[k] * 1e3, label=label)
+        bottom.plot(s.t_s[k], heading[k], label=label)
+    top.set_ylabel("position error e_A [mm]")
+    top.set_yscale("symlog", linthresh=0.01)
+    bottom.set_ylabel("heading error [rad]")
+    bottom.set_xlabel("t [s]")
+    for ax in (top, bottom):
+        ax.legend()
+        ax.grid(True)
+    return _save(fig, path)
+
+
+def torques(runs: Sequence[tuple[str, Samples]], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for label, s in runs:
+        k = _thin(s.t_s.size)
+        ax.plot(s.t_s[k], s.torque[k, 0], label=f"{label} right wheel")
+        ax.plot(s.t_s[k], s.torque[k, 1], label=f"{label} left wheel")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("torque [N m]")
+    ax.set_title("wheel torques")
+    ax.legend()
+    ax.grid(True)
+    return _save(fig, path)
+
+
+def _unit(name: str) -> str:
+    for suffix, unit in (("_m_s2", "m/s²"), ("_m_s", "m/s"), ("_m", "m"), ("_rad", "rad")):
+        if name.endswith(suffix):
+            return unit
+    return "1"
+
+
+def internals(run: RunLog, path: Path) -> Path | None:
+    """Whatever the controller logged besides pose and torque: one panel per unit."""
+    names = run.internal_names()
+    if not names:
+        return None
+    ctrl = run.columns(TOPIC_CONTROLLER)
+    units = sorted({_unit(n) for n in names})
+    fig, axes = plt.subplots(len(units), 1, figsize=(8, 2.5 * len(units)), sharex=True)
+    axes_list = list(np.atleast_1d(axes))
+    k = _thin(ctrl["t_s"].size)
+    for ax, unit in zip(axes_list, units, strict=True):
+        for name in names:
+            if _unit(name) == unit and name in ctrl:
+                ax.plot(ctrl["t_s"][k], ctrl[name][k], label=name)
+        ax.set_ylabel(f"[{unit}]")
+        ax.legend(fontsize="small")
+        ax.grid(True)
+    axes_list[0].set_title(f"{run.controller} internals (sliding variables, gains)")
+    axes_list[-1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def lateness_histogram(run: RunLog, path: Path) -> Path:
+    late = run.columns(TOPIC_TIMING).get("lateness_us", np.zeros(0))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.hist(late, bins=100, label=f"{late.size} cycles")
+    ax.set_yscale("log")
+    ax.set_xlabel("wake-up lateness [µs]")
+    ax.set_ylabel("cycles")
+    ax.set_title("wake-up lateness")
+    ax.legend()
+    ax.grid(True)
+    return _save(fig, path)
+
+
+def frame_health(health: FrameHealth, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.step(health.second, health.encoder_missed, where="post", label="encoder frames missed")
+    ax.step(health.second, health.crc_rejections, where="post", label="CRC rejections")
+    ax.set_xlabel("t since first cycle [s]")
+    ax.set_ylabel("frames per second")
+    ax.set_title("frame loss and CRC rejections")
+    ax.legend()
+    ax.grid(True)
+    return _save(fig, path)

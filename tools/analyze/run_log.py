@@ -1,0 +1,241 @@
+"""A run log read back: run metadata, the cycles as numpy columns, CAN frames and log lines.
+
+The shell around `mcap_scan` and `numbers`: it reads the file, keeps only the topics asked for,
+and turns each topic's messages into columns in batches of a few megabytes, so an hour-long
+log is never held as Python objects. Columns are named as in the message (`x_m`, `torque_left_nm`,
+`pose.position.x`), plus `log_time_ns`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Collection
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afsmc_hil.runlog import (
+    PROFILE,
+    TOPIC_CAN_RX,
+    TOPIC_CAN_TX,
+    TOPIC_CONTROLLER,
+    TOPIC_LOG,
+    TOPIC_POSE_ESTIMATED,
+    TOPIC_POSE_REFERENCE,
+    TOPIC_POSE_TRUE,
+    TOPIC_TIMING,
+)
+from afsmc_tools.analyze import numbers
+from afsmc_tools.analyze.errors import UnreadableLog
+from afsmc_tools.analyze.mcap_scan import ChunkMessages, Loss, scan
+
+ALL_TOPICS = (
+    TOPIC_POSE_ESTIMATED,
+    TOPIC_POSE_REFERENCE,
+    TOPIC_POSE_TRUE,
+    TOPIC_CONTROLLER,
+    TOPIC_TIMING,
+    TOPIC_CAN_RX,
+    TOPIC_CAN_TX,
+    TOPIC_LOG,
+)
+_BATCH_BYTES = 4 << 20
+Columns = dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class LogLine:
+    t_ns: int
+    level: int
+    name: str
+    message: str
+
+
+@dataclass
+class RunLog:
+    path: Path
+    file_size: int
+    complete: bool
+    loss: Loss | None
+    run_info: dict[str, str]
+    config: dict[str, Any]
+    summary: dict[str, str] | None
+    message_counts: dict[str, int]
+    topics: dict[str, Columns] = field(default_factory=dict)
+    can_data: dict[str, np.ndarray] = field(default_factory=dict)  # topic -> (n, 8) uint8
+    log_lines: list[LogLine] = field(default_factory=list)
+    field_names: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def rate_hz(self) -> float:
+        return float(self.run_info.get("rate_hz", "nan"))
+
+    @property
+    def controller(self) -> str:
+        return self.run_info.get("controller", "?")
+
+    @property
+    def scenario(self) -> str:
+        return self.run_info.get("scenario", "?")
+
+    def columns(self, topic: str) -> Columns:
+        return self.topics.get(topic, {})
+
+    def internal_names(self) -> list[str]:
+        """The controller's own internals: the controller columns after the fixed ones."""
+        names = self.field_names.get(TOPIC_CONTROLLER, [])
+        if "torque_left_nm" not in names:
+            return []
+        return names[names.index("torque_left_nm") + 1 :]
+
+
+class _TopicReader:
+    """One topic's messages, gathered per chunk and turned into columns per batch."""
+
+    def __init__(self, topic: str, wanted: Collection[str] | None, exact: bool) -> None:
+        self.topic = topic
+        self.wanted = wanted
+        self.exact = exact
+        self.names: list[str] | None = None
+        self.strings: list[str] = []
+        self._parts: list[bytes] = []
+        self._times: list[np.ndarray] = []
+        self._lengths: list[np.ndarray] = []
+        self._pending_bytes = 0
+        self._out: dict[str, list[np.ndarray]] = {}
+        self._hex: list[np.ndarray] = []
+        self.lines: list[LogLine] = []
+        self.count = 0
+
+    def add(self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        times, starts, ends = entry
+        data = chunk.data
+        lengths = ends - starts
+        first_out = np.cumsum(lengths) - lengths
+        index = np.arange(int(lengths.sum())) + np.repeat(starts - first_out, lengths)
+        part = data[index].tobytes()
+        if self.names is None:
+            first = part[: int(ends[0] - starts[0])]
+            self.names, self.strings = numbers.leaf_names(first)
+        self._parts.append(part)
+        self._times.append(times)
+        self._lengths.append(ends - starts)
+        self._pending_bytes += len(part)
+        self.count += times.size
+        if self._pending_bytes >= _BATCH_BYTES:
+            self._decode()
+
+    def _decode(self) -> None:
+        if not self._parts:
+            return
+        raw = b"".join(self._parts)
+        times = np.concatenate(self._times)
+        lengths = np.concatenate(self._lengths)
+        self._parts, self._times, self._lengths, self._pending_bytes = [], [], [], 0
+        self._out.setdefault("log_time_ns", []).append(times)
+        if self.topic == TOPIC_LOG:
+            self._decode_lines(raw, times, lengths)
+            return
+        assert self.names is not None
+        wanted = [n for n in self.names if self.wanted is None or n in self.wanted]
+        buf = np.frombuffer(numbers.normalise_literals(raw), dtype=np.uint8)
+        cols = None if self.exact else numbers.columns(buf, times.size, self.names, wanted)
+        if cols is None:
+            cols = self._decode_slowly(raw, lengths, wanted)
+        for name, values in cols.items():
+            self._out.setdefault(name, []).append(values)
+        if "data" in self.strings:
+            _, _, string_starts = numbers.value_spans(buf)
+            dlc = cols["dlc"] if "dlc" in cols else self._decode_slowly(raw, lengths, ["dlc"])["dlc"]
+            self._hex.append(numbers.hex_bytes(buf, string_starts, dlc.astype(np.int64)))
+
+    def _decode_slowly(self, raw: bytes, lengths: np.ndarray, wanted: list[str]) -> Columns:
+        bounds = np.concatenate([[0], np.cumsum(lengths)]).tolist()
+        rows = [json.loads(raw[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+        def leaf(message: dict[str, Any], name: str) -> float:
+            value: Any = message
+            for key in name.split("."):
+                value = value.get(key) if isinstance(value, dict) else None
+            return math.nan if value is None else float(value)
+
+        return {name: np.array([leaf(r, name) for r in rows], dtype=float) for name in wanted}
+
+    def _decode_lines(self, raw: bytes, times: np.ndarray, lengths: np.ndarray) -> None:
+        bounds = np.concatenate([[0], np.cumsum(lengths)]).tolist()
+        for t, a, b in zip(times.tolist(), bounds[:-1], bounds[1:], strict=True):
+            m = json.loads(raw[a:b])
+            self.lines.append(LogLine(t, int(m["level"]), str(m["name"]), str(m["message"])))
+
+    def finish(self) -> tuple[Columns, np.ndarray | None]:
+        self._decode()
+        cols = {name: np.concatenate(parts) for name, parts in self._out.items()}
+        if "log_time_ns" in cols:
+            cols["log_time_ns"] = cols["log_time_ns"].astype(np.int64)
+        hex_data = np.concatenate(self._hex) if self._hex else None
+        return cols, hex_data
+
+
+def read_run_log(
+    path: Path,
+    *,
+    topics: Collection[str] = ALL_TOPICS,
+    wanted: dict[str, Collection[str]] | None = None,
+    exact: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunLog:
+    """Read `path`: the given topics (each restricted to `wanted[topic]` columns if given)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise UnreadableLog(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    readers: dict[int, _TopicReader] = {}
+    counts: dict[int, int] = {}
+    result_channels: dict[int, str] = {}
+
+    def on_chunk(chunk: ChunkMessages) -> None:
+        for channel_id, entry in chunk.by_channel.items():
+            counts[channel_id] = counts.get(channel_id, 0) + int(entry[0].size)
+            reader = readers.get(channel_id)
+            if reader is None and channel_id not in result_channels:
+                channel = chunk.channels.get(channel_id)
+                topic = channel.topic if channel is not None else ""
+                result_channels[channel_id] = topic
+                if topic in topics:
+                    reader = readers[channel_id] = _TopicReader(
+                        topic, (wanted or {}).get(topic), exact
+                    )
+            if reader is not None and entry[0].size:
+                reader.add(chunk, entry)
+
+    try:
+        scanned = scan(raw, on_chunk, progress)
+    except UnreadableLog as exc:
+        raise UnreadableLog(f"{path}: {exc}") from exc
+    if scanned.profile != PROFILE:
+        raise UnreadableLog(
+            f"{path}: an MCAP file, but not an afsmc-hil run log (profile {scanned.profile!r})"
+        )
+    run = RunLog(
+        path=path,
+        file_size=scanned.file_size,
+        complete=scanned.complete,
+        loss=scanned.loss,
+        run_info=scanned.metadata.get("afsmc.run", {}),
+        config=json.loads(scanned.metadata.get("afsmc.config", {}).get("json", "{}")),
+        summary=scanned.metadata.get("afsmc.summary"),
+        message_counts={
+            ch.topic: counts.get(ch_id, 0) for ch_id, ch in sorted(scanned.channels.items())
+        },
+    )
+    for reader in readers.values():
+        cols, hex_data = reader.finish()
+        run.topics[reader.topic] = cols
+        run.field_names[reader.topic] = list(reader.names or [])
+        if hex_data is not None:
+            run.can_data[reader.topic] = hex_data
+        run.log_lines.extend(reader.lines)
+    return run
