@@ -1,0 +1,90 @@
+"""The daemon-and-emulator runs on vcan0: their settings, and the record each leaves behind.
+
+The guest tests (`test_daemon_on_vcan.py`) start `afsmc-sim` and `afsmc-hil run` as separate
+processes and leave, in each run's artefact folder, the daemon's config, stderr and MCAP, the
+candump capture and `run.json`; the host checks (`test_guest_artefacts.py`) find the runs by
+that record. Settings are chosen for the VM's emulated CPU, many times slower than the host.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+CHANNEL = "vcan0"
+RUN_RECORD = "run.json"
+DAEMON_CONFIG = "daemon.toml"
+DAEMON_STDERR = "daemon.stderr"
+CAPTURE = "candump.log"
+
+# 50 Hz: the emulated CPU holds it with room (a cycle costs a few ms of daemon and emulator time
+# there; on the host 200 Hz), and the paper circle still settles in about 1.2 s at this rate.
+RATE_HZ = 50.0
+# The protocol's 25 ms default is about one period at this rate, and in the guest the daemon's
+# first cycles after ENABLE take up to about 180 ms each (cold code paths on the emulated CPU):
+# a watchdog of 100 ms faulted a healthy start there.
+DRIVER_WATCHDOG_MS = 500
+# The drivers' HEARTBEAT period: the emulator's default `heartbeat_period_ms`, not written.
+HEARTBEAT_PERIOD_S = 0.1
+# The tracking run's steady window starts here (the scenario's 10 s would need a longer run).
+STEADY_START_S = 3.0
+# Time in RUNNING before the SIGTERM of the tracking run: a steady window of 3 s.
+TRACKING_RUNNING_S = 6.0
+
+KIND_TRACKING = "tracking-sigterm"
+KIND_SIGKILL = "sigkill"
+KIND_EMULATOR_STOP = "emulator-stop"
+
+
+def daemon_config(channel: str) -> str:
+    """The daemon's config on `channel`: the paper circle in real time until a signal."""
+    return (
+        'scenario = "paper-circle"\n'
+        "[bus]\n"
+        'interface = "socketcan"\n'
+        f'channel = "{channel}"\n'
+        "[loop]\n"
+        f"rate_hz = {RATE_HZ}\n"
+        "forever = true\n"
+        # The emulated CPU delays replies by milliseconds now and then: a wide window and a
+        # miss limit of 0.4 s keep a slow cycle from being a fault.
+        "receive_window = 0.8\n"
+        "miss_limit = 20\n"
+        "[safety]\n"
+        "heartbeat_timeout_s = 1.0\n"
+        f"driver_watchdog_ms = {DRIVER_WATCHDOG_MS}\n"
+        # The daemon is started with the emulator, whose Python start takes seconds in the guest.
+        "connect_timeout_s = 60.0\n"
+        "[metrics]\n"
+        f"steady_start_s = {STEADY_START_S}\n"
+    )
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a guest test says about its run. Times are Unix seconds, on candump's clock."""
+
+    kind: str
+    daemon_exit_code: int | None
+    signal_sent_s: float | None = None
+
+    def write(self, folder: Path) -> None:
+        (folder / RUN_RECORD).write_text(json.dumps(asdict(self), indent=2) + "\n")
+
+    @classmethod
+    def read(cls, folder: Path) -> RunRecord:
+        data = json.loads((folder / RUN_RECORD).read_text())
+        return cls(
+            kind=str(data["kind"]),
+            daemon_exit_code=data["daemon_exit_code"],
+            signal_sent_s=data.get("signal_sent_s"),
+        )
+
+
+def find_runs(artefacts: Path) -> dict[str, Path]:
+    """The run folders under `artefacts`, by kind."""
+    runs: dict[str, Path] = {}
+    for record in sorted(artefacts.glob(f"tests/*/{RUN_RECORD}")):
+        runs[RunRecord.read(record.parent).kind] = record.parent
+    return runs
