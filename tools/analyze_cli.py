@@ -1,10 +1,10 @@
 """`afsmc-analyze`: metrics, plots and checks from the daemon's MCAP run logs.
 
-    afsmc-analyze info RUN.mcap
-    afsmc-analyze report RUN.mcap --out DIR [--json]
-    afsmc-analyze compare A.mcap B.mcap [...] --out DIR
-    afsmc-analyze check RUN.mcap --max-settle-s 2 --max-steady-error-m 0.001 ...
-    afsmc-analyze export RUN.mcap --csv DIR | --candump FILE
+afsmc-analyze info RUN.mcap
+afsmc-analyze report RUN.mcap --out DIR [--json]
+afsmc-analyze compare A.mcap B.mcap [...] --out DIR
+afsmc-analyze check RUN.mcap --max-settle-s 2 --max-steady-error-m 0.001 ...
+afsmc-analyze export RUN.mcap --csv DIR | --candump FILE
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ import traceback
 from collections.abc import Sequence
 
 from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
-from afsmc_tools.analyze import check, compare, export, info, report
-from afsmc_tools.analyze.errors import AnalysisError, UnreadableLog
+
+from .analyze import check, compare, export, info, report
+from .analyze.errors import AnalysisError, UnreadableLog
 
 PROG = "afsmc-analyze"
 

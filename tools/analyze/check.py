@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from afsmc_hil.cli_support import EXIT_USAGE
-from afsmc_tools.analyze.report import figures_of, open_for_report
+
+from .report import figures_of, open_for_report
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,9 @@ def evaluate(record: dict[str, Any], limits: dict[str, float]) -> list[tuple[boo
 def run_command(args: argparse.Namespace) -> int:
     limits = {_dest(b): getattr(args, _dest(b)) for b in BOUNDS}
     if all(v is None for v in limits.values()):
-        print("afsmc-analyze check: give at least one bound, e.g. --max-settle-s 2", file=sys.stderr)
+        print(
+            "afsmc-analyze check: give at least one bound, e.g. --max-settle-s 2", file=sys.stderr
+        )
         return EXIT_USAGE
     record = figures_of(open_for_report(args.run))
     results = evaluate(record, {k: v for k, v in limits.items() if v is not None})

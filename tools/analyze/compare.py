@@ -11,9 +11,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from afsmc_tools.analyze import figures, plots
-from afsmc_tools.analyze.errors import AnalysisError
-from afsmc_tools.analyze.report import figures_of, open_for_report
+from . import figures, plots
+from .errors import AnalysisError
+from .report import figures_of, open_for_report
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -32,7 +32,9 @@ def table(labels: list[str], records: list[dict[str, Any]]) -> list[str]:
             cells = []
             for r in records:
                 v = r[section].get(key)
-                cells.append("none" if v is None else f"{v:.6g}" if isinstance(v, float) else str(v))
+                cells.append(
+                    "none" if v is None else f"{v:.6g}" if isinstance(v, float) else str(v)
+                )
             lines.append(f"| `{key}` | " + " | ".join(cells) + " |")
     return lines
 

@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CAN_TX, TOPIC_LOG
-from afsmc_tools.analyze.errors import AnalysisError
-from afsmc_tools.analyze.loading import open_run
-from afsmc_tools.analyze.run_log import ALL_TOPICS, RunLog
+
+from .errors import AnalysisError
+from .loading import open_run
+from .run_log import ALL_TOPICS, RunLog
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

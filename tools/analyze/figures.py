@@ -17,9 +17,10 @@ import numpy as np
 from afsmc_hil.daemon import loop_time_figures
 from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_POSE_TRUE, TOPIC_TIMING
-from afsmc_tools.analyze.errors import AnalysisError
-from afsmc_tools.analyze.run_log import RunLog
 from firmware_protocol import e2e, encoder_id
+
+from .errors import AnalysisError
+from .run_log import RunLog
 
 
 @dataclass(frozen=True)
@@ -143,11 +144,13 @@ def frame_health(run: RunLog) -> FrameHealth:
     t0 = int(timing["log_time_ns"][0]) if timing.get("log_time_ns", np.zeros(0)).size else 0
     crc_times = _encoder_crc_times(run)
     last = max(
-        int(timing["log_time_ns"][-1]) if "log_time_ns" in timing and timing["log_time_ns"].size else t0,
+        int(timing["log_time_ns"][-1])
+        if "log_time_ns" in timing and timing["log_time_ns"].size
+        else t0,
         int(crc_times.max()) if crc_times.size else t0,
     )
     n = max(1, (last - t0) // 1_000_000_000 + 1)
-    missed = np.zeros(n)
+    missed: np.ndarray = np.zeros(n)
     if "encoder_missed" in timing:
         sec = np.clip((timing["log_time_ns"] - t0) // 1_000_000_000, 0, n - 1)
         missed = np.bincount(sec, weights=timing["encoder_missed"], minlength=n)

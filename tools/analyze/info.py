@@ -6,8 +6,9 @@ import argparse
 from pathlib import Path
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER, TOPIC_LOG
-from afsmc_tools.analyze.loading import loss_line, open_run
-from afsmc_tools.analyze.run_log import RunLog
+
+from .loading import loss_line, open_run
+from .run_log import RunLog
 
 _LEVELS = {1: "DEBUG", 2: "INFO", 3: "WARNING", 4: "ERROR", 5: "FATAL"}
 

@@ -7,8 +7,8 @@ from collections.abc import Collection
 from datetime import UTC, datetime
 from pathlib import Path
 
-from afsmc_tools.analyze.progress import ProgressBar
-from afsmc_tools.analyze.run_log import ALL_TOPICS, RunLog, read_run_log
+from .progress import ProgressBar
+from .run_log import ALL_TOPICS, RunLog, read_run_log
 
 
 def loss_line(run: RunLog) -> str | None:
@@ -16,7 +16,10 @@ def loss_line(run: RunLog) -> str | None:
     if run.complete or run.loss is None:
         return None
     loss = run.loss
-    text = f"{run.path}: incomplete file, read up to its last complete record; {loss.bytes_lost} bytes lost"
+    text = (
+        f"{run.path}: incomplete file, read up to its last complete record; "
+        f"{loss.bytes_lost} bytes lost"
+    )
     if loss.start_ns is not None and loss.end_ns is not None:
         span_s = (loss.end_ns - loss.start_ns) / 1e9
         start = datetime.fromtimestamp(loss.start_ns / 1e9, UTC).strftime("%H:%M:%S.%f")[:-3]
@@ -32,7 +35,11 @@ def open_run(
     exact: bool = False,
 ) -> RunLog:
     run = read_run_log(
-        path, topics=topics, wanted=wanted, exact=exact, progress=ProgressBar(f"reading {path.name}")
+        path,
+        topics=topics,
+        wanted=wanted,
+        exact=exact,
+        progress=ProgressBar(f"reading {path.name}"),
     )
     line = loss_line(run)
     if line is not None:

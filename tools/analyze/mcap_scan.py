@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import zstandard
 
-from afsmc_tools.analyze.errors import UnreadableLog
+from .errors import UnreadableLog
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER = 0x01

@@ -12,13 +12,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from afsmc_hil.runlog import TOPIC_CONTROLLER, TOPIC_TIMING  # noqa: E402
-from afsmc_tools.analyze.figures import FrameHealth, Samples  # noqa: E402
-from afsmc_tools.analyze.run_log import RunLog  # noqa: E402
+from afsmc_hil.runlog import TOPIC_CONTROLLER, TOPIC_TIMING
+
+from .figures import FrameHealth, Samples
+from .run_log import RunLog
 
 MAX_POINTS = 20_000
 

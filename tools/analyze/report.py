@@ -7,11 +7,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_LOG, TOPIC_POSE_TRUE, TOPIC_TIMING
-from afsmc_tools.analyze import figures, plots
-from afsmc_tools.analyze.errors import AnalysisError
-from afsmc_tools.analyze.loading import loss_line, open_run
-from afsmc_tools.analyze.run_log import RunLog
+from afsmc_hil.runlog import (
+    TOPIC_CAN_RX,
+    TOPIC_CONTROLLER,
+    TOPIC_LOG,
+    TOPIC_POSE_TRUE,
+    TOPIC_TIMING,
+)
+
+from . import figures, plots
+from .errors import AnalysisError
+from .loading import loss_line, open_run
+from .run_log import RunLog
 
 REPORT_TOPICS = (TOPIC_CONTROLLER, TOPIC_TIMING, TOPIC_POSE_TRUE, TOPIC_CAN_RX, TOPIC_LOG)
 REPORT_COLUMNS: dict[str, tuple[str, ...]] = {

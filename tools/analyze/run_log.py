@@ -8,6 +8,7 @@ log is never held as Python objects. Columns are named as in the message (`x_m`,
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Callable, Collection
@@ -28,9 +29,10 @@ from afsmc_hil.runlog import (
     TOPIC_POSE_TRUE,
     TOPIC_TIMING,
 )
-from afsmc_tools.analyze import numbers
-from afsmc_tools.analyze.errors import UnreadableLog
-from afsmc_tools.analyze.mcap_scan import ChunkMessages, Loss, scan
+
+from . import numbers
+from .errors import UnreadableLog
+from .mcap_scan import ChunkMessages, Loss, scan
 
 ALL_TOPICS = (
     TOPIC_POSE_ESTIMATED,
@@ -149,12 +151,14 @@ class _TopicReader:
             self._out.setdefault(name, []).append(values)
         if "data" in self.strings:
             _, _, string_starts = numbers.value_spans(buf)
-            dlc = cols["dlc"] if "dlc" in cols else self._decode_slowly(raw, lengths, ["dlc"])["dlc"]
+            dlc = (
+                cols["dlc"] if "dlc" in cols else self._decode_slowly(raw, lengths, ["dlc"])["dlc"]
+            )
             self._hex.append(numbers.hex_bytes(buf, string_starts, dlc.astype(np.int64)))
 
     def _decode_slowly(self, raw: bytes, lengths: np.ndarray, wanted: list[str]) -> Columns:
         bounds = np.concatenate([[0], np.cumsum(lengths)]).tolist()
-        rows = [json.loads(raw[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        rows = [json.loads(raw[a:b]) for a, b in itertools.pairwise(bounds)]
 
         def leaf(message: dict[str, Any], name: str) -> float:
             value: Any = message
@@ -166,7 +170,7 @@ class _TopicReader:
 
     def _decode_lines(self, raw: bytes, times: np.ndarray, lengths: np.ndarray) -> None:
         bounds = np.concatenate([[0], np.cumsum(lengths)]).tolist()
-        for t, a, b in zip(times.tolist(), bounds[:-1], bounds[1:], strict=True):
+        for t, (a, b) in zip(times.tolist(), itertools.pairwise(bounds), strict=True):
             m = json.loads(raw[a:b])
             self.lines.append(LogLine(t, int(m["level"]), str(m["name"]), str(m["message"])))
 
