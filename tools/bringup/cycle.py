@@ -67,6 +67,9 @@ class Sample:
     left_nm: float | None
     right_nm: float | None
     """The torques sent after this sample (held until the next cycle's TORQUE); None: none."""
+    received_s: float
+    """When the last of `encoders` arrived: the drivers latch at SYNC and answer at once, so
+    this is the host's best estimate of the sampling instant (since the loop started)."""
 
 
 @dataclass
@@ -120,6 +123,7 @@ class CycleLoop:
         sent_s = time.monotonic()
         self.session.send(Sync(k & 0xFF))
         encoders = self._collect(k, sent_s + RECEIVE_WINDOW * self.period_s)
+        received_s = time.monotonic()
         if before_torque is not None:
             before_torque()
         if torque is not None:
@@ -132,6 +136,7 @@ class CycleLoop:
             encoders,
             None if torque is None else torque[0],
             None if torque is None else torque[1],
+            received_s - self._t0_s,
         )
 
     def _collect(self, k: int, window_end_s: float) -> dict[int, Encoder]:
@@ -252,22 +257,36 @@ def powered(
     *,
     rate_hz: float = DEFAULT_RATE_HZ,
     max_torque_nm: float,
+    watchdog_ms: int | None = None,
 ) -> Iterator[Motion]:
-    """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE."""
+    """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE.
+
+    `watchdog_ms`: the drivers' `watchdog_timeout_ms` for the motion only (in RAM, the previous
+    value written back after DISABLE), for hosts that cannot hold the default 25 ms.
+    """
     sides: dict[int, WheelSide] = {}
     limit = max_torque_nm
     for node_id in node_ids:
         sides[node_id] = ready_heartbeat(session, node_id).wheel_side
         limit = min(limit, float(session.read(node_id, "torque_limit_nm")))
+    previous_watchdog: dict[int, int | float] = {}
     loop = CycleLoop(session, node_ids, rate_hz)
     motion = Motion(loop, sides, limit)
     with sigint_sets(motion.interrupted):
         try:
-            _enable(session, loop, node_ids)
-            session.note(f"enabled nodes {list(node_ids)}")
-            yield motion
+            if watchdog_ms is not None:
+                for node_id in node_ids:
+                    previous_watchdog[node_id] = session.read(node_id, "watchdog_timeout_ms")
+                    session.write(node_id, "watchdog_timeout_ms", watchdog_ms)
+            try:
+                _enable(session, loop, node_ids)
+                session.note(f"enabled nodes {list(node_ids)}")
+                yield motion
+            finally:
+                _stop(session, loop, node_ids)
         finally:
-            _stop(session, loop, node_ids)
+            for node_id, value in previous_watchdog.items():
+                session.write(node_id, "watchdog_timeout_ms", value)
 
 
 def _enable(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:

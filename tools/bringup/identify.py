@@ -1,10 +1,248 @@
-"""placeholder"""
+"""`identify --yes`: torque doublets on both wheels, then M_v, M_w and friction by least squares.
+
+The robot must be free to roll a few tens of centimetres and turn about half a turn. Both
+drivers are enabled; the excitation is a doublet (+T, -T, -T, +T, each `--step-seconds`) in
+common mode (both wheels forward: v moves, w stays 0) followed by one in differential mode
+(right forward, left back: w moves, v stays about 0), each followed by a coast at zero torque.
+A doublet ends where it began, at rest. The fit (`identification`) uses the wheel speeds of the
+ENCODER frames; R and L, and the other values of the printed `[robot]` fragment, come from
+`--config` (a daemon config or a scenario) or control.md's defaults.
+
+The fragment solves `chassis_mass_kg` and `chassis_inertia_kg_m2` so that the derived M_v and M_w
+of `afsmc_hil.robot.RobotParams` equal the estimates, the other keys being the known ones; the
+raw estimates, friction and intervals are comments. It is checked with
+`afsmc_hil.config.parse_config` before it is printed or written (`--out FILE`).
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from afsmc_hil.config import load_config, parse_config
+from afsmc_hil.robot import RobotParams
+from firmware_protocol import WheelSide
+
+from .cycle import Sample, powered
+from .errors import BringupError, UsageError
+from .identification import Identification, identify
+from .motion_options import add_motion_arguments, require_yes
+from .output import print_json
+from .session import Session, node_id_arg, positive_float
+
+DEFAULT_TORQUE_NM = 0.03
+DEFAULT_STEP_S = 0.25
+DEFAULT_COAST_S = 0.2
+DOUBLET = (1.0, -1.0, -1.0, 1.0)
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
-    pass
+    parser = commands.add_parser(
+        "identify",
+        parents=[parent],
+        help="measure M_v, M_w and viscous friction; write a [robot] fragment",
+        description=__doc__.split("\n")[0],
+    )
+    parser.add_argument("--left", type=node_id_arg, default=1, metavar="NODE", help="default 1")
+    parser.add_argument("--right", type=node_id_arg, default=2, metavar="NODE", help="default 2")
+    parser.add_argument(
+        "--torque",
+        type=positive_float,
+        default=DEFAULT_TORQUE_NM,
+        metavar="NM",
+        help=f"wheel torque of the steps (default: {DEFAULT_TORQUE_NM} N m)",
+    )
+    parser.add_argument(
+        "--step-seconds",
+        type=positive_float,
+        default=DEFAULT_STEP_S,
+        metavar="S",
+        help=f"length of each step of a doublet (default: {DEFAULT_STEP_S} s)",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE.toml",
+        help="daemon config or scenario whose [robot] gives R, L and the known values",
+    )
+    parser.add_argument(
+        "--out", type=Path, metavar="FILE.toml", help="write the [robot] fragment here"
+    )
+    add_motion_arguments(parser)
+    parser.set_defaults(run=run, check=check)
+
+
+def check(args: argparse.Namespace) -> None:
+    require_yes(args, "identify")
+    if args.torque > args.max_torque:
+        raise UsageError(f"--torque {args.torque:g} N m is beyond --max-torque {args.max_torque:g}")
+
+
+def excitation(
+    torque_nm: float, step_s: float, coast_s: float, rate_hz: float
+) -> list[tuple[float, float]]:
+    """(left, right) per cycle: a common-mode doublet, a coast, a differential one, a coast."""
+    step = max(1, round(step_s * rate_hz))
+    coast = max(1, round(coast_s * rate_hz))
+    plan: list[tuple[float, float]] = []
+    for left_sign, right_sign in ((1.0, 1.0), (-1.0, 1.0)):
+        for level in DOUBLET:
+            plan += [(left_sign * level * torque_nm, right_sign * level * torque_nm)] * step
+        plan += [(0.0, 0.0)] * coast
+    return plan
+
+
+def record(
+    session: Session,
+    left: int,
+    right: int,
+    plan: Sequence[tuple[float, float]],
+    *,
+    rate_hz: float,
+    max_torque_nm: float,
+    watchdog_ms: int | None = None,
+) -> list[Sample]:
+    with powered(
+        session,
+        [left, right],
+        rate_hz=rate_hz,
+        max_torque_nm=max_torque_nm,
+        watchdog_ms=watchdog_ms,
+    ) as motion:
+        if motion.sides[left] is not WheelSide.LEFT or motion.sides[right] is not WheelSide.RIGHT:
+            raise BringupError(
+                f"node {left} must be the LEFT wheel and node {right} the RIGHT one "
+                f"(they say {motion.sides[left].name} and {motion.sides[right].name})"
+            )
+        return [motion.step(*torques) for torques in plan]
+
+
+def fit(samples: Sequence[Sample], left: int, right: int, robot: RobotParams) -> Identification:
+    nan = math.nan
+    t = np.array([s.received_s for s in samples])
+    speed_left = np.array(
+        [s.encoders[left].speed_rad_s if left in s.encoders else nan for s in samples]
+    )
+    speed_right = np.array(
+        [s.encoders[right].speed_rad_s if right in s.encoders else nan for s in samples]
+    )
+    torque_left = np.array([s.left_nm or 0.0 for s in samples])
+    torque_right = np.array([s.right_nm or 0.0 for s in samples])
+    try:
+        return identify(
+            t,
+            speed_right,
+            speed_left,
+            torque_right,
+            torque_left,
+            wheel_radius_m=robot.wheel_radius_m,
+            half_axle_m=robot.half_axle_m,
+        )
+    except ValueError as exc:
+        raise BringupError(f"identify: {exc}") from None
+
+
+def fitted_robot(robot: RobotParams, m_v_kg: float, m_w_kg_m2: float) -> RobotParams:
+    """`robot` with chassis mass and inertia solved so that its M_v and M_w are the estimates."""
+    r, half_axle = robot.wheel_radius_m, robot.half_axle_m
+    spin_mass = 2.0 * robot.wheel_inertia_kg_m2 / r**2
+    chassis_mass = m_v_kg - 2.0 * robot.wheel_mass_kg - spin_mass
+    if not chassis_mass > 0:
+        raise BringupError(
+            f"M_v {m_v_kg:.4g} kg leaves no chassis mass once the wheels of the [robot] "
+            "model are taken away: check wheel_mass_kg and wheel_inertia_kg_m2"
+        )
+    others = (
+        chassis_mass * robot.com_offset_m**2
+        + 2.0 * robot.wheel_mass_kg * half_axle**2
+        + 2.0 * robot.wheel_diameter_inertia_kg_m2
+        + half_axle**2 * spin_mass
+    )
+    chassis_inertia = m_w_kg_m2 - others
+    if not chassis_inertia > 0:
+        raise BringupError(
+            f"M_w {m_w_kg_m2:.4g} kg m^2 leaves no chassis inertia once the wheels and the "
+            "offset of the [robot] model are taken away"
+        )
+    return dataclasses.replace(
+        robot, chassis_mass_kg=chassis_mass, chassis_inertia_kg_m2=chassis_inertia
+    )
+
+
+def fragment(result: Identification, robot: RobotParams) -> str:
+    """The `[robot]` TOML fragment, estimates in comments."""
+    tr, rot = result.translational, result.rotational
+    fitted = fitted_robot(robot, tr.inertia.value, rot.inertia.value)
+    lines = [
+        "# Measured by afsmc-bringup identify (least squares, 95 % intervals):",
+        f"#   M_v = {tr.inertia.value:.6g} kg +- {tr.inertia.half_width_95:.3g}",
+        f"#   M_w = {rot.inertia.value:.6g} kg m^2 +- {rot.inertia.half_width_95:.3g}",
+        f"#   viscous friction b_v = {tr.friction.value:.4g} N s/m +- "
+        f"{tr.friction.half_width_95:.3g}",
+        f"#   viscous friction b_w = {rot.friction.value:.4g} N m s/rad +- "
+        f"{rot.friction.half_width_95:.3g}",
+        "# chassis_mass_kg and chassis_inertia_kg_m2 solve M_v and M_w for the other values.",
+        "[robot]",
+    ]
+    for f in dataclasses.fields(RobotParams):
+        value = getattr(fitted, f.name)
+        lines.append(
+            f"{f.name} = {value!r}" if isinstance(value, int) else f"{f.name} = {value:.6g}"
+        )
+    text = "\n".join(lines) + "\n"
+    parse_config(tomllib.loads(text), source="identify fragment")  # the daemon must accept it
+    return text
+
+
+def report(result: Identification) -> dict[str, Any]:
+    tr, rot = result.translational, result.rotational
+    return {
+        "m_v_kg": tr.inertia.value,
+        "m_v_kg_95": tr.inertia.half_width_95,
+        "m_w_kg_m2": rot.inertia.value,
+        "m_w_kg_m2_95": rot.inertia.half_width_95,
+        "b_v_n_s_m": tr.friction.value,
+        "b_v_n_s_m_95": tr.friction.half_width_95,
+        "b_w_n_m_s_rad": rot.friction.value,
+        "b_w_n_m_s_rad_95": rot.friction.half_width_95,
+        "windows": [tr.windows, rot.windows],
+    }
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    robot = load_config(args.config).scenario.robot if args.config else RobotParams()
+    plan = excitation(args.torque, args.step_seconds, DEFAULT_COAST_S, args.rate_hz)
+    samples = record(
+        session,
+        args.left,
+        args.right,
+        plan,
+        rate_hz=args.rate_hz,
+        max_torque_nm=args.max_torque,
+        watchdog_ms=args.watchdog_ms,
+    )
+    result = fit(samples, args.left, args.right, robot)
+    text = fragment(result, robot)
+    if args.out is not None:
+        args.out.write_text(text, encoding="utf-8")
+    if args.json:
+        print_json({**report(result), "fragment": text})
+        return 0
+    tr, rot = result.translational, result.rotational
+    print(f"M_v = {tr.inertia.value:.4g} kg +- {tr.inertia.half_width_95:.2g} (95 %)")
+    print(f"M_w = {rot.inertia.value:.4g} kg m^2 +- {rot.inertia.half_width_95:.2g} (95 %)")
+    print(f"b_v = {tr.friction.value:.3g} N s/m +- {tr.friction.half_width_95:.2g}")
+    print(f"b_w = {rot.friction.value:.3g} N m s/rad +- {rot.friction.half_width_95:.2g}")
+    if args.out is None:
+        print()
+        print(text, end="")
+    else:
+        print(f"[robot] fragment written to {args.out}")
+    return 0

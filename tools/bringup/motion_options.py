@@ -32,6 +32,23 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="HZ",
         help=f"control rate: SYNC, ENCODER, TORQUE (default: {DEFAULT_RATE_HZ:g} Hz)",
     )
+    group.add_argument(
+        "--watchdog-ms",
+        type=watchdog_ms_arg,
+        metavar="MS",
+        help="the drivers' watchdog_timeout_ms during the motion only, restored afterwards "
+        "(default: leave it; for hosts that cannot hold 25 ms)",
+    )
+
+
+def watchdog_ms_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 2 <= value <= 1000:
+        raise argparse.ArgumentTypeError(f"{value} is outside [2, 1000] ms")
+    return value
 
 
 def require_yes(args: argparse.Namespace, what: str) -> None:

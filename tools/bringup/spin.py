@@ -62,10 +62,13 @@ def spin(
     *,
     rate_hz: float,
     max_torque_nm: float,
+    watchdog_ms: int | None = None,
 ) -> list[Sample]:
     """Apply `torque_nm` to one wheel for `seconds`; the samples of the run."""
     samples: list[Sample] = []
-    with powered(session, [node_id], rate_hz=rate_hz, max_torque_nm=max_torque_nm) as motion:
+    with powered(
+        session, [node_id], rate_hz=rate_hz, max_torque_nm=max_torque_nm, watchdog_ms=watchdog_ms
+    ) as motion:
         if abs(torque_nm) > motion.torque_limit_nm:
             raise BringupError(
                 f"--torque {torque_nm:g} N m is beyond node {node_id}'s torque_limit_nm "
@@ -104,6 +107,7 @@ def run(args: argparse.Namespace, session: Session) -> int:
         args.seconds,
         rate_hz=args.rate_hz,
         max_torque_nm=args.max_torque,
+        watchdog_ms=args.watchdog_ms,
     )
     result = summary(samples, args.node, counts_per_rev)
     if args.json:

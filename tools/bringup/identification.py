@@ -1,0 +1,142 @@
+"""Least-squares estimates of M_v, M_w and viscous friction from wheel speeds and torques.
+
+Pure computation, no I/O. The model is control.md section 2 with viscous friction added:
+
+    M_v v' = (tau_R + tau_L) / R - b_v v + m_c d w^2
+    M_w w' = (L / R) (tau_R - tau_L) - b_w w - m_c d w v
+
+with v = R (phi_R' + phi_L') / 2 and w = R (phi_R' - phi_L') / (2 L) from the wheel speeds.
+Integrated over short windows of consecutive samples, each equation is linear in
+(1 / M, b / M, m_c d / M):
+
+    v(t_j) - v(t_i) = (1 / M_v) int F dt - (b_v / M_v) int v dt + (m_c d / M_v) int w^2 dt
+
+(F the drive force, held over each cycle; the speed integrals by the trapezoid rule). Integrating
+instead of differentiating keeps the speed quantisation and the sampling jitter from being
+amplified; disjoint windows keep the residuals independent, so the ordinary least-squares
+covariance gives honest confidence intervals. M and b follow by the delta method; the intervals
+are +-1.96 standard errors (95 % for the many windows of a run).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+Z_95 = 1.959964
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A value and the half-width of its 95 % confidence interval."""
+
+    value: float
+    half_width_95: float
+
+    @property
+    def relative(self) -> float:
+        """Half-width over |value|."""
+        return self.half_width_95 / abs(self.value) if self.value else math.inf
+
+
+@dataclass(frozen=True)
+class AxisFit:
+    """One equation's fit: inertia, viscous friction, and how well the data held it."""
+
+    inertia: Estimate
+    friction: Estimate
+    windows: int
+    residual_rms: float
+
+
+@dataclass(frozen=True)
+class Identification:
+    translational: AxisFit
+    """M_v in kg, b_v in N s/m."""
+    rotational: AxisFit
+    """M_w in kg m^2, b_w in N m s/rad."""
+
+
+def identify(
+    t_s: Array,
+    speed_right_rad_s: Array,
+    speed_left_rad_s: Array,
+    torque_right_nm: Array,
+    torque_left_nm: Array,
+    *,
+    wheel_radius_m: float,
+    half_axle_m: float,
+    window: int = 5,
+) -> Identification:
+    """Fit both equations. Sample k: speeds at t_s[k]; torques held from k to k + 1.
+
+    NaN speeds mark missing samples: no window spans one.
+    """
+    r, half_axle = wheel_radius_m, half_axle_m
+    v = r * (speed_right_rad_s + speed_left_rad_s) / 2.0
+    w = r * (speed_right_rad_s - speed_left_rad_s) / (2.0 * half_axle)
+    force = (torque_right_nm + torque_left_nm) / r
+    turn = (half_axle / r) * (torque_right_nm - torque_left_nm)
+    return Identification(
+        _fit_axis(t_s, v, force, w * w, window),
+        _fit_axis(t_s, w, turn, -w * v, window),
+    )
+
+
+def _fit_axis(t_s: Array, x: Array, u: Array, coupling: Array, window: int) -> AxisFit:
+    dt = np.diff(t_s)
+    x_mid = 0.5 * (x[:-1] + x[1:])
+    c_mid = 0.5 * (coupling[:-1] + coupling[1:])
+    rows: list[tuple[float, float, float]] = []
+    targets: list[float] = []
+    start = 0
+    n = len(t_s)
+    while start + window < n:
+        stop = start + window
+        segment = slice(start, stop)
+        if np.isnan(x[start : stop + 1]).any():
+            start += 1
+            continue
+        rows.append(
+            (
+                float(np.sum(u[segment] * dt[segment])),
+                -float(np.sum(x_mid[segment] * dt[segment])),
+                float(np.sum(c_mid[segment] * dt[segment])),
+            )
+        )
+        targets.append(float(x[stop] - x[start]))
+        start = stop
+    design = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    y = np.array(targets, dtype=np.float64)
+    if len(y) < 8:
+        raise ValueError(f"only {len(y)} usable windows of {window} samples: too few to fit")
+    # Columns differ by orders of magnitude: scale them so the normal matrix is well conditioned.
+    scale = np.maximum(np.sqrt(np.mean(design**2, axis=0)), 1e-300)
+    scaled = design / scale
+    theta_scaled, *_ = np.linalg.lstsq(scaled, y, rcond=None)
+    residual = y - scaled @ theta_scaled
+    dof = max(1, len(y) - 3)
+    sigma2 = float(residual @ residual) / dof
+    cov_scaled = sigma2 * np.linalg.pinv(scaled.T @ scaled)
+    theta = theta_scaled / scale
+    cov = cov_scaled / np.outer(scale, scale)
+    inverse_mass, friction_per_mass = float(theta[0]), float(theta[1])
+    if not inverse_mass > 0:
+        raise ValueError("the fit gives a non-positive inertia: the excitation did not move it")
+    inertia = 1.0 / inverse_mass
+    var_a, var_c, cov_ac = float(cov[0, 0]), float(cov[1, 1]), float(cov[0, 1])
+    inertia_se = math.sqrt(max(var_a, 0.0)) / inverse_mass**2
+    friction = friction_per_mass * inertia
+    # b = c / a: gradient (-c / a^2, 1 / a).
+    grad = (-friction_per_mass / inverse_mass**2, 1.0 / inverse_mass)
+    friction_var = grad[0] ** 2 * var_a + grad[1] ** 2 * var_c + 2 * grad[0] * grad[1] * cov_ac
+    return AxisFit(
+        Estimate(inertia, Z_95 * inertia_se),
+        Estimate(friction, Z_95 * math.sqrt(max(friction_var, 0.0))),
+        len(y),
+        math.sqrt(sigma2),
+    )
