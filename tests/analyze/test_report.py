@@ -1,0 +1,65 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from tests.analyze.conftest import analyze
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_metrics_equal_those_the_demo_printed(
+    full_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    code, out, _ = analyze("report", full_afsmc["log"], "--out", str(tmp_path), "--json")
+    assert code == 0
+    record = json.loads(out)
+    assert record["metrics"].keys() == full_afsmc["metrics"].keys()
+    for key, printed in full_afsmc["metrics"].items():
+        got = record["metrics"][key]
+        assert (got is None) == (printed is None), key
+        if printed is not None:
+            assert abs(got - printed) <= 1e-12 * max(1.0, abs(printed)), key
+
+
+def test_report_timing_has_the_demo_keys_and_its_percentiles(
+    full_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    _, out, _ = analyze("report", full_afsmc["log"], "--out", str(tmp_path), "--json")
+    timing = json.loads(out)["timing"]
+    assert list(timing) == list(full_afsmc["timing"])
+    for key in ("cycles", "jitter_p50_us", "jitter_p99_us", "compute_p50_us", "compute_p99_us"):
+        assert timing[key] == full_afsmc["timing"][key], key
+    assert timing["crc_errors"] == full_afsmc["timing"]["crc_errors"] == 0
+
+
+def test_report_plots_are_non_empty_png_images(short_afsmc: dict[str, Any], tmp_path: Path) -> None:
+    code, out, _ = analyze("report", short_afsmc["log"], "--out", str(tmp_path), "--json")
+    assert code == 0
+    plots = [Path(p) for p in json.loads(out)["plots"]]
+    names = {p.name for p in plots}
+    assert {"trajectory.png", "tracking_x.png", "tracking_y.png", "errors.png"} <= names
+    assert {"torques.png", "internals.png", "lateness.png", "frames.png"} <= names
+    for p in plots:
+        data = p.read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 5_000, p
+    page = (tmp_path / "report.md").read_text()
+    assert all(f"({p.name})" in page for p in plots)
+
+
+def test_info_names_controller_scenario_and_channels(short_afsmc: dict[str, Any]) -> None:
+    code, out, _ = analyze("info", short_afsmc["log"])
+    assert code == 0
+    assert "afsmc" in out and "paper-circle" in out and "complete:    yes" in out
+    assert "/afsmc/controller" in out and "RUNNING" in out
+
+
+def test_compare_writes_the_overlaid_paper_figures(
+    short_afsmc: dict[str, Any], short_smc: dict[str, Any], tmp_path: Path
+) -> None:
+    code, out, _ = analyze("compare", short_smc["log"], short_afsmc["log"], "--out", str(tmp_path))
+    assert code == 0
+    assert "| `rmse_m` |" in out and "smc" in out and "afsmc" in out
+    for name in ("trajectories.png", "tracking_x.png", "tracking_y.png"):
+        assert (tmp_path / name).read_bytes().startswith(PNG_MAGIC)
