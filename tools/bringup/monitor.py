@@ -1,10 +1,198 @@
-"""placeholder"""
+"""`monitor [NODE...]`: a live table of the drivers, refreshed at 10 Hz until Ctrl-C.
+
+Per driver: state, fault, position counts, wheel speed, HEARTBEAT and ENCODER frame rates, E2E
+rejections of its ENCODER frames (CRC and others) and the TORQUE rejections it reports. Drivers
+answer SYNC with ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and no TORQUE: it
+is the bus's host while it runs. With `--sync-hz 0` it only listens (next to a running daemon,
+which then is the host). `--duration S` stops after S seconds, `--once` prints one table after
+one refresh period; `--json` prints one JSON object per refresh, one per line.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
 from typing import Any
+
+from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
+from firmware_protocol.ids import ENCODER_BASE
+
+from .errors import BringupError
+from .output import table
+from .session import Session, node_id_arg, positive_float
+
+DEFAULT_REFRESH_HZ = 10.0
+DEFAULT_SYNC_HZ = 50.0
+DISCOVER_S = 0.3
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
-    pass
+    parser = commands.add_parser(
+        "monitor",
+        parents=[parent],
+        help="live table of the drivers until Ctrl-C",
+        description=__doc__.split("\n")[0],
+    )
+    parser.add_argument(
+        "nodes", type=node_id_arg, nargs="*", metavar="NODE", help="default: every driver heard"
+    )
+    parser.add_argument(
+        "--refresh-hz",
+        type=positive_float,
+        default=DEFAULT_REFRESH_HZ,
+        metavar="HZ",
+        help=f"table refresh rate (default: {DEFAULT_REFRESH_HZ:g} Hz)",
+    )
+    parser.add_argument(
+        "--sync-hz",
+        type=float,
+        default=DEFAULT_SYNC_HZ,
+        metavar="HZ",
+        help=f"SYNC rate; 0: only listen (default: {DEFAULT_SYNC_HZ:g} Hz)",
+    )
+    parser.add_argument("--duration", type=positive_float, metavar="S", help="stop after S s")
+    parser.add_argument("--once", action="store_true", help="print one table and stop")
+    parser.set_defaults(run=run)
+
+
+@dataclass
+class Row:
+    """What the monitor knows of one driver."""
+
+    node_id: int
+    heartbeats: int = 0
+    encoders: int = 0
+    last_encoder: Encoder | None = None
+    e2e_crc: int = 0
+    e2e_other: int = 0
+
+
+class Monitor:
+    """Counts and last values per node; one `poll` reads the bus for a while."""
+
+    def __init__(self, session: Session, node_ids: list[int], sync_hz: float) -> None:
+        self.session = session
+        self.rows = {n: Row(n) for n in node_ids}
+        self.checkers = {n: encoder_checker(n) for n in node_ids}
+        self.sync_period_s = 1.0 / sync_hz if sync_hz > 0 else None
+        self._k = 0
+        self._next_sync_s = time.monotonic()
+        self._counter: int | None = None
+
+    def poll(self, until_s: float) -> None:
+        session = self.session
+        while (now := time.monotonic()) < until_s:
+            if self.sync_period_s is not None and now >= self._next_sync_s:
+                self._counter = self._k & 0xFF
+                session.send(Sync(self._counter))
+                self._k += 1
+                self._next_sync_s += self.sync_period_s
+                if self._next_sync_s < now:
+                    self._next_sync_s = now + self.sync_period_s
+            wait = until_s - now
+            if self.sync_period_s is not None:
+                wait = min(wait, max(0.0, self._next_sync_s - now))
+            frame = session.receive_frame(wait)
+            if frame is None:
+                continue
+            node_id = frame.arbitration_id - ENCODER_BASE
+            if node_id in self.checkers:
+                row = self.rows[node_id]
+                expected = None if self._counter is None else self._counter & 0x0F
+                try:
+                    row.last_encoder = self.checkers[node_id].accept(frame, expected)
+                    row.encoders += 1
+                except ProtocolError:
+                    counts = self.checkers[node_id].counts
+                    row.e2e_crc = counts.crc
+                    row.e2e_other = counts.rejected - counts.crc
+                continue
+            message = session.decode(frame)
+            if isinstance(message, Heartbeat) and message.node_id in self.rows:
+                self.rows[message.node_id].heartbeats += 1
+
+    def snapshot(self, elapsed_s: float) -> list[dict[str, Any]]:
+        out = []
+        for node_id, row in sorted(self.rows.items()):
+            heartbeat = self.session.heartbeats.get(node_id)
+            encoder = row.last_encoder
+            out.append(
+                {
+                    "node_id": node_id,
+                    "state": None if heartbeat is None else heartbeat.state.name,
+                    "fault": None if heartbeat is None else heartbeat.fault_code.name,
+                    "position_counts": None if encoder is None else encoder.position_counts,
+                    "speed_rad_s": None if encoder is None else encoder.speed_rad_s,
+                    "heartbeat_hz": row.heartbeats / elapsed_s if elapsed_s > 0 else 0.0,
+                    "encoder_hz": row.encoders / elapsed_s if elapsed_s > 0 else 0.0,
+                    "e2e_crc_rejects": row.e2e_crc,
+                    "e2e_other_rejects": row.e2e_other,
+                    "torque_rejects": None if heartbeat is None else heartbeat.torque_rejects,
+                }
+            )
+        return out
+
+
+def render(rows: list[dict[str, Any]]) -> str:
+    def opt(value: object, fmt: str = "{}") -> str:
+        return "-" if value is None else fmt.format(value)
+
+    return table(
+        ("node", "state", "fault", "counts", "rad/s", "hb/s", "enc/s", "crc", "e2e", "tq rej"),
+        [
+            (
+                r["node_id"],
+                opt(r["state"]),
+                "-" if r["fault"] in (None, "NONE") else r["fault"],
+                opt(r["position_counts"]),
+                opt(r["speed_rad_s"], "{:.3f}"),
+                f"{r['heartbeat_hz']:.1f}",
+                f"{r['encoder_hz']:.1f}",
+                r["e2e_crc_rejects"],
+                r["e2e_other_rejects"],
+                opt(r["torque_rejects"]),
+            )
+            for r in rows
+        ],
+    )
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    node_ids: list[int] = list(dict.fromkeys(args.nodes))
+    if not node_ids:
+        session.listen(DISCOVER_S)
+        node_ids = sorted(session.heartbeats)
+        if not node_ids:
+            raise BringupError(f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s")
+    monitor = Monitor(session, node_ids, args.sync_hz)
+    period_s = 1.0 / args.refresh_hz
+    started = time.monotonic()
+    end = None if args.duration is None else started + args.duration
+    if args.once:
+        end = started + period_s
+    tty = sys.stdout.isatty() and not args.json
+    shown_lines = 0
+    next_s = started + period_s
+    try:
+        while True:
+            monitor.poll(next_s if end is None else min(next_s, end))
+            rows = monitor.snapshot(time.monotonic() - started)
+            if args.json:
+                print(json.dumps({"t_s": round(time.monotonic() - started, 3), "drivers": rows}))
+            else:
+                text = render(rows)
+                if tty and shown_lines:
+                    print(f"\x1b[{shown_lines}F\x1b[J", end="")  # redraw in place
+                print(text, flush=True)
+                shown_lines = text.count("\n") + 1
+                if not tty and end is None:
+                    print()
+            sys.stdout.flush()
+            next_s += period_s
+            if end is not None and time.monotonic() >= end - 1e-3:
+                return 0
+    except KeyboardInterrupt:
+        return 0

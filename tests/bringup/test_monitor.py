@@ -1,0 +1,42 @@
+"""monitor on the emulator: a table at 10 Hz or faster with ENCODER data, for a set duration."""
+
+from __future__ import annotations
+
+import json
+
+from sim_device.emulator import RobotEmulator
+from tests.bringup.conftest import Bench
+
+Rig = tuple[Bench, RobotEmulator]
+
+
+def test_monitor_once_prints_one_table_of_both_drivers(bench: Rig) -> None:
+    rig, _ = bench
+    result = rig.run("monitor", "--once")
+    assert result.code == 0, result.err
+    header, *rows = result.out.strip().splitlines()
+    assert header.split()[:5] == ["node", "state", "fault", "counts", "rad/s"]
+    assert [row.split()[:3] for row in rows] == [["1", "IDLE", "-"], ["2", "IDLE", "-"]]
+
+
+def test_monitor_refreshes_at_ten_hertz_with_encoder_frames(bench: Rig) -> None:
+    rig, _ = bench
+    result = rig.run("monitor", "1", "2", "--duration", "0.6", "--json")
+    assert result.code == 0, result.err
+    snapshots = [json.loads(line) for line in result.out.splitlines()]
+    assert 5 <= len(snapshots) <= 7
+    last = snapshots[-1]["drivers"]
+    assert [d["node_id"] for d in last] == [1, 2]
+    for driver in last:
+        assert driver["position_counts"] == 0
+        assert driver["encoder_hz"] > 30
+        assert driver["heartbeat_hz"] > 5
+        assert driver["e2e_crc_rejects"] == 0
+
+
+def test_monitor_can_only_listen(bench: Rig) -> None:
+    rig, emulator = bench
+    result = rig.run("monitor", "1", "--duration", "0.3", "--sync-hz", "0", "--json")
+    assert result.code == 0, result.err
+    assert emulator.counters.syncs == 0
+    assert json.loads(result.out.splitlines()[-1])["drivers"][0]["state"] == "IDLE"
