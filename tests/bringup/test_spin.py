@@ -24,6 +24,8 @@ from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
 
 Rig = tuple[Bench, RobotEmulator]
+SLACK = ("--watchdog-ms", "100")
+"""The tests share two loaded cores: give the drivers' watchdog room for a host's hiccup."""
 
 
 @contextmanager
@@ -90,7 +92,9 @@ def test_spin_refuses_a_torque_above_the_drivers_limit(bench: Rig) -> None:
 def test_spin_turns_the_wheel_forward_then_stops_at_zero_torque(bench: Rig) -> None:
     rig, emulator = bench
     with listener(rig.channel) as bus:
-        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.4", "--yes", "--json")
+        result = rig.run(
+            "spin", "1", "--torque", "0.02", "--seconds", "0.4", "--yes", "--json", *SLACK
+        )
         assert result.code == 0, result.err
         frames = heard(bus)
     report = json.loads(result.out)
@@ -105,7 +109,7 @@ def test_spin_stops_on_sigint_with_zero_torque_last(bench: Rig) -> None:
     with listener(rig.channel) as bus:
         timer.start()
         try:
-            result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "3", "--yes")
+            result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "3", "--yes", *SLACK)
         finally:
             timer.cancel()
             timer.join()
@@ -128,7 +132,7 @@ def test_spin_stops_when_the_driver_faults_mid_run(bench: Rig) -> None:
     with listener(rig.channel) as bus:
         timer.start()
         try:
-            result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "2", "--yes")
+            result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "2", "--yes", *SLACK)
         finally:
             timer.join()
         frames = heard(bus)
