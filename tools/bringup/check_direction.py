@@ -1,10 +1,149 @@
-"""placeholder"""
+"""`check-direction --yes`: forward torque must give forward counts on both wheels.
+
+One wheel at a time gets a small positive (forward) torque for a moment. Its speed must rise (the
+change of speed is judged, not the distance, so that a wheel still coasting from an earlier test
+does not mislead) and so must its counts. A wheel that speeds up backward has one of its
+directions wrong: either the motor turns backward (fix `motor_direction`)
+or the encoder counts backward while the wheel goes forward (fix `encoder_direction`). The
+encoder alone cannot tell which: watch the wheel. Without `--fix` the tool says which commands
+would fix it; `--fix motor` (the default of `--fix`) or `--fix encoder` flips that parameter,
+checks again and saves.
+"""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
+from firmware_protocol import position_delta_counts
+
+from .errors import BringupError
+from .motion_options import add_motion_arguments, require_yes
+from .output import print_json, table
+from .save import save
+from .session import Session, node_id_arg, positive_float
+from .spin import spin
+
+DEFAULT_TORQUE_NM = 0.02
+DEFAULT_SECONDS = 0.25
+MIN_SPEED_CHANGE_RAD_S = 0.2
+"""A smaller change of wheel speed: the wheel did not move enough to tell."""
+PARAMETER_OF = {"motor": "motor_direction", "encoder": "encoder_direction"}
+
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
-    pass
+    parser = commands.add_parser(
+        "check-direction",
+        parents=[parent],
+        help="verify forward torque gives forward counts; optionally fix and save",
+        description=__doc__.split("\n")[0],
+    )
+    parser.add_argument("--left", type=node_id_arg, default=1, metavar="NODE", help="default 1")
+    parser.add_argument("--right", type=node_id_arg, default=2, metavar="NODE", help="default 2")
+    parser.add_argument(
+        "--torque",
+        type=positive_float,
+        default=DEFAULT_TORQUE_NM,
+        metavar="NM",
+        help=f"test torque (default: {DEFAULT_TORQUE_NM} N m)",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=positive_float,
+        default=DEFAULT_SECONDS,
+        metavar="S",
+        help=f"test duration per wheel (default: {DEFAULT_SECONDS} s)",
+    )
+    parser.add_argument(
+        "--fix",
+        nargs="?",
+        const="motor",
+        choices=sorted(PARAMETER_OF),
+        help="flip motor_direction (default) or encoder_direction of a reversed wheel, and save",
+    )
+    add_motion_arguments(parser)
+    parser.set_defaults(run=run, check=check)
+
+
+def check(args: argparse.Namespace) -> None:
+    require_yes(args, "check-direction")
+
+
+def response(session: Session, node_id: int, args: argparse.Namespace) -> tuple[int, float]:
+    """(counts moved, change of wheel speed in rad/s) under a forward torque."""
+    samples = spin(
+        session,
+        node_id,
+        args.torque,
+        args.seconds,
+        rate_hz=args.rate_hz,
+        max_torque_nm=args.max_torque,
+        watchdog_ms=args.watchdog_ms,
+    )
+    measured = [s.encoders[node_id] for s in samples if node_id in s.encoders]
+    if len(measured) < 2:
+        raise BringupError(f"node {node_id} sent fewer than 2 ENCODER frames")
+    moved = position_delta_counts(measured[-1].position_counts, measured[0].position_counts)
+    speed_change = measured[-1].speed_rad_s - measured[0].speed_rad_s
+    if abs(speed_change) < MIN_SPEED_CHANGE_RAD_S:
+        raise BringupError(
+            f"node {node_id}: wheel speed changed by {speed_change:.3f} rad/s under "
+            f"{args.torque:g} N m: too little to tell; is the wheel free? try a larger --torque"
+        )
+    return moved, speed_change
+
+
+def run(args: argparse.Namespace, session: Session) -> int:
+    results: list[dict[str, Any]] = []
+    for side, node_id in (("left", args.left), ("right", args.right)):
+        moved, speed_change = response(session, node_id, args)
+        entry: dict[str, Any] = {
+            "node_id": node_id,
+            "wheel": side,
+            "counts": moved,
+            "speed_change_rad_s": speed_change,
+            "forward": speed_change > 0,
+        }
+        if not entry["forward"] and args.fix is not None:
+            name = PARAMETER_OF[args.fix]
+            flipped = -int(session.read(node_id, name))
+            session.write(node_id, name, flipped)
+            moved, speed_change = response(session, node_id, args)
+            if speed_change <= 0:
+                raise BringupError(
+                    f"node {node_id}: still backward after {name} = {flipped}; "
+                    f"the other parameter was the wrong one"
+                )
+            save(session, node_id)
+            entry.update(
+                fixed=f"{name} = {flipped}",
+                counts_after=moved,
+                speed_change_after_rad_s=speed_change,
+                forward=True,
+            )
+        results.append(entry)
+    reversed_ = [e for e in results if not e["forward"]]
+    if args.json:
+        print_json(results)
+    else:
+        rows = [
+            (
+                e["node_id"],
+                e["wheel"],
+                e["counts"],
+                f"{e['speed_change_rad_s']:+.2f}",
+                "forward" if e["speed_change_rad_s"] > 0 else "BACKWARD",
+                e.get("fixed", "-"),
+            )
+            for e in results
+        ]
+        print(table(("node", "wheel", "counts", "d speed", "direction", "fixed"), rows))
+    if reversed_:
+        hints = "; ".join(
+            f"node {e['node_id']}: if the {e['wheel']} wheel turned backward, "
+            f"'params set {e['node_id']} motor_direction -1', else encoder_direction; "
+            f"or rerun with --fix motor|encoder"
+            for e in reversed_
+        )
+        raise BringupError(f"forward torque gave backward counts. {hints}")
+    return 0

@@ -1,0 +1,63 @@
+"""check-direction on the emulator with the left motor mounted backwards."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from sim_device.emulator import RobotEmulator
+from tests.bringup.conftest import Bench, emulator_config, running_emulator
+
+SLACK = ("--watchdog-ms", "100")
+
+
+@pytest.fixture
+def reversed_left(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> Iterator[tuple[Bench, RobotEmulator]]:
+    rig = Bench(capsys, tmp_path)
+    config = dataclasses.replace(emulator_config(tmp_path), motor_sign_left=-1)
+    with running_emulator(rig.channel, config) as emulator:
+        yield rig, emulator
+
+
+def test_check_direction_passes_on_a_robot_wired_right(bench: tuple[Bench, RobotEmulator]) -> None:
+    rig, _ = bench
+    result = rig.run("check-direction", "--yes", "--json", *SLACK)
+    assert result.code == 0, result.err
+    assert all(e["forward"] and e["speed_change_rad_s"] > 0 for e in json.loads(result.out))
+
+
+def test_check_direction_refuses_without_yes(bench: tuple[Bench, RobotEmulator]) -> None:
+    rig, _ = bench
+    assert rig.run("check-direction").code == 2
+
+
+def test_check_direction_reports_a_reversed_motor_and_the_fix(
+    reversed_left: tuple[Bench, RobotEmulator],
+) -> None:
+    rig, _ = reversed_left
+    result = rig.run("check-direction", "--yes", *SLACK)
+    assert result.code == 1
+    assert "node 1: if the left wheel turned backward, 'params set 1 motor_direction -1'" in (
+        result.err
+    )
+    assert "BACKWARD" in result.out
+
+
+def test_check_direction_fix_writes_and_saves_the_motor_direction(
+    reversed_left: tuple[Bench, RobotEmulator],
+) -> None:
+    rig, emulator = reversed_left
+    result = rig.run("check-direction", "--yes", "--fix", "--json", *SLACK)
+    assert result.code == 0, result.err
+    left, right = json.loads(result.out)
+    assert left["fixed"] == "motor_direction = -1" and left["speed_change_after_rad_s"] > 0
+    assert "fixed" not in right
+    assert emulator.drivers[1].params["motor_direction"] == -1
+    saved = json.loads((rig.flash_dir / "left-driver.json").read_text())
+    assert "-1" in json.dumps(saved)
