@@ -4,7 +4,7 @@
 
 One module per subcommand under `tools/bringup/`, each registering its parser here; the bus
 options (`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--timeout`, `--json`,
-`--log FILE.mcap`, `--debug`) are the same for every one (`tools.bringup.session`). An error is
+`--log FILE.mcap`, `--debug`) are the same for every one (`tools.bringup.host`). An error is
 one line on stderr: exit 1 for an operation that failed (a driver that does not answer names its
 node and what was asked), 2 for bad usage; `--debug` shows the traceback.
 """
@@ -32,7 +32,7 @@ from .bringup import (
     spin,
 )
 from .bringup.errors import BringupError, UsageError
-from .bringup.session import bus_options, open_session
+from .bringup.host import bus_options, open_host
 
 PROG = "afsmc-bringup"
 EXIT_INTERRUPTED = 130
@@ -68,8 +68,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         check = getattr(args, "check", None)
         if check is not None:
             check(args)
-        with open_session(args, arguments) as session:
-            code: int = args.run(args, session)
+        with open_host(args, arguments) as host:
+            code: int = args.run(args, host)
             return code
     except UsageError as exc:
         if args.debug:

@@ -18,10 +18,10 @@ from typing import Any
 from firmware_protocol import position_delta_counts
 
 from .errors import BringupError
+from .host import Host, node_id_arg, positive_float
 from .motion_options import add_motion_arguments, require_yes
 from .output import print_json, table
 from .save import save
-from .session import Session, node_id_arg, positive_float
 from .spin import spin
 
 DEFAULT_TORQUE_NM = 0.02
@@ -69,10 +69,10 @@ def check(args: argparse.Namespace) -> None:
     require_yes(args, "check-direction")
 
 
-def response(session: Session, node_id: int, args: argparse.Namespace) -> tuple[int, float]:
+def response(host: Host, node_id: int, args: argparse.Namespace) -> tuple[int, float]:
     """(counts moved, change of wheel speed in rad/s) under a forward torque."""
     samples = spin(
-        session,
+        host,
         node_id,
         args.torque,
         args.seconds,
@@ -93,10 +93,10 @@ def response(session: Session, node_id: int, args: argparse.Namespace) -> tuple[
     return moved, speed_change
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
+def run(args: argparse.Namespace, host: Host) -> int:
     results: list[dict[str, Any]] = []
     for side, node_id in (("left", args.left), ("right", args.right)):
-        moved, speed_change = response(session, node_id, args)
+        moved, speed_change = response(host, node_id, args)
         entry: dict[str, Any] = {
             "node_id": node_id,
             "wheel": side,
@@ -106,15 +106,15 @@ def run(args: argparse.Namespace, session: Session) -> int:
         }
         if not entry["forward"] and args.fix is not None:
             name = PARAMETER_OF[args.fix]
-            flipped = -int(session.read(node_id, name))
-            session.write(node_id, name, flipped)
-            moved, speed_change = response(session, node_id, args)
+            flipped = -int(host.read(node_id, name))
+            host.write(node_id, name, flipped)
+            moved, speed_change = response(host, node_id, args)
             if speed_change <= 0:
                 raise BringupError(
                     f"node {node_id}: still backward after {name} = {flipped}; "
                     f"the other parameter was the wrong one"
                 )
-            save(session, node_id)
+            save(host, node_id)
             entry.update(
                 fixed=f"{name} = {flipped}",
                 counts_after=moved,

@@ -17,8 +17,8 @@ from typing import Any
 from firmware_protocol import BROADCAST_NODE_ID, CommandCode, DriverState, Heartbeat
 
 from .errors import BringupError
+from .host import BOOT_TIMEOUT_S, Host, node_id_arg
 from .output import fault_text, heartbeat_fields, print_json, table
-from .session import BOOT_TIMEOUT_S, Session, node_id_arg
 
 S = DriverState
 
@@ -74,14 +74,14 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
         parser.set_defaults(run=run, verb=verb)
 
 
-def outcome(session: Session, node_id: int, verb: Verb, timeout_s: float) -> dict[int, Heartbeat]:
+def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int, Heartbeat]:
     """Send the command and return each driver's HEARTBEAT in the expected state.
 
     For one node: that node's, or BringupError naming the state it stayed in. For every driver:
     whichever drivers reached it within `timeout_s`; any that answered otherwise is an error.
     """
     started = time.monotonic()
-    session.command(node_id, verb.command)
+    host.command(node_id, verb.command)
     if verb.command is CommandCode.REBOOT:
         timeout_s = max(timeout_s, BOOT_TIMEOUT_S)
     deadline = started + timeout_s
@@ -89,7 +89,7 @@ def outcome(session: Session, node_id: int, verb: Verb, timeout_s: float) -> dic
     last: dict[int, Heartbeat] = {}
     booted: set[int] = set()
     while (remaining := deadline - time.monotonic()) > 0:
-        message = session.receive(remaining)
+        message = host.receive(remaining)
         if not isinstance(message, Heartbeat) or node_id not in (0, message.node_id):
             continue
         last[message.node_id] = message
@@ -133,9 +133,9 @@ def _refused(verb: Verb, heartbeat: Heartbeat) -> str:
     )
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
+def run(args: argparse.Namespace, host: Host) -> int:
     verb: Verb = args.verb
-    reached = outcome(session, args.node, verb, args.timeout)
+    reached = outcome(host, args.node, verb, args.timeout)
     if args.json:
         print_json([heartbeat_fields(h) for _, h in sorted(reached.items())])
         return 0

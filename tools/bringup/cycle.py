@@ -43,7 +43,7 @@ from firmware_protocol import (
 from firmware_protocol.ids import ENCODER_BASE
 
 from .errors import BringupError, DriverTimeout
-from .session import Session
+from .host import Host
 
 DEFAULT_RATE_HZ = 200.0
 RECEIVE_WINDOW = 0.6
@@ -82,10 +82,10 @@ class LinkCounts:
 
 
 class CycleLoop:
-    """SYNC, ENCODER, TORQUE at a fixed rate on one session."""
+    """SYNC, ENCODER, TORQUE at a fixed rate, on one bus."""
 
-    def __init__(self, session: Session, node_ids: Sequence[int], rate_hz: float) -> None:
-        self.session = session
+    def __init__(self, host: Host, node_ids: Sequence[int], rate_hz: float) -> None:
+        self.host = host
         self.node_ids = tuple(node_ids)
         self.period_s = 1.0 / rate_hz
         self.checkers: dict[int, E2EChecker[Encoder]] = {n: encoder_checker(n) for n in node_ids}
@@ -98,9 +98,9 @@ class CycleLoop:
     def _wait_until(self, t_s: float) -> None:
         """Read (and note) whatever arrives until `t_s`."""
         while (remaining := t_s - time.monotonic()) > 0:
-            frame = self.session.receive_frame(remaining)
+            frame = self.host.receive_frame(remaining)
             if frame is not None:
-                self.session.decode(frame)
+                self.host.decode(frame)
 
     def cycle(
         self,
@@ -121,14 +121,14 @@ class CycleLoop:
         k = self._k
         self._k += 1
         sent_s = time.monotonic()
-        self.session.send(Sync(k & 0xFF))
+        self.host.send(Sync(k & 0xFF))
         encoders = self._collect(k, sent_s + RECEIVE_WINDOW * self.period_s)
         received_s = time.monotonic()
         if before_torque is not None:
             before_torque()
         if torque is not None:
             left, right = torque
-            self.session.send(Torque(k & 0x0F, left, right))
+            self.host.send(Torque(k & 0x0F, left, right))
             self.last_sent = (left, right)
         return Sample(
             k,
@@ -141,12 +141,12 @@ class CycleLoop:
 
     def _collect(self, k: int, window_end_s: float) -> dict[int, Encoder]:
         found: dict[int, Encoder] = {}
-        session = self.session
+        host = self.host
         while len(found) < len(self.node_ids):
             remaining = window_end_s - time.monotonic()
             if remaining <= 0:
                 break
-            frame = session.receive_frame(remaining)
+            frame = host.receive_frame(remaining)
             if frame is None:
                 break
             node_id = _encoder_node(frame)
@@ -154,7 +154,7 @@ class CycleLoop:
                 with contextlib.suppress(ProtocolError):  # counted by the checker
                     found[node_id] = self.checkers[node_id].accept(frame, k & 0x0F)
             else:
-                session.decode(frame)
+                host.decode(frame)
         for node_id in self.node_ids:
             counts = self.counts[node_id]
             if node_id in found:
@@ -194,12 +194,12 @@ class Motion:
         return sample
 
     def _check(self, sample: Sample) -> None:
-        session = self.loop.session
+        host = self.loop.host
         for node_id in self.sides:
             encoder = sample.encoders.get(node_id)
             if encoder is not None and (encoder.fault or not encoder.enabled):
-                heartbeat = session.heartbeats.get(node_id)
-                why = _fault_of(session, node_id)
+                heartbeat = host.heartbeats.get(node_id)
+                why = _fault_of(host, node_id)
                 state = "FAULT" if encoder.fault else "not ENABLED"
                 if heartbeat is not None and not encoder.fault:
                     state = heartbeat.state.name
@@ -208,19 +208,19 @@ class Motion:
                 raise DriverTimeout(node_id, "SYNC with its ENCODER", MISSED_LIMIT_S)
 
 
-def _fault_of(session: Session, node_id: int) -> str:
-    for fault in reversed(session.faults):
+def _fault_of(host: Host, node_id: int) -> str:
+    for fault in reversed(host.faults):
         if fault.node_id == node_id:
             return f" ({fault.fault_code.name}, detail {fault.detail})"
-    heartbeat = session.heartbeats.get(node_id)
+    heartbeat = host.heartbeats.get(node_id)
     if heartbeat is not None and heartbeat.fault_code is not FaultCode.NONE:
         return f" ({heartbeat.fault_code.name})"
     return ""
 
 
-def ready_heartbeat(session: Session, node_id: int) -> Heartbeat:
+def ready_heartbeat(host: Host, node_id: int) -> Heartbeat:
     """The HEARTBEAT of a driver that may be enabled: IDLE and compatible; else BringupError."""
-    heartbeat = session.heartbeat(node_id, timeout_s=max(session.timeout_s, 1.2))
+    heartbeat = host.heartbeat(node_id, timeout_s=max(host.timeout_s, 1.2))
     version = ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor)
     if not is_compatible(version):
         raise BringupError(f"node {node_id} speaks protocol {version}: not enabling it")
@@ -252,7 +252,7 @@ def sigint_sets(flag: threading.Event) -> Iterator[None]:
 
 @contextmanager
 def powered(
-    session: Session,
+    host: Host,
     node_ids: Sequence[int],
     *,
     rate_hz: float = DEFAULT_RATE_HZ,
@@ -267,32 +267,32 @@ def powered(
     sides: dict[int, WheelSide] = {}
     limit = max_torque_nm
     for node_id in node_ids:
-        sides[node_id] = ready_heartbeat(session, node_id).wheel_side
-        limit = min(limit, float(session.read(node_id, "torque_limit_nm")))
+        sides[node_id] = ready_heartbeat(host, node_id).wheel_side
+        limit = min(limit, float(host.read(node_id, "torque_limit_nm")))
     previous_watchdog: dict[int, int | float] = {}
-    loop = CycleLoop(session, node_ids, rate_hz)
+    loop = CycleLoop(host, node_ids, rate_hz)
     motion = Motion(loop, sides, limit)
     with sigint_sets(motion.interrupted):
         try:
             if watchdog_ms is not None:
                 for node_id in node_ids:
-                    previous_watchdog[node_id] = session.read(node_id, "watchdog_timeout_ms")
-                    session.write(node_id, "watchdog_timeout_ms", watchdog_ms)
+                    previous_watchdog[node_id] = host.read(node_id, "watchdog_timeout_ms")
+                    host.write(node_id, "watchdog_timeout_ms", watchdog_ms)
             try:
-                _enable(session, loop, node_ids)
-                session.note(f"enabled nodes {list(node_ids)}")
+                _enable(host, loop, node_ids)
+                host.note(f"enabled nodes {list(node_ids)}")
                 yield motion
             finally:
-                _stop(session, loop, node_ids)
+                _stop(host, loop, node_ids)
         finally:
             for node_id, value in previous_watchdog.items():
-                session.write(node_id, "watchdog_timeout_ms", value)
+                host.write(node_id, "watchdog_timeout_ms", value)
 
 
-def _enable(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
+def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int]) -> None:
     def send_enable() -> None:
         for node_id in node_ids:
-            session.command(node_id, CommandCode.ENABLE)
+            host.command(node_id, CommandCode.ENABLE)
 
     loop.cycle((0.0, 0.0), before_torque=send_enable)
     deadline = time.monotonic() + ENABLE_TIMEOUT_S
@@ -304,12 +304,12 @@ def _enable(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
             if encoder is not None and encoder.enabled:
                 waiting.discard(node_id)
             elif encoder is not None and encoder.fault:
-                raise BringupError(f"node {node_id} faulted on ENABLE{_fault_of(session, node_id)}")
+                raise BringupError(f"node {node_id} faulted on ENABLE{_fault_of(host, node_id)}")
         if waiting and time.monotonic() > deadline:
             raise DriverTimeout(min(waiting), "ENABLE with an ENABLED ENCODER", ENABLE_TIMEOUT_S)
 
 
-def _stop(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
+def _stop(host: Host, loop: CycleLoop, node_ids: Sequence[int]) -> None:
     """Zero torque, DISABLE, zero torque: each step tried whatever the one before did."""
     failure: BaseException | None = None
     for _ in range(STOP_CYCLES):
@@ -319,7 +319,7 @@ def _stop(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
             failure = failure or exc
     for node_id in node_ids:
         try:
-            session.command(node_id, CommandCode.DISABLE)
+            host.command(node_id, CommandCode.DISABLE)
         except Exception as exc:
             failure = failure or exc
     for _ in range(STOP_CYCLES):
@@ -327,6 +327,6 @@ def _stop(session: Session, loop: CycleLoop, node_ids: Sequence[int]) -> None:
             loop.cycle((0.0, 0.0))
         except Exception as exc:
             failure = failure or exc
-    session.note(f"zero torque, DISABLE sent to nodes {list(node_ids)}")
+    host.note(f"zero torque, DISABLE sent to nodes {list(node_ids)}")
     if failure is not None:
         raise BringupError(f"while stopping: {failure}; check the drivers") from failure

@@ -32,10 +32,10 @@ from firmware_protocol import WheelSide
 
 from .cycle import Sample, powered
 from .errors import BringupError, UsageError
+from .host import Host, node_id_arg, positive_float
 from .identification import Identification, identify
 from .motion_options import add_motion_arguments, require_yes
 from .output import print_json
-from .session import Session, node_id_arg, positive_float
 
 DEFAULT_TORQUE_NM = 0.03
 DEFAULT_STEP_S = 0.25
@@ -100,7 +100,7 @@ def excitation(
 
 
 def record(
-    session: Session,
+    host: Host,
     left: int,
     right: int,
     plan: Sequence[tuple[float, float]],
@@ -110,7 +110,7 @@ def record(
     watchdog_ms: int | None = None,
 ) -> list[Sample]:
     with powered(
-        session,
+        host,
         [left, right],
         rate_hz=rate_hz,
         max_torque_nm=max_torque_nm,
@@ -216,11 +216,11 @@ def report(result: Identification) -> dict[str, Any]:
     }
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
+def run(args: argparse.Namespace, host: Host) -> int:
     robot = load_config(args.config).scenario.robot if args.config else RobotParams()
     plan = excitation(args.torque, args.step_seconds, DEFAULT_COAST_S, args.rate_hz)
     samples = record(
-        session,
+        host,
         args.left,
         args.right,
         plan,

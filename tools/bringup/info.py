@@ -8,6 +8,7 @@ from typing import Any
 from firmware_protocol import PARAMETERS, ProtocolVersion, check_compatible
 from firmware_protocol.errors import VersionError
 
+from .host import Host, node_id_arg
 from .output import (
     format_value,
     heartbeat_fields,
@@ -15,7 +16,6 @@ from .output import (
     print_json,
     table,
 )
-from .session import Session, node_id_arg
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -29,9 +29,9 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
+def run(args: argparse.Namespace, host: Host) -> int:
     node_id: int = args.node
-    heartbeat = session.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
+    heartbeat = host.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
     status: dict[str, Any] = heartbeat_fields(heartbeat)
     try:
         check_compatible(ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor))
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace, session: Session) -> int:
     except VersionError as exc:
         status["compatible"] = False
         status["compatibility"] = str(exc)
-    values = {spec.name: session.read(node_id, spec.name) for spec in PARAMETERS.values()}
+    values = {spec.name: host.read(node_id, spec.name) for spec in PARAMETERS.values()}
     if args.json:
         print_json({**status, "parameters": values})
         return 0

@@ -21,8 +21,8 @@ from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_c
 from firmware_protocol.ids import ENCODER_BASE
 
 from .errors import BringupError
+from .host import Host, node_id_arg, positive_float
 from .output import table
-from .session import Session, node_id_arg, positive_float
 
 DEFAULT_REFRESH_HZ = 10.0
 DEFAULT_SYNC_HZ = 50.0
@@ -73,8 +73,8 @@ class Row:
 class Monitor:
     """Counts and last values per node; one `poll` reads the bus for a while."""
 
-    def __init__(self, session: Session, node_ids: list[int], sync_hz: float) -> None:
-        self.session = session
+    def __init__(self, host: Host, node_ids: list[int], sync_hz: float) -> None:
+        self.host = host
         self.rows = {n: Row(n) for n in node_ids}
         self.checkers = {n: encoder_checker(n) for n in node_ids}
         self.sync_period_s = 1.0 / sync_hz if sync_hz > 0 else None
@@ -83,11 +83,11 @@ class Monitor:
         self._counter: int | None = None
 
     def poll(self, until_s: float) -> None:
-        session = self.session
+        host = self.host
         while (now := time.monotonic()) < until_s:
             if self.sync_period_s is not None and now >= self._next_sync_s:
                 self._counter = self._k & 0xFF
-                session.send(Sync(self._counter))
+                host.send(Sync(self._counter))
                 self._k += 1
                 self._next_sync_s += self.sync_period_s
                 if self._next_sync_s < now:
@@ -95,7 +95,7 @@ class Monitor:
             wait = until_s - now
             if self.sync_period_s is not None:
                 wait = min(wait, max(0.0, self._next_sync_s - now))
-            frame = session.receive_frame(wait)
+            frame = host.receive_frame(wait)
             if frame is None:
                 continue
             node_id = frame.arbitration_id - ENCODER_BASE
@@ -110,14 +110,14 @@ class Monitor:
                     row.e2e_crc = counts.crc
                     row.e2e_other = counts.rejected - counts.crc
                 continue
-            message = session.decode(frame)
+            message = host.decode(frame)
             if isinstance(message, Heartbeat) and message.node_id in self.rows:
                 self.rows[message.node_id].heartbeats += 1
 
     def snapshot(self, elapsed_s: float) -> list[dict[str, Any]]:
         out = []
         for node_id, row in sorted(self.rows.items()):
-            heartbeat = self.session.heartbeats.get(node_id)
+            heartbeat = self.host.heartbeats.get(node_id)
             encoder = row.last_encoder
             out.append(
                 {
@@ -160,14 +160,14 @@ def render(rows: list[dict[str, Any]]) -> str:
     )
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
+def run(args: argparse.Namespace, host: Host) -> int:
     node_ids: list[int] = list(dict.fromkeys(args.nodes))
     if not node_ids:
-        session.listen(DISCOVER_S)
-        node_ids = sorted(session.heartbeats)
+        host.listen(DISCOVER_S)
+        node_ids = sorted(host.heartbeats)
         if not node_ids:
             raise BringupError(f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s")
-    monitor = Monitor(session, node_ids, args.sync_hz)
+    monitor = Monitor(host, node_ids, args.sync_hz)
     period_s = 1.0 / args.refresh_hz
     started = time.monotonic()
     end = None if args.duration is None else started + args.duration

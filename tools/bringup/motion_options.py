@@ -6,7 +6,7 @@ import argparse
 
 from .cycle import DEFAULT_RATE_HZ
 from .errors import UsageError
-from .session import positive_float
+from .host import positive_float
 
 DEFAULT_MAX_TORQUE_NM = 0.5
 """control.md's tau_max: the tool never asks more of a wheel unless told to."""

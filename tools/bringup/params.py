@@ -28,8 +28,8 @@ from firmware_protocol import (
 )
 
 from .errors import BringupError, UsageError
+from .host import Host, node_id_arg
 from .output import format_value, print_json, table
-from .session import Session, node_id_arg
 
 NOT_RESTORED = frozenset({"node_id"})
 
@@ -94,9 +94,9 @@ def check_get(args: argparse.Namespace) -> None:
         spec_of(name)
 
 
-def run_get(args: argparse.Namespace, session: Session) -> int:
+def run_get(args: argparse.Namespace, host: Host) -> int:
     specs = [spec_of(name) for name in args.names]
-    values = {spec.name: session.read(args.node, spec.name) for spec in specs}
+    values = {spec.name: host.read(args.node, spec.name) for spec in specs}
     if args.json:
         print_json(values)
     elif len(specs) == 1:
@@ -115,9 +115,9 @@ def check_set(args: argparse.Namespace) -> None:
     parse_value(spec_of(args.name), args.value)
 
 
-def run_set(args: argparse.Namespace, session: Session) -> int:
+def run_set(args: argparse.Namespace, host: Host) -> int:
     spec = spec_of(args.name)
-    held = session.write(args.node, spec.name, parse_value(spec, args.value))
+    held = host.write(args.node, spec.name, parse_value(spec, args.value))
     if args.json:
         print_json({spec.name: held})
     else:
@@ -127,17 +127,17 @@ def run_set(args: argparse.Namespace, session: Session) -> int:
     return 0
 
 
-def dump(session: Session, node_id: int) -> dict[str, Any]:
+def dump(host: Host, node_id: int) -> dict[str, Any]:
     """Every parameter of `node_id`, in the dump format."""
     writable: dict[str, int | float] = {}
     read_only: dict[str, int | float] = {}
     for spec in PARAMETERS.values():
-        (read_only if spec.read_only else writable)[spec.name] = session.read(node_id, spec.name)
+        (read_only if spec.read_only else writable)[spec.name] = host.read(node_id, spec.name)
     return {"node_id": node_id, "parameters": writable, "read_only": read_only}
 
 
-def run_dump(args: argparse.Namespace, session: Session) -> int:
-    print_json(dump(session, args.node))
+def run_dump(args: argparse.Namespace, host: Host) -> int:
+    print_json(dump(host, args.node))
     return 0
 
 
@@ -171,10 +171,10 @@ def check_restore(args: argparse.Namespace) -> None:
     load_dump(args.file)
 
 
-def run_restore(args: argparse.Namespace, session: Session) -> int:
+def run_restore(args: argparse.Namespace, host: Host) -> int:
     values = load_dump(args.file)
     written = {
-        name: session.write(args.node, name, value)
+        name: host.write(args.node, name, value)
         for name, value in values.items()
         if name not in NOT_RESTORED
     }

@@ -1,7 +1,7 @@
 """`--log FILE.mcap`: every frame the tool sends and receives, in the project's run-log format.
 
 Frames go to `/afsmc/can/tx` and `/afsmc/can/rx`, what the tool says to `/afsmc/log`, so
-`afsmc-analyze` and Foxglove read a bring-up session as they read a daemon run.
+`afsmc-analyze` and Foxglove read a bring-up run as they read a daemon run.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from firmware_protocol import Frame
 
 
 class FrameRecorder:
-    """Writes the frames of one session to an MCAP file; timestamps on the monotonic clock."""
+    """Writes the frames of one run of the tool to MCAP; timestamps on the monotonic clock."""
 
     def __init__(self, path: Path, argv: Sequence[str]) -> None:
         self.path = path

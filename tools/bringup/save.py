@@ -8,8 +8,8 @@ from typing import Any
 from firmware_protocol import CommandCode, DriverState, FaultCode, Heartbeat
 
 from .errors import BringupError
+from .host import Host, node_id_arg
 from .output import print_json
-from .session import Session, node_id_arg
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -22,9 +22,9 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=run)
 
 
-def save(session: Session, node_id: int) -> Heartbeat:
+def save(host: Host, node_id: int) -> Heartbeat:
     """Save the parameters of `node_id`; BringupError if it refuses or fails."""
-    session.command(node_id, CommandCode.SAVE_PARAMETERS)
+    host.command(node_id, CommandCode.SAVE_PARAMETERS)
 
     def settled(h: Heartbeat) -> bool:
         return h.node_id == node_id and (
@@ -33,7 +33,7 @@ def save(session: Session, node_id: int) -> Heartbeat:
             or h.fault_code is FaultCode.PARAMETERS
         )
 
-    heartbeat = session.wait_for(
+    heartbeat = host.wait_for(
         Heartbeat, settled, node_id=node_id, what="SAVE_PARAMETERS with a saved HEARTBEAT"
     )
     if heartbeat.state is DriverState.ENABLED:
@@ -43,8 +43,8 @@ def save(session: Session, node_id: int) -> Heartbeat:
     return heartbeat
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
-    save(session, args.node)
+def run(args: argparse.Namespace, host: Host) -> int:
+    save(host, args.node)
     if args.json:
         print_json({"node_id": args.node, "saved": True})
     else:

@@ -8,8 +8,8 @@ from typing import Any
 from firmware_protocol import ProtocolVersion, is_compatible
 
 from .errors import BringupError, DriverTimeout
+from .host import Host, positive_float
 from .output import firmware_text, heartbeat_fields, print_json, table
-from .session import Session, positive_float
 
 DEFAULT_LISTEN_S = 0.3
 """Three default heartbeat periods."""
@@ -33,26 +33,26 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=run)
 
 
-def scan(session: Session, listen_s: float) -> list[dict[str, Any]]:
+def scan(host: Host, listen_s: float) -> list[dict[str, Any]]:
     """What each driver heard within `listen_s` says about itself, by node id."""
-    session.listen(listen_s)
+    host.listen(listen_s)
     found = []
-    for node_id in sorted(session.heartbeats):
-        entry = heartbeat_fields(session.heartbeats[node_id])
-        heartbeat = session.heartbeats[node_id]
+    for node_id in sorted(host.heartbeats):
+        entry = heartbeat_fields(host.heartbeats[node_id])
+        heartbeat = host.heartbeats[node_id]
         version = ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor)
         entry["compatible"] = is_compatible(version)
         for name in ("firmware_version", "serial_number"):
             try:
-                entry[name] = int(session.read(node_id, name))
+                entry[name] = int(host.read(node_id, name))
             except DriverTimeout:
                 entry[name] = None  # a driver in BOOT does not answer
         found.append(entry)
     return found
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
-    found = scan(session, args.listen)
+def run(args: argparse.Namespace, host: Host) -> int:
+    found = scan(host, args.listen)
     if args.json:
         print_json(found)
     elif found:

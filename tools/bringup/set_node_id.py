@@ -12,9 +12,9 @@ from typing import Any
 from firmware_protocol import CommandCode, DriverState
 
 from .errors import BringupError, UsageError
+from .host import BOOT_TIMEOUT_S, Host, node_id_arg
 from .output import print_json
 from .save import save
-from .session import BOOT_TIMEOUT_S, Session, node_id_arg
 
 HEARD_S = 0.3
 
@@ -39,18 +39,18 @@ def check(args: argparse.Namespace) -> None:
         raise UsageError(f"node {args.node} already has node id {args.new}")
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
+def run(args: argparse.Namespace, host: Host) -> int:
     node_id, new = args.node, args.new
-    session.listen(HEARD_S)
-    if new in session.heartbeats:
+    host.listen(HEARD_S)
+    if new in host.heartbeats:
         raise BringupError(f"node id {new} is taken: a driver on the bus answers to it")
-    session.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
-    session.write(node_id, "node_id", new)
-    save(session, node_id)
+    host.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
+    host.write(node_id, "node_id", new)
+    save(host, node_id)
     rebooted = False
     if not args.no_reboot:
-        session.command(node_id, CommandCode.REBOOT)
-        session.heartbeat(
+        host.command(node_id, CommandCode.REBOOT)
+        host.heartbeat(
             new,
             (DriverState.IDLE, DriverState.FAULT),
             what=f"after REBOOT under its new id (was node {node_id})",

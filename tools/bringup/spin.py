@@ -16,9 +16,9 @@ from firmware_protocol import WheelSide, position_delta_counts
 
 from .cycle import Sample, powered
 from .errors import BringupError, UsageError
+from .host import Host, node_id_arg, positive_float
 from .motion_options import add_motion_arguments, require_yes
 from .output import mapping_lines, print_json
-from .session import Session, node_id_arg, positive_float
 
 DEFAULT_MAX_SECONDS = 5.0
 
@@ -55,7 +55,7 @@ def check(args: argparse.Namespace) -> None:
 
 
 def spin(
-    session: Session,
+    host: Host,
     node_id: int,
     torque_nm: float,
     seconds: float,
@@ -67,7 +67,7 @@ def spin(
     """Apply `torque_nm` to one wheel for `seconds`; the samples of the run."""
     samples: list[Sample] = []
     with powered(
-        session, [node_id], rate_hz=rate_hz, max_torque_nm=max_torque_nm, watchdog_ms=watchdog_ms
+        host, [node_id], rate_hz=rate_hz, max_torque_nm=max_torque_nm, watchdog_ms=watchdog_ms
     ) as motion:
         if abs(torque_nm) > motion.torque_limit_nm:
             raise BringupError(
@@ -98,10 +98,10 @@ def summary(samples: list[Sample], node_id: int, counts_per_rev: int) -> dict[st
     }
 
 
-def run(args: argparse.Namespace, session: Session) -> int:
-    counts_per_rev = int(session.read(args.node, "counts_per_rev"))
+def run(args: argparse.Namespace, host: Host) -> int:
+    counts_per_rev = int(host.read(args.node, "counts_per_rev"))
     samples = spin(
-        session,
+        host,
         args.node,
         args.torque,
         args.seconds,

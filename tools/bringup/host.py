@@ -2,10 +2,10 @@
 
 `add_bus_arguments` declares the options every subcommand takes (python-can's `cli.py` style):
 `--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--timeout`, `--json`,
-`--log FILE.mcap`. `open_session(args)` opens the transport they describe and yields a
-`Session`, closed on the way out whatever happens.
+`--log FILE.mcap`. `open_host(args)` opens the transport they describe and yields a
+`Host`, closed on the way out whatever happens.
 
-A `Session` sends protocol messages and reads what comes back, keeping the last HEARTBEAT of
+A `Host` sends protocol messages and reads what comes back, keeping the last HEARTBEAT of
 every driver it has heard. Whatever waits for a driver waits at most `timeout_s` and then raises
 `DriverTimeout`, naming the node and what was asked.
 """
@@ -138,14 +138,14 @@ def open_bus(args: argparse.Namespace) -> Transport:
 
 
 @contextmanager
-def open_session(args: argparse.Namespace, argv: list[str]) -> Iterator[Session]:
-    """A session on the bus of `args`, recording to `--log` if given; closed on the way out."""
+def open_host(args: argparse.Namespace, argv: list[str]) -> Iterator[Host]:
+    """A host on the bus of `args`, recording to `--log` if given; closed on the way out."""
     transport = open_bus(args)
     recorder: FrameRecorder | None = None
     try:
         if args.log is not None:
             recorder = FrameRecorder(args.log, argv)
-        yield Session(transport, timeout_s=args.timeout, recorder=recorder)
+        yield Host(transport, timeout_s=args.timeout, recorder=recorder)
     finally:
         try:
             transport.close()
@@ -154,8 +154,8 @@ def open_session(args: argparse.Namespace, argv: list[str]) -> Iterator[Session]
                 recorder.close()
 
 
-class Session:
-    """The host side of one bring-up session on one bus."""
+class Host:
+    """The host side of one bus: the tool as the one host PROTOCOL.md allows."""
 
     def __init__(
         self,
@@ -194,7 +194,7 @@ class Session:
         return frame
 
     def decode(self, frame: Frame) -> Message | None:
-        """The message in `frame`, noted in the session; None (counted) if it does not decode."""
+        """The message in `frame`, noted by the host; None (counted) if it does not decode."""
         try:
             message = decode(frame)
         except ProtocolError:
