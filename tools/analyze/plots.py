@@ -21,7 +21,7 @@ from afsmc_hil.runlog import TOPIC_CONTROLLER, TOPIC_TIMING
 from .figures import FrameHealth, Samples
 from .run_log import RunLog
 
-MAX_POINTS = 20_000
+MAX_POINTS = 4_000
 
 
 def _thin(n: int) -> slice:
