@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from afsmc_hil import demo_cli, run_cli
+from afsmc_hil import demo_cli, run_cli, sweep_cli
 from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.log_sink import LogSinkError
@@ -22,6 +22,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     demo_cli.add_parser(commands)
     run_cli.add_parser(commands)
+    sweep_cli.add_parsers(commands)
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, "handler", None)
     if handler is None:

@@ -33,7 +33,7 @@ from afsmc_hil.runlog import LogOptions, RunLogWriter
 from afsmc_hil.transport import CanTransport, Transport
 from sim_device.emulator import EmulatorConfig, RobotEmulator
 from sim_device.faults import Faults
-from sim_device.lockstep import PumpedTransport
+from sim_device.lockstep import PumpedTransport, frame_pipe
 
 
 @dataclass(frozen=True)
@@ -153,16 +153,26 @@ def run_on_emulator(
     report: Callable[[str], None] | None = None,
     before_run: Callable[[ControlDaemon, RobotEmulator], None] | None = None,
     stop_on_signals: bool = False,
+    link: str = "virtual",
 ) -> EmulatorRun:
     """One run of the daemon against the emulator; the log goes to `log_dir` if given.
 
-    With `stop_on_signals`, SIGINT and SIGTERM start the daemon's safe stop (the CLI's demo);
-    call it from the main thread then.
+    `link` is "virtual" (python-can's virtual bus, as the demo runs) or "pipe" (an in-process
+    frame queue with no bus library in between: the same frames, several times faster, for
+    sweeps). With `stop_on_signals`, SIGINT and SIGTERM start the daemon's safe stop (the
+    CLI's demo); call it from the main thread then.
     """
     bus = config.settings.bus
-    channel = f"afsmc-hil-{uuid.uuid4()}"
-    emulator_side = CanTransport(can.Bus(interface="virtual", channel=channel))
-    daemon_side = CanTransport(can.Bus(interface="virtual", channel=channel))
+    emulator_side: Transport
+    daemon_side: Transport
+    if link == "pipe":
+        daemon_side, emulator_side = frame_pipe()
+    elif link == "virtual":
+        channel = f"afsmc-hil-{uuid.uuid4()}"
+        emulator_side = CanTransport(can.Bus(interface="virtual", channel=channel))
+        daemon_side = CanTransport(can.Bus(interface="virtual", channel=channel))
+    else:
+        raise ValueError(f"link: expected 'virtual' or 'pipe', got {link!r}")
     emulator = RobotEmulator(
         emulator_side,
         EmulatorConfig.from_scenario(

@@ -1,0 +1,243 @@
+"""Monte Carlo sweeps: many full lockstep runs of the daemon against the emulator, in parallel.
+
+Each run is `harness.run_on_emulator` on a scenario with the sweep's parameters set: the real
+daemon and the real emulator exchanging frames, not a shortcut loop. A run that raises, ends in
+FAULT, diverges (no finite metrics) or breaks a bound of the spec is a failed row with its
+reason, never a lost one. Runs are independent tasks keyed by (draw, controller), so the table
+is the same whether they ran in one process, a local pool or on a Dask cluster.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from afsmc_hil.config import parse_config
+from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.scenario import parse_scenario, read_scenario_table
+from afsmc_hil.sweep_spec import METRIC_KEYS, SweepSpec, effective_value, set_dotted
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One run of a sweep: everything a worker needs, picklable."""
+
+    draw: int
+    controller: str
+    params: tuple[tuple[str, float], ...]
+    base_scenario: str
+    duration_s: float
+    bounds: tuple[tuple[str, float], ...]
+
+
+def tasks(spec: SweepSpec) -> list[RunTask]:
+    """Every run of the sweep, in a fixed order; `relative` values already resolved."""
+    base_doc, base_source, name = read_scenario_table(spec.base_scenario)
+    base = parse_scenario(base_doc, source=base_source, name=name)
+    relative = {v.key for v in spec.vary if v.relative}
+    out: list[RunTask] = []
+    for draw, values in spec.parameter_sets():
+        resolved = tuple(
+            (k, effective_value(base, k) * x if k in relative else x) for k, x in values.items()
+        )
+        for controller in spec.controllers:
+            out.append(
+                RunTask(
+                    draw,
+                    controller,
+                    resolved,
+                    spec.base_scenario,
+                    spec.duration_s,
+                    tuple(spec.bounds.items()),
+                )
+            )
+    return out
+
+
+def run_task(task: RunTask) -> dict[str, Any]:
+    """One row of the table. Never raises: every failure is a row with its reason."""
+    row: dict[str, Any] = {"draw": task.draw, "controller": task.controller}
+    row.update(dict(task.params))
+    start = time.perf_counter()
+    try:
+        table, source, _name = read_scenario_table(task.base_scenario)
+        doc: dict[str, Any] = copy.deepcopy(table)
+        for key, value in task.params:
+            set_dotted(doc, key, value, source="sweep")
+        doc.setdefault("controller", {})["type"] = task.controller
+        loop: dict[str, Any] = {"duration_s": task.duration_s} if task.duration_s else {}
+        config = parse_config(
+            {**doc, "bus": {"interface": "virtual"}, "loop": loop, "log": {"enabled": False}},
+            source=f"{source} (sweep draw {task.draw})",
+        )
+        run = run_on_emulator(config, link="pipe")
+        metrics = run.metrics.as_dict() if run.metrics is not None else {}
+        row.update({k: metrics.get(k) for k in METRIC_KEYS})
+        reason = ""
+        if run.result.exit_code != 0:
+            reason = f"{run.result.state.value}: {run.result.message}"
+        elif not metrics or not _finite(metrics.get("rmse_m")):
+            reason = "diverged: no finite tracking error"
+        else:
+            broken = [
+                f"{k} {_show(metrics.get(k))} > {bound:g}"
+                for k, bound in task.bounds
+                if not (_finite(metrics.get(k)) and float(metrics[k] or 0.0) <= bound)
+            ]
+            reason = "; ".join(broken)
+        row["failed"] = bool(reason)
+        row["reason"] = reason
+    except Exception as exc:  # a bug in one run must not lose the sweep
+        row.update(dict.fromkeys(METRIC_KEYS))
+        row["failed"] = True
+        row["reason"] = f"error: {type(exc).__name__}: {exc}"
+    row["wall_s"] = time.perf_counter() - start
+    return row
+
+
+def _finite(value: object) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
+def _show(value: object) -> str:
+    return "none" if value is None else f"{value:g}"
+
+
+class Executor(Protocol):
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]: ...
+
+
+class SerialExecutor:
+    """Every run in this process, one after the other."""
+
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
+        for task in tasks:
+            yield run_task(task)
+
+
+class PoolExecutor:
+    """A local process pool, one worker per core by default."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or os.cpu_count() or 1
+
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
+        with ProcessPoolExecutor(max_workers=self.workers) as pool:
+            futures: list[Future[dict[str, Any]]] = [pool.submit(run_task, t) for t in tasks]
+            for future in as_completed(futures):
+                yield future.result()
+
+
+class DaskExecutor:
+    """Runs on an existing Dask distributed scheduler (`distributed.Client(address)`)."""
+
+    def __init__(self, address: str) -> None:
+        from distributed import Client  # only a Dask sweep needs it
+
+        self.client = Client(address, timeout=30)  # type: ignore[no-untyped-call]
+
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
+        from distributed import as_completed as dask_as_completed
+
+        futures = self.client.map(run_task, list(tasks), pure=False)
+        for future in dask_as_completed(futures):  # type: ignore[no-untyped-call]
+            yield future.result()
+
+    def close(self) -> None:
+        self.client.close()  # type: ignore[no-untyped-call]
+
+
+class Progress:
+    """Runs done, failures and ETA on one stderr line, when stderr is a terminal."""
+
+    def __init__(self, total: int, *, enabled: bool | None = None) -> None:
+        self.total = total
+        self.done = 0
+        self.failed = 0
+        self.start = time.monotonic()
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.done += 1
+        self.failed += bool(row.get("failed"))
+        if not self.enabled:
+            return
+        elapsed = time.monotonic() - self.start
+        eta = elapsed / self.done * (self.total - self.done)
+        width = 30
+        filled = int(width * self.done / self.total)
+        sys.stderr.write(
+            f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} runs, "
+            f"{self.failed} failed, ETA {eta:4.0f} s"
+        )
+        if self.done == self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def run_sweep(
+    spec: SweepSpec,
+    executor: Executor,
+    *,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Every row of the sweep, sorted by (draw, controller order)."""
+    todo = tasks(spec)
+    rows: list[dict[str, Any]] = []
+    for row in executor.map_unordered(todo):
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+    order = {name: i for i, name in enumerate(spec.controllers)}
+    rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
+    return rows
+
+
+def summarise(rows: Iterable[dict[str, Any]], controllers: Sequence[str]) -> list[dict[str, Any]]:
+    """Per controller and metric: median, p95, worst (max) over the runs that finished, and
+    the failure rate."""
+    table = list(rows)
+    out: list[dict[str, Any]] = []
+    for controller in controllers:
+        mine = [r for r in table if r["controller"] == controller]
+        failures = sum(bool(r["failed"]) for r in mine)
+        for metric in METRIC_KEYS:
+            values = np.array([r[metric] for r in mine if _finite(r.get(metric))], dtype=float)
+            out.append(
+                {
+                    "controller": controller,
+                    "metric": metric,
+                    "runs": len(mine),
+                    "finite": int(values.size),
+                    "median": float(np.median(values)) if values.size else None,
+                    "p95": float(np.percentile(values, 95)) if values.size else None,
+                    "worst": float(values.max()) if values.size else None,
+                    "failure_rate": failures / len(mine) if mine else None,
+                }
+            )
+    return out
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Rows as CSV, columns in first-seen order; None as an empty cell."""
+    columns: list[str] = []
+    for row in rows:
+        for key in row:
+            if key not in columns:
+                columns.append(key)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})

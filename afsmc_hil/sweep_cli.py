@@ -1,0 +1,241 @@
+"""`afsmc-hil sweep SPEC --out DIR` and `afsmc-hil tune SPEC`: Monte Carlo and gain search.
+
+    afsmc-hil sweep robustness.toml --out sweep/ [--jobs N | --dask HOST:PORT]
+    afsmc-hil tune robustness.toml [--out gains.toml] [--jobs N | --dask HOST:PORT]
+
+`sweep` writes `runs.csv` (every run: its parameters, metrics, whether it failed and why),
+`summary.csv` and `summary.json` (per controller and metric: median, p95, worst, failure rate)
+and PNG plots (metric distributions, metrics against each varied parameter). `tune` is a random
+search over the gains of the spec's `[tune]` table (the base gains are candidate 0, so it never
+returns worse gains than it was given), scoring each candidate by the worst case or the p95 of
+one metric over the spec's runs; it prints the best gains and writes them as a TOML fragment
+the daemon's config accepts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afsmc_hil.errors import ConfigError
+from afsmc_hil.scenario import parse_scenario, read_scenario_table
+from afsmc_hil.sweep import (
+    DaskExecutor,
+    Executor,
+    PoolExecutor,
+    Progress,
+    SerialExecutor,
+    run_sweep,
+    summarise,
+    write_csv,
+)
+from afsmc_hil.sweep_plots import write_plots
+from afsmc_hil.sweep_spec import METRIC_KEYS, SweepSpec, Vary, effective_value, load_sweep_spec
+
+
+def _executor_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("spec", type=Path, metavar="SPEC.toml", help="the sweep spec")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--jobs", type=int, metavar="N", help="local worker processes (default: every core)"
+    )
+    group.add_argument(
+        "--dask", metavar="ADDRESS", help="submit to this Dask distributed scheduler"
+    )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the full traceback when the command fails",
+    )
+
+
+def add_parsers(commands: Any) -> None:
+    sweep: argparse.ArgumentParser = commands.add_parser(
+        "sweep", help="Monte Carlo robustness sweep of full lockstep runs"
+    )
+    _executor_options(sweep)
+    sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    sweep.set_defaults(handler=run_sweep_command)
+    tune: argparse.ArgumentParser = commands.add_parser(
+        "tune", help="random search over the gains for the best worst case or p95"
+    )
+    _executor_options(tune)
+    tune.add_argument("--out", type=Path, metavar="FILE", help="write the gains' TOML fragment")
+    tune.set_defaults(handler=run_tune_command)
+
+
+def _executor(args: argparse.Namespace) -> Executor:
+    if args.dask:
+        return DaskExecutor(args.dask)
+    if args.jobs is not None:
+        if args.jobs < 1:
+            raise ConfigError(f"--jobs: expected at least 1, got {args.jobs}")
+        return SerialExecutor() if args.jobs == 1 else PoolExecutor(args.jobs)
+    return PoolExecutor()
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    spec = load_sweep_spec(args.spec)
+    executor = _executor(args)
+    progress = Progress(spec.total_runs)
+    try:
+        rows = run_sweep(spec, executor, progress=progress.update)
+    finally:
+        if isinstance(executor, DaskExecutor):
+            executor.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(args.out / "runs.csv", rows)
+    summary = summarise(rows, spec.controllers)
+    write_csv(args.out / "summary.csv", summary)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    plots = write_plots(args.out, rows, spec)
+    failed = sum(bool(r["failed"]) for r in rows)
+    print(f"{len(rows)} runs, {failed} failed; table {args.out / 'runs.csv'}, {len(plots)} plots")
+    for line in summary_lines(summary):
+        print(line)
+    return 0
+
+
+def summary_lines(summary: list[dict[str, Any]]) -> list[str]:
+    shown = ("settle_time_s", "steady_max_error_m", "torque_tv_per_s", "peak_torque_nm")
+    lines = [f"{'controller':<10} {'metric':<20} {'median':>10} {'p95':>10} {'worst':>10} fail"]
+    for row in summary:
+        if row["metric"] in shown:
+            cells = [_cell(row[k]) for k in ("median", "p95", "worst")]
+            lines.append(
+                f"{row['controller']:<10} {row['metric']:<20} {cells[0]:>10} {cells[1]:>10} "
+                f"{cells[2]:>10} {row['failure_rate']:.0%}"
+            )
+    return lines
+
+
+def _cell(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    metric: str
+    objective: str
+    candidates: int
+    controller: str
+    gains: tuple[Vary, ...]
+    log_scale: frozenset[str]
+
+
+def _tune_settings(spec: SweepSpec) -> TuneSettings:
+    t = dict(spec.tune)
+    source = spec.source
+    metric = t.pop("metric", "steady_max_error_m")
+    if metric not in METRIC_KEYS:
+        raise ConfigError(f"{source}: key 'tune.metric': expected one of {', '.join(METRIC_KEYS)}")
+    objective = t.pop("objective", "worst")
+    if objective not in ("worst", "p95"):
+        raise ConfigError(f'{source}: key \'tune.objective\': expected "worst" or "p95"')
+    candidates = t.pop("candidates", 16)
+    if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 1:
+        raise ConfigError(f"{source}: key 'tune.candidates': expected an integer >= 1")
+    controller = t.pop("controller", spec.controllers[0])
+    gains_doc = t.pop("gain", [])
+    if t:
+        raise ConfigError(f"{source}: unknown key 'tune.{next(iter(t))}'")
+    if not isinstance(gains_doc, list) or not gains_doc:
+        raise ConfigError(f"{source}: key 'tune.gain': expected [[tune.gain]] tables")
+    gains: list[Vary] = []
+    log_scale: set[str] = set()
+    for i, g in enumerate(gains_doc):
+        if not isinstance(g, dict) or not str(g.get("key", "")).startswith("controller."):
+            raise ConfigError(f"{source}: key 'tune.gain[{i}].key': expected a controller.* key")
+        low, high = g.get("low"), g.get("high")
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in (low, high)):
+            raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected numbers low and high")
+        if not 0 < float(low) <= float(high):  # type: ignore[arg-type]
+            raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected 0 < low <= high")
+        gains.append(Vary(g["key"], "uniform", low=float(low), high=float(high)))  # type: ignore[arg-type]
+        if g.get("log", True):
+            log_scale.add(g["key"])
+    return TuneSettings(
+        metric, objective, candidates, controller, tuple(gains), frozenset(log_scale)
+    )
+
+
+def _score(values: list[float | None], objective: str) -> float:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    if len(finite) < len(values) or not finite:
+        return math.inf  # a failed or unsettled run is worse than any finite score
+    return float(max(finite) if objective == "worst" else np.percentile(finite, 95))
+
+
+def run_tune_command(args: argparse.Namespace) -> int:
+    spec = load_sweep_spec(args.spec)
+    settings = _tune_settings(spec)
+    doc, source, name = read_scenario_table(spec.base_scenario)
+    base = parse_scenario(doc, source=source, name=name)
+    rng = np.random.default_rng([spec.seed, 7919])
+    candidates: list[dict[str, float]] = [
+        {g.key: effective_value(base, g.key) for g in settings.gains}
+    ]
+    for _ in range(settings.candidates - 1):
+        cand = {}
+        for g in settings.gains:
+            if g.key in settings.log_scale:
+                cand[g.key] = float(math.exp(rng.uniform(math.log(g.low), math.log(g.high))))
+            else:
+                cand[g.key] = float(rng.uniform(g.low, g.high))
+        candidates.append(cand)
+    executor = _executor(args)
+    runs_each = (
+        math.prod(len(v.values) for v in spec.grids) * spec.runs if spec.grids else spec.runs
+    )
+    progress = Progress(runs_each * len(candidates))
+    results: list[tuple[float, dict[str, float]]] = []
+    try:
+        for cand in candidates:
+            # the gains join the sweep's own parameters as fixed values
+            fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
+            sub = dataclasses.replace(
+                spec, controllers=(settings.controller,), vary=spec.vary + fixed
+            )
+            rows = run_sweep(sub, executor, progress=progress.update)
+            score = _score([r.get(settings.metric) for r in rows], settings.objective)
+            results.append((score, cand))
+    finally:
+        if isinstance(executor, DaskExecutor):
+            executor.close()
+    best_score, best = min(results, key=lambda r: r[0])
+    base_score = results[0][0]
+    print(
+        f"random search, {len(candidates)} candidates x {runs_each} runs of {spec.base_scenario} "
+        f"with {settings.controller}: {settings.objective} {settings.metric} "
+        f"{best_score:.4g} (given gains: {base_score:.4g})"
+    )
+    fragment = toml_fragment(best, settings, best_score, runs_each, spec)
+    print(fragment, end="")
+    if args.out is not None:
+        args.out.write_text(fragment, encoding="utf-8")
+    return 0 if math.isfinite(best_score) else 1
+
+
+def toml_fragment(
+    gains: dict[str, float], settings: TuneSettings, score: float, runs: int, spec: SweepSpec
+) -> str:
+    """The gains as TOML tables the daemon's config (and a scenario) accepts."""
+    tables: dict[str, dict[str, float]] = {}
+    for key, value in gains.items():
+        table, _, leaf = key.rpartition(".")
+        tables.setdefault(table, {})[leaf] = value
+    lines = [
+        f"# afsmc-hil tune: {settings.objective} {settings.metric} = {score:.6g} over {runs} "
+        f"runs of {spec.base_scenario} ({spec.source}), random search",
+    ]
+    for table, values in tables.items():
+        lines.append(f"[{table}]")
+        lines += [f"{leaf} = {value!r}" for leaf, value in values.items()]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,157 @@
+"""Sweeps and gain tuning: full lockstep runs, reproducible from the seed on any executor."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from afsmc_hil.cli import main
+from afsmc_hil.config import parse_config
+from afsmc_hil.sweep import PoolExecutor, SerialExecutor, run_sweep, summarise
+from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
+
+SPEC = """
+base_scenario = "paper-circle"
+controllers = ["afsmc", "smc"]
+runs = 3
+seed = 11
+duration_s = 3.0
+
+[bounds]
+settle_time_s = 1.4
+
+[[vary]]
+key = "plant.chassis_mass_kg"
+distribution = "uniform"
+low = 0.9
+high = 1.3
+
+[[vary]]
+key = "disturbance.force_n.constant"
+distribution = "choice"
+values = [0.0, 0.05]
+
+[[vary]]
+key = "initial_pose.x_m"
+distribution = "normal"
+mean = 0.2
+std = 0.01
+"""
+
+
+def spec_file(tmp_path: Path, text: str = SPEC) -> Path:
+    path = tmp_path / "sweep.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def without_wall_time(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def test_a_sweep_is_the_same_in_one_process_and_in_a_pool(tmp_path: Path) -> None:
+    spec = load_sweep_spec(spec_file(tmp_path))
+    serial = run_sweep(spec, SerialExecutor())
+    pooled = run_sweep(spec, PoolExecutor(2))
+    assert len(serial) == 6
+    assert without_wall_time(serial) == without_wall_time(pooled)
+    # every controller saw the same parameter sets
+    afsmc = [r["plant.chassis_mass_kg"] for r in serial if r["controller"] == "afsmc"]
+    smc = [r["plant.chassis_mass_kg"] for r in serial if r["controller"] == "smc"]
+    assert afsmc == smc and len(set(afsmc)) == 3
+
+
+def test_a_sweep_runs_on_a_dask_cluster_with_the_same_result(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    from afsmc_hil.sweep import DaskExecutor
+
+    spec = load_sweep_spec(spec_file(tmp_path))
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        processes=True,
+    ) as cluster:
+        executor = DaskExecutor(cluster.scheduler_address)
+        try:
+            rows = run_sweep(spec, executor)
+        finally:
+            executor.close()
+    assert without_wall_time(rows) == without_wall_time(run_sweep(spec, SerialExecutor()))
+
+
+def test_a_broken_bound_or_an_error_is_a_failed_row_with_its_reason(tmp_path: Path) -> None:
+    text = SPEC + '\n[[vary]]\nkey = "plant.no_such_key"\ndistribution = "grid"\nvalues = [1.0]\n'
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    assert len(rows) == 6 and all(r["failed"] for r in rows)
+    assert all("unknown key 'plant.no_such_key'" in r["reason"] for r in rows)
+    # a bound: 3 s runs of the paper circle settle after more than 0.5 s
+    tight = SPEC.replace("settle_time_s = 1.4", "settle_time_s = 0.5")
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, tight)), SerialExecutor())
+    assert all(r["failed"] and r["reason"].startswith("settle_time_s") for r in rows)
+    summary = summarise(rows, ["afsmc", "smc"])
+    assert {s["failure_rate"] for s in summary} == {1.0}
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("runz = 3\n", "unknown key 'runz'"),
+        ('controllers = ["pid"]\n', "unknown controller 'pid'"),
+        ('[[vary]]\nkey = "plant.chassis_mass_kg"\ndistribution = "beta"\n', "expected one of"),
+        ('[[vary]]\nkey = "x"\ndistribution = "uniform"\nlow = 1\n', "'vary[0].high': missing"),
+        ("[bounds]\nspeed = 1\n", "'bounds.speed': not a metric"),
+        ("runs = 0\n", "key 'runs': expected an integer >= 1"),
+    ],
+)
+def test_a_bad_spec_names_the_key(text: str, message: str) -> None:
+    with pytest.raises(SweepSpecError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        parse_sweep_spec(tomllib.loads(text), source="s.toml")
+
+
+def test_the_sweep_command_writes_table_summary_and_plots(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--jobs", "1"]) == 0
+    assert "6 runs" in capsys.readouterr().out
+    header = (out / "runs.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == [
+        "draw",
+        "controller",
+        "plant.chassis_mass_kg",
+        "disturbance.force_n.constant",
+        "initial_pose.x_m",
+    ]
+    assert "failed" in header and "reason" in header
+    assert (out / "summary.json").stat().st_size > 0
+    pngs = list((out / "plots").glob("*.png"))
+    assert len(pngs) == 4 * 4 and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+def test_tune_finds_gains_no_worse_than_given_and_writes_a_config_fragment(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = SPEC.replace('controllers = ["afsmc", "smc"]', 'controllers = ["afsmc"]').replace(
+        "runs = 3", "runs = 2"
+    ) + (
+        '\n[tune]\nmetric = "iae_m_s"\nobjective = "worst"\ncandidates = 3\n'
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    out = tmp_path / "gains.toml"
+    assert main(["tune", str(spec_file(tmp_path, text)), "--out", str(out), "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    found = re.search(r"worst iae_m_s ([0-9.e-]+) \(given gains: ([0-9.e-]+)\)", printed)
+    assert found is not None, printed
+    best, given = float(found[1]), float(found[2])
+    assert best <= given
+    fragment = tomllib.loads(out.read_text())
+    gain = fragment["controller"]["sliding"]["surface_gain_per_s"]
+    assert 3.0 <= gain <= 12.0 or gain == 6.0
+    config = parse_config({"scenario": "paper-circle", **fragment}, source=str(out))
+    assert config.scenario.controller.sliding.surface_gain_per_s == gain
