@@ -155,3 +155,10 @@ def test_tune_finds_gains_no_worse_than_given_and_writes_a_config_fragment(
     assert 3.0 <= gain <= 12.0 or gain == 6.0
     config = parse_config({"scenario": "paper-circle", **fragment}, source=str(out))
     assert config.scenario.controller.sliding.surface_gain_per_s == gain
+
+
+def test_the_shipped_robustness_spec_is_valid() -> None:
+    spec = load_sweep_spec(Path(__file__).resolve().parents[2] / "sweeps" / "robustness.toml")
+    assert spec.total_runs == 600
+    first = next(spec.parameter_sets())[1]
+    assert set(first) == {v.key for v in spec.vary}
