@@ -95,7 +95,7 @@ def generate(path: Path, minutes: float, rate_hz: float) -> None:
                 tau_r,
                 tau_l,
                 internals,
-            )  # fmt: skip
+            )
         )
     writer.close({"state": "DONE", "cause": "", "message": "", "timing": "{}"})
     tmp.rename(path)
