@@ -18,9 +18,11 @@ DAEMON_CONFIG = "daemon.toml"
 DAEMON_STDERR = "daemon.stderr"
 CAPTURE = "candump.log"
 
-# 50 Hz: the emulated CPU holds it with room (a cycle costs a few ms of daemon and emulator time
-# there; on the host 200 Hz), and the paper circle still settles in about 1.2 s at this rate.
-RATE_HZ = 50.0
+# 20 Hz: what the emulated CPU holds. At 50 Hz the guest's daemon needed 4 to 50 ms per cycle
+# (20 to 100 times the host's) and the emulator answered late, so most cycles overran, encoder
+# replies were missed and the robot ran away. At 20 Hz the paper circle settles on the host in
+# 1.05 s, with a steady error of at most 2.9 mm.
+RATE_HZ = 20.0
 # The protocol's 25 ms default is about one period at this rate, and in the guest the daemon's
 # first cycles after ENABLE take up to about 180 ms each (cold code paths on the emulated CPU):
 # a watchdog of 100 ms faulted a healthy start there.
@@ -37,8 +39,9 @@ KIND_SIGKILL = "sigkill"
 KIND_EMULATOR_STOP = "emulator-stop"
 
 
-def daemon_config(channel: str) -> str:
-    """The daemon's config on `channel`: the paper circle in real time until a signal."""
+def daemon_config(channel: str, *, log: bool = True) -> str:
+    """The daemon's config on `channel`: the paper circle in real time until a signal. Without
+    `log` no run log is written, which spares the guest the start of the log writer process."""
     return (
         'scenario = "paper-circle"\n'
         "[bus]\n"
@@ -47,9 +50,9 @@ def daemon_config(channel: str) -> str:
         "[loop]\n"
         f"rate_hz = {RATE_HZ}\n"
         "forever = true\n"
-        # The emulated CPU delays replies by milliseconds now and then: a wide window and a
-        # miss limit of 0.4 s keep a slow cycle from being a fault.
-        "receive_window = 0.8\n"
+        # Half the period for the replies, half for the computation, which takes up to tens of
+        # ms in the guest; a miss limit of 1 s keeps a slow stretch from being a fault.
+        "receive_window = 0.5\n"
         "miss_limit = 20\n"
         "[safety]\n"
         "heartbeat_timeout_s = 1.0\n"
@@ -58,6 +61,8 @@ def daemon_config(channel: str) -> str:
         "connect_timeout_s = 60.0\n"
         "[metrics]\n"
         f"steady_start_s = {STEADY_START_S}\n"
+        "[log]\n"
+        f"enabled = {'true' if log else 'false'}\n"
     )
 
 

@@ -44,7 +44,7 @@ BIN = Path(sys.executable).parent
 FAULT_ID_BASE = 0x020
 NODE_IDS = (1, 2)
 # Limits that only bound a failing test: starting Python takes 10 to 40 s in the emulated guest.
-RUNNING_TIMEOUT_S = 120.0
+RUNNING_TIMEOUT_S = 180.0
 EXIT_TIMEOUT_S = 30.0
 FAULT_FRAMES_TIMEOUT_S = 10.0
 SCAN_TIMEOUT_S = 90.0
@@ -101,9 +101,9 @@ def emulator(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Emulator]:
 class Daemon:
     """`afsmc-hil run` in its own process group, its stderr in the run's artefact folder."""
 
-    def __init__(self, folder: Path, channel: str) -> None:
+    def __init__(self, folder: Path, channel: str, *, log: bool) -> None:
         config = folder / DAEMON_CONFIG
-        config.write_text(daemon_config(channel))
+        config.write_text(daemon_config(channel, log=log))
         self.stderr_path = folder / DAEMON_STDERR
         self._stderr: IO[bytes] = self.stderr_path.open("wb")
         self.process = subprocess.Popen(
@@ -157,8 +157,8 @@ def daemon_factory() -> Iterator[list[Daemon]]:
         daemon.close()
 
 
-def start_daemon(daemons: list[Daemon], folder: Path, channel: str) -> Daemon:
-    daemon = Daemon(folder, channel)
+def start_daemon(daemons: list[Daemon], folder: Path, channel: str, *, log: bool = True) -> Daemon:
+    daemon = Daemon(folder, channel, log=log)
     daemons.append(daemon)
     return daemon
 
@@ -246,7 +246,9 @@ def test_sigkill_of_the_daemon_leaves_both_drivers_faulting_on_their_watchdog(
     daemon_factory: list[Daemon],
 ) -> None:
     require_emulator_running(emulator)
-    daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel)
+    # No run log: a killed daemon's is cut short anyway (tests/daemon covers reading it), and
+    # the log writer's start costs the guest seconds.
+    daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel, log=False)
     daemon.wait_for_running(emulator)
     time.sleep(1.0)
     killed_s = time.time()
