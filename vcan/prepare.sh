@@ -206,6 +206,17 @@ ensure_virtme_ng() {
 		die "pip install virtme-ng==$VIRTME_NG_VERSION failed"
 }
 
+# matplotlib's font cache, built on the host: the guest copies it (its root is read-only) rather
+# than scanning every font over 9p on the first import of each boot. Same root, same font paths.
+ensure_matplotlib_cache() {
+	[[ -n $(find "$CACHE/mplconfig" -maxdepth 1 -name 'fontlist-*.json' 2>/dev/null) ]] && return 0
+	"$VENV/bin/python" -c 'import matplotlib' 2>/dev/null || return 0
+	log "building matplotlib's font cache in $CACHE/mplconfig"
+	mkdir -p "$CACHE/mplconfig"
+	MPLCONFIGDIR=$CACHE/mplconfig "$VENV/bin/python" -c 'import matplotlib.font_manager' ||
+		die "building matplotlib's font cache failed"
+}
+
 [[ -x $VENV/bin/python ]] || die "no venv at $VENV: run \`make test\` first"
 mkdir -p "$CACHE"
 exec 9>"$CACHE/.prepare.lock"
@@ -214,4 +225,5 @@ ensure_host_packages
 ensure_kernel
 ensure_vmlinux
 ensure_virtme_ng
+ensure_matplotlib_cache
 log "ready: kernel $(<"$CACHE/kernel/VERSION") in $CACHE/kernel"

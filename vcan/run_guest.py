@@ -57,6 +57,7 @@ TREE_MOUNT_OPTIONS = "ro,trans=virtio,version=9p2000.L,cache=loose,msize=512000"
 # Trees that must stay on the guest's own mounts: /usr holds the modules virtme mounts for modprobe.
 UNMOUNTABLE_TREES = (Path("/"), Path("/usr"))
 POLL_PERIOD_S = 0.2
+MATPLOTLIB_CACHE = "mplconfig"  # under the cache: matplotlib's config and font cache
 KEPT_DEFAULT_ARTEFACTS = 10  # runs kept under <cache>/artefacts; older ones are removed
 STOP_GRACE_S = 10.0
 LOG_TAIL_LINES = 25
@@ -274,6 +275,7 @@ def guest_script(steps: Sequence[Step], layout: Layout) -> str:
         'printf \'booted\\t%s\\n\' "$(uptime_s)" >>"$out/steps.tsv"',
         *(f"export {key}={shlex.quote(value)}" for key, value in exports.items()),
         'mkdir -p "$HOME"',
+        *_matplotlib_cache_lines(layout),
         f"cd {shlex.quote(str(REPO))} || exit 1",
     ]
     calls = [
@@ -283,6 +285,18 @@ def guest_script(steps: Sequence[Step], layout: Layout) -> str:
     lines.append(" &&\n".join(calls))
     lines.append('printf \'done\\t%s\\n\' "$(uptime_s)" >>"$out/steps.tsv"')
     return "\n".join(lines) + "\n"
+
+
+def _matplotlib_cache_lines(layout: Layout) -> list[str]:
+    """A writable copy of the font cache vcan/prepare.sh built: without it, every boot's first
+    import of matplotlib (`afsmc-hil` imports it) scans the fonts over 9p, a minute or more."""
+    prepared = layout.cache / MATPLOTLIB_CACHE
+    if not prepared.is_dir():
+        return []
+    return [
+        f'cp -R {shlex.quote(str(prepared))} "$HOME/{MATPLOTLIB_CACHE}"',
+        f'export MPLCONFIGDIR="$HOME/{MATPLOTLIB_CACHE}"',
+    ]
 
 
 def vng_command(layout: Layout, script: Path, cpus: int, memory: str) -> list[str]:
