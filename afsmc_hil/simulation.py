@@ -10,7 +10,6 @@ and the figures of merit use the true pose (control.md 6).
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,7 +94,9 @@ def run_scenario(scenario: Scenario, controller_name: str | None = None) -> RunR
     period_s = 1.0 / rate_hz
     steps = round(scenario.duration_s * rate_hz)
 
-    rows: list[tuple[float, ...]] = []
+    # One flat list of every step's values, row after row: `+=` of a tuple extends it in C, and
+    # numpy converts a flat list of floats about twice as fast as a chain of per-step rows.
+    flat: list[float] = []
     for k in range(steps + 1):
         t_k = k / rate_hz  # k / rate is exact where k * period would round (230 * 0.005)
         # 1. Sample both drivers at t_k (the daemon: SYNC, then the ENCODER frames).
@@ -105,17 +106,12 @@ def run_scenario(scenario: Scenario, controller_name: str | None = None) -> RunR
         estimate = odometry.update(counts_right, counts_left, period_s, speed_right, speed_left)
         ref = reference.sample(t_k)
         out = controller.step(estimate, ref)
-        # One flat row per step: the cheapest record to build and to convert.
-        rows.append((t_k, *true_pose, *estimate, *ref[:3], *out[:3], *out.internals))
+        flat += (t_k, *true_pose, *estimate, *ref[:3], *out[:3], *out.internals)
         # 3. The drivers hold the torques until the next sample (the daemon: a TORQUE frame).
         if k < steps:
             plant.step(period_s, out.tau_right_nm, out.tau_left_nm)
 
-    # fromiter over the chained rows is the quickest way from Python floats to one array.
-    width = len(rows[0])
-    everything = np.fromiter(
-        itertools.chain.from_iterable(rows), dtype=float, count=len(rows) * width
-    ).reshape(len(rows), width)
+    everything = np.fromiter(flat, dtype=float, count=len(flat)).reshape(steps + 1, -1)
     return RunRecord(
         scenario=scenario,
         controller=controller.name,

@@ -20,7 +20,7 @@ from abc import abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from afsmc_hil.controller import Controller, ControlOutput, TorqueMap, sign
+from afsmc_hil.controller import Controller, ControlOutput, TorqueMap
 from afsmc_hil.params import check_params, param
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState
@@ -123,8 +123,11 @@ class SlidingModeController(Controller):
         s_y = de_y + k * e_y
 
         gain_x, gain_y, fuzzy_x, fuzzy_y = self.switching_gains(e_x, de_x, e_y, de_y)
-        a_x = dd_ref_x - k * de_x - p * s_x - (gain_x + gain_e * abs(e_x)) * sign(s_x)
-        a_y = dd_ref_y - k * de_y - p * s_y - (gain_y + gain_e * abs(e_y)) * sign(s_y)
+        # sgn(s) written out as `controller.sign` is (sgn(0) = 0): two calls fewer per step.
+        sgn_x = 1.0 if s_x > 0.0 else (-1.0 if s_x < 0.0 else 0.0)
+        sgn_y = 1.0 if s_y > 0.0 else (-1.0 if s_y < 0.0 else 0.0)
+        a_x = dd_ref_x - k * de_x - p * s_x - (gain_x + gain_e * abs(e_x)) * sgn_x
+        a_y = dd_ref_y - k * de_y - p * s_y - (gain_y + gain_e * abs(e_y)) * sgn_y
 
         # (v*', w*') = J^-1 (a - h), J^-1 = [[c, s], [-s/b, c/b]].
         q_x, q_y = a_x - h_x, a_y - h_y
