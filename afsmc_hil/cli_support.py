@@ -21,6 +21,16 @@ def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return parser
 
 
+def add_debug_flag(parser: argparse.ArgumentParser) -> None:
+    """`--debug` on a subcommand too, without overriding the top-level flag's value."""
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the full traceback when the command fails",
+    )
+
+
 def not_built_yet(prog: str, what: str) -> int:
     """Say plainly that a command does not exist yet, and return the usage exit code."""
     print(f"{prog}: {what} is not there yet in this version ({__version__}).", file=sys.stderr)

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from afsmc_hil.cli_support import add_debug_flag
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.errors import ConfigError
@@ -84,12 +85,7 @@ def add_parser(commands: Any) -> None:
         help="where the MCAP run logs go (default: ./runs)",
     )
     parser.add_argument("--no-log", action="store_true", help="write no run log")
-    parser.add_argument(
-        "--debug",
-        action="store_true",
-        default=argparse.SUPPRESS,
-        help="show the full traceback when the command fails",
-    )
+    add_debug_flag(parser)
     parser.set_defaults(handler=run)
 
 

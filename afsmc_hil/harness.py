@@ -95,25 +95,16 @@ def open_run_log(
         "steady_start_s": repr(config.scenario.metrics.steady_start_s),
         "config_source": config.source,
     }
-    document = _jsonable(config.document)
+    what = {
+        "epoch_offset_ns": epoch_offset_ns,
+        "run_info": run_info,
+        "config": _jsonable(config.document),
+        "internal_names": internal_names,
+        "options": options,
+    }
     if clock.realtime:
-        return ProcessLogSink(
-            path,
-            epoch_offset_ns=epoch_offset_ns,
-            run_info=run_info,
-            config=document,
-            internal_names=internal_names,
-            options=options,
-        )
-    writer = RunLogWriter(
-        path,
-        epoch_offset_ns=epoch_offset_ns,
-        run_info=run_info,
-        config=document,
-        internal_names=internal_names,
-        options=options,
-    )
-    return InlineLogSink(writer)
+        return ProcessLogSink(path, **what)
+    return InlineLogSink(RunLogWriter(path, **what))
 
 
 def summary_metadata(result: RunResult, metrics: TrackingMetrics | None) -> dict[str, str]:

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from afsmc_hil.cli_support import add_debug_flag
 from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
 from afsmc_hil.config import load_config
 from afsmc_hil.controllers import make_controller
@@ -51,12 +52,7 @@ def add_parser(commands: Any) -> None:
         action="store_true",
         help="simulated time: each cycle waits for the replies (against `afsmc-sim --lockstep`)",
     )
-    parser.add_argument(
-        "--debug",
-        action="store_true",
-        default=argparse.SUPPRESS,
-        help="show the full traceback when the command fails",
-    )
+    add_debug_flag(parser)
     parser.set_defaults(handler=run)
 
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from afsmc_hil.cli_support import add_debug_flag
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
 from afsmc_hil.sweep import (
@@ -48,12 +49,7 @@ def _executor_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--dask", metavar="ADDRESS", help="submit to this Dask distributed scheduler"
     )
-    parser.add_argument(
-        "--debug",
-        action="store_true",
-        default=argparse.SUPPRESS,
-        help="show the full traceback when the command fails",
-    )
+    add_debug_flag(parser)
 
 
 def add_parsers(commands: Any) -> None:

@@ -49,9 +49,11 @@ def write_config(tmp_path: Path, device: str, extra: str = "") -> Path:
         'scenario = "paper-circle"\n'
         f'[bus]\ninterface = "serial"\nchannel = "{device}"\n'
         "[loop]\nforever = true\n"
-        # the pty and a shared machine add latency that a real serial driver link would not
-        "receive_window = 0.8\nmiss_limit = 20\n"
-        "[safety]\nheartbeat_timeout_s = 1.0\n" + extra,
+        # Two processes on a shared 2-core machine can stall for tens of milliseconds, which a
+        # robot computer would not: wider windows and a 250 ms driver watchdog keep these
+        # tests about stopping and logging, not about the test machine's load.
+        "receive_window = 0.8\nmiss_limit = 50\n"
+        "[safety]\nheartbeat_timeout_s = 2.0\ndriver_watchdog_ms = 250\n" + extra,
         encoding="utf-8",
     )
     return path
