@@ -23,6 +23,10 @@ CAPTURE = "candump.log"
 # replies were missed and the robot ran away. At 20 Hz the paper circle settles on the host in
 # 1.05 s, with a steady error of at most 2.9 mm.
 RATE_HZ = 20.0
+# The wheels' torque limit, under the scenario's 0.5 N m: at 20 Hz each torque is held 50 ms, and
+# in the guest a late cycle holds the first, saturated ones longer; at 0.5 N m two of three runs
+# there spun the robot up and ran away, with 0.2 N m it settles on the host in 1.15 s all the same.
+TORQUE_LIMIT_NM = 0.2
 # The protocol's 25 ms default is about one period at this rate, and in the guest the daemon's
 # first cycles after ENABLE take up to about 180 ms each (cold code paths on the emulated CPU):
 # a watchdog of 100 ms faulted a healthy start there.
@@ -55,15 +59,21 @@ def daemon_config(channel: str, *, log: bool = True) -> str:
         "[loop]\n"
         f"rate_hz = {RATE_HZ}\n"
         "forever = true\n"
-        # Half the period for the replies, half for the computation, which takes up to tens of
-        # ms in the guest; a miss limit of 1 s keeps a slow stretch from being a fault.
-        "receive_window = 0.5\n"
+        # 40 ms for the replies: the emulator advances its plant in 1 ms steps up to each SYNC
+        # before it answers, which takes the guest about half a period (with half the period as
+        # the window, one run missed every reply and ran away). The daemon's computation, 4 to
+        # 6 ms there at the median, gets the rest; a miss limit of 1 s keeps a slow stretch from
+        # being a fault.
+        "receive_window = 0.8\n"
         "miss_limit = 20\n"
         "[safety]\n"
+        f"torque_limit_nm = {TORQUE_LIMIT_NM}\n"
         "heartbeat_timeout_s = 1.0\n"
         f"driver_watchdog_ms = {DRIVER_WATCHDOG_MS}\n"
         # The daemon is started with the emulator, whose Python start takes seconds in the guest.
         "connect_timeout_s = 60.0\n"
+        "[robot]\n"
+        f"torque_limit_nm = {TORQUE_LIMIT_NM}\n"
         "[metrics]\n"
         f"steady_start_s = {STEADY_START_S}\n"
         f"settle_band_m = {SETTLE_BAND_M}\n"
