@@ -71,6 +71,13 @@ def emulator(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Emulator]:
     root = os.environ.get("AFSMC_VCAN_ARTEFACTS")
     folder = Path(root) / "tests" / "emulator" if root else tmp_path_factory.mktemp("emulator")
     folder.mkdir(parents=True, exist_ok=True)
+    started = start_emulator(folder)
+    yield started
+    stop_emulator(started)
+
+
+def start_emulator(folder: Path) -> Emulator:
+    """`afsmc-sim` on vcan0 in real time, its output in `folder`."""
     stderr_path = folder / "afsmc-sim.stderr"
     with (folder / "afsmc-sim.stdout").open("wb") as out, stderr_path.open("wb") as err:
         process = subprocess.Popen(
@@ -87,7 +94,12 @@ def emulator(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Emulator]:
             stdout=out,
             stderr=err,
         )
-    yield Emulator(process, stderr_path)
+    return Emulator(process, stderr_path)
+
+
+def stop_emulator(emulator: Emulator) -> int:
+    """SIGTERM, as systemd would stop it; its exit code."""
+    process = emulator.process
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
         try:
@@ -96,6 +108,7 @@ def emulator(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Emulator]:
             process.kill()
             process.wait()
             pytest.fail(f"afsmc-sim did not stop within {EXIT_TIMEOUT_S:g} s of SIGTERM")
+    return process.returncode
 
 
 class Daemon:
@@ -281,17 +294,25 @@ def test_an_emulator_that_goes_away_makes_the_daemon_fault_and_exit_1(
     daemon_factory: list[Daemon],
 ) -> None:
     require_emulator_running(emulator)
-    # The drivers are in FAULT WATCHDOG from the killed daemon: this one clears it and arms.
-    daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel)
-    daemon.wait_for_running(emulator)
-    time.sleep(1.0)
-    stopped_s = time.time()
-    emulator.process.send_signal(signal.SIGTERM)
-    emulator_exit_code = emulator.process.wait(timeout=EXIT_TIMEOUT_S)
-    exit_code = daemon.wait("the emulator's exit")
+    # A fresh emulator, its robot at the initial pose again: a daemon started against the robot
+    # the earlier runs moved faults as a runaway at once (see vcan/README.md).
+    assert stop_emulator(emulator) == 0, _text(emulator.stderr_path)
+    fresh = start_emulator(artefact_dir)
+    try:
+        daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel)
+        daemon.wait_for_running(fresh)
+        time.sleep(1.0)
+        assert daemon.process.poll() is None, (
+            f"afsmc-hil run ended before the emulator was stopped:\n{daemon.stderr()}"
+        )
+        stopped_s = time.time()
+        emulator_exit_code = stop_emulator(fresh)
+        exit_code = daemon.wait("the emulator's exit")
+    finally:
+        stop_emulator(fresh)
     candump.stop()
     RunRecord(KIND_EMULATOR_STOP, exit_code, stopped_s).write(artefact_dir)
     err = daemon.stderr()
-    assert emulator_exit_code == 0, _text(emulator.stderr_path)
+    assert emulator_exit_code == 0, _text(fresh.stderr_path)
     assert exit_code == 1, f"afsmc-hil run exited with {exit_code}:\n{err}"
-    assert "FAULT" in err, err
+    assert "FAULT" in err and "Traceback" not in err, err
