@@ -204,7 +204,7 @@ def run_on_emulator(
             before_run(daemon, emulator)
         with stop_signals(daemon) if stop_on_signals else contextlib.nullcontext():
             result = daemon.run()
-        if result.trace.t_s:
+        if len(result.trace.t_s) >= 2:  # the figures of merit need two samples at least
             metrics = metrics_from_trace(result.trace, config)
     finally:
         emulator.stop()

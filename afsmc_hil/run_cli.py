@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
 
         with stop_signals(daemon):
             result = daemon.run()
-        metrics = metrics_from_trace(result.trace, config) if result.trace.t_s else None
+        metrics = metrics_from_trace(result.trace, config) if len(result.trace.t_s) >= 2 else None
         if log is not None:
             log.close(summary_metadata(result, metrics))
             log = None

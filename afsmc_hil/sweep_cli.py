@@ -36,7 +36,6 @@ from afsmc_hil.sweep import (
     summarise,
     write_csv,
 )
-from afsmc_hil.sweep_plots import write_plots
 from afsmc_hil.sweep_spec import METRIC_KEYS, SweepSpec, Vary, effective_value, load_sweep_spec
 
 
@@ -91,6 +90,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     summary = summarise(rows, spec.controllers)
     write_csv(args.out / "summary.csv", summary)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    from afsmc_hil.sweep_plots import write_plots  # matplotlib: only a sweep pays its import
+
     plots = write_plots(args.out, rows, spec)
     failed = sum(bool(r["failed"]) for r in rows)
     print(f"{len(rows)} runs, {failed} failed; table {args.out / 'runs.csv'}, {len(plots)} plots")

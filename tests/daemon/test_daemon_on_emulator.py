@@ -266,3 +266,11 @@ def test_a_torque_that_is_not_finite_is_never_sent(monkeypatch: pytest.MonkeyPat
     torques = spy.torques()
     assert all(math.isfinite(t.left_nm) and math.isfinite(t.right_nm) for t in torques)
     assert_stopped_safely(spy)
+
+
+def test_a_fault_in_the_first_running_cycle_still_ends_in_order(tmp_path: Path) -> None:
+    # the paper circle starts 0.11 m off the reference: a 1 mm runaway limit trips at once
+    run = run_on_emulator(config(safety={"max_position_error_m": 0.001}), log_dir=tmp_path)
+    assert run.result.cause is FaultCause.RUNAWAY
+    assert run.metrics is None  # one sample is not enough for the figures of merit
+    assert run.log_path is not None and run.log_path.stat().st_size > 0
