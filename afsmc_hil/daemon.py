@@ -434,7 +434,7 @@ class ControlDaemon:
 
         arm_deadline = 0
         stop_deadline = 0
-        running_cycles = 0
+        k_running = 0  # the deadline index at which RUNNING began: t = 0 on the reference
         last_sample_ns: int | None = None
         last_watchdog_s = -math.inf
 
@@ -492,9 +492,12 @@ class ControlDaemon:
                     )
             elif state is DaemonState.ARMED:
                 self._set_state(DaemonState.RUNNING, f"tracking with {controller.name}")
+                k_running = k
 
             if self.state is DaemonState.RUNNING:
-                t_s = running_cycles / self.rate_hz
+                # Deadline time, not a count of cycles run: after an overrun the reference
+                # jumps ahead with the clock, as the robot does.
+                t_s = (k - k_running) / self.rate_hz
                 ref = reference.sample(t_s)
                 out = controller.step(estimate, ref)
                 tau_right, tau_left = out.tau_right_nm, out.tau_left_nm
@@ -524,8 +527,7 @@ class ControlDaemon:
                 self._record_cycle(
                     k, t_s, deadline, wake - deadline, compute_ns, overrun, estimate, ref, out
                 )
-                running_cycles += 1
-                if run_cycles is not None and running_cycles >= run_cycles:
+                if run_cycles is not None and k - k_running + 1 >= run_cycles:
                     self._begin_stop(f"duration of {duration:g} s reached")
                     stop_deadline = wake + int(settings.safety.stop_timeout_s * 1e9)
             else:

@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from afsmc_hil.config import DaemonConfig, config_for_scenario
@@ -274,3 +275,30 @@ def test_a_fault_in_the_first_running_cycle_still_ends_in_order(tmp_path: Path) 
     assert run.result.cause is FaultCause.RUNAWAY
     assert run.metrics is None  # one sample is not enough for the figures of merit
     assert run.log_path is not None and run.log_path.stat().st_size > 0
+
+
+def test_after_an_overrun_the_loop_skips_ahead_and_the_reference_keeps_time() -> None:
+    from afsmc_hil.clock import LockstepClock
+
+    period_ns = 5_000_000
+
+    class StallingClock(LockstepClock):
+        """Wakes 3.5 periods late once, as a stalled machine would."""
+
+        stalled = False
+
+        def sleep_until(self, deadline_ns: int) -> None:
+            super().sleep_until(deadline_ns)
+            if not self.stalled and deadline_ns >= 100 * period_ns:
+                self.stalled = True
+                self.advance_ns(period_ns * 7 // 2)
+
+    def stall(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.clock = StallingClock()
+
+    run = run_on_emulator(config(loop={"duration_s": 1.0}), before_run=stall)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert run.result.timing["overruns"] == 3
+    steps = np.diff(np.asarray(run.result.trace.t_s))
+    assert sorted(set(np.round(steps, 9))) == [0.005, 0.02]  # one jump of 4 periods
+    assert run.result.trace.t_s[-1] == pytest.approx(1.0)  # the duration is wall time
