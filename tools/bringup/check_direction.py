@@ -18,8 +18,8 @@ from typing import Any
 from firmware_protocol import position_delta_counts
 
 from .errors import BringupError
-from .host import Host, node_id_arg, positive_float
-from .motion_options import add_motion_arguments, require_yes
+from .host import Host, positive_float
+from .motion_options import add_motion_arguments, add_wheel_pair_arguments, require_yes
 from .output import print_json, table
 from .save import save
 from .spin import spin
@@ -38,8 +38,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
         help="verify forward torque gives forward counts; optionally fix and save",
         description=__doc__.split("\n")[0],
     )
-    parser.add_argument("--left", type=node_id_arg, default=1, metavar="NODE", help="default 1")
-    parser.add_argument("--right", type=node_id_arg, default=2, metavar="NODE", help="default 2")
+    add_wheel_pair_arguments(parser)
     parser.add_argument(
         "--torque",
         type=positive_float,

@@ -32,9 +32,9 @@ from firmware_protocol import WheelSide
 
 from .cycle import Sample, powered
 from .errors import BringupError, UsageError
-from .host import Host, node_id_arg, positive_float
+from .host import Host, positive_float
 from .identification import Identification, identify
-from .motion_options import add_motion_arguments, require_yes
+from .motion_options import add_motion_arguments, add_wheel_pair_arguments, require_yes
 from .output import print_json
 
 DEFAULT_TORQUE_NM = 0.03
@@ -50,8 +50,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
         help="measure M_v, M_w and viscous friction; write a [robot] fragment",
         description=__doc__.split("\n")[0],
     )
-    parser.add_argument("--left", type=node_id_arg, default=1, metavar="NODE", help="default 1")
-    parser.add_argument("--right", type=node_id_arg, default=2, metavar="NODE", help="default 2")
+    add_wheel_pair_arguments(parser)
     parser.add_argument(
         "--torque",
         type=positive_float,

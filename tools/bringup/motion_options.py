@@ -6,10 +6,16 @@ import argparse
 
 from .cycle import DEFAULT_RATE_HZ
 from .errors import UsageError
-from .host import positive_float
+from .host import node_id_arg, positive_float
 
 DEFAULT_MAX_TORQUE_NM = 0.5
 """control.md's tau_max: the tool never asks more of a wheel unless told to."""
+
+
+def add_wheel_pair_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--left` and `--right`: the node ids of a robot's two drivers."""
+    parser.add_argument("--left", type=node_id_arg, default=1, metavar="NODE", help="default 1")
+    parser.add_argument("--right", type=node_id_arg, default=2, metavar="NODE", help="default 2")
 
 
 def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
