@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -59,13 +60,23 @@ def write_config(tmp_path: Path, device: str, extra: str = "") -> Path:
     return path
 
 
-def start_daemon(config: Path, log_dir: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen(
+@contextlib.contextmanager
+def running_daemon(config: Path, log_dir: Path) -> Iterator[subprocess.Popen[str]]:
+    """`afsmc-hil run` in its own process group, killed with its log writer if still alive."""
+    daemon = subprocess.Popen(
         [str(BIN / "afsmc-hil"), "run", "--config", str(config), "--log-dir", str(log_dir)],
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,  # its own process group, like a systemd unit's cgroup
     )
+    try:
+        yield daemon
+    finally:
+        if daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+            daemon.wait(timeout=10)
+        assert daemon.stderr is not None
+        daemon.stderr.close()
 
 
 def wait_for_running(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> list[str]:
@@ -114,15 +125,11 @@ def test_sigterm_mid_run_stops_safely_and_leaves_a_complete_log(
     tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
 ) -> None:
     _sim, device = emulator
-    daemon = start_daemon(write_config(tmp_path, device), tmp_path)
-    try:
+    with running_daemon(write_config(tmp_path, device), tmp_path) as daemon:
         wait_for_running(daemon)
         time.sleep(1.5)
         daemon.send_signal(signal.SIGTERM)
         _out, err = daemon.communicate(timeout=30)
-    finally:
-        if daemon.poll() is None:
-            os.killpg(daemon.pid, signal.SIGKILL)
     assert daemon.returncode == 0, err
     assert "STOPPING: stop requested" in err and "DONE" in err
     with only_log(tmp_path).open("rb") as f:
@@ -139,15 +146,11 @@ def test_sigkill_mid_run_leaves_the_completed_chunks_readable(
     tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
 ) -> None:
     _sim, device = emulator
-    daemon = start_daemon(write_config(tmp_path, device), tmp_path)
-    try:
+    with running_daemon(write_config(tmp_path, device), tmp_path) as daemon:
         wait_for_running(daemon)
         time.sleep(2.0)
-    finally:
         os.killpg(daemon.pid, signal.SIGKILL)  # the daemon and its log writer at once
         daemon.wait(timeout=10)
-        assert daemon.stderr is not None
-        daemon.stderr.close()
     messages = 0
     with only_log(tmp_path).open("rb") as f:
         try:
@@ -162,14 +165,10 @@ def test_an_emulator_that_goes_away_makes_the_daemon_fault_and_exit_1(
     tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
 ) -> None:
     sim, device = emulator
-    daemon = start_daemon(write_config(tmp_path, device), tmp_path)
-    try:
+    with running_daemon(write_config(tmp_path, device), tmp_path) as daemon:
         wait_for_running(daemon)
         sim.send_signal(signal.SIGTERM)
         _out, err = daemon.communicate(timeout=30)
-    finally:
-        if daemon.poll() is None:
-            os.killpg(daemon.pid, signal.SIGKILL)
     assert daemon.returncode == 1
     assert "FAULT" in err
     with only_log(tmp_path).open("rb") as f:
