@@ -170,6 +170,9 @@ def loop_time_figures(lateness_us: np.ndarray, compute_us: np.ndarray) -> dict[s
     }
 
 
+_NO_POSE = (math.nan, math.nan, math.nan)
+
+
 @dataclass
 class Trace:
     """The RUNNING cycles' samples the figures of merit are computed from."""
@@ -263,9 +266,10 @@ class ControlDaemon:
         self._records: list[Record] = []
         self._param_answers: dict[int, ParamResponse] = {}
         self._true_xy = (config.scenario.initial_pose.x_m, config.scenario.initial_pose.y_m)
-        self._true_rows: dict[int, int] = {}  # 4-bit SYNC counter -> trace row awaiting it
-        self._row_deadline: list[int] = []
         self._pending_true: tuple[float, float, float] | None = None
+        # The last cycle's record waits one cycle for a TRUE_POSE that comes late (see
+        # `_take_true_pose`), with its trace row.
+        self._held: tuple[CycleRecord, int] | None = None
         self._unknown_frames = 0
         self._cycle = 0
         self._deadline = 0
@@ -296,6 +300,8 @@ class ControlDaemon:
             self._enter_fault(DaemonFault(cause, message))
         finally:
             restore_gc(applied)
+            self._release_held_cycle()
+            self._flush_records()
         return RunResult(
             self.state,
             cause,
@@ -729,22 +735,33 @@ class ControlDaemon:
             self._take_true_pose(message, now_ns)
 
     def _take_true_pose(self, pose: TruePose, now_ns: int) -> None:
-        """Pair the emulator's true pose with the cycle it was latched in (its SYNC counter)."""
+        """Pair the emulator's true pose with the cycle it was latched in (its SYNC counter).
+
+        It belongs to the current cycle, or to the previous one when it comes late, up to the
+        end of this cycle's receive window; one that comes later still is logged on the true
+        pose topic at its arrival time, paired with no cycle.
+        """
         x = unwrap_true_position(self._true_xy[0], pose.x_m)
         y = unwrap_true_position(self._true_xy[1], pose.y_m)
         self._true_xy = (x, y)
         counter = pose.sync_counter & 0x0F
         true = (x, y, pose.theta_rad)
         t_ns = now_ns
+        held = self._held
         if counter == self._cycle & 0x0F:
-            self._pending_true = true  # this cycle's row is written after the controller
+            self._pending_true = true  # this cycle's record is made after the controller
             t_ns = self._deadline
-        else:
-            row = self._true_rows.pop(counter, None)
-            if row is not None:
-                self.trace.true[row] = true
-                t_ns = self._row_deadline[row]
+        elif held is not None and counter == held[0].cycle & 0x0F and math.isnan(held[0].true_x_m):
+            record, row = held
+            self._held = (record._replace(true_x_m=x, true_y_m=y, true_theta_rad=true[2]), row)
+            self.trace.true[row] = true
+            t_ns = record.deadline_ns
         self._records.append(TruePoseRecord(t_ns, *true))
+
+    def _release_held_cycle(self) -> None:
+        if self._held is not None:
+            self._records.append(self._held[0])
+            self._held = None
 
     def _send(self, frame: Frame, now_ns: int | None = None) -> None:
         try:
@@ -775,16 +792,13 @@ class ControlDaemon:
         trace.est.append((est.x_m, est.y_m, est.theta_rad))
         trace.ref.append((ref.x_m, ref.y_m, ref.theta_rad))
         trace.torque.append((out.tau_right_nm, out.tau_left_nm))
-        self._row_deadline.append(deadline)
-        if self._pending_true is not None:
-            trace.true.append(self._pending_true)
-            self._pending_true = None
-        else:
-            trace.true.append((math.nan, math.nan, math.nan))
-            self._true_rows[k & 0x0F] = row  # its TRUE_POSE may still come, late
+        true = self._pending_true or _NO_POSE
+        self._pending_true = None
+        trace.true.append(true)
         self.timing.lateness_ns.append(lateness)
         self.timing.compute_ns.append(compute)
-        self._records.append(
+        self._release_held_cycle()
+        self._held = (
             CycleRecord(
                 k,
                 t_s,
@@ -801,8 +815,10 @@ class ControlDaemon:
                 ref.w_rad_s,
                 out.tau_right_nm,
                 out.tau_left_nm,
+                *true,
                 tuple(out.internals),
-            )
+            ),
+            row,
         )
 
     def _flush_records(self) -> None:

@@ -8,8 +8,9 @@ AFSMC's ten internals, timing), a true pose, the SYNC and TORQUE frames sent and
 ENCODER frames and TRUE_POSE frame received, all real codec frames with valid CRCs. The robot
 follows a 0.15 m circle with a decaying error and noise; lateness and compute time are drawn
 from plausible distributions. That is the message mix and the number formats of a real run at
-1 kHz, about ten messages per cycle. Writing it is slow (json.dumps per message), so it is cached
-under /tmp and its generation time is reported apart from the analysis time.
+1 kHz, about ten messages per cycle. Writing it takes a while, so it is cached under /tmp (the
+file name carries the log format's version) and its generation time is reported apart from the
+analysis time.
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ def generate(path: Path, minutes: float, rate_hz: float) -> None:
                 0.5,
                 tau_r,
                 tau_l,
+                *true,
                 internals,
             )
         )
@@ -107,7 +109,7 @@ def main() -> None:
     parser.add_argument("--rate-hz", type=float, default=1000.0)
     parser.add_argument("--regenerate", action="store_true")
     args = parser.parse_args()
-    path = Path(f"/tmp/afsmc-bench-analyze-{args.minutes:g}min-{args.rate_hz:g}hz.mcap")
+    path = Path(f"/tmp/afsmc-bench-analyze-v2-{args.minutes:g}min-{args.rate_hz:g}hz.mcap")
     print(f"{platform.python_implementation()} {platform.python_version()}, {platform.machine()}")
     if args.regenerate or not path.exists():
         start = time.perf_counter()

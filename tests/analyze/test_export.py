@@ -1,23 +1,19 @@
 from __future__ import annotations
 
 import csv
-import json
+import math
 from pathlib import Path
 from typing import Any
 
 import cantools
-from mcap.reader import make_reader
 
 from firmware_protocol import DBC_PATH, Frame, encoder_checker
 from tests.analyze.conftest import analyze
+from tests.mcap_messages import messages_by_topic
 
 
 def _messages(path: Path, topic: str) -> list[tuple[int, dict[str, Any]]]:
-    with path.open("rb") as f:
-        return [
-            (m.log_time, json.loads(m.data))
-            for _, ch, m in make_reader(f).iter_messages(topics=[topic])
-        ]
+    return messages_by_topic(path, [topic]).get(topic, [])
 
 
 def test_csv_export_values_equal_the_logged_ones(
@@ -32,10 +28,12 @@ def test_csv_export_values_equal_the_logged_ones(
     assert len(rows) == len(logged)
     for row, (t_ns, message) in zip(rows, logged, strict=True):
         assert int(row["log_time_ns"]) == t_ns
+        assert int(row["timestamp.sec"]) == message["timestamp"]["sec"]
+        assert int(row["timestamp.nanosec"]) == message["timestamp"]["nanosec"]
         for key, value in message.items():
             if key == "timestamp":
                 continue
-            if value is None:
+            if math.isnan(value):
                 assert row[key] == ""
             else:
                 assert float(row[key]) == value, key
@@ -43,7 +41,7 @@ def test_csv_export_values_equal_the_logged_ones(
         frames = list(csv.DictReader(f))
     logged_rx = _messages(log, "/afsmc/can/rx")
     assert [(int(r["id"]), r["data"]) for r in frames] == [
-        (m["id"], m["data"]) for _, m in logged_rx
+        (m["id"], m["data"][: m["dlc"]].hex()) for _, m in logged_rx
     ]
     assert {p.name for p in tmp_path.iterdir()} >= {"afsmc_timing.csv", "afsmc_pose_true.csv"}
 

@@ -14,10 +14,10 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
 
 from firmware_protocol import COMMAND_ID, TORQUE_ID, Command, CommandCode, Frame, Torque
 from tests.bringup.conftest import Result
+from tests.mcap_messages import messages_by_topic
 from tools.bringup_cli import main
 
 SLACK = ("--watchdog-ms", "100")
@@ -107,14 +107,13 @@ def test_spin_over_serial_moves_the_wheel(serial_bench: SerialBench) -> None:
 
 
 def _logged(path: Path) -> list[tuple[bool, Frame]]:
-    frames = []
-    with path.open("rb") as stream:
-        for _, channel, message in make_reader(stream).iter_messages(log_time_order=True):
-            if channel.topic in ("/afsmc/can/tx", "/afsmc/can/rx"):
-                data = json.loads(message.data)
-                frame = Frame(data["id"], bytes.fromhex(data["data"]))
-                frames.append((channel.topic.endswith("tx"), frame))
-    return frames
+    frames = [
+        (t_ns, topic.endswith("tx"), Frame(m["id"], m["data"][: m["dlc"]]))
+        for topic, messages in messages_by_topic(path, ("/afsmc/can/tx", "/afsmc/can/rx")).items()
+        for t_ns, m in messages
+    ]
+    frames.sort(key=lambda row: row[0])
+    return [(tx, frame) for _, tx, frame in frames]
 
 
 def test_spin_as_a_process_stops_on_sigint_with_zero_torque_last(tmp_path: Path) -> None:
@@ -130,7 +129,10 @@ def test_spin_as_a_process_stops_on_sigint_with_zero_torque_last(tmp_path: Path)
             text=True,
         )
         try:
-            time.sleep(1.5)
+            assert spin.stderr is not None
+            started = spin.stderr.readline()  # the wheel is powered: interrupt it mid-spin
+            assert "N m for 4 s" in started, started
+            time.sleep(0.5)
             spin.send_signal(signal.SIGINT)
             _, err = spin.communicate(timeout=10)
         finally:

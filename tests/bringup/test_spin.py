@@ -115,7 +115,7 @@ def test_spin_stops_on_sigint_with_zero_torque_last(bench: Rig) -> None:
             timer.join()
         frames = heard(bus)
     assert result.code == 130
-    assert result.err.strip() == "afsmc-bringup: interrupted"
+    assert result.err.strip().splitlines()[-1] == "afsmc-bringup: interrupted"
     driven = [t for t in torques(frames) if t.left_nm != 0.0]
     assert len(driven) < 200, "the spin ran on after SIGINT"
     assert_stopped_safely(frames, emulator, 1)

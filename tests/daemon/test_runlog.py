@@ -8,6 +8,7 @@ import os
 import signal
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.exceptions import McapError
@@ -17,10 +18,13 @@ from mcap.stream_reader import StreamReader
 
 from afsmc_hil.log_sink import InlineLogSink, ProcessLogSink
 from afsmc_hil.runlog import (
+    CONTROLLER_FIELDS,
+    TIMING_MESSAGE,
     TOPIC_CAN_TX,
     TOPIC_CONTROLLER,
     TOPIC_LOG,
     TOPIC_POSE_ESTIMATED,
+    TOPIC_POSE_REFERENCE,
     TOPIC_POSE_TRUE,
     TOPIC_TIMING,
     CanRecord,
@@ -31,6 +35,7 @@ from afsmc_hil.runlog import (
     RunLogWriter,
     TruePoseRecord,
 )
+from tests.mcap_messages import messages_by_topic
 
 PERIOD_NS = 5_000_000
 OFFSET_NS = 1_700_000_000_000_000_000
@@ -60,6 +65,9 @@ def _cycle(k: int) -> CycleRecord:
         ref_w_rad_s=0.5,
         torque_right_nm=0.01,
         torque_left_nm=-0.01,
+        true_x_m=0.2 + 1e-6,
+        true_y_m=math.nan,
+        true_theta_rad=0.5,
         internals=(1.0, float("nan")),
     )
 
@@ -75,12 +83,15 @@ def _writer(path: Path, **kw: object) -> RunLogWriter:
     )
 
 
-def _messages_by_topic(path: Path) -> dict[str, list[dict[str, object]]]:
-    out: dict[str, list[dict[str, object]]] = {}
-    with path.open("rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages():
-            out.setdefault(channel.topic, []).append(json.loads(message.data))
-    return out
+def _messages_by_topic(path: Path) -> dict[str, list[dict[str, Any]]]:
+    return {t: [m for _, m in ms] for t, ms in messages_by_topic(path).items()}
+
+
+def test_the_cycle_record_fields_are_the_controller_channel_fields_in_order() -> None:
+    # The writer packs the record's slice from x_m to true_theta_rad as CONTROLLER_FIELDS.
+    fields = CycleRecord._fields
+    start = fields.index(CONTROLLER_FIELDS[0])
+    assert fields[start : start + len(CONTROLLER_FIELDS)] == CONTROLLER_FIELDS
 
 
 def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> None:
@@ -98,9 +109,13 @@ def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> Non
         summary = reader.get_summary()
         assert summary is not None
         schemas = {s.name: s.encoding for s in summary.schemas.values()}
+        encodings = {c.topic: c.message_encoding for c in summary.channels.values()}
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     assert schemas["foxglove.PoseInFrame"] == "jsonschema"
     assert schemas["foxglove.Log"] == "jsonschema"
+    assert schemas["afsmc_msgs/msg/ControllerState"] == "ros2msg"
+    assert encodings[TOPIC_POSE_ESTIMATED] == encodings[TOPIC_LOG] == "json"
+    assert encodings[TOPIC_CONTROLLER] == encodings[TOPIC_CAN_TX] == "cdr"
     assert metadata["afsmc.run"]["controller"] == "afsmc"
     assert json.loads(metadata["afsmc.config"]["json"]) == CONFIG
     assert metadata["afsmc.summary"] == {"state": "DONE"}
@@ -109,16 +124,21 @@ def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> Non
     assert len(topics[TOPIC_POSE_ESTIMATED]) == 10
     pose = topics[TOPIC_POSE_ESTIMATED][2]
     assert pose["frame_id"] == "odom"
-    quat = pose["pose"]["orientation"]  # type: ignore[index]
+    quat = pose["pose"]["orientation"]
     assert math.isclose(2 * math.atan2(quat["z"], quat["w"]), 0.5)
-    ctrl = topics[TOPIC_CONTROLLER][0]
-    assert ctrl["s_x"] == 1.0 and ctrl["s_y"] is None  # NaN is logged as null, not lost
-    assert topics[TOPIC_TIMING][3]["lateness_us"] == pytest.approx(1.003)
+    ctrl = topics[TOPIC_CONTROLLER][2]
+    assert ctrl["timestamp"] == {"sec": 1_700_000_000, "nanosec": 2 * PERIOD_NS}
+    assert ctrl["cycle"] == 2 and ctrl["t_s"] == 0.01 and ctrl["y_m"] == 0.1 + 0.01
+    assert ctrl["true_x_m"] == 0.2 + 1e-6 and math.isnan(ctrl["true_y_m"])
+    assert ctrl["s_x"] == 1.0 and math.isnan(ctrl["s_y"])  # NaN is kept as NaN
+    timing = topics[TOPIC_TIMING][3]
+    assert timing["lateness_us"] == pytest.approx(1.003)
+    assert timing["deadline_ns"] == 3 * PERIOD_NS and timing["overrun"] is False
     assert topics[TOPIC_CAN_TX][0] == {
-        "timestamp": {"sec": 1_700_000_000, "nsec": 0},
+        "timestamp": {"sec": 1_700_000_000, "nanosec": 0},
         "id": 0x080,
         "dlc": 1,
-        "data": "01",
+        "data": b"\x01" + bytes(7),
     }
     assert topics[TOPIC_LOG][0]["message"] == "RUNNING"
     assert len(topics[TOPIC_POSE_TRUE]) == 1
@@ -161,7 +181,7 @@ def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None
     assert not all(results)
     assert sink.drops == results.count(False) > 0
     assert elapsed < 5.0  # nothing waited for the frozen writer
-    cycles = [int(m["cycle"]) for m in _messages_by_topic(path)[TOPIC_TIMING]]  # type: ignore[call-overload]
+    cycles = [int(m["cycle"]) for m in _messages_by_topic(path)[TOPIC_TIMING]]
     assert cycles == sorted(cycles) and len(cycles) == 20_000 - sink.drops
 
 
@@ -199,6 +219,31 @@ def test_a_file_killed_mid_run_keeps_its_completed_chunks(tmp_path: Path) -> Non
             if isinstance(record, Channel):
                 topics[record.id] = record.topic
             elif isinstance(record, Message) and topics[record.channel_id] == TOPIC_TIMING:
-                cycles.append(json.loads(record.data)["cycle"])
+                cycles.append(TIMING_MESSAGE.decode(record.data)["cycle"])
     assert len(cycles) >= 300  # at most one flush interval (50 cycles) and change is lost
     assert cycles == list(range(len(cycles)))
+
+
+def test_poses_are_written_in_chunks_of_their_own(tmp_path: Path) -> None:
+    # A reader that needs no poses (the analyser) skips their chunks undecompressed.
+    path = tmp_path / "run.mcap"
+    writer = _writer(path, options=LogOptions(flush_interval_s=0.1))
+    for k in range(200):
+        writer.write(TruePoseRecord(k * PERIOD_NS, 0.2, 0.1, 0.0))
+        writer.write(CanRecord(k * PERIOD_NS, True, 0x080, bytes([k & 0xFF])))
+        writer.write_cycle(_cycle(k))
+    writer.close()
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    topic = {c.id: c.topic for c in summary.channels.values()}
+    poses = {TOPIC_POSE_ESTIMATED, TOPIC_POSE_REFERENCE, TOPIC_POSE_TRUE}
+    kinds = [
+        {topic[ch] in poses for ch in chunk.message_index_offsets}
+        for chunk in summary.chunk_indexes
+        if chunk.message_index_offsets
+    ]
+    assert len(kinds) >= 10 and all(len(kind) == 1 for kind in kinds)
+    assert {True} in kinds and {False} in kinds
+    counts = {topic[ch]: n for ch, n in summary.statistics.channel_message_counts.items()}
+    assert counts[TOPIC_POSE_TRUE] == counts[TOPIC_TIMING] == counts[TOPIC_CAN_TX] == 200

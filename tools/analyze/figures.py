@@ -16,7 +16,7 @@ import numpy as np
 
 from afsmc_hil.daemon import loop_time_figures
 from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
-from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_POSE_TRUE, TOPIC_TIMING
+from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
 from firmware_protocol import e2e, encoder_id
 
 from .errors import AnalysisError
@@ -30,7 +30,7 @@ class Samples:
     t_s: np.ndarray
     estimate: np.ndarray  # (n, 3) x, y, theta
     reference: np.ndarray  # (n, 3)
-    true: np.ndarray  # (n, 3), NaN where no TRUE_POSE was logged at the cycle's log time
+    true: np.ndarray  # (n, 3), NaN where the cycle got no TRUE_POSE
     torque: np.ndarray  # (n, 2) right, left
 
     @property
@@ -46,19 +46,11 @@ def samples(run: RunLog) -> Samples:
     def stack(*names: str) -> np.ndarray:
         return np.column_stack([ctrl[n] for n in names])
 
-    true = np.full((ctrl["t_s"].size, 3), np.nan)
-    pose = run.columns(TOPIC_POSE_TRUE)
-    if pose.get("log_time_ns", np.zeros(0)).size:
-        order = np.argsort(pose["log_time_ns"], kind="stable")
-        times = pose["log_time_ns"][order]
-        # The daemon keeps the last TRUE_POSE paired with a cycle: take the last at each time.
-        at = np.searchsorted(times, ctrl["log_time_ns"], side="right") - 1
-        hit = (at >= 0) & (times[np.maximum(at, 0)] == ctrl["log_time_ns"])
-        rows = order[at[hit]]
-        theta = 2.0 * np.arctan2(pose["pose.orientation.z"][rows], pose["pose.orientation.w"][rows])
-        true[hit] = np.column_stack(
-            [pose["pose.position.x"][rows], pose["pose.position.y"][rows], theta]
-        )
+    true = (
+        stack("true_x_m", "true_y_m", "true_theta_rad")
+        if "true_x_m" in ctrl
+        else np.full((ctrl["t_s"].size, 3), np.nan)
+    )
     return Samples(
         t_s=ctrl["t_s"],
         estimate=stack("x_m", "y_m", "theta_rad"),

@@ -35,6 +35,15 @@ _CHUNK_HEAD = struct.Struct("<QQQI")
 # opcode, record length, channel id, sequence, log time, publish time: then the data.
 _MESSAGE_DATA_START = 1 + 8 + 2 + 4 + 8 + 8
 _MESSAGE_FIXED = _MESSAGE_DATA_START - 9
+_LENGTH = np.dtype("<u8")
+
+
+@dataclass(frozen=True, slots=True)
+class Schema:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +70,13 @@ class ChunkMessages:
     data: np.ndarray  # the decompressed chunk, uint8
     by_channel: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]  # times, starts, ends
     channels: dict[int, Channel]  # every channel met so far
+    schemas: dict[int, Schema]  # every schema met so far
+    counts: dict[int, int]  # messages per channel in this chunk, read or skipped
+
+    @property
+    def view(self) -> memoryview:
+        """The decompressed chunk as a memoryview, to slice messages out of."""
+        return memoryview(self.data)  # type: ignore[arg-type]
 
 
 @dataclass
@@ -68,6 +84,7 @@ class ScanResult:
     profile: str
     library: str
     channels: dict[int, Channel] = field(default_factory=dict)
+    schemas: dict[int, Schema] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     complete: bool = False  # the footer was reached
     loss: Loss | None = None
@@ -99,6 +116,14 @@ def _channel(content: memoryview) -> Channel:
     return Channel(channel_id, topic, encoding, schema_id)
 
 
+def _schema(content: memoryview) -> Schema:
+    (schema_id,) = struct.unpack_from("<H", content, 0)
+    name, pos = _string(content, 2)
+    encoding, pos = _string(content, pos)
+    (n,) = struct.unpack_from("<I", content, pos)
+    return Schema(schema_id, name, encoding, bytes(content[pos + 4 : pos + 4 + n]))
+
+
 def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
     if compression == "":
         return bytes(payload)
@@ -110,9 +135,10 @@ def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
 
 
 def _walk_chunk(
-    data: bytes, channels: dict[int, Channel]
+    data: bytes, channels: dict[int, Channel], schemas: dict[int, Schema]
 ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Message positions of a chunk found by walking its records; notes its channels."""
+    """Message positions of a chunk found by walking its records; notes its channels and
+    schemas."""
     view = memoryview(data)
     rows: dict[int, list[tuple[int, int, int]]] = {}
     pos = 0
@@ -129,6 +155,9 @@ def _walk_chunk(
         elif opcode == OP_CHANNEL:
             ch = _channel(view[content : content + length])
             channels[ch.id] = ch
+        elif opcode == OP_SCHEMA:
+            schema = _schema(view[content : content + length])
+            schemas[schema.id] = schema
         pos = content + length
     out = {}
     for channel_id, items in rows.items():
@@ -137,26 +166,45 @@ def _walk_chunk(
     return out
 
 
+def records_at(data: np.ndarray, dtype: np.dtype, positions: np.ndarray) -> np.ndarray:
+    """The `dtype` records that start at the byte `positions` of `data`, copied out at once.
+
+    An array of `dtype` over `data` with a stride of one byte has a record starting at every
+    byte; indexing it with the positions copies each record whole, many times faster than a
+    Python slice per record or a numpy gather per byte. Positions must leave room for a whole
+    record.
+    """
+    count = data.size - dtype.itemsize + 1
+    if count <= 0:
+        return np.zeros(0, dtype=dtype)
+    # Copied as opaque records (numpy copies a structured record field by field), then viewed.
+    raw = np.dtype((np.void, dtype.itemsize))
+    every_byte: np.ndarray = np.ndarray((count,), dtype=raw, buffer=data, strides=(1,))
+    records: np.ndarray = every_byte[positions].view(dtype)
+    return records
+
+
 def _from_indexes(
-    data: bytes, indexes: dict[int, bytes], channels: dict[int, Channel]
+    data: bytes, indexes: dict[int, bytes], channels: dict[int, Channel], schemas: dict[int, Schema]
 ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Message positions of a chunk from its message index records, vectorised."""
+    """Message positions of a chunk from its message index records, all channels at once."""
+    ids = list(indexes)
+    pairs = np.frombuffer(b"".join(indexes.values()), dtype="<u8").reshape(-1, 2).astype(np.int64)
+    offsets = pairs[:, 1]
+    # Each message record's length field: 8 little-endian bytes after its opcode.
     buf = np.frombuffer(data, dtype=np.uint8)
-    out = {}
-    covered = 0
-    for channel_id, raw in indexes.items():
-        pairs = np.frombuffer(raw, dtype="<u8").reshape(-1, 2)
-        times = pairs[:, 0].astype(np.int64)
-        offsets = pairs[:, 1].astype(np.int64)
-        length_bytes = buf[(offsets + 1)[:, None] + np.arange(8)]
-        lengths = length_bytes.copy().view("<u8").reshape(-1).astype(np.int64)
-        starts = offsets + _MESSAGE_DATA_START
-        ends = offsets + 9 + lengths
-        covered += int(np.sum(lengths)) + 9 * lengths.size
-        out[channel_id] = (times, starts, ends)
-    if covered != len(data) or not channels:
+    lengths = records_at(buf, _LENGTH, offsets + 1).astype(np.int64)
+    if int(lengths.sum()) + 9 * lengths.size != len(data) or not channels:
         # Schemas and channels share the chunk with messages: walk it once to find them.
-        return _walk_chunk(data, channels)
+        return _walk_chunk(data, channels, schemas)
+    starts = offsets + _MESSAGE_DATA_START
+    ends = offsets + 9 + lengths
+    out = {}
+    first = 0
+    for channel_id in ids:
+        last = first + len(indexes[channel_id]) // 16
+        out[channel_id] = (pairs[first:last, 0], starts[first:last], ends[first:last])
+        first = last
     return out
 
 
@@ -164,30 +212,51 @@ def scan(
     raw: bytes,
     on_chunk: Callable[[ChunkMessages], None],
     progress: Callable[[int, int], None] | None = None,
+    wanted: Callable[[Channel], bool] | None = None,
 ) -> ScanResult:
-    """Walk `raw` (the whole file), calling `on_chunk` for each complete chunk."""
+    """Walk `raw` (the whole file), calling `on_chunk` for each complete chunk.
+
+    With `wanted`, a chunk whose message indexes name only known channels that are not wanted
+    is not decompressed: `on_chunk` gets its message counts and no messages. The run log
+    writes the Foxglove poses in chunks of their own, so the analysis skips most of their bytes.
+    """
     if not raw.startswith(MAGIC):
         raise UnreadableLog("not an MCAP file (no MCAP magic at the start)")
     view = memoryview(raw)
     size = len(raw)
     pos = len(MAGIC)
     result: ScanResult | None = None
-    pending: tuple[bytes, dict[int, bytes]] | None = None
+    pending: tuple[str, memoryview, int, dict[int, bytes]] | None = None
+    nothing = np.zeros(0, dtype=np.uint8)
 
     def finish_chunk() -> None:
         nonlocal pending
-        if pending is not None:
-            data, indexes = pending
-            assert result is not None
-            by_channel = (
-                _from_indexes(data, indexes, result.channels)
-                if indexes
-                else _walk_chunk(data, result.channels)
+        if pending is None:
+            return
+        compression, payload, uncompressed_size, indexes = pending
+        pending = None
+        assert result is not None
+        channels = result.channels
+        if (
+            wanted is not None
+            and indexes
+            and all(ch in channels and not wanted(channels[ch]) for ch in indexes)
+        ):
+            counts = {ch: len(index) // 16 for ch, index in indexes.items()}
+            on_chunk(ChunkMessages(nothing, {}, channels, result.schemas, counts))
+            return
+        data = _decompress(compression, payload, uncompressed_size)
+        by_channel = (
+            _from_indexes(data, indexes, channels, result.schemas)
+            if indexes
+            else _walk_chunk(data, channels, result.schemas)
+        )
+        counts = {ch: int(entry[0].size) for ch, entry in by_channel.items()}
+        on_chunk(
+            ChunkMessages(
+                np.frombuffer(data, dtype=np.uint8), by_channel, channels, result.schemas, counts
             )
-            on_chunk(
-                ChunkMessages(np.frombuffer(data, dtype=np.uint8), by_channel, result.channels)
-            )
-            pending = None
+        )
 
     while True:
         if pos + 9 > size:
@@ -209,18 +278,20 @@ def scan(
             _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
             compression, p = _string(content, _CHUNK_HEAD.size)
             (n,) = struct.unpack_from("<Q", content, p)
-            payload = content[p + 8 : p + 8 + n]
-            pending = (_decompress(compression, payload, uncompressed_size), {})
+            pending = (compression, content[p + 8 : p + 8 + n], uncompressed_size, {})
         elif opcode == OP_MESSAGE_INDEX:
             if pending is not None:
                 (channel_id,) = struct.unpack_from("<H", content, 0)
                 (n,) = struct.unpack_from("<I", content, 2)
-                pending[1][channel_id] = bytes(content[6 : 6 + n])
+                pending[3][channel_id] = bytes(content[6 : 6 + n])
         else:
             finish_chunk()
             if opcode == OP_CHANNEL:
                 ch = _channel(content)
                 result.channels[ch.id] = ch
+            elif opcode == OP_SCHEMA:
+                schema = _schema(content)
+                result.schemas[schema.id] = schema
             elif opcode == OP_METADATA:
                 name, p = _string(content, 0)
                 result.metadata[name], _ = _string_map(content, p)

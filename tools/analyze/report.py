@@ -11,7 +11,6 @@ from afsmc_hil.runlog import (
     TOPIC_CAN_RX,
     TOPIC_CONTROLLER,
     TOPIC_LOG,
-    TOPIC_POSE_TRUE,
     TOPIC_TIMING,
 )
 
@@ -20,15 +19,9 @@ from .errors import AnalysisError
 from .loading import loss_line, open_run
 from .run_log import RunLog
 
-REPORT_TOPICS = (TOPIC_CONTROLLER, TOPIC_TIMING, TOPIC_POSE_TRUE, TOPIC_CAN_RX, TOPIC_LOG)
+REPORT_TOPICS = (TOPIC_CONTROLLER, TOPIC_TIMING, TOPIC_CAN_RX, TOPIC_LOG)
 REPORT_COLUMNS: dict[str, tuple[str, ...]] = {
     TOPIC_TIMING: ("cycle", "lateness_us", "compute_us", "encoder_missed"),
-    TOPIC_POSE_TRUE: (
-        "pose.position.x",
-        "pose.position.y",
-        "pose.orientation.z",
-        "pose.orientation.w",
-    ),
     TOPIC_CAN_RX: ("id", "dlc"),
 }
 

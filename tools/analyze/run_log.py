@@ -1,9 +1,12 @@
 """A run log read back: run metadata, the cycles as numpy columns, CAN frames and log lines.
 
 The shell around `mcap_scan` and `numbers`: it reads the file, keeps only the topics asked for,
-and turns each topic's messages into columns in batches of a few megabytes, so an hour-long
-log is never held as Python objects. Columns are named as in the message (`x_m`, `torque_left_nm`,
-`pose.position.x`), plus `log_time_ns`.
+and turns each topic's messages into columns, so an hour-long log is never held as Python
+objects. CDR channels (fixed-size messages, laid out from the file's own `ros2msg` schema by
+`afsmc_hil.cdr`) are read a chunk at a time as numpy records; JSON channels in batches of a few
+megabytes by `numbers`. Columns are named as in the message (`x_m`, `torque_left_nm`,
+`pose.position.x`, `timestamp.sec`), plus `log_time_ns`; integers are int64, other numbers
+float64, a CAN payload goes to `RunLog.can_data`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from afsmc_hil.cdr import FixedMessage, MessageDefinitionError, parse_ros2msg
 from afsmc_hil.runlog import (
+    CONTROLLER_FIELDS,
     PROFILE,
     TOPIC_CAN_RX,
     TOPIC_CAN_TX,
@@ -32,7 +37,7 @@ from afsmc_hil.runlog import (
 
 from . import numbers
 from .errors import UnreadableLog
-from .mcap_scan import ChunkMessages, Loss, scan
+from .mcap_scan import Channel, ChunkMessages, Loss, records_at, scan
 
 ALL_TOPICS = (
     TOPIC_POSE_ESTIMATED,
@@ -89,13 +94,70 @@ class RunLog:
     def internal_names(self) -> list[str]:
         """The controller's own internals: the controller columns after the fixed ones."""
         names = self.field_names.get(TOPIC_CONTROLLER, [])
-        if "torque_left_nm" not in names:
+        if CONTROLLER_FIELDS[-1] not in names:
             return []
-        return names[names.index("torque_left_nm") + 1 :]
+        return names[names.index(CONTROLLER_FIELDS[-1]) + 1 :]
+
+
+class _CdrTopicReader:
+    """One CDR topic's fixed-size messages, read per chunk as numpy records."""
+
+    def __init__(self, topic: str, message: FixedMessage, wanted: Collection[str] | None) -> None:
+        self.topic = topic
+        self.message = message
+        self.names = [c.name for c in message.columns if c.count == 1]
+        self._keep = [n for n in self.names if wanted is None or n in wanted]
+        self._array = [c.name for c in message.columns if c.count > 1]
+        self._out: dict[str, list[np.ndarray]] = {}
+        self.lines: list[LogLine] = []
+        self.count = 0
+
+    def add(self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        times, starts, ends = entry
+        size = self.message.size
+        if np.any(ends - starts != size):
+            bad = int(np.count_nonzero(ends - starts != size))
+            raise UnreadableLog(
+                f"{bad} message(s) on {self.topic} are not {size} bytes long, as its schema "
+                f"{self.message.name} lays them out"
+            )
+        rows = records_at(chunk.data, self.message.dtype, starts)
+        out = self._out
+        out.setdefault("log_time_ns", []).append(times)
+        for name in self._keep:
+            out.setdefault(name, []).append(rows[name])
+        for name in self._array:
+            out.setdefault(name, []).append(rows[name])
+        self.count += times.size
+
+    def finish(self) -> tuple[Columns, np.ndarray | None]:
+        cols: Columns = {}
+        data = None
+        for name, parts in self._out.items():
+            values = np.concatenate(parts)
+            if name in self._array:
+                data = values if name == "data" else data
+                continue
+            cols[name] = values.astype(np.int64 if values.dtype.kind in "iu" else np.float64)
+        return cols, data
+
+
+def _cdr_reader(
+    chunk: ChunkMessages, channel: Channel, wanted: Collection[str] | None
+) -> _CdrTopicReader:
+    schema = chunk.schemas.get(channel.schema_id)
+    if schema is None or schema.encoding != "ros2msg":
+        found = "no schema" if schema is None else f"a {schema.encoding!r} schema"
+        raise UnreadableLog(f"{channel.topic}: CDR messages with {found}, not ros2msg")
+    try:
+        message = parse_ros2msg(schema.name, schema.data.decode())
+    except (MessageDefinitionError, UnicodeDecodeError) as exc:
+        raise UnreadableLog(f"{channel.topic}: schema {schema.name} cannot be read: {exc}") from exc
+    return _CdrTopicReader(channel.topic, message, wanted)
 
 
 class _TopicReader:
-    """One topic's messages, gathered per chunk and turned into columns per batch."""
+    """One JSON topic's messages, gathered per chunk and turned into columns per batch."""
 
     def __init__(self, topic: str, wanted: Collection[str] | None, exact: bool) -> None:
         self.topic = topic
@@ -114,11 +176,8 @@ class _TopicReader:
 
     def add(self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         times, starts, ends = entry
-        data = chunk.data
-        lengths = ends - starts
-        first_out = np.cumsum(lengths) - lengths
-        index = np.arange(int(lengths.sum())) + np.repeat(starts - first_out, lengths)
-        part = data[index].tobytes()
+        view = chunk.view
+        part = b"".join([view[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)])
         if self.names is None:
             first = part[: int(ends[0] - starts[0])]
             self.names, self.strings = numbers.leaf_names(first)
@@ -196,27 +255,31 @@ def read_run_log(
         raw = path.read_bytes()
     except OSError as exc:
         raise UnreadableLog(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    readers: dict[int, _TopicReader] = {}
+    readers: dict[int, _TopicReader | _CdrTopicReader] = {}
     counts: dict[int, int] = {}
     result_channels: dict[int, str] = {}
 
     def on_chunk(chunk: ChunkMessages) -> None:
+        for channel_id, count in chunk.counts.items():
+            counts[channel_id] = counts.get(channel_id, 0) + count
         for channel_id, entry in chunk.by_channel.items():
-            counts[channel_id] = counts.get(channel_id, 0) + int(entry[0].size)
             reader = readers.get(channel_id)
             if reader is None and channel_id not in result_channels:
                 channel = chunk.channels.get(channel_id)
                 topic = channel.topic if channel is not None else ""
                 result_channels[channel_id] = topic
-                if topic in topics:
-                    reader = readers[channel_id] = _TopicReader(
-                        topic, (wanted or {}).get(topic), exact
+                if channel is not None and topic in topics:
+                    columns = (wanted or {}).get(topic)
+                    reader = readers[channel_id] = (
+                        _cdr_reader(chunk, channel, columns)
+                        if channel.message_encoding == "cdr"
+                        else _TopicReader(topic, columns, exact)
                     )
             if reader is not None and entry[0].size:
                 reader.add(chunk, entry)
 
     try:
-        scanned = scan(raw, on_chunk, progress)
+        scanned = scan(raw, on_chunk, progress, wanted=lambda channel: channel.topic in topics)
     except UnreadableLog as exc:
         raise UnreadableLog(f"{path}: {exc}") from exc
     if scanned.profile != PROFILE:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from typing import Any
 
 from firmware_protocol import WheelSide, position_delta_counts
@@ -77,6 +78,11 @@ def spin(
         left = motion.sides[node_id] is WheelSide.LEFT
         torque = (torque_nm, 0.0) if left else (0.0, torque_nm)
         cycles = max(1, round(seconds * rate_hz))
+        print(
+            f"node {node_id}: {torque_nm:g} N m for {seconds:g} s (Ctrl-C stops it at once)",
+            file=sys.stderr,
+            flush=True,
+        )
         for _ in range(cycles):
             samples.append(motion.step(*torque))
     return samples
