@@ -89,12 +89,16 @@ def run(args: argparse.Namespace) -> int:
             config, transport, clock, log=log, notifier=Notifier(), report=_report
         )
 
+        # Held until the log is closed: a SIGTERM that comes while the daemon is already
+        # stopping (a fault, say) must not cut the summary off.
         with stop_signals(daemon):
             result = daemon.run()
-        metrics = metrics_from_trace(result.trace, config) if len(result.trace.t_s) >= 2 else None
-        if log is not None:
-            log.close(summary_metadata(result, metrics))
-            log = None
+            metrics = (
+                metrics_from_trace(result.trace, config) if len(result.trace.t_s) >= 2 else None
+            )
+            if log is not None:
+                log.close(summary_metadata(result, metrics))
+                log = None
     finally:
         if log is not None:
             log.close({"state": "FAULT", "message": "the daemon failed before the run ended"})

@@ -18,16 +18,27 @@ DAEMON_CONFIG = "daemon.toml"
 DAEMON_STDERR = "daemon.stderr"
 CAPTURE = "candump.log"
 
-# 20 Hz: what the emulated CPU holds. At 50 Hz the guest's daemon needed 4 to 50 ms per cycle
-# (20 to 100 times the host's) and the emulator answered late, so most cycles overran, encoder
-# replies were missed and the robot ran away. At 20 Hz the paper circle settles on the host in
-# 1.05 s, with a steady error of at most 2.9 mm.
-RATE_HZ = 20.0
-# The wheels' torque limit, under the scenario's 0.5 N m: at 20 Hz each torque is held 50 ms, and
-# in the guest a late cycle holds the first, saturated ones longer; at 0.5 N m two of three runs
-# there spun the robot up and ran away, with 0.2 N m it settles on the host in 1.15 s all the same.
+# 10 Hz: what the emulated CPU holds with room to spare. The guest's daemon needs 4 to 50 ms per
+# cycle (20 to 100 times the host's). At 50 Hz most cycles overran and the robot ran away; at
+# 20 Hz with the scenario's gains about half the runs still ran away (late cycles held
+# saturated torques until the heading swung through a full turn). The same conditions are made
+# on the host by running both processes in a cgroup with 8 to 15 % of one CPU: at 10 Hz with
+# SLIDING_GAINS every such run there tracked, steady error at most 16 mm.
+RATE_HZ = 10.0
+# Gains for a 10 Hz loop with a slow, jittery computer: the look-ahead point three times as far
+# out (a third of the turn-rate demand per metre of lateral error), half the surface and
+# reaching gains and a smaller fuzzy gain (control.md's are for 200 Hz).
+SLIDING_GAINS = {
+    "look_ahead_m": 0.06,
+    "surface_gain_per_s": 3.0,
+    "reaching_gain_per_s": 4.0,
+    "fuzzy_gain_m_s2": 0.2,
+}
+# The wheels' torque limit, under the scenario's 0.5 N m: a late cycle holds the first, saturated
+# torques longer than a period; at 0.5 N m (and 20 Hz) two of three guest runs spun the robot up
+# and ran away.
 TORQUE_LIMIT_NM = 0.2
-# The protocol's 25 ms default is about one period at this rate, and in the guest the daemon's
+# The protocol's 25 ms default is a quarter of a period at this rate, and in the guest the daemon's
 # first cycles after ENABLE take up to about 180 ms each (cold code paths on the emulated CPU):
 # a watchdog of 100 ms faulted a healthy start there.
 DRIVER_WATCHDOG_MS = 500
@@ -35,10 +46,9 @@ DRIVER_WATCHDOG_MS = 500
 HEARTBEAT_PERIOD_S = 0.1
 # The tracking run's steady window starts here (the scenario's 10 s would need a longer run).
 STEADY_START_S = 3.0
-# The settle band of the vcan runs, ten times the scenario's 5 mm: in the guest the paper
-# circle's error falls from 112 mm to about 5 mm in 2 s, but a stretch of overruns (the daemon's
-# compute p99 there is about 34 ms of the 50 ms period) throws it back to about 30 mm for a
-# moment; on the host it stays within 2.9 mm once settled.
+# The settle band of the vcan runs, ten times the scenario's 5 mm: at 20 Hz in the guest the
+# error fell from 112 mm to about 5 mm in 2 s, but a stretch of overruns threw it back to about
+# 30 mm for a moment. At 10 Hz on the host, slowed down or not, it stays within 16 mm.
 SETTLE_BAND_M = 0.05
 # Time in RUNNING before the SIGTERM of the tracking run: a steady window of 3 s.
 TRACKING_RUNNING_S = 6.0
@@ -59,22 +69,25 @@ def daemon_config(channel: str, *, log: bool = True) -> str:
         "[loop]\n"
         f"rate_hz = {RATE_HZ}\n"
         "forever = true\n"
-        # 40 ms for the replies: the emulator advances its plant in 1 ms steps up to each SYNC
-        # before it answers, which takes the guest about half a period (with half the period as
-        # the window, one run missed every reply and ran away). The daemon's computation, 4 to
-        # 6 ms there at the median, gets the rest; a miss limit of 1 s keeps a slow stretch from
-        # being a fault.
+        # 80 ms for the replies: the emulator advances its plant in 1 ms steps up to each SYNC
+        # before it answers, which takes the guest tens of milliseconds (at 20 Hz, with half the
+        # period as the window, one run missed every reply and ran away). The daemon's
+        # computation, 4 to 6 ms there at the median, gets the rest; a miss limit of 2 s keeps
+        # a slow stretch from being a fault.
         "receive_window = 0.8\n"
         "miss_limit = 20\n"
         "[safety]\n"
         f"torque_limit_nm = {TORQUE_LIMIT_NM}\n"
-        "heartbeat_timeout_s = 1.0\n"
+        # A HEARTBEAT 1.04 s old was seen in the guest while its CPU was busy starting Python.
+        "heartbeat_timeout_s = 2.0\n"
         f"driver_watchdog_ms = {DRIVER_WATCHDOG_MS}\n"
         # The daemon is started with the emulator, whose Python start takes seconds in the guest.
         "connect_timeout_s = 60.0\n"
         "[robot]\n"
         f"torque_limit_nm = {TORQUE_LIMIT_NM}\n"
-        "[metrics]\n"
+        "[controller.sliding]\n"
+        + "".join(f"{key} = {value}\n" for key, value in SLIDING_GAINS.items())
+        + "[metrics]\n"
         f"steady_start_s = {STEADY_START_S}\n"
         f"settle_band_m = {SETTLE_BAND_M}\n"
         "[log]\n"

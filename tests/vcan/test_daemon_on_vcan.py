@@ -144,6 +144,18 @@ class Daemon:
                 )
             time.sleep(POLL_PERIOD_S)
 
+    def keep_running(self, seconds: float) -> None:
+        """Wait `seconds`, failing at once, with the daemon's words, if it ends before."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if self.process.poll() is not None:
+                raise AssertionError(
+                    f"afsmc-hil run ended (exit {self.process.returncode}) "
+                    f"{seconds - (end - time.monotonic()):.1f} s into RUNNING, before the "
+                    f"test's signal:\n{self.stderr()}"
+                )
+            time.sleep(POLL_PERIOD_S)
+
     def wait(self, what: str) -> int:
         try:
             return self.process.wait(timeout=EXIT_TIMEOUT_S)
@@ -201,7 +213,7 @@ def test_daemon_tracks_on_vcan0_and_sigterm_stops_it_safely(
     require_emulator_running(emulator)
     daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel)
     daemon.wait_for_running(emulator)
-    time.sleep(TRACKING_RUNNING_S)
+    daemon.keep_running(TRACKING_RUNNING_S)
     sent_s = time.time()
     daemon.process.send_signal(signal.SIGTERM)
     exit_code = daemon.wait("SIGTERM")
@@ -263,7 +275,7 @@ def test_sigkill_of_the_daemon_leaves_both_drivers_faulting_on_their_watchdog(
     # the log writer's start costs the guest seconds.
     daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel, log=False)
     daemon.wait_for_running(emulator)
-    time.sleep(1.0)
+    daemon.keep_running(1.0)
     killed_s = time.time()
     os.killpg(daemon.process.pid, signal.SIGKILL)  # the daemon and its log writer at once
     exit_code = daemon.wait("SIGKILL")
@@ -301,10 +313,7 @@ def test_an_emulator_that_goes_away_makes_the_daemon_fault_and_exit_1(
     try:
         daemon = start_daemon(daemon_factory, artefact_dir, vcan_channel)
         daemon.wait_for_running(fresh)
-        time.sleep(1.0)
-        assert daemon.process.poll() is None, (
-            f"afsmc-hil run ended before the emulator was stopped:\n{daemon.stderr()}"
-        )
+        daemon.keep_running(1.0)
         stopped_s = time.time()
         emulator_exit_code = stop_emulator(fresh)
         exit_code = daemon.wait("the emulator's exit")
