@@ -21,6 +21,7 @@ from afsmc_hil.sd_notify import Notifier
 from firmware_protocol import (
     SYNC_ID,
     TORQUE_ID,
+    TRUE_POSE_ID,
     Command,
     CommandCode,
     Frame,
@@ -29,6 +30,7 @@ from firmware_protocol import (
 )
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
+from tests.mcap_messages import messages
 
 
 def config(scenario: str = "paper-circle", **tables: Any) -> DaemonConfig:
@@ -302,3 +304,52 @@ def test_after_an_overrun_the_loop_skips_ahead_and_the_reference_keeps_time() ->
     steps = np.diff(np.asarray(run.result.trace.t_s))
     assert sorted(set(np.round(steps, 9))) == [0.005, 0.02]  # one jump of 4 periods
     assert run.result.trace.t_s[-1] == pytest.approx(1.0)  # the duration is wall time
+
+
+class _TruePoseOneCycleLate:
+    """The daemon's transport, with every TRUE_POSE held back until after the next SYNC."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.held: list[Frame] = []
+        self.due: list[Frame] = []
+
+    def send(self, frame: Frame) -> None:
+        if frame.arbitration_id == SYNC_ID:
+            self.due, self.held = self.due + self.held, []
+        self.inner.send(frame)
+
+    def recv(self, timeout: float) -> Frame | None:
+        if self.due:
+            return self.due.pop(0)
+        while True:
+            frame: Frame | None = self.inner.recv(timeout)
+            if frame is None or frame.arbitration_id != TRUE_POSE_ID:
+                return frame
+            self.held.append(frame)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_a_true_pose_one_cycle_late_is_paired_with_its_cycle_in_the_trace_and_log(
+    tmp_path: Path,
+) -> None:
+    def delay(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.transport = _TruePoseOneCycleLate(daemon.transport)  # type: ignore[assignment]
+
+    cfg = config(loop={"duration_s": 1.0})
+    on_time = run_on_emulator(cfg)
+    late = run_on_emulator(cfg, before_run=delay, log_dir=tmp_path)
+    assert late.result.state is DaemonState.DONE, late.result.message
+    true_on_time = np.asarray(on_time.result.trace.true)
+    true_late = np.asarray(late.result.trace.true)
+    assert not np.isnan(true_late).any()
+    np.testing.assert_array_equal(true_late, true_on_time)
+    assert late.metrics == on_time.metrics
+    assert late.log_path is not None
+    logged = messages(late.log_path, "/afsmc/controller")
+    assert len(logged) == len(true_late)
+    assert [(m["true_x_m"], m["true_y_m"], m["true_theta_rad"]) for m in logged] == [
+        tuple(row) for row in true_late.tolist()
+    ]

@@ -121,14 +121,21 @@ class FrameHealth:
 
 
 def _encoder_crc_times(run: RunLog) -> np.ndarray:
+    """Log times of the ENCODER frames whose CRC is wrong; computed once per run (an hour at
+    1 kHz has 7.2 million of them)."""
+    cached = run.derived.get("encoder_crc_times")
+    if cached is not None:
+        return cached
     rx = run.columns(TOPIC_CAN_RX)
-    if "id" not in rx:
-        return np.zeros(0, dtype=np.int64)
-    ids = rx["id"].astype(np.int64)
-    encoder = np.isin(ids, encoder_ids(run))
-    data = run.can_data[TOPIC_CAN_RX][encoder]
-    bad = crc_failures(ids[encoder], rx["dlc"].astype(np.int64)[encoder], data)
-    return np.asarray(rx["log_time_ns"][encoder][bad])
+    times = np.zeros(0, dtype=np.int64)
+    if "id" in rx:
+        ids = rx["id"].astype(np.int64)
+        encoder = np.isin(ids, encoder_ids(run))
+        data = run.can_data[TOPIC_CAN_RX][encoder]
+        bad = crc_failures(ids[encoder], rx["dlc"].astype(np.int64)[encoder], data)
+        times = np.asarray(rx["log_time_ns"][encoder][bad])
+    run.derived["encoder_crc_times"] = times
+    return times
 
 
 def frame_health(run: RunLog) -> FrameHealth:

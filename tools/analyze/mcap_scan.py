@@ -10,8 +10,12 @@ as lost, with the time span the partial chunk's header announced if that much wa
 
 from __future__ import annotations
 
+import mmap
+import os
 import struct
+from collections import deque
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +40,8 @@ _CHUNK_HEAD = struct.Struct("<QQQI")
 _MESSAGE_DATA_START = 1 + 8 + 2 + 4 + 8 + 8
 _MESSAGE_FIXED = _MESSAGE_DATA_START - 9
 _LENGTH = np.dtype("<u8")
+_DECOMPRESS_THREADS = max(1, min(4, os.cpu_count() or 1))
+_DECOMPRESS_AHEAD = 2 * _DECOMPRESS_THREADS
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,25 +215,29 @@ def _from_indexes(
 
 
 def scan(
-    raw: bytes,
+    raw: bytes | mmap.mmap,
     on_chunk: Callable[[ChunkMessages], None],
     progress: Callable[[int, int], None] | None = None,
     wanted: Callable[[Channel], bool] | None = None,
 ) -> ScanResult:
-    """Walk `raw` (the whole file), calling `on_chunk` for each complete chunk.
+    """Walk `raw` (the whole file, read or mapped), calling `on_chunk` for each complete chunk.
 
     With `wanted`, a chunk whose message indexes name only known channels that are not wanted
     is not decompressed: `on_chunk` gets its message counts and no messages. The run log
     writes the Foxglove poses in chunks of their own, so the analysis skips most of their bytes.
     """
-    if not raw.startswith(MAGIC):
-        raise UnreadableLog("not an MCAP file (no MCAP magic at the start)")
     view = memoryview(raw)
+    if bytes(view[: len(MAGIC)]) != MAGIC:
+        raise UnreadableLog("not an MCAP file (no MCAP magic at the start)")
     size = len(raw)
     pos = len(MAGIC)
     result: ScanResult | None = None
     pending: tuple[str, memoryview, int, dict[int, bytes]] | None = None
     nothing = np.zeros(0, dtype=np.uint8)
+    # Chunks are decompressed on worker threads (zstandard releases the interpreter lock), a
+    # few ahead of the one being read, and handed to `on_chunk` in file order.
+    pool = ThreadPoolExecutor(max_workers=_DECOMPRESS_THREADS)
+    ahead: deque[tuple[Future[bytes] | None, dict[int, bytes]]] = deque()
 
     def finish_chunk() -> None:
         nonlocal pending
@@ -237,82 +247,100 @@ def scan(
         pending = None
         assert result is not None
         channels = result.channels
-        if (
+        skip = (
             wanted is not None
-            and indexes
+            and bool(indexes)
             and all(ch in channels and not wanted(channels[ch]) for ch in indexes)
-        ):
-            counts = {ch: len(index) // 16 for ch, index in indexes.items()}
-            on_chunk(ChunkMessages(nothing, {}, channels, result.schemas, counts))
-            return
-        data = _decompress(compression, payload, uncompressed_size)
-        by_channel = (
-            _from_indexes(data, indexes, channels, result.schemas)
-            if indexes
-            else _walk_chunk(data, channels, result.schemas)
         )
-        counts = {ch: int(entry[0].size) for ch, entry in by_channel.items()}
-        on_chunk(
-            ChunkMessages(
-                np.frombuffer(data, dtype=np.uint8), by_channel, channels, result.schemas, counts
-            )
-        )
+        work = None if skip else pool.submit(_decompress, compression, payload, uncompressed_size)
+        ahead.append((work, indexes))
+        drain(_DECOMPRESS_AHEAD)
 
-    while True:
-        if pos + 9 > size:
-            break
-        opcode, length = _RECORD_HEAD.unpack_from(view, pos)
-        content_start = pos + 9
-        content_end = content_start + length
-        if content_end > size:
-            break
-        content = view[content_start:content_end]
-        if result is None:
-            if opcode != OP_HEADER:
-                raise UnreadableLog("not an MCAP file (no header record)")
-            profile, p = _string(content, 0)
-            library, _ = _string(content, p)
-            result = ScanResult(profile, library, file_size=size)
-        elif opcode == OP_CHUNK:
-            finish_chunk()
-            _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
-            compression, p = _string(content, _CHUNK_HEAD.size)
-            (n,) = struct.unpack_from("<Q", content, p)
-            pending = (compression, content[p + 8 : p + 8 + n], uncompressed_size, {})
-        elif opcode == OP_MESSAGE_INDEX:
-            if pending is not None:
-                (channel_id,) = struct.unpack_from("<H", content, 0)
-                (n,) = struct.unpack_from("<I", content, 2)
-                pending[3][channel_id] = bytes(content[6 : 6 + n])
-        else:
-            finish_chunk()
-            if opcode == OP_CHANNEL:
-                ch = _channel(content)
-                result.channels[ch.id] = ch
-            elif opcode == OP_SCHEMA:
-                schema = _schema(content)
-                result.schemas[schema.id] = schema
-            elif opcode == OP_METADATA:
-                name, p = _string(content, 0)
-                result.metadata[name], _ = _string_map(content, p)
-            elif opcode == OP_DATA_END:
-                result.complete = True
-                pos = content_end
+    def drain(keep: int) -> None:
+        assert result is not None
+        channels = result.channels
+        while len(ahead) > keep:
+            work, indexes = ahead.popleft()
+            if work is None:
+                counts = {ch: len(index) // 16 for ch, index in indexes.items()}
+                on_chunk(ChunkMessages(nothing, {}, channels, result.schemas, counts))
+                continue
+            data = work.result()
+            by_channel = (
+                _from_indexes(data, indexes, channels, result.schemas)
+                if indexes
+                else _walk_chunk(data, channels, result.schemas)
+            )
+            counts = {ch: int(entry[0].size) for ch, entry in by_channel.items()}
+            on_chunk(
+                ChunkMessages(
+                    np.frombuffer(data, dtype=np.uint8),
+                    by_channel,
+                    channels,
+                    result.schemas,
+                    counts,
+                )
+            )
+
+    try:
+        while True:
+            if pos + 9 > size:
                 break
-        pos = content_end
+            opcode, length = _RECORD_HEAD.unpack_from(view, pos)
+            content_start = pos + 9
+            content_end = content_start + length
+            if content_end > size:
+                break
+            content = view[content_start:content_end]
+            if result is None:
+                if opcode != OP_HEADER:
+                    raise UnreadableLog("not an MCAP file (no header record)")
+                profile, p = _string(content, 0)
+                library, _ = _string(content, p)
+                result = ScanResult(profile, library, file_size=size)
+            elif opcode == OP_CHUNK:
+                finish_chunk()
+                _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
+                compression, p = _string(content, _CHUNK_HEAD.size)
+                (n,) = struct.unpack_from("<Q", content, p)
+                pending = (compression, content[p + 8 : p + 8 + n], uncompressed_size, {})
+            elif opcode == OP_MESSAGE_INDEX:
+                if pending is not None:
+                    (channel_id,) = struct.unpack_from("<H", content, 0)
+                    (n,) = struct.unpack_from("<I", content, 2)
+                    pending[3][channel_id] = bytes(content[6 : 6 + n])
+            else:
+                finish_chunk()
+                if opcode == OP_CHANNEL:
+                    ch = _channel(content)
+                    result.channels[ch.id] = ch
+                elif opcode == OP_SCHEMA:
+                    schema = _schema(content)
+                    result.schemas[schema.id] = schema
+                elif opcode == OP_METADATA:
+                    name, p = _string(content, 0)
+                    result.metadata[name], _ = _string_map(content, p)
+                elif opcode == OP_DATA_END:
+                    result.complete = True
+                    pos = content_end
+                    break
+            pos = content_end
+            if progress is not None:
+                progress(pos, size)
+        if result is None:
+            raise UnreadableLog("not an MCAP file (cut short inside its header)")
+        finish_chunk()
+        drain(0)
+        if not result.complete:
+            start_ns = end_ns = None
+            if pos + 9 + _CHUNK_HEAD.size <= size and view[pos] == OP_CHUNK:
+                start_ns, end_ns, _, _ = _CHUNK_HEAD.unpack_from(view, pos + 9)
+            result.loss = Loss(size - pos, start_ns, end_ns)
         if progress is not None:
-            progress(pos, size)
-    if result is None:
-        raise UnreadableLog("not an MCAP file (cut short inside its header)")
-    finish_chunk()
-    if not result.complete:
-        start_ns = end_ns = None
-        if pos + 9 + _CHUNK_HEAD.size <= size and raw[pos] == OP_CHUNK:
-            start_ns, end_ns, _, _ = _CHUNK_HEAD.unpack_from(view, pos + 9)
-        result.loss = Loss(size - pos, start_ns, end_ns)
-    if progress is not None:
-        progress(size, size)
-    return result
+            progress(size, size)
+        return result
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def message_slices(chunk: ChunkMessages, channel_id: int) -> Iterator[bytes]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import mmap
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +76,7 @@ class RunLog:
     can_data: dict[str, np.ndarray] = field(default_factory=dict)  # topic -> (n, 8) uint8
     log_lines: list[LogLine] = field(default_factory=list)
     field_names: dict[str, list[str]] = field(default_factory=dict)
+    derived: dict[str, np.ndarray] = field(default_factory=dict)  # figures computed once
 
     @property
     def rate_hz(self) -> float:
@@ -138,7 +140,8 @@ class _CdrTopicReader:
             if name in self._array:
                 data = values if name == "data" else data
                 continue
-            cols[name] = values.astype(np.int64 if values.dtype.kind in "iu" else np.float64)
+            kind = np.int64 if values.dtype.kind in "iu" else np.float64
+            cols[name] = values.astype(kind, copy=False)
         return cols, data
 
 
@@ -252,7 +255,12 @@ def read_run_log(
 ) -> RunLog:
     """Read `path`: the given topics (each restricted to `wanted[topic]` columns if given)."""
     try:
-        raw = path.read_bytes()
+        with path.open("rb") as f:
+            # Mapped, not read: an hour-long log is gigabytes, and only the chunks wanted are
+            # ever touched. An empty file cannot be mapped.
+            raw: bytes | mmap.mmap = (
+                mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if path.stat().st_size else b""
+            )
     except OSError as exc:
         raise UnreadableLog(f"{path}: cannot read ({exc.strerror or exc})") from exc
     readers: dict[int, _TopicReader | _CdrTopicReader] = {}
