@@ -4,6 +4,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from afsmc_hil.config import config_for_scenario
+from afsmc_hil.harness import run_on_emulator
+from sim_device.faults import Faults
 from tests.analyze.conftest import analyze
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -63,3 +66,20 @@ def test_compare_writes_the_overlaid_paper_figures(
     assert "| `rmse_m` |" in out and "smc" in out and "afsmc" in out
     for name in ("trajectories.png", "tracking_x.png", "tracking_y.png"):
         assert (tmp_path / name).read_bytes().startswith(PNG_MAGIC)
+
+
+def test_report_counts_the_crc_rejections_the_daemon_counted(tmp_path: Path) -> None:
+    # One frame in fifty corrupted in flight: the E2E CRC rejects the ENCODER frames it hits.
+    run = run_on_emulator(
+        config_for_scenario("paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 2.0}),
+        faults=Faults(corrupt_probability=0.02),
+        log_dir=tmp_path / "logs",
+    )
+    assert run.log_path is not None
+    counted = run.result.timing["crc_errors"]
+    assert counted > 0
+    code, out, _ = analyze("report", str(run.log_path), "--out", str(tmp_path / "report"), "--json")
+    assert code == 0
+    record = json.loads(out)
+    assert record["timing"]["crc_errors"] == counted
+    assert record["frames"]["crc_rejections"] == counted

@@ -100,14 +100,17 @@ def crc_failures(ids: np.ndarray, dlc: np.ndarray, data: np.ndarray) -> np.ndarr
         if length < 2:
             continue
         rows = np.flatnonzero(dlc == length)
-        counter = data[rows, 1] & 0x0F
-        data_id = (ids[rows] + 16 * counter) & 0xFF
-        crc_input = np.column_stack([data[rows, 1:length], data_id]).astype(np.intp)
+        frames = data[rows]
+        counter = frames[:, 1] & 0x0F
+        data_id = ((ids[rows] + 16 * counter) & 0xFF).astype(np.uint8)
+        # The CRC input is bytes 1 .. length-1, then the data id; the CRC of a message of this
+        # length is the XOR of one table per input position (the codec's tables).
         crc = np.full(rows.size, e2e.crc8(bytes(length)), dtype=np.uint8)
         for position in range(length):
             table = np.frombuffer(e2e.byte_table(length, position), dtype=np.uint8)
-            crc ^= table[crc_input[:, position]]
-        bad[rows] = crc != data[rows, 0]
+            byte = frames[:, position + 1] if position < length - 1 else data_id
+            crc ^= table[byte]
+        bad[rows] = crc != frames[:, 0]
     return bad
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import mmap
 import os
 import struct
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -42,6 +43,7 @@ _MESSAGE_FIXED = _MESSAGE_DATA_START - 9
 _LENGTH = np.dtype("<u8")
 _DECOMPRESS_THREADS = max(1, min(4, os.cpu_count() or 1))
 _DECOMPRESS_AHEAD = 2 * _DECOMPRESS_THREADS
+_per_thread = threading.local()
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +136,12 @@ def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
     if compression == "":
         return bytes(payload)
     if compression == "zstd":
-        return bytes(zstandard.ZstdDecompressor().decompress(payload, max_output_size=size))
+        # One decompression context per thread, reused: making one costs as much as
+        # decompressing a small chunk.
+        decompressor = getattr(_per_thread, "zstd", None)
+        if decompressor is None:
+            decompressor = _per_thread.zstd = zstandard.ZstdDecompressor()
+        return bytes(decompressor.decompress(payload, max_output_size=size))
     if compression == "lz4":
         raise UnreadableLog("lz4-compressed chunks are not written by afsmc-hil")
     raise UnreadableLog(f"unknown chunk compression {compression!r}")
