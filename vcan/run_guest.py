@@ -61,6 +61,10 @@ MATPLOTLIB_CACHE = "mplconfig"  # under the cache: matplotlib's config and font 
 KEPT_DEFAULT_ARTEFACTS = 10  # runs kept under <cache>/artefacts; older ones are removed
 STOP_GRACE_S = 10.0
 LOG_TAIL_LINES = 25
+# The VM part is designed to take under BUDGET_S (about 150 s on a quiet host, 240 s seen on a
+# host busy with other work); a VM still running after STOP_AFTER_S is stopped as hung.
+BUDGET_S = 240.0
+STOP_AFTER_S = 480.0
 TIMED_OUT_EXIT_CODES = (124, 137)  # timeout(1): the limit passed; the limit and its grace passed
 
 
@@ -482,10 +486,15 @@ def report(records: Sequence[StepRecord], timeline: Timeline, layout: Layout) ->
     ):
         if value is not None:
             log(f"{label}: {value:.1f} s")
+    if timeline.vm_exited_s is not None:
+        # A figure, not a pass mark: a loaded host slows the emulated guest (see vcan/README.md).
+        within = "within" if timeline.vm_exited_s <= BUDGET_S else "OVER"
+        log(f"VM part {within} its {BUDGET_S:g} s budget")
     timings = {
         "launch_to_guest_script_s": timeline.guest_started_s,
         "launch_to_vcan0_ready_s": timeline.vcan0_ready_s,
         "vm_total_s": timeline.vm_exited_s,
+        "budget_s": BUDGET_S,
         "steps": [
             {
                 "name": record.step.name,
@@ -587,7 +596,10 @@ def parse_arguments(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--artefacts", help="artefact folder (default: see AFSMC_VCAN_ARTEFACTS)")
     parser.add_argument("--steps", default=str(DEFAULT_STEPS), help="the steps file")
     parser.add_argument(
-        "--timeout-s", type=float, default=240.0, help="limit for the whole VM part (240)"
+        "--timeout-s",
+        type=float,
+        default=STOP_AFTER_S,
+        help=f"stop the VM after this long (default {STOP_AFTER_S:g}; its budget is {BUDGET_S:g})",
     )
     parser.add_argument("--cpus", type=int, default=2, help="guest vCPUs (2)")
     parser.add_argument("--memory", default="1G", help="guest memory (1G)")
