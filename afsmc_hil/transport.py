@@ -9,6 +9,9 @@ remote or error frame, CAN FD) is counted in `rejected` and skipped, never passe
 
 from __future__ import annotations
 
+import contextlib
+import os
+import select
 import time
 from collections import deque
 from typing import Any, Protocol
@@ -86,6 +89,9 @@ class CanTransport:
             self.bus.shutdown()
 
 
+_READ_SIZE = 4096
+
+
 class SerialTransport:
     """The protocol's serial framing (COBS packets with CRC-16) over a pyserial port."""
 
@@ -94,10 +100,27 @@ class SerialTransport:
         self.decoder = SerialDecoder()
         self._pending: deque[Frame] = deque()
         self.rejected = 0
+        # A port with a file descriptor (a tty, a pty) is waited on with select and read with
+        # os.read: setting pyserial's timeout before each read would reconfigure the port
+        # (a tcsetattr) every time, hundreds of microseconds per control cycle.
+        self._fd: int | None = None
+        with contextlib.suppress(AttributeError, OSError, ValueError, TypeError):
+            self._fd = int(port.fileno())
 
     def send(self, frame: Frame) -> None:
+        packet = encode_serial(frame)
         try:
-            self.port.write(encode_serial(frame))
+            if self._fd is not None:
+                # One os.write takes a whole packet in the common case, at a third of pyserial's
+                # cost; what a full kernel buffer leaves goes through pyserial's blocking write.
+                try:
+                    written = os.write(self._fd, packet)
+                except BlockingIOError:
+                    written = 0
+                if written == len(packet):
+                    return
+                packet = packet[written:]
+            self.port.write(packet)
         except Exception as exc:  # pyserial raises SerialException, OSError or ValueError
             raise TransportError(f"cannot write to {self.port.port}: {exc}") from exc
 
@@ -107,19 +130,39 @@ class SerialTransport:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-            try:
-                self.port.timeout = remaining
-                first = self.port.read(1)
-                waiting = self.port.in_waiting if first else 0
-                chunk = first + (self.port.read(waiting) if waiting else b"")
-            except Exception as exc:
-                raise TransportError(f"cannot read from {self.port.port}: {exc}") from exc
+            chunk = self._read_fd(remaining) if self._fd is not None else self._read(remaining)
             if chunk:
                 self._pending.extend(self.decoder.feed(chunk))
                 if self._pending:
                     return self._pending.popleft()
             if deadline is not None and time.monotonic() >= deadline:
                 return None
+
+    def _read_fd(self, timeout_s: float | None) -> bytes:
+        assert self._fd is not None
+        try:
+            ready, _, _ = select.select([self._fd], [], [], timeout_s)
+            if not ready:
+                return b""
+            data = os.read(self._fd, _READ_SIZE)
+        except BlockingIOError:
+            return b""
+        except (OSError, ValueError) as exc:
+            raise TransportError(f"cannot read from {self.port.port}: {exc}") from exc
+        if not data:
+            raise TransportError(
+                f"cannot read from {self.port.port}: it reports data but gives none (disconnected?)"
+            )
+        return data
+
+    def _read(self, timeout_s: float | None) -> bytes:
+        try:
+            self.port.timeout = timeout_s
+            first: bytes = self.port.read(1)
+            waiting = self.port.in_waiting if first else 0
+            return first + (self.port.read(waiting) if waiting else b"")
+        except Exception as exc:
+            raise TransportError(f"cannot read from {self.port.port}: {exc}") from exc
 
     @property
     def dropped(self) -> int:

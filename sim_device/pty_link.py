@@ -23,7 +23,7 @@ from afsmc_hil.transport import SerialTransport
 
 class PtyPort:
     """The controlling side of a pty, with the part of pyserial's `Serial` that
-    `SerialTransport` uses: `read`, `write`, `in_waiting`, `timeout`, `port`, `close`."""
+    `SerialTransport` uses: `fileno`, `read`, `write`, `in_waiting`, `timeout`, `port`, `close`."""
 
     def __init__(self, controller_fd: int, terminal_fd: int, terminal_path: str) -> None:
         self._fd = controller_fd
@@ -31,6 +31,10 @@ class PtyPort:
         self.port = terminal_path
         self.timeout: float | None = 0.0
         os.set_blocking(controller_fd, False)
+
+    def fileno(self) -> int:
+        """The controlling side's descriptor (non-blocking), for select."""
+        return self._fd
 
     @property
     def in_waiting(self) -> int:
