@@ -458,6 +458,8 @@ class ControlDaemon:
             for d in self.drivers:
                 d.fresh = False
             self._receive(k, wake, deadline + window_ns)
+            if self._held is not None and self._held[0].cycle < k:
+                self._release_held_cycle()  # its grace (this cycle's receive window) is over
             t_c = perf()
             self._check_drivers(wake)
 
@@ -823,9 +825,9 @@ class ControlDaemon:
 
     def _flush_records(self) -> None:
         if self._records:
+            records, self._records = self._records, []
             if self.log is not None:
-                self.log.put_batch(self._records)
-            self._records = []
+                self.log.put_batch(records)
 
     def _log(self, level: LogLevel, name: str, message: str) -> None:
         self._records.append(LogRecord(self.clock.now_ns(), int(level), name, message))

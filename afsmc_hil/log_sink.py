@@ -28,7 +28,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
 
-from afsmc_hil.runlog import LogOptions, LogRecord, Record, RunLogWriter
+from afsmc_hil.runlog import LogOptions, LogRecord, Record, RunLogWriter, controller_message
 
 _LENGTH = struct.Struct("<I")
 _PIPE_BUF = select.PIPE_BUF
@@ -107,6 +107,9 @@ class ProcessLogSink:
             "options": asdict(options or LogOptions()),
         }
         self.drops = 0
+        # The channel layout is checked here, before the writer process starts: a controller
+        # internal the log cannot carry is an error now, not a writer that dies unseen.
+        controller_message(internal_names)
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "afsmc_hil.log_writer_process"],
             stdin=subprocess.PIPE,

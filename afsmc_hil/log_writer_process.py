@@ -34,16 +34,22 @@ def main() -> int:
         options=LogOptions(**header["options"]),
     )
     summary: dict[str, str] = {"ended": "daemon vanished before closing the log"}
-    for body in frames:
-        item = pickle.loads(body)
-        if isinstance(item, tuple) and len(item) == 2 and item[0] == CLOSE_TAG:
-            summary = item[1]
-            break
-        if isinstance(item, list):
-            for record in item:
-                writer.write(record)
-        else:
-            writer.write(item)
+    try:
+        for body in frames:
+            item = pickle.loads(body)
+            if isinstance(item, tuple) and len(item) == 2 and item[0] == CLOSE_TAG:
+                summary = item[1]
+                break
+            if isinstance(item, list):
+                for record in item:
+                    writer.write(record)
+            else:
+                writer.write(item)
+    except Exception as exc:
+        # Whatever was written stays readable: the file still gets its index and footer.
+        summary = {"ended": f"the log writer failed: {type(exc).__name__}: {exc}"}
+        writer.close(summary)
+        raise
     writer.close(summary)
     return 0
 

@@ -361,7 +361,7 @@ class RunLogWriter:
         elif isinstance(record, CanRecord):
             t_ns = record.t_ns + self._offset_ns
             sec, nsec = divmod(t_ns, 1_000_000_000)
-            data = record.data
+            data = record.data[:8]  # classic CAN: a longer payload cannot have been on the bus
             self._add(
                 self._ch_tx if record.tx else self._ch_rx,
                 t_ns,

@@ -1,10 +1,15 @@
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from afsmc_hil.runlog import TOPIC_CONTROLLER
 from tests.analyze.conftest import analyze
+from tools.analyze.run_log import read_run_log
 
 
 def test_a_truncated_log_is_read_up_to_its_last_chunk_and_the_loss_reported(
@@ -43,3 +48,43 @@ def test_an_mcap_file_from_another_project_is_refused_with_exit_2(tmp_path: Path
 def test_a_missing_file_is_refused_with_exit_2(tmp_path: Path) -> None:
     code, _, err = analyze("info", str(tmp_path / "absent.mcap"))
     assert code == 2 and "absent.mcap" in err
+
+
+def _records(data: bytes) -> list[tuple[int, int]]:
+    """(opcode, end offset) of each top-level MCAP record."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        pos += 9 + length
+        out.append((opcode, pos))
+    return out
+
+
+def test_a_file_cut_inside_the_last_chunks_message_indexes_loses_none_of_its_messages(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    # The indexes that made it name only some channels: the chunk is read, not skipped.
+    data = Path(short_afsmc["log"]).read_bytes()
+    records = _records(data)
+    last_chunk = max(i for i, (opcode, _) in enumerate(records) if opcode == 0x06)
+    assert records[last_chunk + 1][0] == 0x07  # a message index follows it
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: records[last_chunk + 1][1]])
+    whole = read_run_log(Path(short_afsmc["log"]), topics=(TOPIC_CONTROLLER,))
+    read = read_run_log(cut, topics=(TOPIC_CONTROLLER,))
+    assert not read.complete
+    np.testing.assert_array_equal(
+        read.columns(TOPIC_CONTROLLER)["cycle"], whole.columns(TOPIC_CONTROLLER)["cycle"]
+    )
+
+
+def test_a_chunk_that_does_not_decompress_is_refused_in_one_line_with_exit_2(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    chunk_end = next(end for opcode, end in _records(bytes(data)) if opcode == 0x06)
+    data[chunk_end - 40 : chunk_end - 8] = bytes(32)  # inside the compressed payload
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, _, err = analyze("info", str(bad))
+    assert code == 2 and err.count("\n") == 1 and "does not decompress" in err, err

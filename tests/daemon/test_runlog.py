@@ -90,8 +90,7 @@ def _messages_by_topic(path: Path) -> dict[str, list[dict[str, Any]]]:
 def test_the_cycle_record_fields_are_the_controller_channel_fields_in_order() -> None:
     # The writer packs the record's slice from x_m to true_theta_rad as CONTROLLER_FIELDS.
     fields = CycleRecord._fields
-    start = fields.index(CONTROLLER_FIELDS[0])
-    assert fields[start : start + len(CONTROLLER_FIELDS)] == CONTROLLER_FIELDS
+    assert fields[7:22] == CONTROLLER_FIELDS
 
 
 def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> None:

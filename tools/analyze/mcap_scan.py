@@ -141,7 +141,10 @@ def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
         decompressor = getattr(_per_thread, "zstd", None)
         if decompressor is None:
             decompressor = _per_thread.zstd = zstandard.ZstdDecompressor()
-        return bytes(decompressor.decompress(payload, max_output_size=size))
+        try:
+            return bytes(decompressor.decompress(payload, max_output_size=size))
+        except zstandard.ZstdError as exc:
+            raise UnreadableLog(f"a chunk does not decompress ({exc})") from exc
     if compression == "lz4":
         raise UnreadableLog("lz4-compressed chunks are not written by afsmc-hil")
     raise UnreadableLog(f"unknown chunk compression {compression!r}")
@@ -246,7 +249,9 @@ def scan(
     pool = ThreadPoolExecutor(max_workers=_DECOMPRESS_THREADS)
     ahead: deque[tuple[Future[bytes] | None, dict[int, bytes]]] = deque()
 
-    def finish_chunk() -> None:
+    def finish_chunk(last: bool = False) -> None:
+        """Queue the pending chunk. The `last` one of a cut file may have lost some of its
+        message indexes, so it is never skipped on what they say."""
         nonlocal pending
         if pending is None:
             return
@@ -255,7 +260,8 @@ def scan(
         assert result is not None
         channels = result.channels
         skip = (
-            wanted is not None
+            not last
+            and wanted is not None
             and bool(indexes)
             and all(ch in channels and not wanted(channels[ch]) for ch in indexes)
         )
@@ -336,7 +342,7 @@ def scan(
                 progress(pos, size)
         if result is None:
             raise UnreadableLog("not an MCAP file (cut short inside its header)")
-        finish_chunk()
+        finish_chunk(last=True)
         drain(0)
         if not result.complete:
             start_ns = end_ns = None
