@@ -10,6 +10,7 @@ and the figures of merit use the true pose (control.md 6).
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,24 +95,43 @@ def run_scenario(scenario: Scenario, controller_name: str | None = None) -> RunR
     period_s = 1.0 / rate_hz
     steps = round(scenario.duration_s * rate_hz)
 
-    # One flat list of every step's values, row after row: `+=` of a tuple extends it in C, and
-    # numpy converts a flat list of floats about twice as fast as a chain of per-step rows.
-    flat: list[float] = []
+    # Each step's row goes straight into one buffer of doubles: packing a row costs a third of
+    # what converting the same Python floats into a numpy array costs afterwards.
+    row = struct.Struct(f"{len(COLUMNS) + len(controller.internal_names)}d")
+    buffer = bytearray(row.size * (steps + 1))
+    # Bound once: each attribute lookup in the loop below would run at every step.
+    pack_row, row_size = row.pack_into, row.size
+    read, update, sample = plant.read_encoders_and_pose, odometry.update, reference.sample
+    control, hold = controller.step, plant.step
     for k in range(steps + 1):
         t_k = k / rate_hz  # k / rate is exact where k * period would round (230 * 0.005)
         # 1. Sample both drivers at t_k (the daemon: SYNC, then the ENCODER frames).
-        counts_right, counts_left, speed_right, speed_left = plant.read_encoders()
-        true_pose = plant.pose
+        counts_right, counts_left, speed_right, speed_left, x, y, theta = read()
         # 2. Odometry with the measured sample interval, reference at t_k, control law.
-        estimate = odometry.update(counts_right, counts_left, period_s, speed_right, speed_left)
-        ref = reference.sample(t_k)
-        out = controller.step(estimate, ref)
-        flat += (t_k, *true_pose, *estimate, *ref[:3], *out[:3], *out.internals)
+        estimate = update(counts_right, counts_left, period_s, speed_right, speed_left)
+        ref = sample(t_k)
+        tau_right, tau_left, saturated, internals = control(estimate, ref)
+        pack_row(
+            buffer,
+            k * row_size,
+            t_k,
+            x,
+            y,
+            theta,
+            *estimate,
+            ref[0],
+            ref[1],
+            ref[2],
+            tau_right,
+            tau_left,
+            saturated,
+            *internals,
+        )
         # 3. The drivers hold the torques until the next sample (the daemon: a TORQUE frame).
         if k < steps:
-            plant.step(period_s, out.tau_right_nm, out.tau_left_nm)
+            hold(period_s, tau_right, tau_left)
 
-    everything = np.fromiter(flat, dtype=float, count=len(flat)).reshape(steps + 1, -1)
+    everything = np.frombuffer(buffer, dtype=float).reshape(steps + 1, -1)
     return RunRecord(
         scenario=scenario,
         controller=controller.name,

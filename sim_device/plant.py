@@ -12,12 +12,13 @@ rate: `dt_s` is split into equal steps no longer than that. The drivers limit th
 apply to their own `torque_limit_nm`. The wheel angles follow from the travelled distance and
 the heading, phi_R = (s + L theta) / R and phi_L = (s - L theta) / R, which is exact because both
 are linear in the integrated (v, w). The plant has its own parameters, so the controller's model
-may differ from the robot it drives. The arithmetic is written out on plain floats because it
-runs 1000 times per simulated second.
+may differ from the robot it drives. The arithmetic is written out on plain floats (the position
+as one complex number x + i y) because it runs 1000 times per simulated second.
 """
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -37,9 +38,17 @@ _INT32_MIN = -(1 << 31)
 _INT32_MAX = (1 << 31) - 1
 _HALF = 1 << 31
 _INF = math.inf
+_SPEED_RAW_LIMIT = float(WHEEL_SPEED_RAW_LIMIT)
+_ROUNDING = 1.5 * 2.0**52
+_TWO = complex(2.0, 0.0)
 _MASK = (1 << 32) - 1
+_TAU = math.tau
+_floor = math.floor
+# tuple.__new__ skips the Python-level NamedTuple constructor, a third of the cost.
+_new_tuple = tuple.__new__
 
 _Terms = tuple[float, tuple[tuple[float, float, float], ...]]
+_Substeps = tuple[float, int, float, float, float, complex]
 
 
 @dataclass(frozen=True)
@@ -141,8 +150,7 @@ class Plant:
         self._inv_m_w = 1.0 / m_w
         self._m_v = m_v
         self._m_w = m_w
-        self._x = x_m
-        self._y = y_m
+        self._xy = complex(x_m, y_m)
         self._theta = theta_rad
         self._theta_start = theta_rad
         self._travel = 0.0
@@ -153,14 +161,19 @@ class Plant:
         self._torque = _as_terms(self.disturbance.torque_nm)
         self._disturbed = not self.disturbance.is_zero
         self._noisy = self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0
-        self._start = params.encoder_start_counts
         self._half_axle_m = params.half_axle_m
         self._r = params.wheel_radius_m
         self._torque_limit_nm = params.torque_limit_nm
-        self._cpr = params.encoder_cpr
         self._sign_right = params.encoder_sign_right
         self._sign_left = params.encoder_sign_left
-        self._steps_for: tuple[float, int] = (0.0, 1)
+        # A float times an int takes Python's slow path.
+        self._cpr = float(params.encoder_cpr)
+        self._start = params.encoder_start_counts
+        # Dividing by -R negates exactly, so a reversed encoder costs no multiplication.
+        self._r_right = params.encoder_sign_right * params.wheel_radius_m
+        self._r_left = params.encoder_sign_left * params.wheel_radius_m
+        # The RK4 step of the last control period: (period, steps, h, h / 2, h / 6, h / 6 + 0j).
+        self._substeps: _Substeps = (0.0, 1, 0.0, 0.0, 0.0, 0j)
 
     @property
     def time_s(self) -> float:
@@ -170,12 +183,14 @@ class Plant:
     @property
     def state(self) -> PlantState:
         """The true pose and velocities."""
-        return PlantState(self._x, self._y, self._theta, self._v, self._w)
+        xy = self._xy
+        return PlantState(xy.real, xy.imag, self._theta, self._v, self._w)
 
     @property
     def pose(self) -> tuple[float, float, float]:
         """The true (x, y, theta), without building a PlantState."""
-        return self._x, self._y, self._theta
+        xy = self._xy
+        return xy.real, xy.imag, self._theta
 
     @property
     def wheel_angles_rad(self) -> tuple[float, float]:
@@ -206,66 +221,64 @@ class Plant:
         )
 
     def read_encoders(self) -> EncoderReading:
-        """What both drivers report now: counts and wheel speeds at the protocol's resolution.
+        """What both drivers report now: counts and wheel speeds at the protocol's resolution."""
+        return _new_tuple(EncoderReading, self.read_encoders_and_pose()[:4])
 
+    def read_encoders_and_pose(self) -> tuple[int, int, float, float, float, float, float]:
+        """`read_encoders()` and `pose` as one plain tuple, for a loop that needs both each step.
+
+        (counts_right, counts_left, speed_right_rad_s, speed_left_rad_s, x_m, y_m, theta_rad).
         This is `sensors.encoder_counts` and `sensors.quantise_wheel_speed` of the wheel angles
         and speeds, written out because it runs at every control step.
         """
-        turned_m = self._half_axle_m * (self._theta - self._theta_start)
-        turn_m_s = self._half_axle_m * self._w
-        r, cpr = self._r, self._cpr
-        counts_right = self._sign_right * math.floor(
-            (self._travel + turned_m) / r * cpr / math.tau + 0.5
-        )
-        counts_left = self._sign_left * math.floor(
-            (self._travel - turned_m) / r * cpr / math.tau + 0.5
-        )
-        speed_right = self._sign_right * ((self._v + turn_m_s) / r)
-        speed_left = self._sign_left * ((self._v - turn_m_s) / r)
+        half_axle, r, cpr = self._half_axle_m, self._r, self._cpr
+        travel, theta, v = self._travel, self._theta, self._v
+        turned_m = half_axle * (theta - self._theta_start)
+        turn_m_s = half_axle * self._w
+        start = self._start
+        counts_right = start + self._sign_right * _floor((travel + turned_m) / r * cpr / _TAU + 0.5)
+        counts_left = start + self._sign_left * _floor((travel - turned_m) / r * cpr / _TAU + 0.5)
+        speed_right = (v + turn_m_s) / self._r_right
+        speed_left = (v - turn_m_s) / self._r_left
         if self._noisy:
             counts_right, counts_left, speed_right, speed_left = self._add_noise(
                 counts_right, counts_left, speed_right, speed_left
             )
-        step, limit = WHEEL_SPEED_RESOLUTION_RAD_S, WHEEL_SPEED_RAW_LIMIT
-        raw_right = round(speed_right / step)
-        raw_left = round(speed_left / step)
-        # Conditional expressions: min() and max() cost more than the rest of the reading.
-        raw_right = -limit if raw_right < -limit else (limit if raw_right > limit else raw_right)
-        raw_left = -limit if raw_left < -limit else (limit if raw_left > limit else raw_left)
-        # tuple.__new__ skips the Python-level NamedTuple constructor, a third of the cost.
-        return tuple.__new__(
-            EncoderReading,
-            (
-                ((self._start + counts_right + _HALF) & _MASK) - _HALF,
-                ((self._start + counts_left + _HALF) & _MASK) - _HALF,
-                raw_right * step,
-                raw_left * step,
-            ),
-        )
+        # Arithmetic on counts beyond 2**30 takes Python's slow path: wrap only when needed.
+        if not (
+            _INT32_MIN <= counts_right <= _INT32_MAX and _INT32_MIN <= counts_left <= _INT32_MAX
+        ):
+            counts_right = ((counts_right + _HALF) & _MASK) - _HALF
+            counts_left = ((counts_left + _HALF) & _MASK) - _HALF
+        step, limit = WHEEL_SPEED_RESOLUTION_RAD_S, _SPEED_RAW_LIMIT
+        raw_right = speed_right / step
+        raw_left = speed_left / step
+        if -limit <= raw_right <= limit and -limit <= raw_left <= limit:
+            # Adding and taking away 1.5 * 2**52 rounds to the nearest integer, half to even, as
+            # round() does (for any |x| < 2**51), at a third of its cost.
+            raw_right = raw_right + _ROUNDING - _ROUNDING
+            raw_left = raw_left + _ROUNDING - _ROUNDING
+        else:
+            raw_right, raw_left = _saturated_raw(raw_right), _saturated_raw(raw_left)
+        xy = self._xy
+        return counts_right, counts_left, raw_right * step, raw_left * step, xy.real, xy.imag, theta
 
     def step(self, dt_s: float, tau_right_nm: float, tau_left_nm: float) -> None:
         """Hold the torques for `dt_s` seconds and integrate the motion."""
         if not dt_s > 0.0:
             raise ValueError(f"Plant.step: dt_s must be > 0, got {dt_s!r}")
-        # Chained comparisons are false for NaN as well as for infinities.
-        if not (-_INF < tau_right_nm < _INF and -_INF < tau_left_nm < _INF):
-            raise ValueError(
-                f"Plant.step: torques must be finite, got {tau_right_nm!r}, {tau_left_nm!r}"
-            )
         limit = self._torque_limit_nm
-        tau_right_nm = (
-            -limit if tau_right_nm < -limit else (limit if tau_right_nm > limit else tau_right_nm)
-        )
-        tau_left_nm = (
-            -limit if tau_left_nm < -limit else (limit if tau_left_nm > limit else tau_left_nm)
-        )
-        last_dt_s, steps = self._steps_for
-        if dt_s != last_dt_s:
+        # One chained comparison per torque on the usual way; false for NaN and infinities too.
+        if not (-limit <= tau_right_nm <= limit and -limit <= tau_left_nm <= limit):
+            tau_right_nm, tau_left_nm = self._limited_finite(tau_right_nm, tau_left_nm)
+        period_s, steps, h, half_h, sixth_h, sixth_h_c = self._substeps
+        if dt_s != period_s:
             steps = max(1, math.ceil(dt_s / self.params.internal_step_s - 1e-9))
-            self._steps_for = (dt_s, steps)
-        h = dt_s / steps
-        half_h = 0.5 * h
-        sixth_h = h / 6.0
+            h = dt_s / steps
+            half_h = 0.5 * h
+            sixth_h = h / 6.0
+            sixth_h_c = complex(sixth_h, 0.0)
+            self._substeps = (dt_s, steps, h, half_h, sixth_h, sixth_h_c)
         # Torque and disturbance enter v' and w' as the free terms of each stage: the torque is
         # held, the disturbance is sampled at the start, middle and end of each step.
         drive = self._drive_per_nm * (tau_right_nm + tau_left_nm)
@@ -277,8 +290,12 @@ class Plant:
         if disturbed:
             drive_end, turn_end = self._free_terms(drive, turn, t_start)
         kappa, mu = self._kappa, self._mu
-        cos, sin = math.cos, math.sin
-        x, y, theta, travel, v, w = self._x, self._y, self._theta, self._travel, self._v, self._w
+        # The position as x + i y: rect(v, theta) is v cos(theta) + i v sin(theta) in one call,
+        # rounded exactly as the two products are, and complex sums add each part alone. The
+        # factors are complex with a zero imaginary part, as Python would convert them, because
+        # complex times complex skips the failed try of float times complex.
+        rect, two = cmath.rect, _TWO
+        xy, theta, travel, v, w = self._xy, self._theta, self._travel, self._v, self._w
         for i in range(steps):
             if disturbed:
                 drive_start, turn_start = drive_end, turn_end
@@ -302,13 +319,14 @@ class Plant:
             th4 = theta + h * w3
             a4 = drive_end + kappa * w4 * w4
             b4 = turn_end - mu * w4 * v4
-            x += sixth_h * (v * cos(theta) + 2.0 * (v2 * cos(th2) + v3 * cos(th3)) + v4 * cos(th4))
-            y += sixth_h * (v * sin(theta) + 2.0 * (v2 * sin(th2) + v3 * sin(th3)) + v4 * sin(th4))
+            xy += sixth_h_c * (
+                rect(v, theta) + two * (rect(v2, th2) + rect(v3, th3)) + rect(v4, th4)
+            )
             theta += sixth_h * (w + 2.0 * (w2 + w3) + w4)
             travel += sixth_h * (v + 2.0 * (v2 + v3) + v4)
             v += sixth_h * (a1 + 2.0 * (a2 + a3) + a4)
             w += sixth_h * (b1 + 2.0 * (b2 + b3) + b4)
-        self._x, self._y, self._theta, self._travel, self._v, self._w = x, y, theta, travel, v, w
+        self._xy, self._theta, self._travel, self._v, self._w = xy, theta, travel, v, w
         self._t = t_start + dt_s
 
     def _free_terms(self, drive: float, turn: float, t_s: float) -> tuple[float, float]:
@@ -340,12 +358,25 @@ class Plant:
             -limit if tau_left_nm < -limit else (limit if tau_left_nm > limit else tau_left_nm),
         )
 
+    def _limited_finite(self, tau_right_nm: float, tau_left_nm: float) -> tuple[float, float]:
+        # Chained comparisons are false for NaN as well as for infinities.
+        if not (-_INF < tau_right_nm < _INF and -_INF < tau_left_nm < _INF):
+            raise ValueError(
+                f"Plant.step: torques must be finite, got {tau_right_nm!r}, {tau_left_nm!r}"
+            )
+        return self._limited(tau_right_nm, tau_left_nm)
+
 
 def _as_terms(profile: DisturbanceProfile) -> _Terms:
     """A profile as plain floats: (constant, ((amplitude, frequency, phase), ...))."""
     return profile.constant, tuple(
         (s.amplitude, s.frequency_rad_s, s.phase_rad) for s in profile.sines
     )
+
+
+def _saturated_raw(raw: float) -> float:
+    """A wheel speed in protocol steps outside the int16 range: rounded, then saturated."""
+    return float(max(-WHEEL_SPEED_RAW_LIMIT, min(WHEEL_SPEED_RAW_LIMIT, round(raw))))
 
 
 def _evaluate(terms: _Terms, t_s: float) -> float:
