@@ -799,7 +799,7 @@ class ControlDaemon:
         trace.true.append(true)
         self.timing.lateness_ns.append(lateness)
         self.timing.compute_ns.append(compute)
-        self._release_held_cycle()
+        # The previous cycle's record was released after this cycle's receive window.
         self._held = (
             CycleRecord(
                 k,
