@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import select
 import time
 from collections import deque
 from typing import Any, Protocol
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from firmware_protocol import Frame, SerialDecoder, encode_serial
 
@@ -44,6 +46,41 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+_new_message = object.__new__
+_new_tuple = tuple.__new__
+
+
+class _FrameMessage(can.Message):
+    """The `can.Message` of a protocol frame: built without `Message.__init__`'s conversions,
+    with the frame's immutable `bytes` as its data.
+
+    Immutable data makes a copy of the message a shallow one: python-can's `virtual` interface
+    deep-copies every message it delivers, once per receiver, and a full deep copy costs more
+    than everything else a frame goes through on that bus.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict[int, Any] | None) -> _FrameMessage:
+        return self.__copy__()
+
+    def __copy__(self) -> _FrameMessage:
+        copy = _new_message(_FrameMessage)
+        copy.timestamp = self.timestamp
+        copy.arbitration_id = self.arbitration_id
+        copy.data = self.data
+        copy.dlc = self.dlc
+        copy.channel = self.channel
+        copy.is_rx = self.is_rx
+        copy.is_extended_id = self.is_extended_id
+        copy.is_remote_frame = self.is_remote_frame
+        copy.is_error_frame = self.is_error_frame
+        copy.is_fd = self.is_fd
+        copy.bitrate_switch = self.bitrate_switch
+        copy.error_state_indicator = self.error_state_indicator
+        return copy
+
+
 class CanTransport:
     """A python-can bus carrying classic CAN frames with 11-bit identifiers."""
 
@@ -51,11 +88,24 @@ class CanTransport:
         self.bus = bus
         self._owns_bus = owns_bus
         self.rejected = 0
+        # python-can's virtual bus answers an empty non-waiting receive by raising and catching
+        # queue.Empty inside; asking its queue first costs a fraction of that.
+        inbox = getattr(bus, "queue", None) if isinstance(bus, VirtualBus) else None
+        self._virtual_inbox: queue.Queue[can.Message] | None = (
+            inbox if isinstance(inbox, queue.Queue) else None
+        )
 
     def send(self, frame: Frame) -> None:
-        message = can.Message(
-            arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False
-        )
+        message = _new_message(_FrameMessage)
+        message.timestamp = 0.0
+        arbitration_id, data = frame
+        message.arbitration_id = arbitration_id
+        message.data = data  # type: ignore[assignment]  # bytes, not bytearray: see _FrameMessage
+        message.dlc = len(data)
+        message.channel = None
+        message.is_rx = False
+        message.is_extended_id = message.is_remote_frame = message.is_error_frame = False
+        message.is_fd = message.bitrate_switch = message.error_state_indicator = False
         try:
             self.bus.send(message)
         except (can.CanError, OSError) as exc:
@@ -64,6 +114,8 @@ class CanTransport:
             ) from exc
 
     def recv(self, timeout_s: float | None) -> Frame | None:
+        if timeout_s == 0 and self._virtual_inbox is not None and self._virtual_inbox.empty():
+            return None
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             try:
@@ -82,7 +134,7 @@ class CanTransport:
                 if deadline is not None:
                     timeout_s = max(0.0, deadline - time.monotonic())
                 continue
-            return Frame(message.arbitration_id, bytes(message.data))
+            return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
 
     def close(self) -> None:
         if self._owns_bus:

@@ -43,6 +43,29 @@ def test_frames_the_protocol_cannot_carry_are_counted_and_skipped() -> None:
         ours.close()
 
 
+def test_a_sent_frame_reaches_other_python_can_receivers_as_a_plain_message() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    ours = open_transport("virtual", channel)
+    first = can.Bus(interface="virtual", channel=channel)
+    second = can.Bus(interface="virtual", channel=channel)
+    try:
+        ours.send(Frame(0x041, b"\x01\x02\x03"))
+        one, two = first.recv(1.0), second.recv(1.0)
+        assert one is not None and two is not None and one is not two
+        expected = can.Message(
+            arbitration_id=0x041, data=b"\x01\x02\x03", is_extended_id=False, channel=channel
+        )
+        for message in (one, two):
+            assert message.equals(expected, timestamp_delta=None)
+            assert message.is_rx and not message.is_remote_frame and message.dlc == 3
+            assert bytes(message.data) == b"\x01\x02\x03"
+        assert ours.recv(0.0) is None  # nothing of its own comes back
+    finally:
+        ours.close()
+        first.shutdown()
+        second.shutdown()
+
+
 def test_serial_transport_reads_frames_through_garbage_on_a_pty() -> None:
     controller, device = os.openpty()
     port = serial.Serial(os.ttyname(device), timeout=0)
