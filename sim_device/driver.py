@@ -254,6 +254,40 @@ class DriverFirmware:
             self._flush()
         return target + gap * self._lag_mean_gain
 
+    def current_steps(self, h_s: float, steps: int) -> tuple[list[float], float] | None:
+        """`current_step` over `steps` substeps of `h_s` seconds, looked ahead in one call.
+
+        Returns the mean torque of each substep and the applied torque after the last, the
+        same numbers bit for bit, without applying them: `settle_current` does, once every
+        wheel's look-ahead has succeeded. Returns None when the current would trip the
+        overcurrent limit in one of the substeps; then the caller runs them one by one with
+        `current_step`, so the fault comes in its substep.
+        """
+        target, applied = self._target_nm, self._applied_nm
+        if applied == target:
+            return [applied] * steps, applied
+        if h_s != self._lag_step_s:
+            tau = self._time_constant_s
+            self._lag_step_s = h_s
+            self._lag_decay = math.exp(-h_s / tau)
+            self._lag_mean_gain = (1.0 - self._lag_decay) * tau / h_s
+        decay, mean_gain, trip = self._lag_decay, self._lag_mean_gain, self._trip_nm
+        means = []
+        for _ in range(steps):
+            if applied == target:
+                means.append(applied)
+                continue
+            gap = applied - target
+            applied = target + gap * decay
+            if applied > trip or applied < -trip:
+                return None
+            means.append(target + gap * mean_gain)
+        return means, applied
+
+    def settle_current(self, applied_nm: float) -> None:
+        """Apply the end of a `current_steps` look-ahead."""
+        self._applied_nm = applied_nm
+
     # ----------------------------------------------------------------------------- boot
 
     def boot(self, t_ns: int, *, power_on: bool) -> None:

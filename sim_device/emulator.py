@@ -551,6 +551,16 @@ class RobotEmulator:
         h_s = span_ns / steps / _NS_PER_S
         left, right = self._drivers
         plant_step = self._plant.step
+        ahead_left = left.current_steps(h_s, steps)
+        ahead_right = None if ahead_left is None else right.current_steps(h_s, steps)
+        if ahead_left is not None and ahead_right is not None:  # no overcurrent trip ahead
+            (lefts, applied_left), (rights, applied_right) = ahead_left, ahead_right
+            left.settle_current(applied_left)
+            right.settle_current(applied_right)
+            self._now_ns = t_end_ns
+            for tau_left_nm, tau_right_nm in zip(lefts, rights, strict=True):
+                plant_step(h_s, tau_right_nm, tau_left_nm)
+            return
         for i in range(1, steps + 1):
             t_ns = t0_ns + span_ns * i // steps
             self._now_ns = t_ns
