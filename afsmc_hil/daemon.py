@@ -171,6 +171,8 @@ def loop_time_figures(lateness_us: np.ndarray, compute_us: np.ndarray) -> dict[s
 
 
 _NO_POSE = (math.nan, math.nan, math.nan)
+_new_tuple = tuple.__new__
+"""Builds a NamedTuple record from a tuple without its Python-level ``__new__``."""
 
 
 @dataclass
@@ -258,6 +260,8 @@ class ControlDaemon:
         )
         self.drivers = (self.left, self.right)
         self._by_node = {d.node_id: d for d in self.drivers}
+        self._miss_limit = s.loop.miss_limit
+        self._heartbeat_timeout_ns = int(s.safety.heartbeat_timeout_s * 1e9)
         self.state = DaemonState.INIT
         self.timing = Timing()
         self.trace = Trace()
@@ -579,9 +583,8 @@ class ControlDaemon:
 
     def _check_drivers(self, now_ns: int) -> None:
         """The faults that end any phase: misses, stale heartbeats, a driver that dropped out."""
-        settings = self.config.settings
-        limit = settings.loop.miss_limit
-        timeout_ns = int(settings.safety.heartbeat_timeout_s * 1e9)
+        limit = self._miss_limit
+        timeout_ns = self._heartbeat_timeout_ns
         for d in self.drivers:
             if d.fresh:
                 d.misses_in_a_row = 0
@@ -599,7 +602,7 @@ class ControlDaemon:
                 raise DaemonFault(
                     FaultCause.HEARTBEAT_STALE,
                     f"{d.name}: last HEARTBEAT {age_ns / 1e6:.0f} ms ago "
-                    f"(limit {settings.safety.heartbeat_timeout_s * 1e3:.0f} ms)",
+                    f"(limit {timeout_ns / 1e6:.0f} ms)",
                 )
         if self.state in (DaemonState.ARMED, DaemonState.RUNNING):
             for d in self.drivers:
@@ -702,8 +705,8 @@ class ControlDaemon:
 
     def _handle(self, frame: Frame, now_ns: int, expected_counter: int | None) -> None:
         """Dispatch one received frame. Bad frames are counted, never raised."""
-        self._records.append(CanRecord(now_ns, False, frame.arbitration_id, frame.data))
-        arbitration_id = frame.arbitration_id
+        arbitration_id, data = frame
+        self._records.append(_new_tuple(CanRecord, (now_ns, False, arbitration_id, data)))
         for d in self.drivers:
             if arbitration_id == d.checker.arbitration_id:
                 if expected_counter is None:
@@ -770,9 +773,9 @@ class ControlDaemon:
             self.transport.send(frame)
         except TransportError as exc:
             raise DaemonFault(FaultCause.TRANSPORT, str(exc)) from exc
-        self._records.append(
-            CanRecord(self.clock.now_ns() if now_ns is None else now_ns, True, *frame)
-        )
+        if now_ns is None:
+            now_ns = self.clock.now_ns()
+        self._records.append(_new_tuple(CanRecord, (now_ns, True, *frame)))
 
     # ------------------------------------------------------------------ records
 
