@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 # wheels long before, so bounding changes no torque; it only keeps products finite.
 _BOUND_M = 1e6
 _BOUND_RATE = 1e6
+# Bound once: Controller.step runs it twice per control step.
+_isfinite = math.isfinite
 
 
 class ControlOutput(NamedTuple):
@@ -55,10 +57,10 @@ class Controller(ABC):
     def step(self, state: RobotState, reference: ReferenceSample) -> ControlOutput:
         """Wheel torques for the state estimated at t_k and the reference sampled at t_k."""
         # One sum is cheaper than a check per input; a finite sum proves every input finite.
-        if not math.isfinite(sum(state) + sum(reference)):
+        if not _isfinite(sum(state, sum(reference))):
             _reject_non_finite(self.name, state, reference)
         out = self._control(state, reference)
-        if not math.isfinite(out.tau_right_nm + out.tau_left_nm):
+        if not _isfinite(out[0] + out[1]):  # the two torques
             out = self._control(*_bounded(state, reference))
         return out
 

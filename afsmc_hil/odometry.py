@@ -21,6 +21,8 @@ _WRAP = 1 << 32
 _HALF = 1 << 31
 # Below this |dtheta| the series 1 - x^2/24 of sin(x/2)/(x/2) equals it to machine precision.
 _SERIES_BELOW_RAD = 1e-4
+_MINUS_SERIES_BELOW_RAD = -_SERIES_BELOW_RAD
+_sin, _cos = math.sin, math.cos
 
 # Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
 # typing.NamedTuple and costs a third as much, which matters at every control step.
@@ -88,25 +90,27 @@ class Odometry:
         ds = 0.5 * (ds_right + ds_left)
         dtheta = (ds_right - ds_left) * self._inv_axle
         half = 0.5 * dtheta
-        if -_SERIES_BELOW_RAD < dtheta < _SERIES_BELOW_RAD:
+        if _MINUS_SERIES_BELOW_RAD < dtheta < _SERIES_BELOW_RAD:
             chord = ds * (1.0 - dtheta * dtheta / 24.0)
         else:
-            chord = ds * math.sin(half) / half
+            chord = ds * _sin(half) / half
         theta = self._theta
         mid = theta + half
-        x = self._x = self._x + chord * math.cos(mid)
-        y = self._y = self._y + chord * math.sin(mid)
+        x = self._x = self._x + chord * _cos(mid)
+        y = self._y = self._y + chord * _sin(mid)
         theta = self._theta = theta + dtheta
 
         if speed_right_rad_s is not None and speed_left_rad_s is not None:
             right = self._sign_right * speed_right_rad_s
             left = self._sign_left * speed_left_rad_s
-            self._v = self._half_r * (right + left)
-            self._w = self._r_over_2l * (right - left)
+            v = self._v = self._half_r * (right + left)
+            w = self._w = self._r_over_2l * (right - left)
         elif period_s > 0.0:
-            self._v = ds / period_s
-            self._w = dtheta / period_s
-        return _new(RobotState, (x, y, theta, self._v, self._w))
+            v = self._v = ds / period_s
+            w = self._w = dtheta / period_s
+        else:
+            v, w = self._v, self._w
+        return _new(RobotState, (x, y, theta, v, w))
 
     def _set_velocity_from_speeds(self, right_rad_s: float, left_rad_s: float) -> None:
         right = self._sign_right * right_rad_s

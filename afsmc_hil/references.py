@@ -25,6 +25,7 @@ from afsmc_hil.params import check_params, param, required
 # Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
 # typing.NamedTuple and costs a third as much, which matters at every control step.
 _new = tuple.__new__
+_cos, _sin = math.cos, math.sin
 
 
 class ReferenceSample(NamedTuple):
@@ -65,24 +66,30 @@ class CircleReference(Reference):
         0.0, "rad", "polar angle of the reference point about the centre at t = 0"
     )
 
+    # Worked out once from the fields: the heading's lead over the polar angle, and v_r.
+    _quarter_rad: float = field(init=False, repr=False, compare=False)
+    _speed_m_s: float = field(init=False, repr=False, compare=False)
+
     def __post_init__(self) -> None:
         check_params(self)
-        if self.angular_speed_rad_s == 0.0:
+        w = self.angular_speed_rad_s
+        if w == 0.0:
             raise ConfigError("CircleReference.angular_speed_rad_s: expected a non-zero number")
+        # The tangent of a counter-clockwise circle points a quarter turn ahead of the radius.
+        object.__setattr__(self, "_quarter_rad", math.pi / 2.0 if w > 0.0 else -math.pi / 2.0)
+        object.__setattr__(self, "_speed_m_s", self.radius_m * abs(w))
 
     def sample(self, t_s: float) -> ReferenceSample:
         w = self.angular_speed_rad_s
         angle = self.start_angle_rad + w * t_s
         r = self.radius_m
-        # The tangent of a counter-clockwise circle points a quarter turn ahead of the radius.
-        quarter = math.pi / 2.0 if w > 0.0 else -math.pi / 2.0
         return _new(
             ReferenceSample,
             (
-                self.center_x_m + r * math.cos(angle),
-                self.center_y_m + r * math.sin(angle),
-                angle + quarter,
-                r * abs(w),
+                self.center_x_m + r * _cos(angle),
+                self.center_y_m + r * _sin(angle),
+                angle + self._quarter_rad,
+                self._speed_m_s,
                 w,
                 0.0,
                 0.0,

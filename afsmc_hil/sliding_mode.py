@@ -110,15 +110,21 @@ class SlidingModeController(Controller):
 
         c, s = math.cos(theta), math.sin(theta)
         c_r, s_r = math.cos(theta_r), math.sin(theta_r)
+        # Products shared by several terms below, each rounded once and in the same order as
+        # written out in full (-v w s is -(v w) s exactly): the results are the same bits.
+        vw, bw = v * w, b * w
+        bww = bw * w
+        vw_r, bw_r = v_r * w_r, b * w_r
+        bww_r = bw_r * w_r
         # P, P' and the drift h of P'' = J (v', w') + h, at the robot and at the reference.
-        h_x = -v * w * s - b * w * w * c
-        h_y = v * w * c - b * w * w * s
-        dd_ref_x = c_r * dv_r - b * s_r * dw_r - v_r * w_r * s_r - b * w_r * w_r * c_r
-        dd_ref_y = s_r * dv_r + b * c_r * dw_r + v_r * w_r * c_r - b * w_r * w_r * s_r
+        h_x = -vw * s - bww * c
+        h_y = vw * c - bww * s
+        dd_ref_x = c_r * dv_r - b * s_r * dw_r - vw_r * s_r - bww_r * c_r
+        dd_ref_y = s_r * dv_r + b * c_r * dw_r + vw_r * c_r - bww_r * s_r
         e_x = (x + b * c) - (x_r + b * c_r)
         e_y = (y + b * s) - (y_r + b * s_r)
-        de_x = (v * c - b * w * s) - (v_r * c_r - b * w_r * s_r)
-        de_y = (v * s + b * w * c) - (v_r * s_r + b * w_r * c_r)
+        de_x = (v * c - bw * s) - (v_r * c_r - bw_r * s_r)
+        de_y = (v * s + bw * c) - (v_r * s_r + bw_r * c_r)
         s_x = de_x + k * e_x
         s_y = de_y + k * e_y
 
