@@ -79,6 +79,22 @@ class MonotonicClock:
         self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(spec), None)
 
 
+def wait_until(clock: Clock, deadline_ns: int, spin_ns: int = 0) -> None:
+    """Sleep on `clock` until `deadline_ns`; with `spin_ns` > 0, sleep until that much before it
+    and busy-wait the rest, reading the clock.
+
+    A timer wake-up is late by the machine's scheduling latency; a spin ends within one clock
+    read of the deadline, unless the sleep itself woke later than the deadline.
+    """
+    if spin_ns <= 0:
+        clock.sleep_until(deadline_ns)
+        return
+    clock.sleep_until(deadline_ns - spin_ns)
+    now_ns = clock.now_ns
+    while now_ns() < deadline_ns:
+        pass
+
+
 class LockstepClock:
     """Simulated time that advances only when the loop sleeps: each sleep jumps to its deadline.
 

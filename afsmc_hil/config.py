@@ -63,6 +63,14 @@ class RealtimeConfig:
         "the garbage collector during the loop: normal, freeze (gc.freeze at start) or disable",
         choices=("normal", "freeze", "disable"),
     )
+    spin: float = param(
+        0.0,
+        "of T",
+        "wake this long before each deadline and busy-wait to it, as a fraction of the period: "
+        "less wake-up lateness for that fraction of one CPU; 0 sleeps to the deadline",
+        ge=0.0,
+        le=0.5,
+    )
 
     def __post_init__(self) -> None:
         check_params(self)

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from afsmc_hil.clock import Clock
+from afsmc_hil.clock import Clock, wait_until
 from afsmc_hil.config import DaemonConfig
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
@@ -447,12 +447,13 @@ class ControlDaemon:
         k_running = 0  # the deadline index at which RUNNING began: t = 0 on the reference
         last_sample_ns: int | None = None
         last_watchdog_s = -math.inf
+        spin_ns = int(settings.loop.realtime.spin * period) if realtime else 0
 
         t0 = self.clock.now_ns()
         k = 0
         while True:
             deadline = t0 + k * period
-            self.clock.sleep_until(deadline)
+            wait_until(self.clock, deadline, spin_ns)
             wake = self.clock.now_ns()
             self._cycle, self._deadline = k, deadline
             self._pending_true = None

@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import json
 import signal
+import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping
@@ -135,6 +136,23 @@ def stop_signals(daemon: ControlDaemon) -> Iterator[None]:
             signal.signal(s, handler)
 
 
+SHARED_SWITCH_INTERVAL_S = 0.0001
+"""The interpreter's thread switch interval while the emulator runs in a thread of this process.
+
+The loop and the emulator then share one interpreter lock, and a thread that wants it waits up
+to this long for the other to let go: CPython's default, 5 ms, is a whole period at 200 Hz."""
+
+
+@contextlib.contextmanager
+def _switch_interval(seconds: float) -> Iterator[None]:
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
+
+
 def run_on_emulator(
     config: DaemonConfig,
     *,
@@ -202,7 +220,10 @@ def run_on_emulator(
         daemon = ControlDaemon(config, transport, clock, log=log, report=report)
         if before_run is not None:
             before_run(daemon, emulator)
-        with stop_signals(daemon) if stop_on_signals else contextlib.nullcontext():
+        with (
+            stop_signals(daemon) if stop_on_signals else contextlib.nullcontext(),
+            _switch_interval(SHARED_SWITCH_INTERVAL_S) if realtime else contextlib.nullcontext(),
+        ):
             result = daemon.run()
         if len(result.trace.t_s) >= 2:  # the figures of merit need two samples at least
             metrics = metrics_from_trace(result.trace, config)

@@ -61,12 +61,16 @@ def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
     return {"p99_us": p99, "max_us": maximum}
 
 
+SPIN = 0.0
+"""`loop.realtime.spin` of every run (set from --spin)."""
+
+
 def _tables(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
     return {
         "loop": {
             "rate_hz": rate_hz,
             "duration_s": seconds,
-            "realtime": {"fifo_priority": fifo, "gc": "freeze"},
+            "realtime": {"fifo_priority": fifo, "gc": "freeze", "spin": SPIN},
         },
         "log": {"enabled": log},
     }
@@ -127,8 +131,16 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each run")
     parser.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
     parser.add_argument("--setups", default="virtual,pty", help="virtual, pty or both")
+    parser.add_argument(
+        "--spin", type=float, default=0.0, help="loop.realtime.spin, fraction of the period"
+    )
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}")
+    global SPIN
+    SPIN = args.spin
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
+        f"spin {SPIN:g} of the period"
+    )
     print(
         "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
         "  p99_ratio  compute_p99_us"

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from afsmc_hil.clock import LockstepClock, MonotonicClock
+from afsmc_hil.clock import LockstepClock, MonotonicClock, wait_until
 from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc
 
 
@@ -31,6 +31,47 @@ def test_monotonic_clock_sleeps_until_an_absolute_deadline() -> None:
     before = clock.now_ns()
     clock.sleep_until(before - 1_000_000_000)  # in the past: no sleep
     assert clock.now_ns() - before < 500_000_000
+
+
+class _ScriptedClock:
+    """A real-time clock whose sleeps wake `late_ns` after the target; each read takes 1 us."""
+
+    realtime = True
+
+    def __init__(self, late_ns: int) -> None:
+        self.t_ns = 0
+        self.late_ns = late_ns
+        self.sleeps: list[int] = []
+        self.reads = 0
+
+    def now_ns(self) -> int:
+        self.reads += 1
+        self.t_ns += 1_000
+        return self.t_ns
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        self.sleeps.append(deadline_ns)
+        self.t_ns = max(self.t_ns, deadline_ns + self.late_ns)
+
+
+def test_spinning_wakes_early_and_busy_waits_to_the_deadline() -> None:
+    clock = _ScriptedClock(late_ns=80_000)
+    wait_until(clock, 1_000_000, spin_ns=200_000)
+    assert clock.sleeps == [800_000]  # woke at 880 us, then read the clock up to 1 ms
+    assert 1_000_000 <= clock.t_ns <= 1_001_000
+    assert clock.reads == 120
+
+
+def test_a_sleep_that_wakes_past_the_deadline_does_not_spin() -> None:
+    clock = _ScriptedClock(late_ns=300_000)
+    wait_until(clock, 1_000_000, spin_ns=200_000)
+    assert clock.reads == 1 and clock.t_ns == 1_101_000
+
+
+def test_without_spin_the_wait_is_one_sleep_to_the_deadline() -> None:
+    clock = _ScriptedClock(late_ns=80_000)
+    wait_until(clock, 1_000_000)
+    assert clock.sleeps == [1_000_000] and clock.reads == 0
 
 
 def test_a_setting_that_cannot_be_applied_warns_and_goes_on() -> None:

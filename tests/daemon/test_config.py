@@ -52,6 +52,7 @@ def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:
         ("[bus]\nleft_node_id = 2\n", "left_node_id and right_node_id must differ"),
         ("[robot]\ntorque_limit_nm = 0.8\n", "above safety.torque_limit_nm 0.5 N m"),
         ("[loop.realtime]\ngc = 'sometimes'\n", "key 'loop.realtime.gc'"),
+        ("[loop.realtime]\nspin = 0.8\n", "key 'loop.realtime.spin': expected a number [0.0, 0.5]"),
         ("[wheels]\nx = 1\n", "robot.toml: unknown key 'wheels'"),
         ("scenario = 'no-such-scenario'\n", "unknown scenario 'no-such-scenario'"),
         ("[loop\n", "robot.toml: not valid TOML"),
