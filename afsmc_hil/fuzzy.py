@@ -37,22 +37,38 @@ def fuzzy_gain(error: float, error_rate: float) -> float:
 
     Both arguments are already normalised; values beyond [-1, 1] are clamped. NaN is rejected by
     the controllers before they get here. This is `RULES` evaluated with the memberships of
-    `memberships` written out inline, because it runs twice per control step: the rules whose
-    output is P contribute their strength, those whose output is Z contribute nothing.
+    `memberships` written out inline, because it runs twice per control step. In each quadrant
+    of (e, e') one set of each input has zero membership, so four rules fire: the rules whose
+    output is P contribute their strength, those whose output is Z contribute nothing, and the
+    terms with a zero membership are left out. Leaving them out changes no bit: each was a +0.0
+    added to a sum of non-negative terms (the one place where it turned a -0.0 into +0.0 keeps
+    its `0.0 +`).
     """
     e = -1.0 if error < -1.0 else (1.0 if error > 1.0 else error)
     d = -1.0 if error_rate < -1.0 else (1.0 if error_rate > 1.0 else error_rate)
+    # Memberships: e < 0 is N = -e, Z = 1 + e; e >= 0 is Z = 1 - e, P = e (the same for d).
+    # Rules with output P: (N, N), (N, Z), (Z, N), (Z, P), (P, Z), (P, P).
     if e < 0.0:
-        e_n, e_z, e_p = -e, 1.0 + e, 0.0
+        e_n, e_z = -e, 1.0 + e
+        if d < 0.0:
+            d_n, d_z = -d, 1.0 + d
+            weighted = e_n * (d_n + d_z) + e_z * d_n
+            total = (e_n + e_z) * (d_n + d_z)
+        else:
+            d_z = 1.0 - d
+            weighted = e_n * d_z + e_z * d
+            total = (e_n + e_z) * (d_z + d)
     else:
-        e_n, e_z, e_p = 0.0, 1.0 - e, e
-    if d < 0.0:
-        d_n, d_z, d_p = -d, 1.0 + d, 0.0
-    else:
-        d_n, d_z, d_p = 0.0, 1.0 - d, d
-    # Row e = N: (N, Z) -> P; row e = Z: (N, P) -> P; row e = P: (Z, P) -> P.
-    weighted = e_n * (d_n + d_z) + e_z * (d_n + d_p) + e_p * (d_z + d_p)
+        e_z = 1.0 - e
+        if d < 0.0:
+            d_n, d_z = -d, 1.0 + d
+            weighted = e_z * d_n + e * d_z
+            total = (e_z + e) * (d_n + d_z)
+        else:
+            d_z = 1.0 - d
+            weighted = e_z * (0.0 + d) + e * (d_z + d)
+            total = (e_z + e) * (d_z + d)
     # Each input's memberships sum to 1, so the total strength is 1 up to rounding; dividing
     # anyway keeps the formula of the contract and pins the result to [0, 1].
-    u = weighted / ((e_n + e_z + e_p) * (d_n + d_z + d_p))
+    u = weighted / total
     return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)

@@ -136,9 +136,13 @@ class Plant:
         self.params = params
         self.disturbance = disturbance if disturbance is not None else Disturbance()
         self.noise = noise if noise is not None else NoiseParams()
-        if rng is None and (self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0):
+        noisy = self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0
+        if rng is None and noisy:
             raise ValueError("Plant: noise needs a seeded numpy Generator (rng=...)")
-        self._rng = rng
+        # Few attributes on purpose: CPython 3.11 keeps up to 29 of them inline in the object,
+        # and reads each one faster than from a dictionary, which it falls back to beyond that.
+        # The generator that draws the noise; None without noise.
+        self._noise_rng = rng if noisy else None
         m_v = params.translational_inertia_kg
         m_w = params.rotational_inertia_kg_m2
         coupling = params.chassis_mass_kg * params.com_offset_m
@@ -148,8 +152,6 @@ class Plant:
         self._mu = coupling / m_w
         self._inv_m_v = 1.0 / m_v
         self._inv_m_w = 1.0 / m_w
-        self._m_v = m_v
-        self._m_w = m_w
         self._xy = complex(x_m, y_m)
         self._theta = theta_rad
         self._theta_start = theta_rad
@@ -157,10 +159,12 @@ class Plant:
         self._v = v_m_s
         self._w = w_rad_s
         self._t = 0.0
-        self._force = _as_terms(self.disturbance.force_n)
-        self._torque = _as_terms(self.disturbance.torque_nm)
+        # (force, torque) as plain floats.
+        self._disturbance_terms = (
+            _as_terms(self.disturbance.force_n),
+            _as_terms(self.disturbance.torque_nm),
+        )
         self._disturbed = not self.disturbance.is_zero
-        self._noisy = self.noise.encoder_counts > 0 or self.noise.wheel_speed_rad_s > 0
         self._half_axle_m = params.half_axle_m
         self._r = params.wheel_radius_m
         self._torque_limit_nm = params.torque_limit_nm
@@ -207,13 +211,15 @@ class Plant:
 
     def kinetic_energy_j(self) -> float:
         """M_v v^2 / 2 + M_w w^2 / 2: constant without torque and disturbance."""
-        return 0.5 * (self._m_v * self._v * self._v + self._m_w * self._w * self._w)
+        m_v, m_w = self.params.translational_inertia_kg, self.params.rotational_inertia_kg_m2
+        return 0.5 * (m_v * self._v * self._v + m_w * self._w * self._w)
 
     def accelerations(self, tau_right_nm: float, tau_left_nm: float) -> tuple[float, float]:
         """(v', w') now, for torques held at these values (after the drivers' limits)."""
         tau_right_nm, tau_left_nm = self._limited(tau_right_nm, tau_left_nm)
-        f_d = _evaluate(self._force, self._t) * self._inv_m_v
-        t_d = _evaluate(self._torque, self._t) * self._inv_m_w
+        force, torque = self._disturbance_terms
+        f_d = _evaluate(force, self._t) * self._inv_m_v
+        t_d = _evaluate(torque, self._t) * self._inv_m_w
         v, w = self._v, self._w
         return (
             self._drive_per_nm * (tau_right_nm + tau_left_nm) + self._kappa * w * w - f_d,
@@ -240,7 +246,7 @@ class Plant:
         counts_left = start + self._sign_left * _floor((travel - turned_m) / r * cpr / _TAU + 0.5)
         speed_right = (v + turn_m_s) / self._r_right
         speed_left = (v - turn_m_s) / self._r_left
-        if self._noisy:
+        if self._noise_rng is not None:
             counts_right, counts_left, speed_right, speed_left = self._add_noise(
                 counts_right, counts_left, speed_right, speed_left
             )
@@ -331,15 +337,16 @@ class Plant:
 
     def _free_terms(self, drive: float, turn: float, t_s: float) -> tuple[float, float]:
         """The torque terms of (v', w') less the disturbance at time `t_s`."""
+        force, torque = self._disturbance_terms
         return (
-            drive - _evaluate(self._force, t_s) * self._inv_m_v,
-            turn - _evaluate(self._torque, t_s) * self._inv_m_w,
+            drive - _evaluate(force, t_s) * self._inv_m_v,
+            turn - _evaluate(torque, t_s) * self._inv_m_w,
         )
 
     def _add_noise(
         self, counts_right: int, counts_left: int, speed_right: float, speed_left: float
     ) -> tuple[int, int, float, float]:
-        rng = self._rng
+        rng = self._noise_rng
         assert rng is not None
         if self.noise.encoder_counts > 0:
             noise_right, noise_left = rng.normal(0.0, self.noise.encoder_counts, 2).tolist()
