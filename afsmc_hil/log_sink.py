@@ -9,7 +9,10 @@ loop's GIL. A record of at most PIPE_BUF bytes is written atomically or not at a
 `InlineLogSink` writes in the caller's thread. The lockstep loop uses it: simulated time does
 not pass while the disk is busy, so waiting costs nothing there and nothing is ever dropped.
 
-If the daemon dies, the child sees end-of-file on the pipe and still finishes the MCAP file.
+The sink waits for the child to report its file open before the loop starts: the child's
+start-up (imports, the file's header) then takes no CPU from the first cycles, and a file that
+cannot be written is an error before anything is sent. If the daemon dies, the child sees
+end-of-file on the pipe and still finishes the MCAP file.
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ _PIPE_SIZE_BYTES = 1 << 20
 _F_SETPIPE_SZ = 1031
 MAX_LOG_MESSAGE_CHARS = 1500
 CLOSE_TAG = "close"
+READY = b"R"
+"""What the writer process sends on its stdout once the MCAP file is open."""
+READY_TIMEOUT_S = 60.0
 
 
 class LogSinkError(RuntimeError):
@@ -113,9 +119,10 @@ class ProcessLogSink:
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "afsmc_hil.log_writer_process"],
             stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
             close_fds=True,
         )
-        assert self._proc.stdin is not None
+        assert self._proc.stdin is not None and self._proc.stdout is not None
         self._pipe = self._proc.stdin
         self._fd = self._pipe.fileno()
         # A larger pipe rides out a slow disk for longer; the default 64 KiB also works.
@@ -125,9 +132,40 @@ class ProcessLogSink:
         try:
             os.write(self._fd, _LENGTH.pack(len(blob)) + blob)
         except OSError as exc:
+            self._abandon()
             raise LogSinkError(f"cannot start the log writer for {path}: {exc}") from exc
+        self._wait_ready(path)
         os.set_blocking(self._fd, False)
         self._closed = False
+
+    def _wait_ready(self, path: Path) -> None:
+        """Wait until the writer has the file open: its start-up (imports, the file's header)
+        then competes with nothing, and a file it cannot write is an error before the loop."""
+        assert self._proc.stdout is not None
+        answer = b""
+        ready, _, _ = select.select([self._proc.stdout], [], [], READY_TIMEOUT_S)
+        if ready:
+            answer = os.read(self._proc.stdout.fileno(), len(READY))
+        if answer == READY:
+            return
+        code = self._abandon()
+        why = (
+            f"it did not report ready within {READY_TIMEOUT_S:g} s"
+            if not ready
+            else f"it exited with code {code} (its error is above)"
+        )
+        raise LogSinkError(f"cannot start the log writer for {path}: {why}")
+
+    def _abandon(self) -> int:
+        """Stop a writer that failed to start; its exit code."""
+        with contextlib.suppress(OSError):
+            self._pipe.close()
+        if self._proc.poll() is None:
+            self._proc.kill()
+        code = self._proc.wait()
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
+        return code
 
     def put(self, record: Record) -> bool:
         return self._send(_clip(record), 1)
@@ -166,6 +204,9 @@ class ProcessLogSink:
         except subprocess.TimeoutExpired as exc:
             self._proc.kill()
             raise LogSinkError(f"the log writer did not finish within {timeout_s} s") from exc
+        finally:
+            if self._proc.stdout is not None:
+                self._proc.stdout.close()
         if code != 0:
             raise LogSinkError(f"the log writer exited with code {code}")
 

@@ -12,7 +12,7 @@ import pickle
 import signal
 import sys
 
-from afsmc_hil.log_sink import CLOSE_TAG, read_frames
+from afsmc_hil.log_sink import CLOSE_TAG, READY, read_frames
 from afsmc_hil.runlog import LogOptions, RunLogWriter
 
 
@@ -25,14 +25,20 @@ def main() -> int:
     except StopIteration:
         print("afsmc-hil log writer: no header on stdin", file=sys.stderr)
         return 2
-    writer = RunLogWriter(
-        header["path"],
-        epoch_offset_ns=header["epoch_offset_ns"],
-        run_info=header["run_info"],
-        config=header["config"],
-        internal_names=header["internal_names"],
-        options=LogOptions(**header["options"]),
-    )
+    try:
+        writer = RunLogWriter(
+            header["path"],
+            epoch_offset_ns=header["epoch_offset_ns"],
+            run_info=header["run_info"],
+            config=header["config"],
+            internal_names=header["internal_names"],
+            options=LogOptions(**header["options"]),
+        )
+    except OSError as exc:
+        print(f"afsmc-hil log writer: cannot write {header['path']}: {exc}", file=sys.stderr)
+        return 2
+    sys.stdout.buffer.write(READY)
+    sys.stdout.buffer.flush()
     summary: dict[str, str] = {"ended": "daemon vanished before closing the log"}
     try:
         for body in frames:

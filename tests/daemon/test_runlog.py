@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from afsmc_hil.log_sink import InlineLogSink, ProcessLogSink
+from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import (
     CONTROLLER_FIELDS,
     TIMING_MESSAGE,
@@ -162,14 +162,21 @@ def test_process_sink_writes_a_complete_file(tmp_path: Path) -> None:
     assert str(topics[TOPIC_LOG][0]["message"]).endswith("[cut]")
 
 
+def test_a_writer_that_cannot_open_its_file_is_an_error_at_start(tmp_path: Path) -> None:
+    path = tmp_path / "no-such-directory" / "run.mcap"
+    with pytest.raises(LogSinkError, match=r"cannot start the log writer for .*exited with code"):
+        ProcessLogSink(
+            path, epoch_offset_ns=0, run_info=RUN_INFO, config=CONFIG, internal_names=("s_x",)
+        )
+
+
 def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     sink = ProcessLogSink(
         path, epoch_offset_ns=0, run_info=RUN_INFO, config=CONFIG, internal_names=("s_x", "s_y")
     )
     pid = sink._proc.pid
-    time.sleep(0.5)  # let the child read its header before it is frozen
-    os.kill(pid, signal.SIGSTOP)  # a writer stuck on the disk
+    os.kill(pid, signal.SIGSTOP)  # a writer stuck on the disk (its file is open already)
     try:
         start = time.monotonic()
         results = [sink.put(_cycle(k)) for k in range(20_000)]
