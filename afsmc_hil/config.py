@@ -88,7 +88,8 @@ class LoopConfig:
     receive_window: float = param(
         0.6,
         "of T",
-        "how long after SYNC to wait for both ENCODER replies, as a fraction of the period",
+        "how long after SYNC to wait for both ENCODER replies, as a fraction of the period "
+        "(never past the next deadline)",
         ge=0.05,
         le=0.9,
     )

@@ -462,7 +462,9 @@ class ControlDaemon:
             t_b = perf()
             for d in self.drivers:
                 d.fresh = False
-            self._receive(k, wake, deadline + window_ns)
+            # The window runs from this cycle's SYNC, so a late wake-up is not taken for late
+            # drivers; it never reaches into the next period.
+            self._receive(k, wake, min(wake + window_ns, deadline + period))
             if self._held is not None and self._held[0].cycle < k:
                 self._release_held_cycle()  # its grace (this cycle's receive window) is over
             t_c = perf()

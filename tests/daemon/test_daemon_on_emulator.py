@@ -306,6 +306,60 @@ def test_after_an_overrun_the_loop_skips_ahead_and_the_reference_keeps_time() ->
     assert run.result.trace.t_s[-1] == pytest.approx(1.0)  # the duration is wall time
 
 
+def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
+    from afsmc_hil.clock import LockstepClock
+
+    period_ns = 5_000_000
+    reply_ns = 200_000
+
+    class LateWakingClock(LockstepClock):
+        """A wall clock as the loop sees it (real time) that wakes 0.8 periods late at every
+        tenth deadline: later than the 0.6-period receive window is long."""
+
+        realtime = True
+
+        def sleep_until(self, deadline_ns: int) -> None:
+            super().sleep_until(deadline_ns)
+            if deadline_ns % (10 * period_ns) == 0:
+                self.advance_ns(period_ns * 4 // 5)
+
+    class RepliesAfterSync:
+        """The daemon's transport, with a bus on which nothing arrives until 0.2 ms after the
+        last SYNC: a receive waits for that (if its timeout lets it) on the clock."""
+
+        def __init__(self, inner: Any, clock: LockstepClock) -> None:
+            self.inner, self.clock, self.arrival_ns = inner, clock, 0
+
+        def send(self, frame: Frame) -> None:
+            if frame.arbitration_id == SYNC_ID:
+                self.arrival_ns = self.clock.now_ns() + reply_ns
+            self.inner.send(frame)
+
+        def recv(self, timeout_s: float | None) -> Frame | None:
+            wait_ns = self.arrival_ns - self.clock.now_ns()
+            if wait_ns > 0:
+                if timeout_s is not None and timeout_s * 1e9 < wait_ns:
+                    self.clock.advance_ns(int(timeout_s * 1e9))
+                    return None
+                self.clock.advance_ns(wait_ns)
+            frame: Frame | None = self.inner.recv(timeout_s)
+            return frame
+
+        def close(self) -> None:
+            self.inner.close()
+
+    def late(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        clock = LateWakingClock()
+        daemon.clock = clock
+        daemon.transport = RepliesAfterSync(daemon.transport, clock)
+
+    run = run_on_emulator(config(loop={"duration_s": 1.0}), before_run=late)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    timing = run.result.timing
+    assert timing["jitter_max_us"] == pytest.approx(4000.0)  # the late wake-ups were there
+    assert timing["encoder_misses"] == 0 and timing["overruns"] == 0
+
+
 class _TruePoseOneCycleLate:
     """The daemon's transport, with every TRUE_POSE held back until after the next SYNC."""
 
