@@ -329,6 +329,7 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
 
         def __init__(self, inner: Any, clock: LockstepClock) -> None:
             self.inner, self.clock, self.arrival_ns = inner, clock, 0
+            self.rejected = 0
 
         def send(self, frame: Frame) -> None:
             if frame.arbitration_id == SYNC_ID:
