@@ -63,6 +63,8 @@ def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
 
 SPIN = 0.0
 """`loop.realtime.spin` of every run (set from --spin)."""
+MISS_LIMIT = 3
+"""`loop.miss_limit` of every run (set from --miss-limit)."""
 
 
 def _tables(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
@@ -70,6 +72,7 @@ def _tables(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, A
         "loop": {
             "rate_hz": rate_hz,
             "duration_s": seconds,
+            "miss_limit": MISS_LIMIT,
             "realtime": {"fifo_priority": fifo, "gc": "freeze", "spin": SPIN},
         },
         "log": {"enabled": log},
@@ -134,12 +137,15 @@ def main() -> None:
     parser.add_argument(
         "--spin", type=float, default=0.0, help="loop.realtime.spin, fraction of the period"
     )
+    parser.add_argument(
+        "--miss-limit", type=int, default=3, help="loop.miss_limit (default 3, the daemon's)"
+    )
     args = parser.parse_args()
-    global SPIN
-    SPIN = args.spin
+    global SPIN, MISS_LIMIT
+    SPIN, MISS_LIMIT = args.spin, args.miss_limit
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
-        f"spin {SPIN:g} of the period"
+        f"spin {SPIN:g} of the period, miss limit {MISS_LIMIT}"
     )
     print(
         "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
