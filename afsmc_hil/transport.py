@@ -51,34 +51,45 @@ _new_tuple = tuple.__new__
 
 
 class _FrameMessage(can.Message):
-    """The `can.Message` of a protocol frame: built without `Message.__init__`'s conversions,
-    with the frame's immutable `bytes` as its data.
+    """The `can.Message` of a protocol frame: a classic data frame with an 11-bit identifier,
+    built without `Message.__init__`'s conversions, with the frame's immutable `bytes` as data.
 
     Immutable data makes a copy of the message a shallow one: python-can's `virtual` interface
     deep-copies every message it delivers, once per receiver, and a full deep copy costs more
-    than everything else a frame goes through on that bus.
+    than everything else a frame goes through on that bus. The kind of frame is fixed; what a
+    bus sets on a copy (time stamp, channel, direction) is copied.
     """
 
     __slots__ = ()
+
+    @classmethod
+    def of(
+        cls,
+        arbitration_id: int,
+        data: bytes,
+        timestamp: float = 0.0,
+        channel: Any = None,
+        is_rx: bool = False,
+    ) -> _FrameMessage:
+        message = _new_message(cls)
+        message.timestamp = timestamp
+        message.arbitration_id = arbitration_id
+        message.data = data  # type: ignore[assignment]  # bytes, not bytearray: see above
+        message.dlc = len(data)
+        message.channel = channel
+        message.is_rx = is_rx
+        message.is_extended_id = message.is_remote_frame = message.is_error_frame = False
+        message.is_fd = message.bitrate_switch = message.error_state_indicator = False
+        return message
 
     def __deepcopy__(self, memo: dict[int, Any] | None) -> _FrameMessage:
         return self.__copy__()
 
     def __copy__(self) -> _FrameMessage:
-        copy = _new_message(_FrameMessage)
-        copy.timestamp = self.timestamp
-        copy.arbitration_id = self.arbitration_id
-        copy.data = self.data
-        copy.dlc = self.dlc
-        copy.channel = self.channel
-        copy.is_rx = self.is_rx
-        copy.is_extended_id = self.is_extended_id
-        copy.is_remote_frame = self.is_remote_frame
-        copy.is_error_frame = self.is_error_frame
-        copy.is_fd = self.is_fd
-        copy.bitrate_switch = self.bitrate_switch
-        copy.error_state_indicator = self.error_state_indicator
-        return copy
+        # bytes() of bytes is the same object: no copy, unless the data was made mutable.
+        return _FrameMessage.of(
+            self.arbitration_id, bytes(self.data), self.timestamp, self.channel, self.is_rx
+        )
 
 
 class CanTransport:
@@ -96,16 +107,7 @@ class CanTransport:
         )
 
     def send(self, frame: Frame) -> None:
-        message = _new_message(_FrameMessage)
-        message.timestamp = 0.0
-        arbitration_id, data = frame
-        message.arbitration_id = arbitration_id
-        message.data = data  # type: ignore[assignment]  # bytes, not bytearray: see _FrameMessage
-        message.dlc = len(data)
-        message.channel = None
-        message.is_rx = False
-        message.is_extended_id = message.is_remote_frame = message.is_error_frame = False
-        message.is_fd = message.bitrate_switch = message.error_state_indicator = False
+        message = _FrameMessage.of(*frame)
         try:
             self.bus.send(message)
         except (can.CanError, OSError) as exc:
