@@ -78,21 +78,27 @@ class MonotonicClock:
         # unless the signal handler wants the loop to act (it checks its own flags after waking).
         self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(spec), None)
 
+    def spin_until(self, deadline_ns: int) -> None:
+        """Busy-wait until `deadline_ns` (the loop's optional last stretch before a deadline)."""
+        now_ns = time.monotonic_ns
+        while now_ns() < deadline_ns:
+            pass
+
 
 def wait_until(clock: Clock, deadline_ns: int, spin_ns: int = 0) -> None:
-    """Sleep on `clock` until `deadline_ns`; with `spin_ns` > 0, sleep until that much before it
-    and busy-wait the rest, reading the clock.
+    """Sleep on `clock` until `deadline_ns`; with `spin_ns` > 0, on a clock that can spin, sleep
+    until that much before it and busy-wait the rest.
 
     A timer wake-up is late by the machine's scheduling latency; a spin ends within one clock
-    read of the deadline, unless the sleep itself woke later than the deadline.
+    read of the deadline, unless the sleep itself woke later than that. A clock whose time does
+    not pass by itself (no `spin_until`) just sleeps to the deadline.
     """
-    if spin_ns <= 0:
+    spin = getattr(clock, "spin_until", None) if spin_ns > 0 else None
+    if spin is None:
         clock.sleep_until(deadline_ns)
         return
     clock.sleep_until(deadline_ns - spin_ns)
-    now_ns = clock.now_ns
-    while now_ns() < deadline_ns:
-        pass
+    spin(deadline_ns)
 
 
 class LockstepClock:

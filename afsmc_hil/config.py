@@ -78,6 +78,11 @@ class RealtimeConfig:
             raise ConfigError(f"cpu_affinity: CPU numbers are >= 0, got {list(self.cpu_affinity)}")
 
 
+RECEIVE_WINDOW_MAX = 0.9
+"""The receive window never ends later than this fraction of the period after the deadline:
+a cycle that woke late keeps the rest for the controller and its TORQUE."""
+
+
 @dataclass(frozen=True)
 class LoopConfig:
     """The fixed-rate control loop."""
@@ -89,9 +94,9 @@ class LoopConfig:
         0.6,
         "of T",
         "how long after SYNC to wait for both ENCODER replies, as a fraction of the period "
-        "(never past the next deadline)",
+        f"(never past {RECEIVE_WINDOW_MAX} of the period after the deadline)",
         ge=0.05,
-        le=0.9,
+        le=RECEIVE_WINDOW_MAX,
     )
     miss_limit: int = param(
         3, "cycles", "consecutive misses of one driver's ENCODER that are a fault", ge=1, le=1000

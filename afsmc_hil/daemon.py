@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.clock import Clock, wait_until
-from afsmc_hil.config import DaemonConfig
+from afsmc_hil.config import RECEIVE_WINDOW_MAX, DaemonConfig
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
@@ -429,6 +429,7 @@ class ControlDaemon:
         settings = self.config.settings
         period = self.period_ns
         window_ns = int(settings.loop.receive_window * period)
+        latest_window_ns = int(RECEIVE_WINDOW_MAX * period)
         duration = self.config.duration_s
         run_cycles = None if duration is None else round(duration * self.rate_hz) + 1
         scenario = self.config.scenario
@@ -463,8 +464,8 @@ class ControlDaemon:
             for d in self.drivers:
                 d.fresh = False
             # The window runs from this cycle's SYNC, so a late wake-up is not taken for late
-            # drivers; it never reaches into the next period.
-            self._receive(k, wake, min(wake + window_ns, deadline + period))
+            # drivers; it leaves the end of the period for the controller and TORQUE.
+            self._receive(k, wake, min(wake + window_ns, deadline + latest_window_ns))
             if self._held is not None and self._held[0].cycle < k:
                 self._release_held_cycle()  # its grace (this cycle's receive window) is over
             t_c = perf()
@@ -644,11 +645,14 @@ class ControlDaemon:
 
     def _enter_fault(self, fault: DaemonFault) -> None:
         """Zero torque, drivers disabled, reason recorded. Never raises."""
-        try:
-            self._send(Torque(self._cycle & 0x0F, 0.0, 0.0).encode())
-            self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
-        except DaemonFault:
-            pass  # the bus is gone; the drivers' watchdogs stop the motors
+        for frame in (
+            Torque(self._cycle & 0x0F, 0.0, 0.0).encode(),
+            Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode(),
+        ):
+            try:
+                self._send(frame)
+            except Exception:  # the bus is gone: the drivers' watchdogs stop the motors
+                continue
         self._set_state(DaemonState.FAULT, str(fault))
         self.notifier.stopping(f"state=FAULT {fault}")
         self._flush_records()

@@ -14,6 +14,7 @@ import dataclasses
 import json
 import signal
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping
@@ -143,14 +144,28 @@ The loop and the emulator then share one interpreter lock, and a thread that wan
 to this long for the other to let go: CPython's default, 5 ms, is a whole period at 200 Hz."""
 
 
+_switch_lock = threading.Lock()
+_switch_users = 0
+_switch_before = 0.0
+
+
 @contextlib.contextmanager
 def _switch_interval(seconds: float) -> Iterator[None]:
-    before = sys.getswitchinterval()
-    sys.setswitchinterval(seconds)
+    """The interpreter's switch interval while any real-time run is in progress (it is one
+    setting for the whole process): set by the first run to start, restored by the last."""
+    global _switch_users, _switch_before
+    with _switch_lock:
+        if _switch_users == 0:
+            _switch_before = sys.getswitchinterval()
+            sys.setswitchinterval(seconds)
+        _switch_users += 1
     try:
         yield
     finally:
-        sys.setswitchinterval(before)
+        with _switch_lock:
+            _switch_users -= 1
+            if _switch_users == 0:
+                sys.setswitchinterval(_switch_before)
 
 
 def run_on_emulator(

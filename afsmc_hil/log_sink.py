@@ -134,7 +134,11 @@ class ProcessLogSink:
         except OSError as exc:
             self._abandon()
             raise LogSinkError(f"cannot start the log writer for {path}: {exc}") from exc
-        self._wait_ready(path)
+        try:
+            self._wait_ready(path)
+        except BaseException:  # KeyboardInterrupt too: no writer is left behind
+            self._abandon()
+            raise
         os.set_blocking(self._fd, False)
         self._closed = False
 
@@ -148,24 +152,23 @@ class ProcessLogSink:
             answer = os.read(self._proc.stdout.fileno(), len(READY))
         if answer == READY:
             return
-        code = self._abandon()
-        why = (
-            f"it did not report ready within {READY_TIMEOUT_S:g} s"
-            if not ready
-            else f"it exited with code {code} (its error is above)"
-        )
+        if not ready:
+            why = f"it did not report ready within {READY_TIMEOUT_S:g} s"
+        elif answer:
+            why = f"it answered {answer!r} instead of {READY!r}"
+        else:
+            why = f"it exited with code {self._proc.wait()} (its error is above)"
         raise LogSinkError(f"cannot start the log writer for {path}: {why}")
 
-    def _abandon(self) -> int:
-        """Stop a writer that failed to start; its exit code."""
+    def _abandon(self) -> None:
+        """Stop a writer that failed to start, and close its pipes."""
         with contextlib.suppress(OSError):
             self._pipe.close()
         if self._proc.poll() is None:
             self._proc.kill()
-        code = self._proc.wait()
+        self._proc.wait()
         if self._proc.stdout is not None:
             self._proc.stdout.close()
-        return code
 
     def put(self, record: Record) -> bool:
         return self._send(_clip(record), 1)

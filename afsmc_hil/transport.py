@@ -92,30 +92,41 @@ class _FrameMessage(can.Message):
         )
 
 
+def _plain_message(arbitration_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+
+
 class CanTransport:
     """A python-can bus carrying classic CAN frames with 11-bit identifiers."""
 
     def __init__(self, bus: can.BusABC, *, owns_bus: bool = True) -> None:
         self.bus = bus
         self._owns_bus = owns_bus
+        self._closed = False
         self.rejected = 0
-        # python-can's virtual bus answers an empty non-waiting receive by raising and catching
+        # On python-can's virtual bus (in-process, where the copies are made) a frame goes out
+        # as a _FrameMessage; other interfaces get a plain Message, whose data some of them
+        # write to (gs_usb pads it, ixxat maps it into a ctypes buffer).
+        virtual = isinstance(bus, VirtualBus)
+        self._message = _FrameMessage.of if virtual else _plain_message
+        # The virtual bus answers an empty non-waiting receive by raising and catching
         # queue.Empty inside; asking its queue first costs a fraction of that.
-        inbox = getattr(bus, "queue", None) if isinstance(bus, VirtualBus) else None
+        inbox = getattr(bus, "queue", None) if virtual else None
         self._virtual_inbox: queue.Queue[can.Message] | None = (
             inbox if isinstance(inbox, queue.Queue) else None
         )
 
     def send(self, frame: Frame) -> None:
-        message = _FrameMessage.of(*frame)
         try:
-            self.bus.send(message)
-        except (can.CanError, OSError) as exc:
+            self.bus.send(self._message(*frame))
+        except Exception as exc:  # CanError, OSError, or an interface's own error
             raise TransportError(
                 f"cannot send {frame!r} on {self.bus.channel_info}: {exc}"
             ) from exc
 
     def recv(self, timeout_s: float | None) -> Frame | None:
+        if self._closed:
+            raise TransportError(f"receive on {self.bus.channel_info}: the bus is closed")
         if timeout_s == 0 and self._virtual_inbox is not None and self._virtual_inbox.empty():
             return None
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -139,6 +150,7 @@ class CanTransport:
             return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
 
     def close(self) -> None:
+        self._closed = True
         if self._owns_bus:
             self.bus.shutdown()
 

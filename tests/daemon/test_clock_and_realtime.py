@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import gc
 import os
+import sys
 
 import pytest
 
 from afsmc_hil.clock import LockstepClock, MonotonicClock, wait_until
+from afsmc_hil.harness import SHARED_SWITCH_INTERVAL_S, _switch_interval
 from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc
 
 
@@ -53,6 +55,10 @@ class _ScriptedClock:
         self.sleeps.append(deadline_ns)
         self.t_ns = max(self.t_ns, deadline_ns + self.late_ns)
 
+    def spin_until(self, deadline_ns: int) -> None:
+        while self.now_ns() < deadline_ns:
+            pass
+
 
 def test_spinning_wakes_early_and_busy_waits_to_the_deadline() -> None:
     clock = _ScriptedClock(late_ns=80_000)
@@ -74,6 +80,22 @@ def test_without_spin_the_wait_is_one_sleep_to_the_deadline() -> None:
     assert clock.sleeps == [1_000_000] and clock.reads == 0
 
 
+def test_a_clock_that_cannot_spin_sleeps_to_the_deadline_instead() -> None:
+    class SimulatedWallClock(LockstepClock):
+        realtime = True  # time passes only when it sleeps: a busy-wait would never end
+
+    clock = SimulatedWallClock()
+    wait_until(clock, 5_000_000, spin_ns=1_000_000)
+    assert clock.now_ns() == 5_000_000
+
+
+def test_the_monotonic_clock_spins_to_the_deadline() -> None:
+    clock = MonotonicClock()
+    deadline = clock.now_ns() + 2_000_000
+    wait_until(clock, deadline, spin_ns=500_000)
+    assert clock.now_ns() >= deadline
+
+
 def test_a_setting_that_cannot_be_applied_warns_and_goes_on() -> None:
     applied = apply_realtime(RealtimeSettings(cpu_affinity=(4095,)))
     assert applied.applied == []
@@ -92,3 +114,12 @@ def test_gc_freeze_and_disable_are_undone_by_restore() -> None:
         restore_gc(applied)
     assert gc.isenabled()
     assert gc.get_freeze_count() == 0
+
+
+def test_overlapping_real_time_runs_leave_the_switch_interval_as_they_found_it() -> None:
+    before = sys.getswitchinterval()
+    with _switch_interval(SHARED_SWITCH_INTERVAL_S):
+        with _switch_interval(SHARED_SWITCH_INTERVAL_S):
+            pass  # the inner run ends first: the outer one still has its interval
+        assert sys.getswitchinterval() == pytest.approx(SHARED_SWITCH_INTERVAL_S, rel=0.05)
+    assert sys.getswitchinterval() == before

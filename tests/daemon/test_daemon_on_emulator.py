@@ -311,29 +311,38 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
 
     period_ns = 5_000_000
     reply_ns = 200_000
+    frame_ns = 20_000
 
     class LateWakingClock(LockstepClock):
-        """A wall clock as the loop sees it (real time) that wakes 0.8 periods late at every
-        tenth deadline: later than the 0.6-period receive window is long."""
+        """A wall clock as the loop sees it (real time) that wakes 0.8 periods late from every
+        tenth sleep: later than the 0.6-period receive window is long."""
 
         realtime = True
+        sleeps = 0
 
         def sleep_until(self, deadline_ns: int) -> None:
             super().sleep_until(deadline_ns)
-            if deadline_ns % (10 * period_ns) == 0:
+            self.sleeps += 1
+            if self.sleeps % 10 == 0:
                 self.advance_ns(period_ns * 4 // 5)
 
     class RepliesAfterSync:
-        """The daemon's transport, with a bus on which nothing arrives until 0.2 ms after the
-        last SYNC: a receive waits for that (if its timeout lets it) on the clock."""
+        """The daemon's transport, on a bus where each frame sent takes 20 us, the replies to a
+        SYNC arrive 0.2 ms after it (a receive waits for them on the clock if its timeout lets
+        it), and after every twentieth sleep, a late one, do not arrive at all."""
 
-        def __init__(self, inner: Any, clock: LockstepClock) -> None:
+        def __init__(self, inner: Any, clock: LateWakingClock) -> None:
             self.inner, self.clock, self.arrival_ns = inner, clock, 0
             self.rejected = 0
+            self.silent_cycles = 0
 
         def send(self, frame: Frame) -> None:
+            self.clock.advance_ns(frame_ns)
             if frame.arbitration_id == SYNC_ID:
                 self.arrival_ns = self.clock.now_ns() + reply_ns
+                if self.clock.sleeps % 20 == 0:
+                    self.arrival_ns = 2**62  # this cycle's replies are lost
+                    self.silent_cycles += 1
             self.inner.send(frame)
 
         def recv(self, timeout_s: float | None) -> Frame | None:
@@ -349,16 +358,23 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
         def close(self) -> None:
             self.inner.close()
 
+    transports: list[RepliesAfterSync] = []
+
     def late(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         clock = LateWakingClock()
         daemon.clock = clock
-        daemon.transport = RepliesAfterSync(daemon.transport, clock)
+        transports.append(RepliesAfterSync(daemon.transport, clock))
+        daemon.transport = transports[0]
 
     run = run_on_emulator(config(loop={"duration_s": 1.0}), before_run=late)
     assert run.result.state is DaemonState.DONE, run.result.message
     timing = run.result.timing
     assert timing["jitter_max_us"] == pytest.approx(4000.0)  # the late wake-ups were there
-    assert timing["encoder_misses"] == 0 and timing["overruns"] == 0
+    # Late but answered: no miss. Late and silent: a miss of each driver, and the window
+    # closed in time for the controller and TORQUE, so no overrun either.
+    assert transports[0].silent_cycles >= 5
+    assert timing["encoder_misses"] == 2 * transports[0].silent_cycles
+    assert timing["overruns"] == 0
 
 
 class _TruePoseOneCycleLate:

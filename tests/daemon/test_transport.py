@@ -43,7 +43,7 @@ def test_frames_the_protocol_cannot_carry_are_counted_and_skipped() -> None:
         ours.close()
 
 
-def test_a_sent_frame_reaches_other_python_can_receivers_as_a_plain_message() -> None:
+def test_a_sent_frame_reaches_other_virtual_bus_receivers_as_a_message() -> None:
     channel = f"t-{uuid.uuid4()}"
     ours = open_transport("virtual", channel)
     first = can.Bus(interface="virtual", channel=channel)
@@ -64,6 +64,45 @@ def test_a_sent_frame_reaches_other_python_can_receivers_as_a_plain_message() ->
         ours.close()
         first.shutdown()
         second.shutdown()
+
+
+class _PaddingBus(can.BusABC):
+    """A stand-in for interfaces that write to a message's data before sending (gs_usb pads it
+    to 8 bytes), or that fail in their own way."""
+
+    def __init__(self, error: Exception | None = None) -> None:
+        super().__init__(channel="stand-in")
+        self.sent: list[can.Message] = []
+        self.error = error
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.error is not None:
+            raise self.error
+        msg.data.extend(bytes(8 - len(msg.data)))
+        self.sent.append(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return None, False
+
+
+def test_other_interfaces_get_a_plain_message_they_may_write_to() -> None:
+    bus = _PaddingBus()
+    transport = CanTransport(bus)
+    transport.send(Frame(0x002, b"\x01\x02"))
+    [message] = bus.sent
+    assert type(message) is can.Message and isinstance(message.data, bytearray)
+    assert (message.arbitration_id, message.is_extended_id) == (0x002, False)
+    assert bytes(message.data) == b"\x01\x02" + bytes(6)
+    transport.close()
+
+
+def test_an_interface_failing_in_its_own_way_is_a_transport_error() -> None:
+    transport = CanTransport(_PaddingBus(error=AttributeError("'bytes' object has no extend")))
+    with pytest.raises(TransportError, match=r"cannot send .* no extend"):
+        transport.send(Frame(0x002, b"\x01"))
+    transport.close()
+    with pytest.raises(TransportError, match="closed"):
+        transport.recv(0.0)
 
 
 def test_serial_transport_reads_frames_through_garbage_on_a_pty() -> None:
