@@ -85,7 +85,8 @@ def run_virtual(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[st
     )
     with tempfile.TemporaryDirectory() as tmp:
         run = run_on_emulator(config, realtime=True, log_dir=Path(tmp))
-    return {**run.result.timing, "state": run.result.state.value}
+    cause = run.result.cause.value if run.result.cause else ""
+    return {**run.result.timing, "state": run.result.state.value, "cause": cause}
 
 
 def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
@@ -111,7 +112,7 @@ def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, A
             if not daemon.stdout.strip():
                 raise SystemExit(f"the daemon printed no summary; its stderr:\n{daemon.stderr}")
             record = json.loads(daemon.stdout.strip().splitlines()[-1])
-            return {**record["timing"], "state": record["state"]}
+            return {**record["timing"], "state": record["state"], "cause": record["cause"] or ""}
     finally:
         sim.send_signal(signal.SIGTERM)
         sim.wait(timeout=10)
@@ -149,7 +150,7 @@ def main() -> None:
     )
     print(
         "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
-        "  p99_ratio  compute_p99_us"
+        "  p99_ratio  compute_p99_us  fault"
     )
     for rate in (200.0, 1000.0):
         ref = cyclictest(int(1e6 / rate), args.seconds, args.fifo)
@@ -162,7 +163,7 @@ def main() -> None:
                     f"{setup:7} {rate:6.0f} {'on' if log else 'off':>4} {t['state']:>6} "
                     f"{int(t['cycles']):7d} {int(t['overruns']):8d} {int(t['encoder_misses']):6d} "
                     f"{t['jitter_p99_us']:7.0f} {t['jitter_max_us']:7.0f} {ref['p99_us']:8.0f} "
-                    f"{ref['max_us']:7.0f} {ratio:10.2f} {t['compute_p99_us']:15.0f}",
+                    f"{ref['max_us']:7.0f} {ratio:10.2f} {t['compute_p99_us']:15.0f}  {t['cause']}",
                     flush=True,
                 )
                 time.sleep(0.5)
