@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import time
 from typing import Protocol
 
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
+_EINTR = errno.EINTR
 
 
 class _Timespec(ctypes.Structure):
@@ -74,9 +76,10 @@ class MonotonicClock:
             return
         spec = self._spec
         spec.tv_sec, spec.tv_nsec = divmod(deadline_ns, 1_000_000_000)
-        # EINTR (a signal) returns early: go back to sleep until the deadline has really passed,
-        # unless the signal handler wants the loop to act (it checks its own flags after waking).
-        self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(spec), None)
+        # A signal ends the sleep early with EINTR; its Python handler runs as soon as the call
+        # returns (it only sets flags the loop reads at its next cycle), then sleep on.
+        while self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(spec), None) == _EINTR:
+            pass
 
     def spin_until(self, deadline_ns: int) -> None:
         """Busy-wait until `deadline_ns` (the loop's optional last stretch before a deadline)."""

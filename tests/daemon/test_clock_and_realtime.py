@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import sys
 
 import pytest
@@ -94,6 +95,21 @@ def test_the_monotonic_clock_spins_to_the_deadline() -> None:
     deadline = clock.now_ns() + 2_000_000
     wait_until(clock, deadline, spin_ns=500_000)
     assert clock.now_ns() >= deadline
+
+
+def test_a_signal_does_not_end_the_sleep_before_its_deadline() -> None:
+    handled: list[int] = []
+    previous = signal.signal(signal.SIGALRM, lambda signum, _frame: handled.append(signum))
+    try:
+        clock = MonotonicClock()
+        deadline = clock.now_ns() + 200_000_000
+        signal.setitimer(signal.ITIMER_REAL, 0.02)
+        clock.sleep_until(deadline)
+        assert clock.now_ns() >= deadline
+        assert handled == [signal.SIGALRM]  # the handler ran, during the sleep
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def test_a_setting_that_cannot_be_applied_warns_and_goes_on() -> None:
