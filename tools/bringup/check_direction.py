@@ -19,7 +19,12 @@ from firmware_protocol import position_delta_counts
 
 from .errors import BringupError
 from .host import Host, positive_float
-from .motion_options import add_motion_arguments, add_wheel_pair_arguments, require_yes
+from .motion_options import (
+    add_motion_arguments,
+    add_torque_argument,
+    add_wheel_pair_arguments,
+    require_yes,
+)
 from .output import print_json, table
 from .save import save
 from .spin import spin
@@ -39,13 +44,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
         description=__doc__.split("\n")[0],
     )
     add_wheel_pair_arguments(parser)
-    parser.add_argument(
-        "--torque",
-        type=positive_float,
-        default=DEFAULT_TORQUE_NM,
-        metavar="NM",
-        help=f"test torque (default: {DEFAULT_TORQUE_NM} N m)",
-    )
+    add_torque_argument(parser, DEFAULT_TORQUE_NM, "test torque")
     parser.add_argument(
         "--seconds",
         type=positive_float,

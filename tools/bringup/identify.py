@@ -34,7 +34,12 @@ from .cycle import Sample, powered
 from .errors import BringupError, UsageError
 from .host import Host, positive_float
 from .identification import Identification, identify
-from .motion_options import add_motion_arguments, add_wheel_pair_arguments, require_yes
+from .motion_options import (
+    add_motion_arguments,
+    add_torque_argument,
+    add_wheel_pair_arguments,
+    require_yes,
+)
 from .output import print_json
 
 DEFAULT_TORQUE_NM = 0.03
@@ -51,13 +56,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
         description=__doc__.split("\n")[0],
     )
     add_wheel_pair_arguments(parser)
-    parser.add_argument(
-        "--torque",
-        type=positive_float,
-        default=DEFAULT_TORQUE_NM,
-        metavar="NM",
-        help=f"wheel torque of the steps (default: {DEFAULT_TORQUE_NM} N m)",
-    )
+    add_torque_argument(parser, DEFAULT_TORQUE_NM, "wheel torque of the steps")
     parser.add_argument(
         "--step-seconds",
         type=positive_float,

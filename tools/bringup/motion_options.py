@@ -18,6 +18,17 @@ def add_wheel_pair_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--right", type=node_id_arg, default=2, metavar="NODE", help="default 2")
 
 
+def add_torque_argument(parser: argparse.ArgumentParser, default_nm: float, what: str) -> None:
+    """`--torque NM` with a default, for the subcommands that run a fixed test torque."""
+    parser.add_argument(
+        "--torque",
+        type=positive_float,
+        default=default_nm,
+        metavar="NM",
+        help=f"{what} (default: {default_nm} N m)",
+    )
+
+
 def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("motion")
     group.add_argument(
