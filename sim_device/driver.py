@@ -242,10 +242,7 @@ class DriverFirmware:
         if applied == target:
             return applied
         if h_s != self._lag_step_s:  # the substep is nearly always the same: cache its factors
-            tau = self._time_constant_s
-            self._lag_step_s = h_s
-            self._lag_decay = math.exp(-h_s / tau)
-            self._lag_mean_gain = (1.0 - self._lag_decay) * tau / h_s
+            self._set_lag_step(h_s)
         gap = applied - target
         self._applied_nm = applied = target + gap * self._lag_decay
         if applied > self._trip_nm or applied < -self._trip_nm:
@@ -253,6 +250,13 @@ class DriverFirmware:
             self._fault(FaultCode.OVERCURRENT, min(round(current_a * 100), _DETAIL_MAX), t_end_ns)
             self._flush()
         return target + gap * self._lag_mean_gain
+
+    def _set_lag_step(self, h_s: float) -> None:
+        """The first-order lag's decay and mean-torque gain over a substep of `h_s` seconds."""
+        tau = self._time_constant_s
+        self._lag_step_s = h_s
+        self._lag_decay = math.exp(-h_s / tau)
+        self._lag_mean_gain = (1.0 - self._lag_decay) * tau / h_s
 
     def current_steps(self, h_s: float, steps: int) -> tuple[list[float], float] | None:
         """`current_step` over `steps` substeps of `h_s` seconds, looked ahead in one call.
@@ -267,10 +271,7 @@ class DriverFirmware:
         if applied == target:
             return [applied] * steps, applied
         if h_s != self._lag_step_s:
-            tau = self._time_constant_s
-            self._lag_step_s = h_s
-            self._lag_decay = math.exp(-h_s / tau)
-            self._lag_mean_gain = (1.0 - self._lag_decay) * tau / h_s
+            self._set_lag_step(h_s)
         decay, mean_gain, trip = self._lag_decay, self._lag_mean_gain, self._trip_nm
         means = []
         for _ in range(steps):
