@@ -1,17 +1,21 @@
 """Encode + decode time per frame of ENCODER and TORQUE: this project's codec against cantools.
 
 Both sides do the same work on the same frames: encode the signals, compute the E2E Profile 2
-CRC, decode, and check the CRC. Times are the best of several rounds, per frame. Prints figures;
-asserts nothing. Goal: at most 2 us per frame and at least 10 times faster than cantools.
+CRC, decode, and check the CRC. Times are per frame: the best of several rounds (the code's own
+cost; a slower round is the machine doing something else) and, in brackets, their median (what a
+busy machine gives). Prints figures; asserts nothing. Goal: at most 2 us per frame and at least 10
+times faster than cantools, on the best rounds.
 
-    .venv/bin/python benchmarks/bench_codec.py
+    .venv/bin/python benchmarks/bench_codec.py [--rounds 25]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import random
+import statistics
 import time
 from collections.abc import Callable
 from typing import Any
@@ -24,7 +28,7 @@ from firmware_protocol.e2e import data_id
 from firmware_protocol.files import DBC_PATH
 
 FRAMES = 2000
-ROUNDS = 7
+ROUNDS = 25
 GOAL_US = 2.0
 GOAL_RATIO = 10.0
 
@@ -51,13 +55,14 @@ def _torques(rng: random.Random) -> list[Torque]:
     ]
 
 
-def _best_per_frame_us(run: Callable[[], None]) -> float:
-    best = float("inf")
-    for _ in range(ROUNDS):
+def _per_frame_us(run: Callable[[], None], rounds: int) -> tuple[float, float]:
+    """The best and the median time per frame over `rounds` runs of `run`, in microseconds."""
+    times = []
+    for _ in range(rounds):
         start = time.perf_counter()
         run()
-        best = min(best, time.perf_counter() - start)
-    return best / FRAMES * 1e6
+        times.append((time.perf_counter() - start) / FRAMES * 1e6)
+    return min(times), statistics.median(times)
 
 
 def _codec_run(messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
@@ -96,7 +101,7 @@ def _noop_call_ns() -> float:
         for _ in range(FRAMES):
             noop()
 
-    return _best_per_frame_us(run) * 1000
+    return _per_frame_us(run, ROUNDS)[0] * 1000
 
 
 def _cantools_run(db: Any, messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
@@ -128,7 +133,21 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _cpu_ticks() -> tuple[int, int] | None:
+    """(stolen, total) CPU ticks of the whole machine so far, from /proc/stat; None elsewhere."""
+    try:
+        with open("/proc/stat", encoding="utf-8") as stat:
+            fields = [int(field) for field in stat.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return fields[7], sum(fields)
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=ROUNDS, help=f"rounds (default {ROUNDS})")
+    args = parser.parse_args()
+    rounds = max(1, args.rounds)
     rng = random.Random(1)
     db = cantools.database.load_file(str(DBC_PATH))
     print(
@@ -136,24 +155,35 @@ def main() -> None:
         f"{platform.python_version()}, cantools {cantools.__version__}"
     )
     print(f"calibration: a loop step calling a no-op function takes {_noop_call_ns():.0f} ns here")
-    print(f"{FRAMES} frames, best of {ROUNDS} rounds; encode + E2E CRC + decode + CRC check")
-    print("message     codec us  (encode  decode)  cantools us   ratio")
+    print(
+        f"{FRAMES} frames, best (median) of {rounds} rounds; encode + E2E CRC + decode + CRC check"
+    )
+    print("message     codec us  (median)  encode  decode  cantools us  (median)   ratio")
+    ticks_before = _cpu_ticks()
     met = True
     for name, messages in (("ENCODER", _encoders(rng)), ("TORQUE", _torques(rng))):
         for message in messages:  # the two sides must agree on every frame before timing
             assert decode(message.encode()) == message
-        codec_us = _best_per_frame_us(_codec_run(messages))
-        encode_us = _best_per_frame_us(_codec_encode_run(messages))
-        decode_us = _best_per_frame_us(_codec_decode_run(messages))
-        cantools_us = _best_per_frame_us(_cantools_run(db, messages))
+        codec_us, codec_median_us = _per_frame_us(_codec_run(messages), rounds)
+        encode_us, _ = _per_frame_us(_codec_encode_run(messages), rounds)
+        decode_us, _ = _per_frame_us(_codec_decode_run(messages), rounds)
+        cantools_us, cantools_median_us = _per_frame_us(_cantools_run(db, messages), rounds)
         ratio = cantools_us / codec_us
         met = met and codec_us <= GOAL_US and ratio >= GOAL_RATIO
         print(
-            f"{name:<10}{codec_us:>10.2f}{encode_us:>9.2f}{decode_us:>9.2f}"
-            f"{cantools_us:>13.2f}{ratio:>7.1f}x"
+            f"{name:<10}{codec_us:>10.2f}{codec_median_us:>10.2f}{encode_us:>8.2f}"
+            f"{decode_us:>8.2f}{cantools_us:>13.2f}{cantools_median_us:>10.2f}{ratio:>7.1f}x"
+        )
+    ticks_after = _cpu_ticks()
+    if ticks_before is not None and ticks_after is not None:
+        stolen = ticks_after[0] - ticks_before[0]
+        total = ticks_after[1] - ticks_before[1]
+        print(
+            f"CPU time the hypervisor took from this machine during the timing: "
+            f"{100 * stolen / max(total, 1):.0f} % (/proc/stat steal)"
         )
     print(
-        f"goal (<= {GOAL_US} us per frame, >= {GOAL_RATIO:.0f}x cantools): "
+        f"goal (<= {GOAL_US} us per frame, >= {GOAL_RATIO:.0f}x cantools, best rounds): "
         f"{'met' if met else 'NOT met'}"
     )
 
