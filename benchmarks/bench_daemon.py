@@ -10,6 +10,10 @@ For each rate it runs the daemon on the wall clock against the emulator, in two 
 each with the run log on and off. cyclictest (Debian's rt-tests) measures the machine's own
 wake-up latency at the same interval and scheduling policy. Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, and the daemon's compute p99.
+
+First it times the loop's own work for one cycle (SYNC and TORQUE encoded, odometry, AFSMC step,
+on a recorded run's inputs) right after a 1 ms sleep and again at once: on a machine whose caches
+go cold while the loop sleeps, the first figure is what each real-time cycle pays.
 """
 
 from __future__ import annotations
@@ -26,8 +30,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from bench_control import recorded_inputs
+
 from afsmc_hil.config import config_for_scenario, parse_config
+from afsmc_hil.controllers import make_controller
 from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.odometry import Odometry
+from afsmc_hil.scenario import load_scenario
+from firmware_protocol import Sync, Torque
 
 BIN = Path(sys.executable).parent
 
@@ -59,6 +70,38 @@ def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
             p99 = float(bucket)
             break
     return {"p99_us": p99, "max_us": maximum}
+
+
+def cold_and_hot_cycle_us(samples: int = 1000) -> tuple[float, float]:
+    """Median time of one cycle's computation right after a 1 ms sleep, and right after the
+    previous cycle's, in microseconds."""
+    scenario = load_scenario("paper-circle")
+    inputs = recorded_inputs(scenario)
+    controller = make_controller(scenario.robot, scenario.controller)
+    start = scenario.initial_pose
+    odometry = Odometry(scenario.robot, start.x_m, start.y_m, start.theta_rad)
+    period_s = 1.0 / scenario.control_rate_hz
+    perf = time.perf_counter_ns
+
+    def cycle(k: int) -> None:
+        (counts_right, counts_left, speed_right, speed_left), reference = inputs[k % len(inputs)]
+        Sync(k & 0xFF).encode()
+        estimate = odometry.update(counts_right, counts_left, period_s, speed_right, speed_left)
+        out = controller.step(estimate, reference)
+        Torque(k & 0x0F, out.tau_left_nm, out.tau_right_nm).encode()
+
+    cold: list[int] = []
+    hot: list[int] = []
+    for k in range(0, 2 * samples, 2):
+        time.sleep(0.001)
+        t0 = perf()
+        cycle(k)
+        t1 = perf()
+        cycle(k + 1)
+        t2 = perf()
+        cold.append(t1 - t0)
+        hot.append(t2 - t1)
+    return float(np.median(cold)) / 1e3, float(np.median(hot)) / 1e3
 
 
 SPIN = 0.0
@@ -147,6 +190,11 @@ def main() -> None:
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
         f"spin {SPIN:g} of the period, miss limit {MISS_LIMIT}"
+    )
+    cold_us, hot_us = cold_and_hot_cycle_us()
+    print(
+        f"one cycle's computation: {cold_us:.1f} us after a 1 ms sleep, {hot_us:.1f} us right "
+        f"after another (median of 1000; {cold_us / hot_us:.1f}x)"
     )
     print(
         "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
