@@ -12,8 +12,9 @@ wake-up latency at the same interval and scheduling policy. Printed: wake-up lat
 max of the daemon and of cyclictest, their ratio, and the daemon's compute p99.
 
 First it times the loop's own work for one cycle (SYNC and TORQUE encoded, odometry, AFSMC step,
-on a recorded run's inputs) right after a 1 ms sleep and again at once: on a machine whose caches
-go cold while the loop sleeps, the first figure is what each real-time cycle pays.
+on a recorded run's inputs) right after a 1 ms sleep, after a 1 ms busy-wait, and right after
+another cycle: where a CPU that sleeps loses its caches (a virtual machine whose idle CPU goes
+back to the host), the first figure is what each real-time cycle pays.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -72,8 +74,16 @@ def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
     return {"p99_us": p99, "max_us": maximum}
 
 
-def cold_and_hot_cycle_us(samples: int = 1000) -> tuple[float, float]:
-    """Median time of one cycle's computation right after a 1 ms sleep, and right after the
+def _busy_wait(seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def cycle_after_pause_us(
+    pause: Callable[[float], None], samples: int = 1000
+) -> tuple[float, float]:
+    """Median time of one cycle's computation right after `pause(0.001)`, and right after the
     previous cycle's, in microseconds."""
     scenario = load_scenario("paper-circle")
     inputs = recorded_inputs(scenario)
@@ -90,18 +100,18 @@ def cold_and_hot_cycle_us(samples: int = 1000) -> tuple[float, float]:
         out = controller.step(estimate, reference)
         Torque(k & 0x0F, out.tau_left_nm, out.tau_right_nm).encode()
 
-    cold: list[int] = []
-    hot: list[int] = []
+    after_pause: list[int] = []
+    after_cycle: list[int] = []
     for k in range(0, 2 * samples, 2):
-        time.sleep(0.001)
+        pause(0.001)
         t0 = perf()
         cycle(k)
         t1 = perf()
         cycle(k + 1)
         t2 = perf()
-        cold.append(t1 - t0)
-        hot.append(t2 - t1)
-    return float(np.median(cold)) / 1e3, float(np.median(hot)) / 1e3
+        after_pause.append(t1 - t0)
+        after_cycle.append(t2 - t1)
+    return float(np.median(after_pause)) / 1e3, float(np.median(after_cycle)) / 1e3
 
 
 SPIN = 0.0
@@ -191,10 +201,11 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
         f"spin {SPIN:g} of the period, miss limit {MISS_LIMIT}"
     )
-    cold_us, hot_us = cold_and_hot_cycle_us()
+    slept_us, hot_us = cycle_after_pause_us(time.sleep)
+    spun_us, _ = cycle_after_pause_us(_busy_wait)
     print(
-        f"one cycle's computation: {cold_us:.1f} us after a 1 ms sleep, {hot_us:.1f} us right "
-        f"after another (median of 1000; {cold_us / hot_us:.1f}x)"
+        f"one cycle's computation (median of 1000): {slept_us:.1f} us after a 1 ms sleep, "
+        f"{spun_us:.1f} us after a 1 ms busy-wait, {hot_us:.1f} us right after another cycle"
     )
     print(
         "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
