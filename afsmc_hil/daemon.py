@@ -92,12 +92,17 @@ class FaultCause(enum.Enum):
     TORQUE_INVALID = "computed torque not finite or out of range"
     RUNAWAY = "tracking error beyond the safety limit"
     TRANSPORT = "bus failure"
+    STOP_TIMEOUT = "driver not disabled"
     INTERNAL = "internal error"
 
 
 #: The process exit code of each way a run can end (DONE is 0).
 EXIT_FAULT = 1
 EXIT_CONFIG = 2
+
+
+class _StopRequested(Exception):
+    """A stop was requested before the cycles began."""
 
 
 class DaemonFault(Exception):
@@ -276,6 +281,7 @@ class ControlDaemon:
         self._held: tuple[CycleRecord, int] | None = None
         self._unknown_frames = 0
         self._cycle = 0
+        self._torque_cycle = -1  # the cycle whose TORQUE went out last
         self._deadline = 0
 
     # ------------------------------------------------------------------ public
@@ -292,8 +298,13 @@ class ControlDaemon:
         for warning in applied.warnings:
             self._warn(warning)
         try:
-            self._connect()
-            self._loop()
+            try:
+                self._connect()
+            except _StopRequested:
+                # Nothing was enabled yet: DISABLE, for a driver an earlier run left enabled.
+                self._begin_stop("stop requested (SIGTERM or SIGINT) while connecting")
+            else:
+                self._loop()
             self._set_state(DaemonState.DONE, "safe stop complete")
         except DaemonFault as fault:
             cause, message = fault.cause, fault.message
@@ -408,10 +419,17 @@ class ControlDaemon:
     def _wait_for(
         self, done: Callable[[], bool], timeout_s: float, fault: Callable[[], DaemonFault]
     ) -> None:
-        """Handle frames until `done()`; outside the cycles, before SYNC runs."""
+        """Handle frames until `done()`; outside the cycles, before SYNC runs.
+
+        What is received goes to the log as it comes. A requested stop ends the wait
+        (`_StopRequested`).
+        """
         deadline = time.monotonic() + timeout_s
         reply_timeout = self.config.settings.loop.lockstep_reply_timeout_s
         while not done():
+            self._flush_records()
+            if self._stop_requested:
+                raise _StopRequested
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise fault()
@@ -537,6 +555,7 @@ class ControlDaemon:
                         f"(limit {max_error} m)",
                     )
                 self._send(Torque(k & 0x0F, tau_left, tau_right).encode(), wake)
+                self._torque_cycle = k
                 t_d = perf()
                 compute_ns = (t_b - t_a) + (t_d - t_c)
                 overrun = realtime and self.clock.now_ns() > deadline + period
@@ -549,18 +568,28 @@ class ControlDaemon:
             else:
                 # Zero torque outside RUNNING: it feeds the watchdog of an enabled driver.
                 self._send(Torque(k & 0x0F, 0.0, 0.0).encode(), wake)
+                self._torque_cycle = k
                 if self.state is DaemonState.STOPPING:
-                    if all(d.state is not DriverState.ENABLED for d in self.drivers):
+                    for d in self.drivers:
+                        if d.state is DriverState.FAULT or d.fault_frame is not None:
+                            raise DaemonFault(
+                                FaultCause.DRIVER_FAULT,
+                                f"during the safe stop: {self._driver_problem(d)}",
+                            )
+                    if all(d.state is DriverState.IDLE for d in self.drivers):
                         self._flush_records()
                         return
                     if wake > stop_deadline:
-                        self._warn(
-                            "safe stop: not every driver reported IDLE within "
-                            f"{settings.safety.stop_timeout_s} s after DISABLE; "
-                            "zero torque was sent"
+                        raise DaemonFault(
+                            FaultCause.STOP_TIMEOUT,
+                            f"not IDLE within {settings.safety.stop_timeout_s} s after "
+                            "DISABLE: "
+                            + ", ".join(
+                                self._driver_problem(d)
+                                for d in self.drivers
+                                if d.state is not DriverState.IDLE
+                            ),
                         )
-                        self._flush_records()
-                        return
             self._flush_records()
 
             if self.notifier.enabled:
@@ -644,11 +673,19 @@ class ControlDaemon:
             d.fault_frame = None
 
     def _enter_fault(self, fault: DaemonFault) -> None:
-        """Zero torque, drivers disabled, reason recorded. Never raises."""
-        for frame in (
-            Torque(self._cycle & 0x0F, 0.0, 0.0).encode(),
-            Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode(),
-        ):
+        """Drivers disabled, zero torque, reason recorded. Never raises.
+
+        DISABLE first: it stops the power stage at once. The zero TORQUE is for a driver that
+        missed the DISABLE; a driver accepts it only with the counter of the last SYNC and not
+        twice, so if this cycle's TORQUE has gone already a new SYNC comes first.
+        """
+        frames = [Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode()]
+        counter = self._cycle
+        if self._torque_cycle == counter:
+            counter += 1
+            frames.append(Sync(counter & 0xFF).encode())
+        frames.append(Torque(counter & 0x0F, 0.0, 0.0).encode())
+        for frame in frames:
             try:
                 self._send(frame)
             except Exception:  # the bus is gone: the drivers' watchdogs stop the motors

@@ -171,14 +171,26 @@ class ProcessLogSink:
             self._proc.stdout.close()
 
     def put(self, record: Record) -> bool:
-        return self._send(_clip(record), 1)
+        return self._write(pickle.dumps(_clip(record), protocol=pickle.HIGHEST_PROTOCOL), 1)
 
     def put_batch(self, records: list[Record]) -> bool:
-        """One pickle and one write for a whole cycle: the cheapest hand-off there is."""
-        return self._send([_clip(r) for r in records], len(records))
+        """One pickle and one write for a whole cycle: the cheapest hand-off there is.
 
-    def _send(self, item: object, count: int) -> bool:
-        data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
+        A batch too long for one atomic write (the frames of a long start-up) goes in halves.
+        """
+        return self._send_split([_clip(r) for r in records])
+
+    def _send_split(self, records: list[Record]) -> bool:
+        if not records:
+            return True
+        data = pickle.dumps(records, protocol=pickle.HIGHEST_PROTOCOL)
+        if len(records) == 1 or _LENGTH.size + len(data) <= _PIPE_BUF:
+            return self._write(data, len(records))
+        half = len(records) // 2
+        first = self._send_split(records[:half])
+        return self._send_split(records[half:]) and first
+
+    def _write(self, data: bytes, count: int) -> bool:
         frame = _LENGTH.pack(len(data)) + data
         if len(frame) > _PIPE_BUF:
             self.drops += count

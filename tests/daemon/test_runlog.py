@@ -20,6 +20,7 @@ from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import (
     CONTROLLER_FIELDS,
     TIMING_MESSAGE,
+    TOPIC_CAN_RX,
     TOPIC_CAN_TX,
     TOPIC_CONTROLLER,
     TOPIC_LOG,
@@ -160,6 +161,20 @@ def test_process_sink_writes_a_complete_file(tmp_path: Path) -> None:
     topics = _messages_by_topic(path)
     assert [m["cycle"] for m in topics[TOPIC_TIMING]] == list(range(500))
     assert str(topics[TOPIC_LOG][0]["message"]).endswith("[cut]")
+
+
+def test_a_batch_longer_than_one_atomic_write_goes_in_parts_and_nothing_is_dropped(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "run.mcap"
+    sink = ProcessLogSink(
+        path, epoch_offset_ns=0, run_info=RUN_INFO, config=CONFIG, internal_names=("s_x",)
+    )
+    frames = [CanRecord(k * 1000, False, 0x701, bytes(8)) for k in range(1000)]  # ~30 kB
+    assert sink.put_batch(frames)
+    sink.close({"state": "DONE"})
+    assert sink.drops == 0
+    assert len(messages_by_topic(path)[TOPIC_CAN_RX]) == 1000
 
 
 def test_a_writer_that_cannot_open_its_file_is_an_error_at_start(tmp_path: Path) -> None:

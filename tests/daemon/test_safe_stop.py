@@ -1,0 +1,136 @@
+"""How runs end: a stop while connecting, a safe stop that fails, the zero torque of a fault."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import pytest
+
+from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.harness import run_on_emulator
+from firmware_protocol import (
+    SYNC_ID,
+    TORQUE_ID,
+    Command,
+    CommandCode,
+    DriverState,
+    Fault,
+    FaultCode,
+    Frame,
+    Sync,
+    Torque,
+    decode,
+)
+from sim_device.emulator import RobotEmulator
+from sim_device.faults import Faults
+from tests.daemon.test_daemon_on_emulator import BusSpy, assert_stopped_safely, config
+
+
+class _Spy(BusSpy):
+    """A BusSpy that can keep DISABLE off the bus and make a driver fault once it was sent."""
+
+    def __init__(self, inner: Any, *, swallow_disable: bool = False, fault_node: int = 0) -> None:
+        super().__init__(inner)
+        self.swallow_disable = swallow_disable
+        self.fault_node = fault_node
+        self.disable_sent = False
+        self.injected = False
+
+    def send(self, frame: Frame) -> None:
+        message = decode(frame)
+        if isinstance(message, Command) and message.command is CommandCode.DISABLE:
+            self.disable_sent = True
+            if self.swallow_disable:
+                self.sent.append(frame)
+                return
+        super().send(frame)
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        if self.fault_node and self.disable_sent and not self.injected:
+            self.injected = True
+            return Fault(self.fault_node, FaultCode.OVERCURRENT, DriverState.ENABLED, 1234).encode()
+        return super().recv(timeout_s)
+
+
+def _run(cfg: Any, **spy_options: Any) -> tuple[Any, _Spy]:
+    spies: list[_Spy] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(_Spy(daemon.transport, **spy_options))
+        daemon.transport = spies[-1]
+
+    return run_on_emulator(cfg, before_run=install), spies[0]
+
+
+def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled() -> None:
+    spies: list[BusSpy] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(BusSpy(daemon.transport))
+        daemon.transport = spies[-1]
+        threading.Timer(0.3, daemon.request_stop).start()  # SIGTERM while a driver is silent
+
+    start = time.monotonic()
+    run = run_on_emulator(
+        config(safety={"connect_timeout_s": 5.0}),
+        realtime=True,
+        faults=Faults(mute_node_id=2),
+        before_run=install,
+    )
+    assert time.monotonic() - start < 3.0  # not the 5 s connect timeout
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert run.result.exit_code == 0
+    commands = spies[0].commands()
+    assert CommandCode.ENABLE not in commands
+    assert commands[-1] is CommandCode.DISABLE
+
+
+def test_a_driver_that_faults_during_the_safe_stop_ends_the_run_in_fault() -> None:
+    run, spy = _run(config(loop={"duration_s": 0.5}), fault_node=2)
+    assert spy.injected
+    assert run.result.state is DaemonState.FAULT
+    assert run.result.cause is FaultCause.DRIVER_FAULT
+    assert "during the safe stop" in run.result.message
+    assert "OVERCURRENT" in run.result.message
+    assert run.result.exit_code == 1
+    assert_stopped_safely(spy)
+
+
+def test_drivers_still_enabled_after_the_stop_timeout_end_the_run_in_fault() -> None:
+    run, spy = _run(
+        config(loop={"duration_s": 0.5}, safety={"stop_timeout_s": 0.1}), swallow_disable=True
+    )
+    assert run.result.state is DaemonState.FAULT
+    assert run.result.cause is FaultCause.STOP_TIMEOUT
+    assert "not IDLE within 0.1 s" in run.result.message
+    assert "ENABLED" in run.result.message
+    assert run.result.exit_code == 1
+    assert_stopped_safely(spy)
+
+
+def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_accepts(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A driver takes a TORQUE only with the last SYNC's counter and never the same counter
+    twice: after this cycle's TORQUE, the fault's zero TORQUE needs a SYNC of its own."""
+    original = ControlDaemon._record_cycle
+
+    def failing(self: ControlDaemon, k: int, *args: Any) -> None:
+        if k == 300:
+            raise RuntimeError("a bug after the TORQUE of cycle 300")
+        original(self, k, *args)
+
+    monkeypatch.setattr(ControlDaemon, "_record_cycle", failing)
+    run, spy = _run(config(), swallow_disable=True)  # as if the drivers missed the DISABLE
+    assert run.result.cause is FaultCause.INTERNAL
+    tail = [decode(f) for f in spy.sent if f.arbitration_id in (SYNC_ID, TORQUE_ID)][-4:]
+    sync, torque, new_sync, zero = tail
+    assert isinstance(sync, Sync) and isinstance(torque, Torque)
+    assert isinstance(new_sync, Sync) and isinstance(zero, Torque)
+    assert torque.counter == sync.counter & 0x0F and torque.left_nm != 0.0
+    assert new_sync.counter == (sync.counter + 1) & 0xFF
+    assert zero.counter == new_sync.counter & 0x0F != torque.counter
+    assert zero.left_nm == zero.right_nm == 0.0
+    assert_stopped_safely(spy)
