@@ -1,8 +1,9 @@
 """`afsmc-hil run --config FILE`: the control daemon, as systemd starts it on the robot.
 
-The configuration is read and checked completely before the bus is opened: a bad file exits 2
-having touched nothing. SIGTERM and SIGINT start the safe stop (zero torque, drivers disabled,
-log closed) and the exit code is 0; a FAULT exits 1 so that systemd's Restart=on-failure acts.
+The configuration is read and checked completely before the bus is opened, and so is the log
+directory (created if need be): a bad file or an unusable directory exits 2 having touched
+nothing. SIGTERM and SIGINT start the safe stop (zero torque, drivers disabled, log closed)
+and the exit code is 0; a FAULT exits 1 so that systemd's Restart=on-failure acts.
 State changes go to stderr, one line each (the journal), and to the run log.
 """
 
@@ -17,9 +18,10 @@ from typing import Any
 
 from afsmc_hil.cli_support import add_debug_flag
 from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
-from afsmc_hil.config import load_config
+from afsmc_hil.config import DaemonConfig, load_config
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
+from afsmc_hil.errors import ConfigError
 from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
 from afsmc_hil.log_sink import LogSink
 from afsmc_hil.sd_notify import Notifier
@@ -60,11 +62,36 @@ def _report(line: str) -> None:
     print(f"afsmc-hil: {line}", file=sys.stderr, flush=True)
 
 
+def _log_directory(args: argparse.Namespace, config: DaemonConfig) -> Path:
+    """The run log's folder, created if need be, or a ConfigError naming where it was set."""
+    env = os.environ.get("AFSMC_LOG_DIR")
+    directory: Path
+    if args.log_dir is not None:
+        directory, origin = args.log_dir, "--log-dir"
+    elif env:
+        directory, origin = Path(env), "AFSMC_LOG_DIR"
+    else:
+        directory = Path(config.settings.log.directory)
+        origin = f"{config.source}: key 'log.directory'"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        reason = "it exists and is not a directory"
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+    else:
+        if os.access(directory, os.W_OK | os.X_OK):
+            return directory
+        reason = "not writable"
+    raise ConfigError(f"{origin}: cannot use the log directory {directory}: {reason}")
+
+
 def run(args: argparse.Namespace) -> int:
     """The `run` command's exit code: 0 after a safe stop, 1 after a FAULT."""
     config = load_config(args.config)  # ConfigError: reported by the CLI, exit 2
     log_settings = config.settings.log
-    log_dir = args.log_dir or Path(os.environ.get("AFSMC_LOG_DIR") or log_settings.directory)
+    # Before the bus is opened: a directory that cannot take the log is a configuration error.
+    log_dir = _log_directory(args, config) if log_settings.enabled else None
     bus = config.settings.bus
     clock: Clock = LockstepClock() if args.lockstep else MonotonicClock()
     controller = make_controller(config.scenario.robot, config.scenario.controller)
@@ -74,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     log: LogSink | None = None
     path: Path | None = None
     try:
-        if log_settings.enabled:
+        if log_dir is not None:
             path = run_log_path(log_dir, config.scenario.name, controller.name)
             log = open_run_log(
                 config,
