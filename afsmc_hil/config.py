@@ -6,7 +6,10 @@ given, that scenario is the base and the file's own `[robot]`, `[controller]`, `
 tables override it key by key. Every key is declared once, with unit, default and range, on the
 dataclasses below (and on the scenario's); `config_schema_markdown()` renders them. An unknown
 key, a wrong type or an out-of-range value is a `ConfigError` naming the file and the key, raised
-before anything touches the bus. Parsing is pure; `load_config` reads the file.
+before anything touches the bus, and so are combinations that cannot work (`cross_check`): a
+control rate beyond the loop's, a driver watchdog that a single lost TORQUE frame would trip, a
+heartbeat timeout not longer than the drivers' heartbeat period. Parsing is pure; `load_config`
+reads the file.
 """
 
 from __future__ import annotations
@@ -18,9 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.errors import ConfigError
-from afsmc_hil.params import check_params, from_table, param, schema_rows, section
+from afsmc_hil.errors import ConfigError, ScenarioError
+from afsmc_hil.params import check_params, from_table, param, schema_rows, section, spec_of
 from afsmc_hil.scenario import Scenario, parse_scenario, read_scenario_table
+from firmware_protocol.params import parameter
 
 
 @dataclass(frozen=True)
@@ -160,7 +164,10 @@ class LogConfig:
 
     enabled: bool = param(True, "", "write a run log")
     directory: str = param(
-        "runs", "", "folder of the run logs; the environment's AFSMC_LOG_DIR overrides it"
+        "runs",
+        "",
+        "folder of the run logs (a relative path is taken from the working directory), created "
+        "if missing and checked before the bus is opened; AFSMC_LOG_DIR and --log-dir override it",
     )
     chunk_size_bytes: int = param(
         262_144, "bytes", "largest uncompressed MCAP chunk", ge=4096, le=64 * 1024 * 1024
@@ -177,7 +184,12 @@ class LogConfig:
 class DaemonSettings:
     """The daemon's own tables of a config file."""
 
-    scenario: str = param("", "", "a scenario name or path to build on; empty: this file alone")
+    scenario: str = param(
+        "",
+        "",
+        "a shipped scenario's name, or the path of a scenario file (a relative path is taken "
+        "from this file's folder), to build on; empty: this file alone",
+    )
     bus: BusConfig = field(default_factory=BusConfig, metadata=section("the bus"))
     loop: LoopConfig = field(default_factory=LoopConfig, metadata=section("the loop"))
     safety: SafetyConfig = field(default_factory=SafetyConfig, metadata=section("safety"))
@@ -188,6 +200,42 @@ class DaemonSettings:
 
 
 DAEMON_KEYS = frozenset(f.name for f in dataclasses.fields(DaemonSettings))
+
+TOP_LEVEL_KEYS = tuple(
+    f.name
+    for cls in (Scenario, DaemonSettings)
+    for f in dataclasses.fields(cls)
+    if f.init and spec_of(f) is not None
+)
+"""Every key a config file may have at its top level: the scenario's, then the daemon's."""
+
+WATCHDOG_MIN_PERIODS = 3
+"""The drivers' watchdog must last at least this many control periods. One TORQUE frame lost
+(or rejected, or its cycle skipped after an overrun) leaves two periods between accepted ones,
+and a TORQUE goes out anywhere from just after SYNC to the end of the receive window (up to
+RECEIVE_WINDOW_MAX of the period) plus the controller's time: nearly a third period."""
+
+
+def _rate_limit_hz() -> float:
+    spec = spec_of(LoopConfig.__dataclass_fields__["rate_hz"])
+    assert spec is not None and spec.le is not None
+    return spec.le
+
+
+_RATE_LIMIT_HZ = _rate_limit_hz()
+"""The daemon loop's highest rate: loop.rate_hz's upper limit, whatever set the rate."""
+
+
+def _driver_heartbeat_period_ms() -> float:
+    default = parameter("heartbeat_period_ms").default
+    assert default is not None
+    return float(default)
+
+
+DRIVER_HEARTBEAT_PERIOD_MS = _driver_heartbeat_period_ms()
+"""The drivers' HEARTBEAT period: their `heartbeat_period_ms` parameter, which the daemon does
+not write, so a driver runs with the protocol's default unless set otherwise with the bring-up
+tool."""
 
 
 @dataclass(frozen=True)
@@ -223,15 +271,32 @@ def _merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, An
     return out
 
 
-def parse_config(document: Mapping[str, Any], *, source: str) -> DaemonConfig:
-    """A `DaemonConfig` from a parsed TOML document; every error names `source` and the key."""
+def parse_config(
+    document: Mapping[str, Any], *, source: str, directory: Path | None = None
+) -> DaemonConfig:
+    """A `DaemonConfig` from a parsed TOML document; every error names `source` and the key.
+
+    A relative `scenario` path is taken from `directory` (the config file's folder), or from
+    the working directory when None.
+    """
+    for key in document:
+        if key not in TOP_LEVEL_KEYS:
+            raise ConfigError(
+                f"{source}: unknown key '{key}'; expected one of: {', '.join(TOP_LEVEL_KEYS)}"
+            )
     own = {k: v for k, v in document.items() if k in DAEMON_KEYS}
     rest = {k: v for k, v in document.items() if k not in DAEMON_KEYS}
     settings = from_table(DaemonSettings, own, source=source, keypath="")
     name = Path(source).stem
+    rate_source = source
     if settings.scenario:
-        base, base_source, name = read_scenario_table(settings.scenario)
+        try:
+            base, base_source, name = read_scenario_table(settings.scenario, relative_to=directory)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{source}: key 'scenario': {exc}") from None
         parse_scenario(base, source=base_source, name=name)  # its own errors name its own file
+        if "control_rate_hz" not in rest and "control_rate_hz" in base:
+            rate_source = base_source
         rest = _merge(base, rest)
     scenario = parse_scenario(rest, source=source, name=name)
     if scenario.robot.torque_limit_nm > settings.safety.torque_limit_nm:
@@ -240,7 +305,44 @@ def parse_config(document: Mapping[str, Any], *, source: str) -> DaemonConfig:
             f"{scenario.robot.torque_limit_nm} N m is above safety.torque_limit_nm "
             f"{settings.safety.torque_limit_nm} N m"
         )
+    cross_check(settings, scenario, source=source, rate_source=rate_source)
     return DaemonConfig(settings, scenario, source, {**rest, **own})
+
+
+def cross_check(
+    settings: DaemonSettings, scenario: Scenario, *, source: str, rate_source: str
+) -> None:
+    """The combinations of keys that cannot work, as a `ConfigError` naming `source` and a key.
+
+    `rate_source` is the file whose `control_rate_hz` the scenario's rate comes from.
+    """
+    if settings.loop.rate_hz:
+        rate_hz, rate_key = settings.loop.rate_hz, "loop.rate_hz"
+    else:
+        rate_hz, rate_key = scenario.control_rate_hz, "control_rate_hz"
+        if rate_hz > _RATE_LIMIT_HZ:
+            where = "" if rate_source == source else f" (from the scenario {rate_source})"
+            raise ConfigError(
+                f"{source}: key 'control_rate_hz': the control rate {rate_hz:g} Hz{where} is "
+                f"above the daemon loop's limit of {_RATE_LIMIT_HZ:g} Hz (loop.rate_hz's "
+                "range); set a lower control_rate_hz or loop.rate_hz"
+            )
+    safety = settings.safety
+    period_ms = 1000.0 / rate_hz
+    if safety.driver_watchdog_ms * rate_hz < WATCHDOG_MIN_PERIODS * 1000.0:
+        raise ConfigError(
+            f"{source}: key 'safety.driver_watchdog_ms': expected at least "
+            f"{WATCHDOG_MIN_PERIODS} control periods ({WATCHDOG_MIN_PERIODS * period_ms:g} ms "
+            f"at {rate_hz:g} Hz, {rate_key}) so that one lost TORQUE frame does not trip the "
+            f"drivers' watchdog, got {safety.driver_watchdog_ms} ms"
+        )
+    if safety.heartbeat_timeout_s * 1000.0 <= DRIVER_HEARTBEAT_PERIOD_MS:
+        raise ConfigError(
+            f"{source}: key 'safety.heartbeat_timeout_s': expected more than the drivers' "
+            f"HEARTBEAT period of {DRIVER_HEARTBEAT_PERIOD_MS:g} ms (their heartbeat_period_ms "
+            f"parameter's default, not written by the daemon), got "
+            f"{safety.heartbeat_timeout_s:g} s"
+        )
 
 
 def load_config(path: str | Path) -> DaemonConfig:
@@ -254,7 +356,7 @@ def load_config(path: str | Path) -> DaemonConfig:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
-    return parse_config(document, source=source)
+    return parse_config(document, source=source, directory=Path(path).parent)
 
 
 def config_for_scenario(scenario_name_or_path: str, **tables: Mapping[str, Any]) -> DaemonConfig:

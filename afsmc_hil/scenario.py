@@ -142,16 +142,23 @@ def load_scenario(name_or_path: str) -> Scenario:
     return parse_scenario(table, source=source, name=name)
 
 
-def read_scenario_table(name_or_path: str) -> tuple[dict[str, object], str, str]:
-    """The parsed TOML of a scenario file or shipped scenario, with its source and name."""
+def read_scenario_table(
+    name_or_path: str, *, relative_to: Path | None = None
+) -> tuple[dict[str, object], str, str]:
+    """The parsed TOML of a scenario file or shipped scenario, with its source and name.
+
+    As in `load_scenario`, a path is told from a name by its `.toml` ending, a path separator
+    or an existing file. A relative path is taken from the folder `relative_to` (the file that
+    names the scenario), or from the working directory when None.
+    """
     path = Path(name_or_path)
+    if relative_to is not None and not path.is_absolute():
+        path = relative_to / path
     if path.suffix == ".toml" or "/" in name_or_path or path.is_file():
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
-            raise ScenarioError(
-                f"{name_or_path}: cannot read the scenario: {exc.strerror}"
-            ) from None
+            raise ScenarioError(f"{path}: cannot read the scenario: {exc.strerror}") from None
         return _parse_toml(text, source=str(path)), str(path), path.stem
     resource = resources.files(SHIPPED_PACKAGE) / f"{name_or_path}.toml"
     if not resource.is_file():
