@@ -64,6 +64,16 @@ def _run(cfg: Any, **spy_options: Any) -> tuple[Any, _Spy]:
     return run_on_emulator(cfg, before_run=install), spies[0]
 
 
+def _assert_fault(run: Any, spy: BusSpy, cause: FaultCause, *says: str) -> None:
+    """The run ended in FAULT for `cause`, its message says each of `says`, stopped safely."""
+    assert run.result.state is DaemonState.FAULT, run.result.message
+    assert run.result.cause is cause
+    for words in says:
+        assert words in run.result.message
+    assert run.result.exit_code == 1
+    assert_stopped_safely(spy)
+
+
 def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled() -> None:
     spies: list[BusSpy] = []
 
@@ -90,24 +100,14 @@ def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled(
 def test_a_driver_that_faults_during_the_safe_stop_ends_the_run_in_fault() -> None:
     run, spy = _run(config(loop={"duration_s": 0.5}), fault_node=2)
     assert spy.injected
-    assert run.result.state is DaemonState.FAULT
-    assert run.result.cause is FaultCause.DRIVER_FAULT
-    assert "during the safe stop" in run.result.message
-    assert "OVERCURRENT" in run.result.message
-    assert run.result.exit_code == 1
-    assert_stopped_safely(spy)
+    _assert_fault(run, spy, FaultCause.DRIVER_FAULT, "during the safe stop", "OVERCURRENT")
 
 
 def test_drivers_still_enabled_after_the_stop_timeout_end_the_run_in_fault() -> None:
     run, spy = _run(
         config(loop={"duration_s": 0.5}, safety={"stop_timeout_s": 0.1}), swallow_disable=True
     )
-    assert run.result.state is DaemonState.FAULT
-    assert run.result.cause is FaultCause.STOP_TIMEOUT
-    assert "not IDLE within 0.1 s" in run.result.message
-    assert "ENABLED" in run.result.message
-    assert run.result.exit_code == 1
-    assert_stopped_safely(spy)
+    _assert_fault(run, spy, FaultCause.STOP_TIMEOUT, "not IDLE within 0.1 s", "ENABLED")
 
 
 def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_accepts(
