@@ -49,10 +49,14 @@ class ParamSpec:
         if self.value_type is ValueType.FLOAT32:
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise RangeError(m, s, value, reason="is not a number")
-            if not math.isfinite(value):
+            try:
+                number = float(value)  # an int too large for a float overflows here
+            except OverflowError:
+                raise RangeError(m, s, value, self.minimum, self.maximum, self.unit) from None
+            if not math.isfinite(number):
                 raise RangeError(m, s, value, reason="is not finite")
             try:
-                held = float32(value)
+                held = float32(number)
             except OverflowError:
                 raise RangeError(m, s, value, self.minimum, self.maximum, self.unit) from None
             if not float32(self.minimum) <= held <= float32(self.maximum):

@@ -7,8 +7,11 @@ life of the emulator only (no flash directory given). The file holds parameter n
 
     {"format": "afsmc-sim driver flash 1", "parameters": {"node_id": 1, "torque_limit_nm": 0.5}}
 
-`decode_parameters` checks what was read against the parameter table of firmware_protocol; a
-driver whose stored parameters do not pass boots with its defaults and reports FAULT PARAMETERS.
+`decode_flash` checks what was read: UTF-8 JSON, an object of exactly these two keys, and every
+parameter a writable one whose value passes the parameter table of firmware_protocol. Whatever
+else a file holds (other bytes, other types, unknown keys, numbers out of range or too large for
+a float) is a FlashError, never another exception: a driver whose stored parameters do not pass
+boots with its defaults and reports FAULT PARAMETERS.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ ParamValues = dict[ParamId, int | float]
 """Writable parameters by id, as a driver holds them."""
 
 _WRITABLE = {spec.name: spec for spec in PARAMETERS.values() if not spec.read_only}
+_DOCUMENT_KEYS = frozenset({"format", "parameters"})
 
 
 class FlashError(ValueError):
@@ -66,18 +70,12 @@ class FileFlash:
 
     def load(self) -> ParamValues | None:
         try:
-            text = self.path.read_text(encoding="utf-8")
+            content = self.path.read_bytes()
         except FileNotFoundError:
             return None
         except OSError as exc:
             raise FlashError(f"{self.path}: cannot read the flash: {exc.strerror}") from None
-        try:
-            document = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise FlashError(f"{self.path}: not valid JSON: {exc}") from None
-        if not isinstance(document, dict) or document.get("format") != FLASH_FORMAT:
-            raise FlashError(f"{self.path}: not a flash file of format {FLASH_FORMAT!r}")
-        return decode_parameters(document.get("parameters"), source=str(self.path))
+        return decode_flash(content, source=str(self.path))
 
     def save(self, values: Mapping[ParamId, int | float]) -> None:
         document = {"format": FLASH_FORMAT, "parameters": encode_parameters(values)}
@@ -90,6 +88,24 @@ class FileFlash:
 def encode_parameters(values: Mapping[ParamId, int | float]) -> dict[str, int | float]:
     """Parameter name -> value, in id order, for the flash file."""
     return {PARAMETERS[param_id].name: values[param_id] for param_id in sorted(values)}
+
+
+def decode_flash(content: bytes, *, source: str) -> ParamValues:
+    """The writable parameters a flash file's bytes hold; FlashError naming `source` if invalid."""
+    try:
+        document = json.loads(content.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise FlashError(f"{source}: not UTF-8 text (byte {exc.start})") from None
+    except RecursionError:
+        raise FlashError(f"{source}: not valid JSON: nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError, or an integer of more digits than Python reads
+        raise FlashError(f"{source}: not valid JSON: {exc}") from None
+    if not isinstance(document, dict) or document.get("format") != FLASH_FORMAT:
+        raise FlashError(f"{source}: not a flash file of format {FLASH_FORMAT!r}")
+    unknown = sorted(set(document) - _DOCUMENT_KEYS)
+    if unknown:
+        raise FlashError(f"{source}: {unknown[0]!r} is not a key of a flash file")
+    return decode_parameters(document.get("parameters"), source=source)
 
 
 def decode_parameters(table: object, *, source: str) -> ParamValues:
