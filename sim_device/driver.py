@@ -183,7 +183,9 @@ class DriverFirmware:
         self._factory[ParamId.WHEEL_SIDE] = int(hardware.mounted_side)
         self._factory[ParamId.COUNTS_PER_REV] = hardware.encoder_cpr
         self._params: ParamValues = dict(self._factory)
-        self._saved: ParamValues = dict(self._factory)
+        # What the flash holds; None when what it holds is invalid: then the parameters in RAM
+        # count as unsaved until a SAVE_PARAMETERS succeeds, or the next boot faults again.
+        self._saved: ParamValues | None = dict(self._factory)
         self._params_invalid = False
         self.node_id = hardware.factory_node_id
         self.state = DriverState.BOOT
@@ -321,15 +323,16 @@ class DriverFirmware:
 
     def _load_flash(self) -> None:
         self._params = dict(self._factory)
-        self._params_invalid = False
         try:
             stored = self._flash.load()
         except FlashError:
-            stored = None
             self._params_invalid = True
-        if stored is not None:
-            self._params.update(stored)
-        self._saved = dict(self._params) if stored is not None else dict(self._factory)
+            self._saved = None
+        else:
+            self._params_invalid = False
+            if stored is not None:
+                self._params.update(stored)
+            self._saved = dict(self._params)
         self._apply_params()
 
     def _finish_boot(self, t_ns: int) -> None:
@@ -478,7 +481,7 @@ class DriverFirmware:
             state=self.state,
             fault_code=self.fault_code,
             params={PARAMETERS[pid].name: value for pid, value in sorted(self._params.items())},
-            params_unsaved=self._params != self._saved,
+            params_unsaved=self._params_unsaved,
             torque_e2e=self.torque_e2e_counts,
             counters=DriverCounters(**self._tally),
             position_counts=self._count,
@@ -519,6 +522,10 @@ class DriverFirmware:
         self._trip_nm = float(p[ParamId.CURRENT_LIMIT_A]) * float(
             p[ParamId.TORQUE_CONSTANT_NM_PER_A]
         )
+
+    @property
+    def _params_unsaved(self) -> bool:
+        return self._saved is None or self._params != self._saved
 
     def _fold_e2e_counts(self) -> None:
         counts = self._checker.counts
@@ -613,7 +620,7 @@ class DriverFirmware:
                 node_id=self.node_id,
                 state=self.state,
                 fault_code=self.fault_code,
-                params_unsaved=self._params != self._saved,
+                params_unsaved=self._params_unsaved,
                 wheel_side=self._wheel_side,
                 torque_rejects=self._checker.counts.rejected & 0xFF,
                 temperature_c=max(-128, min(127, hardware.temperature_c)),
