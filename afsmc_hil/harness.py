@@ -201,6 +201,7 @@ def run_on_emulator(
         emulator_side,
         EmulatorConfig.from_scenario(
             config.scenario,
+            control_period_s=1.0 / config.rate_hz,  # loop.rate_hz may override the scenario's
             left_node_id=bus.left_node_id,
             right_node_id=bus.right_node_id,
             faults=faults,

@@ -1,21 +1,24 @@
 """`afsmc-sim`: the motor-driver and robot emulator as a bus peer.
 
     afsmc-sim [--interface NAME] [--channel CHANNEL] [--bitrate BIT_S] | [--serial-pty]
-              [--scenario NAME_OR_PATH] [--lockstep] [--left-node-id N] [--right-node-id N]
-              [--flash-dir DIR] [fault flags]
+              [--scenario NAME_OR_PATH] [--lockstep] [--rate-hz HZ] [--left-node-id N]
+              [--right-node-id N] [--flash-dir DIR] [fault flags]
 
 Serves the two drivers of the scenario's robot (default `paper-circle`) on any python-can
 interface (`socketcan` on `vcan0` by default, `virtual`, ...), on a serial port
 (`--interface serial --channel /dev/ttyUSB0`), or on a new pseudo-terminal (`--serial-pty`,
-whose device path is the one line printed on stdout). The fault flags, one per key of the
-scenario's `[faults]` table, override it. SIGINT and SIGTERM stop it cleanly (exit 0); an error
-is one line on stderr and exit 1, bad usage exit 2.
+whose device path is the one line printed on stdout). `--rate-hz` is the host's control rate
+(default: the scenario's): in lockstep the robot advances one period of it per SYNC; in real
+time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
+`[faults]` table, override it. SIGINT and SIGTERM stop it cleanly (exit 0); an error is one line
+on stderr and exit 1, bad usage exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import signal
 import sys
 import threading
@@ -26,6 +29,7 @@ from types import FrameType
 from typing import Any
 
 from afsmc_hil.cli_support import EXIT_FAILED, make_parser
+from afsmc_hil.config import LoopConfig
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.params import spec_of
 from afsmc_hil.scenario import load_scenario
@@ -44,6 +48,16 @@ PROG = "afsmc-sim"
 DEFAULT_SCENARIO = "paper-circle"
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
+
+
+def _daemon_rate_max_hz() -> float:
+    """The highest `loop.rate_hz` the daemon accepts, from its schema."""
+    spec = spec_of(next(f for f in dataclasses.fields(LoopConfig) if f.name == "rate_hz"))
+    assert spec is not None and spec.le is not None
+    return spec.le
+
+
+RATE_MAX_HZ = _daemon_rate_max_hz()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -103,6 +117,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="advance the robot one control period per SYNC instead of with the wall clock",
     )
     robot.add_argument(
+        "--rate-hz",
+        type=_rate_hz,
+        metavar="HZ",
+        help="the host's control rate: with --lockstep the robot advances 1/HZ per SYNC; in "
+        "real time it only sets how often TRUE_POSE goes (every k-th SYNC, at most 200 per "
+        f"second); at most {RATE_MAX_HZ:g}, as the daemon (default: the scenario's "
+        "control_rate_hz)",
+    )
+    robot.add_argument(
         "--left-node-id",
         type=_node_id,
         default=DEFAULT_LEFT_NODE_ID,
@@ -147,6 +170,7 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
         faults = dataclasses.replace(scenario.faults, **fault_overrides)
         config = EmulatorConfig.from_scenario(
             scenario,
+            control_period_s=None if args.rate_hz is None else 1.0 / args.rate_hz,
             left_node_id=args.left_node_id,
             right_node_id=args.right_node_id,
             flash_dir=args.flash_dir,
@@ -177,7 +201,8 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
             clock = "lockstep" if args.lockstep else "real time"
             print(
                 f"{PROG}: drivers {config.left_node_id} (left) and {config.right_node_id} "
-                f"(right) of scenario {scenario.name} on {where}, {clock}",
+                f"(right) of scenario {scenario.name} on {where}, {clock}, host at "
+                f"{1.0 / config.control_period_s:g} Hz",
                 file=sys.stderr,
                 flush=True,
             )
@@ -213,6 +238,16 @@ def _metavar(name: str) -> str:
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
+
+
+def _rate_hz(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and 0 < value <= RATE_MAX_HZ):
+        raise argparse.ArgumentTypeError(f"{value:g} Hz is outside (0, {RATE_MAX_HZ:g}]")
+    return value
 
 
 def _node_id(text: str) -> int:

@@ -139,20 +139,24 @@ class EmulatorConfig:
         cls,
         scenario: Scenario,
         *,
+        control_period_s: float | None = None,
         left_node_id: int = 1,
         right_node_id: int = 2,
         flash_dir: Path | None = None,
         faults: Faults | None = None,
     ) -> EmulatorConfig:
         """The emulator of `scenario`'s plant, start pose, disturbance, noise, seed, rate and
-        faults (`faults` replaces the scenario's `[faults]` table)."""
+        faults. `control_period_s` replaces the scenario's period (1 / control_rate_hz), for a
+        host that runs at another rate; `faults` replaces the scenario's `[faults]` table."""
         return cls(
             plant=scenario.plant,
             initial_pose=scenario.initial_pose,
             disturbance=scenario.disturbance,
             noise=scenario.noise,
             seed=scenario.seed,
-            control_period_s=1.0 / scenario.control_rate_hz,
+            control_period_s=(
+                1.0 / scenario.control_rate_hz if control_period_s is None else control_period_s
+            ),
             left_node_id=left_node_id,
             right_node_id=right_node_id,
             flash_dir=flash_dir,
