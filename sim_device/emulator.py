@@ -15,6 +15,13 @@ Two clocks:
   effect at the virtual time of the last SYNC. A run is a function of the frames received and
   the seed.
 
+Fault injection (`Faults`) is the same in both clocks but for one thing: in lockstep no virtual
+time passes before the first SYNC, so the frame faults (drop, corrupt, latency) apply from the
+first SYNC received on, that one included. What the host and the drivers exchange before it
+(the boot heartbeats, the host's parameter writes) goes through at once and untouched: a host
+sends its first SYNC only once it has those, and a delayed frame would wait for a SYNC that never
+comes. In real time the frame faults apply from power-on.
+
 In both, the plant advances in substeps of at most 1 ms, split at each driver event (watchdog
 expiry, heartbeat due, end of BOOT, an injected reset) so that each happens at its own time;
 the current loop's first-order lag is evaluated per substep. Each SYNC is answered, in this
@@ -265,6 +272,8 @@ class RobotEmulator:
         )
         self._tally: dict[str, int] = dict.fromkeys(_TALLY_KEYS, 0)
         self._outbox: deque[tuple[int, Frame]] = deque()
+        self._frame_faults_on = not lockstep
+        """Whether the frame faults apply yet: in lockstep from the first SYNC on."""
         self._now_ns = 0
         self._t0_ns = 0
         self._sync_count = 0
@@ -440,14 +449,16 @@ class RobotEmulator:
         tally["frames_received"] += 1
         if not self.lockstep:
             self._advance_to(time.monotonic_ns() - self._t0_ns)
+        arbitration_id = frame.arbitration_id
+        if arbitration_id == SYNC_ID:
+            self._frame_faults_on = True
         seen: Frame | None = frame
-        if self._frame_faults.active:
+        if self._frame_faults_on and self._frame_faults.active:
             seen, flipped = self._frame_faults.apply(frame)
             if seen is None:
                 tally["rx_dropped"] += 1
             elif flipped:
                 tally["rx_corrupted"] += 1
-        arbitration_id = frame.arbitration_id
         if arbitration_id == SYNC_ID:
             self._on_sync(frame, seen)
             return
@@ -596,6 +607,9 @@ class RobotEmulator:
             and self._now_ns >= self._heartbeat_stop_ns
         ):
             self._tally["heartbeats_suppressed"] += 1
+            return
+        if not self._frame_faults_on:
+            self._transmit(frame)
             return
         if self._frame_faults.active:
             faulted, flipped = self._frame_faults.apply(frame)

@@ -56,13 +56,14 @@ def _frames_of_a_run(emulator_config: EmulatorConfig, cycles: int = 100) -> list
 
 def test_at_drop_probability_one_the_drivers_are_silent_and_deaf_but_time_goes_on() -> None:
     with lockstep_host(config(faults=Faults(drop_probability=1.0))) as host:
-        assert host.last == []  # even the boot heartbeats are lost
+        boot = host.last  # before the first SYNC, in lockstep: no frame faults yet
         replies = host.cycles(5)
         counters = host.emulator.counters
         assert host.emulator.time_s == pytest.approx(0.020)
+    assert len(heartbeats(boot)) == 4
     assert {type(m) for m in replies} == {TruePose}  # the emulator's own frame is never lost
     assert counters.rx_dropped == 5
-    assert counters.tx_dropped == 4  # the boot heartbeats; the drivers heard no SYNC
+    assert counters.tx_dropped == 0  # the drivers heard no SYNC
 
 
 def test_frames_are_dropped_at_the_given_probability_and_the_same_ones_for_the_same_seed() -> None:
@@ -97,7 +98,7 @@ def test_corrupted_frames_fail_their_e2e_check_and_true_pose_is_spared() -> None
     assert checkers[LEFT].counts.crc == checkers[RIGHT].counts.crc == 20
     assert len(poses) == 20
     assert (e2e.accepted, e2e.crc + e2e.unexpected) == (0, 19)
-    assert counters.rx_corrupted == 1 + 20 + 19  # COMMAND, SYNCs, TORQUEs
+    assert counters.rx_corrupted == 20 + 19  # SYNCs, TORQUEs; the COMMAND came before SYNC 0
     assert counters.tx_corrupted >= 40
 
 
