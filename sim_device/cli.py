@@ -11,7 +11,7 @@ whose device path is the one line printed on stdout). `--rate-hz` is the host's 
 (default: the scenario's): in lockstep the robot advances one period of it per SYNC; in real
 time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
 `[faults]` table, override it. SIGINT and SIGTERM stop it cleanly (exit 0); an error is one line
-on stderr and exit 1, bad usage exit 2.
+on stderr and exit 1, bad usage or a bad configuration (scenario, fault, rate) exit 2.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from afsmc_hil.cli_support import EXIT_FAILED, make_parser
+from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
 from afsmc_hil.config import LoopConfig
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.params import spec_of
@@ -70,6 +70,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     overrides = _fault_overrides(parser, args)
     try:
         return serve(args, overrides)
+    except ConfigError as exc:
+        # A bad scenario file or a fault that names no driver: nothing has touched the bus.
+        if args.debug:
+            raise
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except (AfsmcHilError, TransportError) as exc:
         if args.debug:
             raise

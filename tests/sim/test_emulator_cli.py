@@ -154,8 +154,6 @@ def test_bad_usage_exits_2_naming_the_flag(
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--scenario", "no-such-scenario"], "unknown scenario 'no-such-scenario'"),
-        (["--mute-node-id", "9"], "faults.mute_node_id: node 9 is neither the left driver"),
         (["--interface", "no-such-interface"], "cannot open CAN interface no-such-interface"),
     ],
 )

@@ -1,0 +1,57 @@
+"""A bad configuration of `afsmc-sim` (scenario, fault) is one line and exit 2, as for
+`afsmc-hil`."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from sim_device.cli import main
+from tests.sim.test_emulator_cli import _script
+
+
+def _one_line_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("afsmc-sim: error: ")
+    assert message in err
+    assert err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--scenario", "no-such-scenario"], "unknown scenario 'no-such-scenario'"),
+        (["--scenario", "/nonexistent.toml"], "/nonexistent.toml: cannot read the scenario"),
+        (["--mute-node-id", "9"], "faults.mute_node_id: node 9 is neither the left driver"),
+    ],
+)
+def test_a_bad_configuration_is_one_line_and_exit_2(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _one_line_exit_2(argv, message, capsys)
+
+
+def test_a_fault_out_of_range_in_the_scenario_file_exits_2_as_the_same_flag_does(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "lossy.toml"
+    path.write_text("[faults]\ndrop_probability = 2\n", encoding="utf-8")
+    _one_line_exit_2(["--scenario", str(path)], "lossy.toml: key 'faults.drop_probability'", capsys)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--drop-probability", "2"])
+    assert exit_info.value.code == 2
+
+
+def test_the_installed_program_exits_2_on_a_missing_scenario_file() -> None:
+    done = subprocess.run(
+        [_script(), "--scenario", "/nonexistent.toml"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1
