@@ -33,6 +33,7 @@ from afsmc_hil.runlog import (
     LogLevel,
     LogOptions,
     LogRecord,
+    Record,
     RunLogWriter,
     TruePoseRecord,
 )
@@ -170,7 +171,7 @@ def test_a_batch_longer_than_one_atomic_write_goes_in_parts_and_nothing_is_dropp
     sink = ProcessLogSink(
         path, epoch_offset_ns=0, run_info=RUN_INFO, config=CONFIG, internal_names=("s_x",)
     )
-    frames = [CanRecord(k * 1000, False, 0x701, bytes(8)) for k in range(1000)]  # ~30 kB
+    frames: list[Record] = [CanRecord(k * 1000, False, 0x701, bytes(8)) for k in range(1000)]
     assert sink.put_batch(frames)
     sink.close({"state": "DONE"})
     assert sink.drops == 0
