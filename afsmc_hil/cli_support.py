@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 from afsmc_hil import __version__
+from afsmc_hil.errors import ConfigError
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -35,3 +38,19 @@ def not_built_yet(prog: str, what: str) -> int:
     """Say plainly that a command does not exist yet, and return the usage exit code."""
     print(f"{prog}: {what} is not there yet in this version ({__version__}).", file=sys.stderr)
     return EXIT_USAGE
+
+
+def usable_log_directory(directory: Path, origin: str) -> Path:
+    """`directory`, created if need be, if the run logs can go there; else a ConfigError that
+    starts with `origin` (where the directory was set)."""
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        reason = "it exists and is not a directory"
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+    else:
+        if os.access(directory, os.W_OK | os.X_OK):
+            return directory
+        reason = "not writable"
+    raise ConfigError(f"{origin}: cannot use the log directory {directory}: {reason}")

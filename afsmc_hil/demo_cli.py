@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.cli_support import add_debug_flag
+from afsmc_hil.cli_support import add_debug_flag, usable_log_directory
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.errors import ConfigError
@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
             )
         loop["duration_s"] = args.duration
     base = config_for_scenario(args.scenario, bus={"interface": "virtual"}, loop=loop)
+    log_dir = None if args.no_log else usable_log_directory(args.log_dir, "--log-dir")
     scenario = base.scenario
     names = list(CONTROLLERS) if args.compare else [args.controller or scenario.controller.type]
     runs: dict[str, EmulatorRun] = {}
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         run = run_on_emulator(
             config,
             realtime=args.realtime,
-            log_dir=None if args.no_log else args.log_dir,
+            log_dir=log_dir,
             stop_on_signals=True,
         )
         if run.result.exit_code != 0 or run.metrics is None:

@@ -16,12 +16,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.cli_support import add_debug_flag
+from afsmc_hil.cli_support import add_debug_flag, usable_log_directory
 from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
 from afsmc_hil.config import DaemonConfig, load_config
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
-from afsmc_hil.errors import ConfigError
 from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
 from afsmc_hil.log_sink import LogSink
 from afsmc_hil.sd_notify import Notifier
@@ -73,17 +72,7 @@ def _log_directory(args: argparse.Namespace, config: DaemonConfig) -> Path:
     else:
         directory = Path(config.settings.log.directory)
         origin = f"{config.source}: key 'log.directory'"
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        reason = "it exists and is not a directory"
-    except OSError as exc:
-        reason = exc.strerror or str(exc)
-    else:
-        if os.access(directory, os.W_OK | os.X_OK):
-            return directory
-        reason = "not writable"
-    raise ConfigError(f"{origin}: cannot use the log directory {directory}: {reason}")
+    return usable_log_directory(directory, origin)
 
 
 def run(args: argparse.Namespace) -> int:

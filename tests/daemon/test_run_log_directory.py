@@ -1,4 +1,4 @@
-"""`afsmc-hil run` with a log directory it cannot use: one line, exit 2, before the bus."""
+"""`afsmc-hil run` and `demo` with a log directory they cannot use: one line, exit 2."""
 
 from __future__ import annotations
 
@@ -84,3 +84,15 @@ def test_no_log_directory_is_needed_when_the_log_is_off(
     config = write(tmp_path, "[log]\nenabled = false\n")
     assert main(["run", "--config", str(config), "--log-dir", str(log_dir)]) == 1
     assert "log directory" not in capsys.readouterr().err
+
+
+def test_the_demo_with_a_log_dir_it_cannot_use_is_one_line_and_exit_2_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log_dir = a_file(tmp_path) / "sub"
+    assert main(["demo", "--duration", "0.1", "--log-dir", str(log_dir)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == (
+        f"afsmc-hil: error: --log-dir: cannot use the log directory {log_dir}: Not a directory\n"
+    )
+    assert captured.out == ""  # no run, no metrics
