@@ -8,8 +8,11 @@ those of afsmc_drive.dbc.
 Encoding a value outside its signal's range, or of the wrong type, raises RangeError; it never
 clips, and wraps only the signals defined to wrap: TRUE_POSE's counter (masked to 4 bits) and
 position (modulo ``POSE_SPAN_M``). Decoding checks the identifier (UnknownIdError), the data
-length (LengthError), the E2E CRC of ENCODER and TORQUE (CrcError) and enumeration values
-(RangeError). Whether an E2E counter is fresh is the receiver's business: see ``e2e_checker``.
+length (LengthError), the E2E CRC of ENCODER and TORQUE (CrcError), enumeration values and
+that a PARAM_RESPONSE's FLOAT32 value is finite (RangeError). A PARAM_REQUEST's FLOAT32 value is
+decoded as sent, NaN and infinity included: the driver answers such a write OUT_OF_RANGE, which
+it could not if the request did not decode (encoding still refuses to send one). Whether an E2E
+counter is fresh is the receiver's business: see ``e2e_checker``.
 Reserved bits are sent as zero and ignored on receipt (they are still covered by the CRC).
 
 Scaled signals follow the DBC: raw = round(value / scale), value = raw * scale, as cantools
@@ -574,11 +577,14 @@ def _value_bytes(message: str, value_type: ValueType, value: object) -> bytes:
         ) from None
 
 
-def _value_from_bytes(message: str, value_type: ValueType, data: bytes) -> int | float:
+def _value_from_bytes(
+    message: str, value_type: ValueType, data: bytes, *, finite: bool
+) -> int | float:
+    """The value signal `value_type` selects; with `finite`, RangeError for a NaN or infinity."""
     if value_type is ValueType.NONE:
         return 0
     value: int | float = _VALUE_STRUCTS[value_type].unpack_from(data, 4)[0]
-    if value_type is ValueType.FLOAT32 and not math.isfinite(value):
+    if finite and value_type is ValueType.FLOAT32 and not math.isfinite(value):
         raise RangeError(message, "value_float32", value, reason="is not finite")
     return value
 
@@ -591,7 +597,8 @@ def _value_signals(value_type: ValueType, value: int | float) -> dict[str, int |
 class ParamRequest(NamedTuple):
     """A parameter read or write, host -> one driver. See ``params`` for typed constructors.
 
-    A FLOAT32 value is rounded to float32 on encoding.
+    A FLOAT32 value is rounded to float32 on encoding, which refuses NaN and infinity; decoding
+    keeps them, for the driver to refuse (PROTOCOL.md section 8).
     """
 
     node_id: int
@@ -647,7 +654,7 @@ def _decode_param_request(arbitration_id: int, data: bytes) -> ParamRequest:
             enum_from_raw(m, "operation", operation, _OPERATIONS),
             _PARAM_IDS.get(param_id, param_id),
             kind,
-            _value_from_bytes(m, kind, data),
+            _value_from_bytes(m, kind, data, finite=False),
             tag,
         ),
     )
@@ -708,7 +715,7 @@ def _decode_param_response(arbitration_id: int, data: bytes) -> ParamResponse:
             enum_from_raw(m, "status", status, _PARAM_STATUSES),
             _PARAM_IDS.get(param_id, param_id),
             kind,
-            _value_from_bytes(m, kind, data),
+            _value_from_bytes(m, kind, data, finite=True),
             tag,
         ),
     )

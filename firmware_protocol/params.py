@@ -291,7 +291,7 @@ def evaluate_request(request: ParamRequest, state: DriverState) -> ParamStatus:
 
     In order: unknown id; a READ carrying a value type is invalid; a WRITE of a read-only
     parameter; any WRITE while ENABLED; a value type other than the parameter's; a value out of
-    range. Reads are allowed in every state.
+    range (a FLOAT32 NaN or infinity is out of every range). Reads are allowed in every state.
     """
     spec = _BY_ID.get(request.param_id)
     if spec is None:
