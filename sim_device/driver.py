@@ -338,13 +338,15 @@ class DriverFirmware:
     def _finish_boot(self, t_ns: int) -> None:
         self._boot_end_ns = NEVER_NS
         self._heartbeat_pending = True
+        # A latched EMERGENCY_STOP comes first and sets fault_code; every other fault present
+        # at the end of BOOT follows with a FAULT frame of its own (PROTOCOL.md section 5).
         if self._estop_latched:
             self._fault(FaultCode.EMERGENCY_STOP, 0, t_ns)
-        elif self._params_invalid:
+        if self._params_invalid:
             self._fault(FaultCode.PARAMETERS, 0, t_ns)
-        else:
+        if self.state is DriverState.BOOT:
             self.state = DriverState.IDLE
-            self._check_conditions(t_ns)
+        self._check_conditions(t_ns)
 
     # ------------------------------------------------------------------------ bus input
 
