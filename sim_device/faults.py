@@ -6,7 +6,9 @@ a generator seeded by the scenario's seed, so a lockstep run with faults is as r
 one without. Times are emulator times: seconds since the emulator started, which in lockstep is
 the virtual time of the SYNC frames (SYNC number k is at k control periods). A node id names a
 driver by the node id it was started with (`--left-node-id`, `--right-node-id`), so a fault
-follows the driver if the host gives it another node id.
+follows the driver if the host gives it another node id. In lockstep the frame faults (lost,
+corrupted and delayed frames) apply from the first SYNC on: no virtual time passes before it,
+so what is exchanged before it (boot heartbeats, parameter answers) goes through untouched.
 """
 
 from __future__ import annotations
