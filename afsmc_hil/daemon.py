@@ -101,6 +101,10 @@ EXIT_FAULT = 1
 EXIT_CONFIG = 2
 
 
+_ENABLE_RETRY_NS = 100_000_000
+"""While CONNECTING, ENABLE goes again this often until both drivers report ENABLED."""
+
+
 class _StopRequested(Exception):
     """A stop was requested before the cycles began."""
 
@@ -461,7 +465,7 @@ class ControlDaemon:
         perf = time.perf_counter_ns
         status_every = status_window(self.rate_hz)
 
-        arm_deadline = 0
+        arm_deadline = enable_again = 0
         stop_deadline = 0
         k_running = 0  # the deadline index at which RUNNING began: t = 0 on the reference
         last_sample_ns: int | None = None
@@ -511,6 +515,7 @@ class ControlDaemon:
                 if k == 0:
                     self._enable(wake)
                     arm_deadline = wake + int(settings.safety.arm_timeout_s * 1e9)
+                    enable_again = wake + _ENABLE_RETRY_NS
                 elif all(d.state is DriverState.ENABLED for d in self.drivers):
                     self._set_state(DaemonState.ARMED, "both drivers enabled, zero torque")
                     self.notifier.ready(self._status_line())
@@ -524,6 +529,11 @@ class ControlDaemon:
                             if d.state is not DriverState.ENABLED
                         ),
                     )
+                elif wake >= enable_again:
+                    # ENABLE, or the HEARTBEAT that answers it, was lost: ask again (an ENABLED
+                    # driver answers with a HEARTBEAT and stays as it is).
+                    self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode(), wake)
+                    enable_again = wake + _ENABLE_RETRY_NS
             elif state is DaemonState.ARMED:
                 self._set_state(DaemonState.RUNNING, f"tracking with {controller.name}")
                 k_running = k

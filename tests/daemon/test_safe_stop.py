@@ -1,4 +1,5 @@
-"""How runs end: a stop while connecting, a safe stop that fails, the zero torque of a fault."""
+"""How runs arm and end: a lost ENABLE, a stop while connecting, a safe stop that fails, the zero
+torque of a fault."""
 
 from __future__ import annotations
 
@@ -31,16 +32,29 @@ from tests.daemon.test_daemon_on_emulator import BusSpy, assert_stopped_safely, 
 class _Spy(BusSpy):
     """A BusSpy that can keep DISABLE off the bus and make a driver fault once it was sent."""
 
-    def __init__(self, inner: Any, *, swallow_disable: bool = False, fault_node: int = 0) -> None:
+    def __init__(
+        self,
+        inner: Any,
+        *,
+        swallow_disable: bool = False,
+        fault_node: int = 0,
+        lose_first_enable: bool = False,
+    ) -> None:
         super().__init__(inner)
         self.swallow_disable = swallow_disable
+        self.lose_first_enable = lose_first_enable
         self.fault_node = fault_node
         self.disable_sent = False
         self.injected = False
 
     def send(self, frame: Frame) -> None:
         message = decode(frame)
-        if isinstance(message, Command) and message.command is CommandCode.DISABLE:
+        command = message.command if isinstance(message, Command) else None
+        if command is CommandCode.ENABLE and self.lose_first_enable:
+            self.lose_first_enable = False
+            self.sent.append(frame)
+            return
+        if command is CommandCode.DISABLE:
             self.disable_sent = True
             if self.swallow_disable:
                 self.sent.append(frame)
@@ -134,3 +148,10 @@ def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_a
     assert zero.counter == new_sync.counter & 0x0F != torque.counter
     assert zero.left_nm == zero.right_nm == 0.0
     assert_stopped_safely(spy)
+
+
+def test_an_enable_lost_on_the_way_is_sent_again_and_the_run_arms() -> None:
+    run, spy = _run(config(loop={"duration_s": 0.5}), lose_first_enable=True)
+    assert not spy.lose_first_enable  # the first one never reached the drivers
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert spy.commands().count(CommandCode.ENABLE) == 2
