@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import random
+
+import pytest
 
 from firmware_protocol import (
     E2EChecker,
     Encoder,
     Frame,
+    ParamRequest,
     ProtocolError,
+    RangeError,
     SerialDecoder,
     Torque,
     decode,
@@ -57,7 +62,12 @@ def test_can_decoder_raises_only_protocol_errors_on_100k_random_frames() -> None
             pass
         else:
             decoded += 1
-            assert decode(message.encode()) == message
+            if isinstance(message, ParamRequest) and not math.isfinite(message.value):
+                # a driver answers it (OUT_OF_RANGE, INVALID_REQUEST); a host never sends one
+                with pytest.raises(RangeError):
+                    message.encode()
+            else:
+                assert decode(message.encode()) == message
         for checker in checkers:
             with contextlib.suppress(ProtocolError):
                 checker.accept(frame)
