@@ -320,7 +320,7 @@ class ControlDaemon:
         finally:
             restore_gc(applied)
             self._release_held_cycle()
-            self._flush_records()
+            self._flush_records_after_fault()
         return RunResult(
             self.state,
             cause,
@@ -702,7 +702,7 @@ class ControlDaemon:
                 continue
         self._set_state(DaemonState.FAULT, str(fault))
         self.notifier.stopping(f"state=FAULT {fault}")
-        self._flush_records()
+        self._flush_records_after_fault()
 
     def _driver_problem(self, d: DriverLink) -> str:
         if d.fault_frame is not None:
@@ -885,6 +885,16 @@ class ControlDaemon:
             records, self._records = self._records, []
             if self.log is not None:
                 self.log.put_batch(records)
+
+    def _flush_records_after_fault(self) -> None:
+        """Flush at the end of a run: a log that fails now (a full disk under the lockstep
+        loop's inline writer) is a warning, so that the run still ends with its result."""
+        try:
+            self._flush_records()
+        except Exception as exc:
+            message = f"the run log lost its last records: {type(exc).__name__}: {exc}"
+            self.warnings.append(message)
+            self._report(f"warning: {message}")
 
     def _log(self, level: LogLevel, name: str, message: str) -> None:
         self._records.append(LogRecord(self.clock.now_ns(), int(level), name, message))

@@ -155,3 +155,36 @@ def test_an_enable_lost_on_the_way_is_sent_again_and_the_run_arms() -> None:
     assert not spy.lose_first_enable  # the first one never reached the drivers
     assert run.result.state is DaemonState.DONE, run.result.message
     assert spy.commands().count(CommandCode.ENABLE) == 2
+
+
+class _FullDisk:
+    """A log sink whose disk fills up after `writes` batches."""
+
+    def __init__(self, writes: int) -> None:
+        self.writes = writes
+        self.drops = 0
+
+    def put(self, record: Any) -> bool:
+        return self.put_batch([record])
+
+    def put_batch(self, records: list[Any]) -> bool:
+        self.writes -= 1
+        if self.writes < 0:
+            raise OSError(28, "No space left on device")
+        return True
+
+    def close(self, summary: Any = None) -> None:
+        pass
+
+
+def test_a_log_that_fails_mid_run_ends_the_run_in_fault_with_a_result() -> None:
+    spies: list[BusSpy] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(BusSpy(daemon.transport))
+        daemon.transport = spies[-1]
+        daemon.log = _FullDisk(writes=200)  # the lockstep loop writes in its own thread
+
+    run = run_on_emulator(config(), before_run=install)  # returns: does not raise
+    _assert_fault(run, spies[0], FaultCause.INTERNAL, "No space left on device")
+    assert any("lost its last records" in warning for warning in run.result.warnings)
