@@ -33,7 +33,7 @@ from afsmc_hil.config import RECEIVE_WINDOW_MAX, DaemonConfig
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
-from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
+from afsmc_hil.metrics import TrackingMetrics, run_metrics
 from afsmc_hil.odometry import Odometry
 from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc
 from afsmc_hil.references import ReferenceSample
@@ -213,26 +213,15 @@ class RunResult:
 
 
 def metrics_from_trace(trace: Trace, config: DaemonConfig) -> TrackingMetrics:
-    """The figures of merit of a run: on the true pose where the emulator sent it, else on the
-    estimate (control.md section 6)."""
-    t = np.asarray(trace.t_s)
-    ref = np.asarray(trace.ref).reshape(-1, 3)
-    true = np.asarray(trace.true).reshape(-1, 3)
-    pose = true if true.size and not np.isnan(true).all() else np.asarray(trace.est)
-    pose = pose.reshape(-1, 3)
-    keep = ~np.isnan(pose).any(axis=1)
-    tau = np.asarray(trace.torque).reshape(-1, 2)
+    """The figures of merit of a run (control.md section 6): the error figures on the true pose
+    where the emulator sent it, else on the estimate; the torque figures on every cycle."""
     scenario = config.scenario
-    return tracking_metrics(
-        time_s=t[keep],
-        x_m=pose[keep, 0],
-        y_m=pose[keep, 1],
-        theta_rad=pose[keep, 2],
-        x_ref_m=ref[keep, 0],
-        y_ref_m=ref[keep, 1],
-        theta_ref_rad=ref[keep, 2],
-        tau_right_nm=tau[keep, 0],
-        tau_left_nm=tau[keep, 1],
+    return run_metrics(
+        time_s=trace.t_s,
+        estimate=trace.est,
+        reference=trace.ref,
+        true=trace.true,
+        torque=trace.torque,
         torque_limit_nm=scenario.robot.torque_limit_nm,
         settle_band_m=scenario.metrics.settle_band_m,
         steady_start_s=scenario.metrics.steady_start_s,

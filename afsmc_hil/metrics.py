@@ -2,22 +2,29 @@
 
 Pure computation, no I/O, no clock, no globals. The inputs are the sample times, the robot's
 pose, the reference pose and the wheel torques of each control step, so the same function serves
-the lockstep demo and the analysis of a run read back from its log. On the emulator the pose is
-the true pose; on a robot it is the estimate.
+the lockstep demo, the daemon's run summary and the analysis of a run read back from its log
+(`run_metrics` picks the pose for all of them). On the emulator the pose is the true pose; on a
+robot it is the estimate.
 
-Definitions, with e_A the distance between A and A_r at each sample:
+A step may have no pose (NaN): above 200 Hz the emulator sends its true pose only with every
+few SYNCs. The error figures are computed on the steps with a pose, the torque figures on every
+step, so chattering, effort, peak and saturation see every torque the drivers were sent. Times
+are measured from the first step, with or without a pose.
+
+Definitions, with e_A the distance between A and A_r at each step with a pose:
 
 - settling time: the first sample time after which e_A stays below the band (None if e_A is
-  not below the band at the last sample), measured from the first sample;
+  not below the band at the last sample with a pose, or no step has one);
 - IAE: the trapezoidal integral of e_A over time;
 - RMSE over all samples, and over the steady window (samples at least `steady_start_s` after the
-  first), with the steady window's maxima of e_A and of the wrapped heading error |theta_e|;
-- chattering: the total variation sum |tau[k+1] - tau[k]| of both wheels, per second of the run
-  (compare runs only at equal control rates);
-- effort: the integral of tau_R^2 + tau_L^2 with each torque held until the next sample (the
-  drivers' zero-order hold), peak |tau|, and the fraction of samples with a wheel at the limit.
+  first step), with the steady window's maxima of e_A and of the wrapped heading error |theta_e|;
+- chattering: the total variation sum |tau[k+1] - tau[k]| of both wheels over every step, per
+  second of the run (compare runs only at equal control rates);
+- effort: the integral of tau_R^2 + tau_L^2 with each torque held until the next step (the
+  drivers' zero-order hold), peak |tau|, and the fraction of steps with a wheel at the limit.
 
-Steady-window figures are NaN when the run is shorter than `steady_start_s`.
+Steady-window figures are NaN when the run is shorter than `steady_start_s`; every error figure
+is NaN when no step has a pose.
 """
 
 from __future__ import annotations
@@ -71,7 +78,8 @@ def tracking_metrics(
     settle_band_m: float = 0.005,
     steady_start_s: float = 10.0,
 ) -> TrackingMetrics:
-    """The figures of merit of one run from equally long arrays, one entry per control step."""
+    """The figures of merit of one run from equally long arrays, one entry per control step;
+    a step whose pose has a NaN counts for the torque figures only."""
     t = np.asarray(time_s, dtype=float)
     arrays = [
         np.asarray(a, dtype=float)
@@ -85,16 +93,20 @@ def tracking_metrics(
         raise ValueError("tracking_metrics: time_s must increase strictly")
     x, y, theta, x_ref, y_ref, theta_ref, tau_r, tau_l = arrays
 
-    error = np.hypot(x - x_ref, y - y_ref)
-    heading_error = np.abs(np.remainder(theta_ref - theta + np.pi, 2.0 * np.pi) - np.pi)
-    elapsed = t - t[0]
-    duration = float(elapsed[-1])
+    duration = float(t[-1] - t[0])
+    posed = ~(np.isnan(x) | np.isnan(y) | np.isnan(theta))
+    elapsed = t[posed] - t[0]
+    error = np.hypot(x[posed] - x_ref[posed], y[posed] - y_ref[posed])
+    heading_error = np.abs(
+        np.remainder(theta_ref[posed] - theta[posed] + np.pi, 2.0 * np.pi) - np.pi
+    )
 
     outside = np.flatnonzero(error >= settle_band_m)
-    if outside.size == 0:
-        settle: float | None = 0.0
-    elif outside[-1] == t.size - 1:
+    settle: float | None
+    if error.size == 0 or (outside.size and outside[-1] == error.size - 1):
         settle = None
+    elif outside.size == 0:
+        settle = 0.0
     else:
         settle = float(elapsed[outside[-1] + 1])
 
@@ -106,14 +118,20 @@ def tracking_metrics(
     else:
         steady_rmse = steady_max = steady_heading = math.nan
 
+    if error.size:
+        iae = float(np.sum(0.5 * (error[1:] + error[:-1]) * np.diff(t[posed])))
+        rmse = float(np.sqrt(np.mean(error**2)))
+    else:
+        iae = rmse = math.nan
+
     held_s = np.diff(t)
     torque_sq = tau_r**2 + tau_l**2
     peak = float(max(np.max(np.abs(tau_r)), np.max(np.abs(tau_l))))
     at_limit = np.maximum(np.abs(tau_r), np.abs(tau_l)) >= torque_limit_nm * _AT_LIMIT_FRACTION
     return TrackingMetrics(
         settle_time_s=settle,
-        iae_m_s=float(np.sum(0.5 * (error[1:] + error[:-1]) * held_s)),
-        rmse_m=float(np.sqrt(np.mean(error**2))),
+        iae_m_s=iae,
+        rmse_m=rmse,
         steady_rmse_m=steady_rmse,
         steady_max_error_m=steady_max,
         steady_max_heading_error_rad=steady_heading,
@@ -123,4 +141,43 @@ def tracking_metrics(
         effort_n2m2s=float(np.sum(torque_sq[:-1] * held_s)),
         peak_torque_nm=peak,
         saturation_fraction=float(np.mean(at_limit)),
+    )
+
+
+def run_metrics(
+    *,
+    time_s: ArrayLike,
+    estimate: ArrayLike,
+    reference: ArrayLike,
+    true: ArrayLike,
+    torque: ArrayLike,
+    torque_limit_nm: float,
+    settle_band_m: float = 0.005,
+    steady_start_s: float = 10.0,
+) -> TrackingMetrics:
+    """The figures of merit of a run from its control cycles, one row each: on the true pose
+    when any cycle has one (a run on the emulator), else on the estimate.
+
+    `estimate`, `reference` and `true` are (n, 3) x, y, theta, `true` NaN where a cycle got no
+    true pose; `torque` is (n, 2) right, left. The daemon's run summary and the analysis of its
+    log both come from here, so they cannot differ.
+    """
+    est = np.asarray(estimate, dtype=float).reshape(-1, 3)
+    ref = np.asarray(reference, dtype=float).reshape(-1, 3)
+    true_pose = np.asarray(true, dtype=float).reshape(-1, 3)
+    tau = np.asarray(torque, dtype=float).reshape(-1, 2)
+    pose = true_pose if true_pose.size and not np.isnan(true_pose).all() else est
+    return tracking_metrics(
+        time_s=time_s,
+        x_m=pose[:, 0],
+        y_m=pose[:, 1],
+        theta_rad=pose[:, 2],
+        x_ref_m=ref[:, 0],
+        y_ref_m=ref[:, 1],
+        theta_ref_rad=ref[:, 2],
+        tau_right_nm=tau[:, 0],
+        tau_left_nm=tau[:, 1],
+        torque_limit_nm=torque_limit_nm,
+        settle_band_m=settle_band_m,
+        steady_start_s=steady_start_s,
     )

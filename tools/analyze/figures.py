@@ -1,9 +1,10 @@
 """The figures of a run read from its log: tracking metrics, loop timing, frame loss and CRC.
 
 Pure computation on a `RunLog` already in memory. The tracking metrics come from
-`afsmc_hil.metrics.tracking_metrics` on the same samples the demo uses: the true pose where the
-emulator's TRUE_POSE was logged at a cycle's log time, else the estimate. The timing figures
-come from the daemon's own `loop_time_figures`.
+`afsmc_hil.metrics.run_metrics` on the same cycles the daemon's summary uses: the error figures
+on the true pose where the emulator's TRUE_POSE was logged with a cycle, else on the estimate,
+the torque figures on every cycle. The timing figures come from the daemon's own
+`loop_time_figures`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.daemon import loop_time_figures
-from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
+from afsmc_hil.metrics import TrackingMetrics, run_metrics
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
 from firmware_protocol import e2e, encoder_id
 
@@ -66,22 +67,15 @@ def _info_float(run: RunLog, key: str, default: float) -> float:
 
 
 def metrics(run: RunLog, s: Samples | None = None) -> TrackingMetrics:
-    """control.md section 6 on the true pose when logged, else on the estimate."""
+    """control.md section 6, as the daemon computes it for its run summary: the error figures
+    on the true pose when logged, else on the estimate; the torque figures on every cycle."""
     s = s or samples(run)
-    pose = s.true if s.has_true else s.estimate
-    keep = ~np.isnan(pose).any(axis=1)
-    if np.count_nonzero(keep) < 2:
-        raise AnalysisError(f"{run.path}: fewer than two cycles with a pose")
-    return tracking_metrics(
-        time_s=s.t_s[keep],
-        x_m=pose[keep, 0],
-        y_m=pose[keep, 1],
-        theta_rad=pose[keep, 2],
-        x_ref_m=s.reference[keep, 0],
-        y_ref_m=s.reference[keep, 1],
-        theta_ref_rad=s.reference[keep, 2],
-        tau_right_nm=s.torque[keep, 0],
-        tau_left_nm=s.torque[keep, 1],
+    return run_metrics(
+        time_s=s.t_s,
+        estimate=s.estimate,
+        reference=s.reference,
+        true=s.true,
+        torque=s.torque,
         torque_limit_nm=_info_float(run, "torque_limit_nm", math.inf),
         settle_band_m=_info_float(run, "settle_band_m", 0.005),
         steady_start_s=_info_float(run, "steady_start_s", 10.0),

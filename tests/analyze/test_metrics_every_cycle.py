@@ -1,0 +1,124 @@
+"""Above 200 Hz the emulator sends its true pose only with every few SYNCs: the torque figures
+still come from every cycle, the error figures from the cycles with a true pose, alike in the
+daemon's summary and in the analysis of its log."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from afsmc_hil.config import config_for_scenario
+from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.metrics import tracking_metrics
+from tests.analyze.conftest import analyze
+
+
+@pytest.fixture(scope="module")
+def run_1khz(tmp_path_factory: pytest.TempPathFactory) -> EmulatorRun:
+    config = config_for_scenario(
+        "paper-circle",
+        bus={"interface": "virtual"},
+        loop={"rate_hz": 1000.0, "duration_s": 2.0},
+    )
+    return run_on_emulator(config, log_dir=tmp_path_factory.mktemp("1khz"))
+
+
+def _arrays(run: EmulatorRun) -> dict[str, np.ndarray]:
+    trace = run.result.trace
+    return {
+        "t": np.asarray(trace.t_s),
+        "true": np.asarray(trace.true).reshape(-1, 3),
+        "ref": np.asarray(trace.ref).reshape(-1, 3),
+        "tau": np.asarray(trace.torque).reshape(-1, 2),
+    }
+
+
+def test_at_1khz_only_some_cycles_have_a_true_pose(run_1khz: EmulatorRun) -> None:
+    a = _arrays(run_1khz)
+    posed = ~np.isnan(a["true"]).any(axis=1)
+    assert 2 <= np.count_nonzero(posed) <= posed.size // 3
+
+
+def test_at_1khz_the_torque_figures_use_every_cycle(run_1khz: EmulatorRun) -> None:
+    a = _arrays(run_1khz)
+    t, tau = a["t"], a["tau"]
+    metrics = run_1khz.metrics
+    assert metrics is not None
+    duration = t[-1] - t[0]
+    tv = (np.abs(np.diff(tau[:, 0])).sum() + np.abs(np.diff(tau[:, 1])).sum()) / duration
+    effort = float(np.sum((tau[:-1] ** 2).sum(axis=1) * np.diff(t)))
+    assert metrics.torque_tv_per_s == pytest.approx(tv, rel=1e-12)
+    assert metrics.effort_n2m2s == pytest.approx(effort, rel=1e-12)
+    assert metrics.peak_torque_nm == float(np.abs(tau).max())
+
+
+def test_at_1khz_the_error_figures_use_the_cycles_with_a_true_pose(
+    run_1khz: EmulatorRun,
+) -> None:
+    a = _arrays(run_1khz)
+    posed = ~np.isnan(a["true"]).any(axis=1)
+    error = np.hypot(*(a["true"][posed, :2] - a["ref"][posed, :2]).T)
+    metrics = run_1khz.metrics
+    assert metrics is not None
+    assert metrics.rmse_m == pytest.approx(float(np.sqrt(np.mean(error**2))), rel=1e-12)
+    assert not math.isnan(metrics.iae_m_s)
+
+
+def test_at_1khz_the_report_gives_the_daemons_summary_metrics(
+    run_1khz: EmulatorRun, tmp_path: Path
+) -> None:
+    assert run_1khz.log_path is not None and run_1khz.metrics is not None
+    code, out, err = analyze("report", str(run_1khz.log_path), "--out", str(tmp_path), "--json")
+    assert code == 0, err
+    record: dict[str, Any] = json.loads(out)
+    assert record["metrics"] == run_1khz.metrics.as_dict()
+
+
+def test_a_step_without_a_pose_counts_for_the_torque_figures_only() -> None:
+    t = np.arange(6) * 0.1
+    x = np.array([0.02, np.nan, 0.0, np.nan, 0.0, np.nan])
+    zeros = np.zeros(6)
+    tau_right = np.array([0.0, 0.5, 0.0, 0.5, 0.0, 0.5])
+    m = tracking_metrics(
+        time_s=t,
+        x_m=x,
+        y_m=zeros,
+        theta_rad=zeros,
+        x_ref_m=zeros,
+        y_ref_m=zeros,
+        theta_ref_rad=zeros,
+        tau_right_nm=tau_right,
+        tau_left_nm=zeros,
+        torque_limit_nm=0.5,
+        steady_start_s=0.3,
+    )
+    assert m.torque_tv_per_s == pytest.approx(2.5 / 0.5)
+    assert m.peak_torque_nm == 0.5 and m.saturation_fraction == 0.5
+    assert m.rmse_m == pytest.approx(math.sqrt(0.02**2 / 3))
+    assert m.iae_m_s == pytest.approx(0.5 * 0.02 * 0.2)
+    assert m.settle_time_s == pytest.approx(0.2)
+    assert m.steady_max_error_m == 0.0  # the one steady step with a pose, at 0.4 s
+
+
+def test_a_run_without_any_pose_has_no_error_figures() -> None:
+    nan = np.full(3, np.nan)
+    zeros = np.zeros(3)
+    m = tracking_metrics(
+        time_s=[0.0, 0.1, 0.2],
+        x_m=nan,
+        y_m=nan,
+        theta_rad=nan,
+        x_ref_m=zeros,
+        y_ref_m=zeros,
+        theta_ref_rad=zeros,
+        tau_right_nm=[0.0, 0.1, 0.0],
+        tau_left_nm=zeros,
+        torque_limit_nm=0.5,
+    )
+    assert m.settle_time_s is None and math.isnan(m.rmse_m) and math.isnan(m.iae_m_s)
+    assert m.peak_torque_nm == pytest.approx(0.1)
