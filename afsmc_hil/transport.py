@@ -96,6 +96,10 @@ def _plain_message(arbitration_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
 
 
+_HOST_CLOCK_STAMPS = frozenset({"VirtualBus", "SocketcanBus"})
+"""The python-can buses whose receive time stamps are on the host's wall clock."""
+
+
 class CanTransport:
     """A python-can bus carrying classic CAN frames with 11-bit identifiers."""
 
@@ -115,6 +119,11 @@ class CanTransport:
         self._virtual_inbox: queue.Queue[can.Message] | None = (
             inbox if isinstance(inbox, queue.Queue) else None
         )
+        # python-can's virtual bus stamps a frame with time.time() when it is sent, SocketCAN
+        # with the kernel's clock when it arrives; other interfaces may count from anywhere.
+        self._host_stamps = type(bus).__name__ in _HOST_CLOCK_STAMPS
+        self.rx_timestamp_s: float | None = None
+        """When the last frame received arrived, on `time.time()`'s clock; None if unknown."""
 
     def send(self, frame: Frame) -> None:
         try:
@@ -147,6 +156,8 @@ class CanTransport:
                 if deadline is not None:
                     timeout_s = max(0.0, deadline - time.monotonic())
                 continue
+            if self._host_stamps:
+                self.rx_timestamp_s = message.timestamp
             return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
 
     def close(self) -> None:

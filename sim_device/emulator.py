@@ -448,7 +448,7 @@ class RobotEmulator:
         tally = self._tally
         tally["frames_received"] += 1
         if not self.lockstep:
-            self._advance_to(time.monotonic_ns() - self._t0_ns)
+            self._advance_to(self._arrival_ns())
         arbitration_id = frame.arbitration_id
         if arbitration_id == SYNC_ID:
             self._frame_faults_on = True
@@ -535,6 +535,21 @@ class RobotEmulator:
             return  # a pose the frame cannot carry; the run log shows the gap
         self._tally["true_poses_sent"] += 1
         self._transmit(frame)
+
+    def _arrival_ns(self) -> int:
+        """Real time: when the frame being handled arrived, in emulator time.
+
+        A transport that knows (`rx_timestamp_s`, the bus's time stamp on the host clock) says
+        when; else it is now. So a late wake-up of the emulator's thread does not make the
+        frames it finds waiting late: a TORQUE that came in time feeds the watchdog in time, as
+        in firmware that takes each frame in its receive interrupt.
+        """
+        now_ns = time.monotonic_ns() - self._t0_ns
+        stamp_s: float | None = getattr(self.transport, "rx_timestamp_s", None)
+        if stamp_s is None:
+            return now_ns
+        arrival_ns = now_ns + round((stamp_s - time.time()) * _NS_PER_S)
+        return max(self._now_ns, min(now_ns, arrival_ns))
 
     def _next_event_ns(self) -> int:
         left, right = self._drivers

@@ -1,0 +1,101 @@
+"""In real time the emulator takes each frame at the time it arrived on the bus, not at the time
+its thread got to it: a late wake-up of that thread does not starve the drivers' watchdogs."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+
+from afsmc_hil.transport import CanTransport, Transport, open_transport
+from firmware_protocol import (
+    Command,
+    CommandCode,
+    DriverState,
+    Fault,
+    ParamResponse,
+    Sync,
+    Torque,
+    decode,
+    write_request,
+)
+from sim_device.emulator import RobotEmulator
+from tests.sim.rig import LEFT, RIGHT, config
+
+WATCHDOG_MS = 50
+STALL_S = 0.15  # three watchdog timeouts
+
+
+def _drain(host: Transport, seconds: float) -> list[object]:
+    out: list[object] = []
+    end = time.monotonic() + seconds
+    while (remaining := end - time.monotonic()) > 0:
+        frame = host.recv(remaining)
+        if frame is not None:
+            out.append(decode(frame))
+    return out
+
+
+def test_frames_that_came_in_time_feed_the_watchdog_though_the_emulator_was_late() -> None:
+    channel = f"sim-{uuid.uuid4()}"
+    host = open_transport("virtual", channel)
+    device = open_transport("virtual", channel)
+    emulator = RobotEmulator(device, config(), lockstep=False)
+    faults: list[Fault] = []
+    try:
+        with emulator:
+            for tag, node in enumerate((LEFT, RIGHT), start=1):
+                host.send(write_request(node, "watchdog_timeout_ms", WATCHDOG_MS, tag).encode())
+            answers = [m for m in _drain(host, 0.3) if isinstance(m, ParamResponse)]
+            assert len(answers) == 2
+            host.send(Command(0, CommandCode.ENABLE).encode())
+            stall = threading.Thread(target=_hold, args=(emulator, STALL_S))
+            start = time.monotonic()
+            for k in range(80):  # 0.4 s of SYNC + TORQUE at 200 Hz, the stall in the middle
+                if k == 20:
+                    stall.start()
+                host.send(Sync(k).encode())
+                host.send(Torque(k & 0x0F, 0.0, 0.0).encode())
+                faults += [m for m in _drain_now(host) if isinstance(m, Fault)]
+                time.sleep(max(0.0, start + (k + 1) * 0.005 - time.monotonic()))
+            stall.join()
+            host.send(Command(0, CommandCode.DISABLE).encode())  # before the watchdog expires
+            faults += [m for m in _drain(host, 0.05) if isinstance(m, Fault)]
+            drivers = emulator.drivers
+    finally:
+        host.close()
+        device.close()
+    assert faults == []
+    assert [drivers[node].state for node in (LEFT, RIGHT)] == [DriverState.IDLE] * 2
+    assert all(drivers[node].counters.watchdog_expiries == 0 for node in (LEFT, RIGHT))
+
+
+def _hold(emulator: RobotEmulator, seconds: float) -> None:
+    """Keep the emulator's thread from handling anything for `seconds`, as a stalled CPU
+    would; the frames sent meanwhile wait on the bus."""
+    with emulator._lock:
+        time.sleep(seconds)
+
+
+def _drain_now(host: Transport) -> list[object]:
+    out: list[object] = []
+    while (frame := host.recv(0.0)) is not None:
+        out.append(decode(frame))
+    return out
+
+
+def test_the_virtual_bus_gives_arrival_times_on_the_host_clock() -> None:
+    channel = f"sim-{uuid.uuid4()}"
+    sender = open_transport("virtual", channel)
+    receiver = open_transport("virtual", channel)
+    try:
+        assert isinstance(receiver, CanTransport)
+        before = time.time()
+        sender.send(Sync(1).encode())
+        time.sleep(0.05)
+        assert receiver.recv(1.0) is not None
+        stamp = receiver.rx_timestamp_s
+    finally:
+        sender.close()
+        receiver.close()
+    assert stamp is not None and before <= stamp <= before + 0.04  # when sent, not read
