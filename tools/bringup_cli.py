@@ -6,12 +6,15 @@ One module per subcommand under `tools/bringup/`, each registering its parser he
 options (`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--timeout`, `--json`,
 `--log FILE.mcap`, `--debug`) are the same for every one (`tools.bringup.host`). An error is
 one line on stderr: exit 1 for an operation that failed (a driver that does not answer names its
-node and what was asked), 2 for bad usage; `--debug` shows the traceback.
+node and what was asked), 2 for bad usage; `--debug` shows the traceback. Ctrl-C exits 130; a
+motion ended by SIGTERM or SIGHUP (after its stop sequence) exits 128 + the signal's number,
+143 and 129, as a shell reports a process killed by that signal.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Sequence
 
@@ -31,6 +34,7 @@ from .bringup import (
     set_node_id,
     spin,
 )
+from .bringup.cycle import Interrupted
 from .bringup.errors import BringupError, UsageError
 from .bringup.host import bus_options, open_host
 
@@ -81,11 +85,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if args.debug:
             raise
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        code = exc.exit_code if isinstance(exc, Interrupted) else EXIT_INTERRUPTED
+        why = "interrupted" if code == EXIT_INTERRUPTED else f"stopped by {exc}"
+        with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
+            print(f"{PROG}: {why}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

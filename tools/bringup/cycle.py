@@ -8,8 +8,11 @@ drivers' watchdogs. After an overrun the loop skips to the next deadline.
 `powered(...)` is the only way the tool applies torque. It refuses drivers that are not IDLE or
 speak an incompatible protocol, enables them with zero-torque TORQUE frames from the same cycle
 on, and on the way out (completion, any error, Ctrl-C, a dying driver) sends zero torque, then
-DISABLE, then zero torque again. While it runs, SIGINT only sets a flag that the next cycle
-turns into KeyboardInterrupt, so the stop sequence itself cannot be interrupted.
+DISABLE, then zero torque again. While it runs, a stop signal (SIGINT, SIGTERM, SIGHUP: Ctrl-C,
+`kill`, a dropped SSH session) only sets a flag that the next cycle turns into `Interrupted`
+(a KeyboardInterrupt), so the stop sequence itself cannot be interrupted; a signal that arrives
+during the stop sequence is raised once the drivers are stopped and the handlers restored, so
+it still ends the command.
 """
 
 from __future__ import annotations
@@ -22,7 +25,6 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
-from typing import Any
 
 from firmware_protocol import (
     CommandCode,
@@ -53,6 +55,40 @@ MISSED_LIMIT_S = 0.1
 """A driver whose ENCODER is missing this long is lost: stop."""
 STOP_CYCLES = 3
 """Zero-torque cycles before and after DISABLE."""
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""Ctrl-C, `kill`, a lost terminal: each stops a motion the same way."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal ended a motion; raised once the drivers are at zero torque and disabled."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's convention for a process ended by a signal: 128 + its number."""
+        return 128 + self.signum
+
+
+class StopRequest:
+    """The first stop signal received while a motion runs; set from the signal handler."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def set(self, signum: int) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    def is_set(self) -> bool:
+        return self.signum is not None
+
+    def raise_if_set(self) -> None:
+        """`Interrupted` if a stop signal arrived."""
+        if self.signum is not None:
+            raise Interrupted(self.signum)
 
 
 @dataclass(frozen=True)
@@ -178,12 +214,11 @@ class Motion:
     loop: CycleLoop
     sides: dict[int, WheelSide]
     torque_limit_nm: float
-    interrupted: threading.Event = field(default_factory=threading.Event)
+    stop: StopRequest = field(default_factory=StopRequest)
 
     def step(self, left_nm: float, right_nm: float) -> Sample:
-        """One cycle applying (left, right); KeyboardInterrupt once Ctrl-C was pressed."""
-        if self.interrupted.is_set():
-            raise KeyboardInterrupt
+        """One cycle applying (left, right); `Interrupted` once a stop signal arrived."""
+        self.stop.raise_if_set()
         for name, value in (("left", left_nm), ("right", right_nm)):
             if not abs(value) <= self.torque_limit_nm:
                 raise BringupError(
@@ -234,20 +269,25 @@ def ready_heartbeat(host: Host, node_id: int) -> Heartbeat:
 
 
 @contextmanager
-def sigint_sets(flag: threading.Event) -> Iterator[None]:
-    """While inside, SIGINT sets `flag` instead of raising (main thread only)."""
+def stop_signals_set(stop: StopRequest) -> Iterator[None]:
+    """While inside, SIGINT, SIGTERM and SIGHUP set `stop` instead of raising or killing the
+    process (main thread only); the previous handlers are back on the way out."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        flag.set()
+        stop.set(signum)
 
-    previous: Any = signal.signal(signal.SIGINT, handler)
+    previous: dict[signal.Signals, signal.Handlers | Callable[..., object] | int] = {}
     try:
+        for signum in STOP_SIGNALS:
+            # None: a handler not installed from Python; the default is the best stand-in.
+            previous[signum] = signal.signal(signum, handler) or signal.SIG_DFL
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler_before in previous.items():
+            signal.signal(signum, handler_before)
 
 
 @contextmanager
@@ -272,14 +312,15 @@ def powered(
     previous_watchdog: dict[int, int | float] = {}
     loop = CycleLoop(host, node_ids, rate_hz)
     motion = Motion(loop, sides, limit)
-    with sigint_sets(motion.interrupted):
+    with stop_signals_set(motion.stop):
         try:
             if watchdog_ms is not None:
                 for node_id in node_ids:
                     previous_watchdog[node_id] = host.read(node_id, "watchdog_timeout_ms")
                     host.write(node_id, "watchdog_timeout_ms", watchdog_ms)
+            motion.stop.raise_if_set()
             try:
-                _enable(host, loop, node_ids)
+                _enable(host, loop, node_ids, motion.stop)
                 host.note(f"enabled nodes {list(node_ids)}")
                 yield motion
             finally:
@@ -287,9 +328,12 @@ def powered(
         finally:
             for node_id, value in previous_watchdog.items():
                 host.write(node_id, "watchdog_timeout_ms", value)
+    # A signal during the stop sequence or the watchdog restore: nothing raised it yet, and the
+    # caller must not go on to the next motion.
+    motion.stop.raise_if_set()
 
 
-def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int]) -> None:
+def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int], stop: StopRequest) -> None:
     def send_enable() -> None:
         for node_id in node_ids:
             host.command(node_id, CommandCode.ENABLE)
@@ -298,6 +342,7 @@ def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int]) -> None:
     deadline = time.monotonic() + ENABLE_TIMEOUT_S
     waiting = set(node_ids)
     while waiting:
+        stop.raise_if_set()
         sample = loop.cycle((0.0, 0.0))
         for node_id in list(waiting):
             encoder = sample.encoders.get(node_id)

@@ -1,0 +1,86 @@
+"""Whatever signal stops a motion (Ctrl-C, `kill`, a dropped SSH session), the wheel ends at
+zero torque and DISABLE, the watchdog parameter is back, and the command ends there."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol import COMMAND_ID, TORQUE_ID, Command, CommandCode, Torque
+from sim_device.emulator import RobotEmulator
+from tests.bringup.conftest import Bench
+from tests.bringup.test_serial_link import _logged, _script, emulator_on_pty
+from tools.bringup import cycle
+from tools.bringup_cli import main
+
+Rig = tuple[Bench, RobotEmulator]
+
+
+@pytest.mark.parametrize(
+    ("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)], ids=["SIGTERM", "SIGHUP"]
+)
+def test_spin_as_a_process_stops_on_sigterm_and_sighup_and_restores_the_watchdog(
+    signum: signal.Signals, code: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = tmp_path / "spin.mcap"
+    with emulator_on_pty(tmp_path) as port:
+        spin = subprocess.Popen(
+            [
+                *(_script("afsmc-bringup"), "spin", "1", "--torque", "0.02", "--seconds", "4"),
+                *("--yes", "--serial", port, "--log", str(log), "--watchdog-ms", "100"),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert spin.stderr is not None
+            started = spin.stderr.readline()  # the wheel is powered: stop it mid-spin
+            assert "N m for 4 s" in started, started
+            time.sleep(0.5)
+            spin.send_signal(signum)
+            _, err = spin.communicate(timeout=10)
+        finally:
+            if spin.poll() is None:
+                spin.kill()
+                spin.communicate()
+        capsys.readouterr()
+        assert main(["params", "get", "1", "watchdog_timeout_ms", "--json", "--serial", port]) == 0
+        restored = json.loads(capsys.readouterr().out)
+    assert spin.returncode == code, err
+    assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
+    assert restored == {"watchdog_timeout_ms": 25}
+    sent = [f for tx, f in _logged(log) if tx]
+    torques = [Torque.decode(f) for f in sent if f.arbitration_id == TORQUE_ID]
+    assert any(t.left_nm == 0.02 for t in torques)
+    assert torques[-1].left_nm == torques[-1].right_nm == 0.0
+    assert Command.decode([f for f in sent if f.arbitration_id == COMMAND_ID][-1]) == Command(
+        1, CommandCode.DISABLE
+    )
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_the_stop_sequence_ends_check_direction_before_the_next_wheel(
+    signum: signal.Signals, bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    stop = cycle._stop
+    enabled: list[int] = []
+
+    def stop_while_signalled(host: object, loop: cycle.CycleLoop, node_ids: list[int]) -> None:
+        enabled.extend(node_ids)
+        os.kill(os.getpid(), signum)  # handled at once, in this thread, mid stop sequence
+        stop(host, loop, node_ids)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(cycle, "_stop", stop_while_signalled)
+    result = rig.run("check-direction", "--yes", "--watchdog-ms", "100")
+    assert result.code == 128 + signum, result.err
+    assert enabled == [1], "check-direction went on to the next wheel"
+    assert emulator.drivers[1].state.name == "IDLE"
+    assert emulator.drivers[1].params["watchdog_timeout_ms"] == 25
