@@ -1,15 +1,25 @@
-"""`save NODE`: SAVE_PARAMETERS, confirmed by a HEARTBEAT without `params_unsaved`."""
+"""`save NODE`: SAVE_PARAMETERS, confirmed by a HEARTBEAT without `params_unsaved`.
+
+A driver that booted on invalid stored parameters (FAULT PARAMETERS, detail 0) needs exactly
+this save (PROTOCOL.md section 8), and its HEARTBEAT keeps saying FAULT PARAMETERS after it:
+only a FAULT frame PARAMETERS with detail 1 (SAVE_PARAMETERS failed) heard after the command is
+a failed save; otherwise the save is done when `params_unsaved` clears.
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
 from typing import Any
 
-from firmware_protocol import CommandCode, DriverState, FaultCode, Heartbeat
+from firmware_protocol import CommandCode, DriverState, Fault, FaultCode, Heartbeat
 
-from .errors import BringupError
+from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg
 from .output import print_json
+
+SAVE_FAILED_DETAIL = 1
+"""FAULT PARAMETERS detail 1: SAVE_PARAMETERS failed (detail 0: invalid at boot)."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -25,22 +35,30 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
 def save(host: Host, node_id: int) -> Heartbeat:
     """Save the parameters of `node_id`; BringupError if it refuses or fails."""
     host.command(node_id, CommandCode.SAVE_PARAMETERS)
-
-    def settled(h: Heartbeat) -> bool:
-        return h.node_id == node_id and (
-            not h.params_unsaved
-            or h.state is DriverState.ENABLED
-            or h.fault_code is FaultCode.PARAMETERS
-        )
-
-    heartbeat = host.wait_for(
-        Heartbeat, settled, node_id=node_id, what="SAVE_PARAMETERS with a saved HEARTBEAT"
-    )
-    if heartbeat.state is DriverState.ENABLED:
-        raise BringupError(f"node {node_id} is ENABLED: SAVE_PARAMETERS ignored; disable it first")
-    if heartbeat.fault_code is FaultCode.PARAMETERS:
-        raise BringupError(f"node {node_id}: SAVE_PARAMETERS failed (FAULT PARAMETERS)")
-    return heartbeat
+    what = "SAVE_PARAMETERS with a saved HEARTBEAT"
+    deadline = time.monotonic() + host.timeout_s
+    while (remaining := deadline - time.monotonic()) > 0:
+        message = host.receive(remaining)
+        if (
+            isinstance(message, Fault)
+            and message.node_id == node_id
+            and message.fault_code is FaultCode.PARAMETERS
+            and message.detail == SAVE_FAILED_DETAIL
+        ):
+            raise BringupError(
+                f"node {node_id}: SAVE_PARAMETERS failed (FAULT PARAMETERS, detail 1)"
+            )
+        if isinstance(message, Heartbeat) and message.node_id == node_id:
+            if message.state is DriverState.ENABLED:
+                raise BringupError(
+                    f"node {node_id} is ENABLED: SAVE_PARAMETERS ignored; disable it first"
+                )
+            if not message.params_unsaved:
+                return message
+    last = host.heartbeats.get(node_id)
+    if last is not None and last.params_unsaved:
+        what = "SAVE_PARAMETERS with a HEARTBEAT whose params_unsaved is clear"
+    raise DriverTimeout(node_id, what, host.timeout_s)
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
