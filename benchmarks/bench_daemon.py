@@ -144,7 +144,9 @@ def run_virtual(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[st
 
 def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
     sim = subprocess.Popen(
-        [str(BIN / "afsmc-sim"), "--serial-pty"], stdout=subprocess.PIPE, text=True
+        [str(BIN / "afsmc-sim"), "--serial-pty", "--rate-hz", f"{rate_hz:g}"],
+        stdout=subprocess.PIPE,
+        text=True,
     )
     assert sim.stdout is not None
     device = sim.stdout.readline().strip()
