@@ -1,4 +1,9 @@
-"""`afsmc-analyze check`: acceptance bounds on one run; exit 0 when all hold, 1 otherwise."""
+"""`afsmc-analyze check`: acceptance bounds on one run; exit 0 when all hold, 1 otherwise.
+
+A run that did not end DONE (a FAULT, or no summary record: the daemon was killed) or whose
+log is incomplete fails whatever its bounds, unless `--allow-fault` is given: its figures
+cover only part of the run.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ from typing import Any
 from afsmc_hil.cli_support import EXIT_USAGE
 
 from .report import figures_of, open_for_report
+from .run_log import RunLog
 
 
 @dataclass(frozen=True)
@@ -57,7 +63,34 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.add_argument("run", type=Path, help="run log (.mcap)")
     for b in BOUNDS:
         p.add_argument(b.option, type=float, metavar="X", help=f"upper bound on {b.help}")
+    p.add_argument(
+        "--allow-fault",
+        action="store_true",
+        help="judge a run that did not end DONE, or whose log is incomplete, on its bounds "
+        "alone (by default it fails)",
+    )
     p.set_defaults(command=run_command)
+
+
+def ending(run: RunLog, allow_fault: bool = False) -> list[tuple[bool, str]]:
+    """One (holds, line) for each way the run falls short of a whole run that ended DONE:
+    none for such a run. With `allow_fault` the lines are shown but hold."""
+    problems = []
+    if run.summary is None:
+        problems.append("ended = unknown (no summary record: the run did not end in order)")
+    elif run.summary.get("state") != "DONE":
+        cause = run.summary.get("cause") or "none"
+        message = run.summary.get("message")
+        problems.append(
+            f"ended = {run.summary.get('state', '?')}, not DONE (fault cause: {cause}"
+            + (f"; {message}" if message else "")
+            + ")"
+        )
+    if not run.complete:
+        problems.append("complete = no (the log was cut short)")
+    if allow_fault:
+        return [(True, f"ok   {p}, allowed by --allow-fault") for p in problems]
+    return [(False, f"FAIL {p}") for p in problems]
 
 
 def evaluate(record: dict[str, Any], limits: dict[str, float]) -> list[tuple[bool, str]]:
@@ -83,8 +116,10 @@ def run_command(args: argparse.Namespace) -> int:
             "afsmc-analyze check: give at least one bound, e.g. --max-settle-s 2", file=sys.stderr
         )
         return EXIT_USAGE
-    record = figures_of(open_for_report(args.run))
-    results = evaluate(record, {k: v for k, v in limits.items() if v is not None})
+    run = open_for_report(args.run)
+    record = figures_of(run)
+    results = ending(run, args.allow_fault)
+    results += evaluate(record, {k: v for k, v in limits.items() if v is not None})
     for _, line in results:
         print(line)
     return 0 if all(holds for holds, _ in results) else 1
