@@ -23,7 +23,7 @@ from .motion_options import (
     add_motion_arguments,
     add_torque_argument,
     add_wheel_pair_arguments,
-    require_yes,
+    check_motion,
 )
 from .output import print_json, table
 from .save import save
@@ -64,7 +64,13 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
 
 
 def check(args: argparse.Namespace) -> None:
-    require_yes(args, "check-direction")
+    check_motion(
+        args,
+        "check-direction",
+        torque_nm=args.torque,
+        seconds=args.seconds,
+        duration=f"--seconds {args.seconds:g} (one motion per wheel)",
+    )
 
 
 def response(host: Host, node_id: int, args: argparse.Namespace) -> tuple[int, float]:

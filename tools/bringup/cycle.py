@@ -298,17 +298,31 @@ def powered(
     rate_hz: float = DEFAULT_RATE_HZ,
     max_torque_nm: float,
     watchdog_ms: int | None = None,
+    peak_torque_nm: float = 0.0,
 ) -> Iterator[Motion]:
     """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE.
 
     `watchdog_ms`: the drivers' `watchdog_timeout_ms` for the motion only (in RAM, the previous
     value written back after DISABLE), for hosts that cannot hold the default 25 ms.
+    `peak_torque_nm`: the largest torque the motion will ask, refused before anything is enabled
+    if it is beyond `max_torque_nm` (the tool's `--max-torque`) or a driver's `torque_limit_nm`,
+    the message naming which.
     """
     sides: dict[int, WheelSide] = {}
     limit = max_torque_nm
+    if not abs(peak_torque_nm) <= max_torque_nm:
+        raise BringupError(
+            f"torque {peak_torque_nm:g} N m is beyond --max-torque {max_torque_nm:g} N m"
+        )
     for node_id in node_ids:
         sides[node_id] = ready_heartbeat(host, node_id).wheel_side
-        limit = min(limit, float(host.read(node_id, "torque_limit_nm")))
+        driver_limit_nm = float(host.read(node_id, "torque_limit_nm"))
+        if not abs(peak_torque_nm) <= driver_limit_nm:
+            raise BringupError(
+                f"torque {peak_torque_nm:g} N m is beyond node {node_id}'s torque_limit_nm "
+                f"{driver_limit_nm:g} N m"
+            )
+        limit = min(limit, driver_limit_nm)
     previous_watchdog: dict[int, int | float] = {}
     loop = CycleLoop(host, node_ids, rate_hz)
     motion = Motion(loop, sides, limit)

@@ -1,17 +1,23 @@
 """`identify --yes`: torque doublets on both wheels, then M_v, M_w and friction by least squares.
 
-The robot must be free to roll a few tens of centimetres and turn about half a turn. Both
-drivers are enabled; the excitation is a doublet (+T, -T, -T, +T, each `--step-seconds`) in
-common mode (both wheels forward: v moves, w stays 0) followed by one in differential mode
-(right forward, left back: w moves, v stays about 0), each followed by a coast at zero torque.
-A doublet ends where it began, at rest. The fit (`identification`) uses the wheel speeds of the
-ENCODER frames; R and L, and the other values of the printed `[robot]` fragment, come from
-`--config` (a daemon config or a scenario) or control.md's defaults.
+The robot must be free to roll a few tens of centimetres and turn about half a turn, and start
+at rest: before anything is enabled the tool reads the wheel speeds for a moment (SYNC, no
+TORQUE) and refuses a robot still rolling, whose speeds the doublets would not bring back to
+rest. Both drivers are enabled; the excitation is a doublet (+T, -T, -T, +T, each
+`--step-seconds`) in common mode (both wheels forward: v moves, w stays 0) followed by one in
+differential mode (right forward, left back: w moves, v stays about 0), each followed by a
+coast at zero torque. A doublet ends where it began, at rest. The whole excitation is one
+motion, within `--max-seconds` like every motion (8 steps and 2 coasts of 0.2 s). The fit
+(`identification`) uses the wheel speeds of the ENCODER frames, except those at the signal's
+limit (+-32.767 rad/s: the wheel may be faster), which are left out and counted in the output;
+R and L, and the other values of the printed `[robot]` fragment, come from `--config` (a daemon
+config or a scenario) or control.md's defaults.
 
 The fragment solves `chassis_mass_kg` and `chassis_inertia_kg_m2` so that the derived M_v and M_w
 of `afsmc_hil.robot.RobotParams` equal the estimates, the other keys being the known ones; the
 raw estimates, friction and intervals are comments. It is checked with
-`afsmc_hil.config.parse_config` before it is printed or written (`--out FILE`).
+`afsmc_hil.config.parse_config` before it is printed or written (`--out FILE`). `--config` is
+read, and the directory of `--out` checked, before anything is sent: a bad one is a usage error.
 """
 
 from __future__ import annotations
@@ -19,18 +25,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
+import sys
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from afsmc_hil.config import load_config, parse_config
+from afsmc_hil.errors import ConfigError
 from afsmc_hil.robot import RobotParams
-from firmware_protocol import WheelSide
+from firmware_protocol import SPEED_MAX_RAD_S, WheelSide
+from firmware_protocol.messages import SPEED_SCALE_RAD_S
 
-from .cycle import Sample, powered
+from .cycle import CycleLoop, Sample, powered
 from .errors import BringupError, UsageError
 from .host import Host, positive_float
 from .identification import Identification, identify
@@ -38,7 +49,7 @@ from .motion_options import (
     add_motion_arguments,
     add_torque_argument,
     add_wheel_pair_arguments,
-    require_yes,
+    check_motion,
 )
 from .output import print_json
 
@@ -46,6 +57,12 @@ DEFAULT_TORQUE_NM = 0.03
 DEFAULT_STEP_S = 0.25
 DEFAULT_COAST_S = 0.2
 DOUBLET = (1.0, -1.0, -1.0, 1.0)
+REST_CHECK_S = 0.1
+"""How long the wheel speeds are read before the motion."""
+REST_SPEED_RAD_S = 0.1
+"""A wheel faster than this (3 mm/s on a 33 mm wheel) is not at rest."""
+SATURATED_RAD_S = SPEED_MAX_RAD_S - SPEED_SCALE_RAD_S / 2
+"""An ENCODER speed this large is at the signal's limit: the true speed may be larger."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -78,9 +95,44 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
 
 
 def check(args: argparse.Namespace) -> None:
-    require_yes(args, "identify")
-    if args.torque > args.max_torque:
-        raise UsageError(f"--torque {args.torque:g} N m is beyond --max-torque {args.max_torque:g}")
+    seconds = motion_seconds(args.step_seconds, DEFAULT_COAST_S)
+    check_motion(
+        args,
+        "identify",
+        torque_nm=args.torque,
+        seconds=seconds,
+        duration=f"--step-seconds {args.step_seconds:g} makes a motion of {seconds:g} s",
+    )
+    known_robot(args.config)
+    check_out(args.out)
+
+
+def known_robot(path: Path | None) -> RobotParams:
+    """The `[robot]` of `--config`, or control.md's defaults; UsageError if it cannot be read."""
+    if path is None:
+        return RobotParams()
+    try:
+        return load_config(path).scenario.robot
+    except ConfigError as exc:
+        raise UsageError(f"--config: {exc}") from None
+
+
+def check_out(path: Path | None) -> None:
+    """UsageError unless the fragment can be written to `path` (so that no motion is wasted)."""
+    if path is None:
+        return
+    directory = path.parent
+    if path.is_dir():
+        raise UsageError(f"--out {path}: is a directory")
+    if not directory.is_dir():
+        raise UsageError(f"--out {path}: no directory {directory}")
+    if not os.access(directory, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise UsageError(f"--out {path}: not writable")
+
+
+def motion_seconds(step_s: float, coast_s: float) -> float:
+    """How long the wheels are powered: two doublets of four steps, each with its coast."""
+    return 2 * (len(DOUBLET) * step_s + coast_s)
 
 
 def excitation(
@@ -107,12 +159,15 @@ def record(
     max_torque_nm: float,
     watchdog_ms: int | None = None,
 ) -> list[Sample]:
+    """Check that the robot is at rest, then run `plan`; the samples of the motion."""
+    require_rest(host, (left, right), rate_hz)
     with powered(
         host,
         [left, right],
         rate_hz=rate_hz,
         max_torque_nm=max_torque_nm,
         watchdog_ms=watchdog_ms,
+        peak_torque_nm=max((max(abs(a), abs(b)) for a, b in plan), default=0.0),
     ) as motion:
         if motion.sides[left] is not WheelSide.LEFT or motion.sides[right] is not WheelSide.RIGHT:
             raise BringupError(
@@ -122,15 +177,48 @@ def record(
         return [motion.step(*torques) for torques in plan]
 
 
+def require_rest(host: Host, node_ids: Sequence[int], rate_hz: float) -> None:
+    """BringupError unless every wheel of `node_ids` is at rest (SYNC only: nothing enabled)."""
+    loop = CycleLoop(host, node_ids, rate_hz)
+    fastest: dict[int, float] = {}
+    for _ in range(max(2, round(REST_CHECK_S * rate_hz))):
+        for node_id, encoder in loop.cycle(None).encoders.items():
+            fastest[node_id] = max(fastest.get(node_id, 0.0), abs(encoder.speed_rad_s))
+    for node_id in node_ids:
+        if node_id not in fastest:
+            raise BringupError(
+                f"node {node_id} sent no ENCODER within {REST_CHECK_S:g} s of SYNC frames"
+            )
+        if fastest[node_id] > REST_SPEED_RAD_S:
+            raise BringupError(
+                f"node {node_id}'s wheel turns at {fastest[node_id]:.3g} rad/s: identify must "
+                f"start at rest (below {REST_SPEED_RAD_S:g} rad/s); wait until the robot stops"
+            )
+
+
+def saturated_samples(samples: Sequence[Sample], node_ids: Sequence[int]) -> int:
+    """How many ENCODER speeds of `node_ids` are at the signal's limit."""
+    return sum(
+        1
+        for s in samples
+        for node_id in node_ids
+        if node_id in s.encoders and abs(s.encoders[node_id].speed_rad_s) >= SATURATED_RAD_S
+    )
+
+
+def _speeds(samples: Sequence[Sample], node_id: int) -> npt.NDArray[np.float64]:
+    """The wheel speeds of `node_id`; NaN (no window spans it) where missing or saturated."""
+    speeds = [
+        s.encoders[node_id].speed_rad_s if node_id in s.encoders else math.nan for s in samples
+    ]
+    return np.array([math.nan if abs(v) >= SATURATED_RAD_S else v for v in speeds])
+
+
 def fit(samples: Sequence[Sample], left: int, right: int, robot: RobotParams) -> Identification:
-    nan = math.nan
+    """The least-squares fit of `samples`, saturated speeds left out."""
     t = np.array([s.received_s for s in samples])
-    speed_left = np.array(
-        [s.encoders[left].speed_rad_s if left in s.encoders else nan for s in samples]
-    )
-    speed_right = np.array(
-        [s.encoders[right].speed_rad_s if right in s.encoders else nan for s in samples]
-    )
+    speed_left = _speeds(samples, left)
+    speed_right = _speeds(samples, right)
     torque_left = np.array([s.left_nm or 0.0 for s in samples])
     torque_right = np.array([s.right_nm or 0.0 for s in samples])
     try:
@@ -144,7 +232,14 @@ def fit(samples: Sequence[Sample], left: int, right: int, robot: RobotParams) ->
             half_axle_m=robot.half_axle_m,
         )
     except ValueError as exc:
-        raise BringupError(f"identify: {exc}") from None
+        saturated = saturated_samples(samples, (left, right))
+        why = (
+            f" ({saturated} wheel speeds at the ENCODER limit {SPEED_MAX_RAD_S:g} rad/s left "
+            "out: try a smaller --torque or --step-seconds)"
+            if saturated
+            else ""
+        )
+        raise BringupError(f"identify: {exc}{why}") from None
 
 
 def fitted_robot(robot: RobotParams, m_v_kg: float, m_w_kg_m2: float) -> RobotParams:
@@ -199,7 +294,7 @@ def fragment(result: Identification, robot: RobotParams) -> str:
     return text
 
 
-def report(result: Identification) -> dict[str, Any]:
+def report(result: Identification, saturated: int) -> dict[str, Any]:
     tr, rot = result.translational, result.rotational
     return {
         "m_v_kg": tr.inertia.value,
@@ -211,11 +306,12 @@ def report(result: Identification) -> dict[str, Any]:
         "b_w_n_m_s_rad": rot.friction.value,
         "b_w_n_m_s_rad_95": rot.friction.half_width_95,
         "windows": [tr.windows, rot.windows],
+        "saturated_samples": saturated,
     }
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
-    robot = load_config(args.config).scenario.robot if args.config else RobotParams()
+    robot = known_robot(args.config)
     plan = excitation(args.torque, args.step_seconds, DEFAULT_COAST_S, args.rate_hz)
     samples = record(
         host,
@@ -227,11 +323,18 @@ def run(args: argparse.Namespace, host: Host) -> int:
         watchdog_ms=args.watchdog_ms,
     )
     result = fit(samples, args.left, args.right, robot)
+    saturated = saturated_samples(samples, (args.left, args.right))
     text = fragment(result, robot)
     if args.out is not None:
         args.out.write_text(text, encoding="utf-8")
+    if saturated:
+        print(
+            f"identify: {saturated} wheel speeds at the ENCODER limit {SPEED_MAX_RAD_S:g} rad/s "
+            "left out of the fit (a smaller --torque or --step-seconds avoids them)",
+            file=sys.stderr,
+        )
     if args.json:
-        print_json({**report(result), "fragment": text})
+        print_json({**report(result, saturated), "fragment": text})
         return 0
     tr, rot = result.translational, result.rotational
     print(f"M_v = {tr.inertia.value:.4g} kg +- {tr.inertia.half_width_95:.2g} (95 %)")

@@ -1,8 +1,13 @@
-"""Options shared by the subcommands that move a motor: `--yes`, torque cap, loop rate."""
+"""Options shared by the subcommands that move a motor: `--yes`, torque and time caps, loop rate.
+
+`check_motion` holds the rules every such subcommand applies before anything is sent: `--yes`,
+the torque within `--max-torque`, and each motion (enable to disable) within `--max-seconds`.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 
 from .cycle import DEFAULT_RATE_HZ
 from .errors import UsageError
@@ -10,6 +15,9 @@ from .host import node_id_arg, positive_float
 
 DEFAULT_MAX_TORQUE_NM = 0.5
 """control.md's tau_max: the tool never asks more of a wheel unless told to."""
+DEFAULT_MAX_SECONDS = 5.0
+"""The longest motion, enable to disable, unless told otherwise: a few seconds of torque
+already takes a free robot a long way."""
 
 
 def add_wheel_pair_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +51,14 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         f"(default: {DEFAULT_MAX_TORQUE_NM} N m)",
     )
     group.add_argument(
+        "--max-seconds",
+        type=positive_float,
+        default=DEFAULT_MAX_SECONDS,
+        metavar="S",
+        help=f"refuse a motion (enable to disable) longer than this "
+        f"(default: {DEFAULT_MAX_SECONDS:g} s)",
+    )
+    group.add_argument(
         "--rate-hz",
         type=positive_float,
         default=DEFAULT_RATE_HZ,
@@ -72,3 +88,16 @@ def require_yes(args: argparse.Namespace, what: str) -> None:
     """UsageError unless `--yes`."""
     if not args.yes:
         raise UsageError(f"{what} moves the motors: make sure the wheels are free and add --yes")
+
+
+def check_motion(
+    args: argparse.Namespace, what: str, *, torque_nm: float, seconds: float, duration: str
+) -> None:
+    """The rules of every motion, before anything is sent: `--yes`, `torque_nm` (the largest
+    torque asked) within `--max-torque`, `seconds` (the longest motion, enable to disable,
+    `duration` saying where it comes from) within `--max-seconds`; UsageError otherwise."""
+    require_yes(args, what)
+    if not (math.isfinite(torque_nm) and abs(torque_nm) <= args.max_torque):
+        raise UsageError(f"--torque {torque_nm:g} N m is beyond --max-torque {args.max_torque:g}")
+    if not seconds <= args.max_seconds:
+        raise UsageError(f"{duration} is above --max-seconds {args.max_seconds:g}")

@@ -1,27 +1,24 @@
 """`spin NODE --torque T --seconds S --yes`: open-loop torque on one wheel, then stop.
 
 The torque must be within `--max-torque` and the driver's `torque_limit_nm`; the duration is
-capped by `--max-seconds` (5 s). The driver is fed TORQUE frames every cycle (E2E counter from
-the SYNC counter) and always ends at zero torque and DISABLE: on completion, on Ctrl-C and on
-any error. Without `--yes` nothing is sent.
+capped by `--max-seconds` (5 s), as every motion is. The driver is fed TORQUE frames every cycle
+(E2E counter from the SYNC counter) and always ends at zero torque and DISABLE: on completion,
+on a stop signal and on any error. Without `--yes` nothing is sent.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from typing import Any
 
 from firmware_protocol import WheelSide, position_delta_counts
 
 from .cycle import Sample, powered
-from .errors import BringupError, UsageError
+from .errors import BringupError
 from .host import Host, node_id_arg, positive_float
-from .motion_options import add_motion_arguments, require_yes
+from .motion_options import add_motion_arguments, check_motion
 from .output import mapping_lines, print_json
-
-DEFAULT_MAX_SECONDS = 5.0
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -36,23 +33,18 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seconds", type=positive_float, required=True, metavar="S", help="how long"
     )
-    parser.add_argument(
-        "--max-seconds",
-        type=positive_float,
-        default=DEFAULT_MAX_SECONDS,
-        metavar="S",
-        help=f"refuse longer spins (default: {DEFAULT_MAX_SECONDS:g} s)",
-    )
     add_motion_arguments(parser)
     parser.set_defaults(run=run, check=check)
 
 
 def check(args: argparse.Namespace) -> None:
-    require_yes(args, "spin")
-    if args.seconds > args.max_seconds:
-        raise UsageError(f"--seconds {args.seconds:g} is above --max-seconds {args.max_seconds:g}")
-    if not (math.isfinite(args.torque) and abs(args.torque) <= args.max_torque):
-        raise UsageError(f"--torque {args.torque:g} N m is beyond --max-torque {args.max_torque:g}")
+    check_motion(
+        args,
+        "spin",
+        torque_nm=args.torque,
+        seconds=args.seconds,
+        duration=f"--seconds {args.seconds:g}",
+    )
 
 
 def spin(
@@ -68,13 +60,13 @@ def spin(
     """Apply `torque_nm` to one wheel for `seconds`; the samples of the run."""
     samples: list[Sample] = []
     with powered(
-        host, [node_id], rate_hz=rate_hz, max_torque_nm=max_torque_nm, watchdog_ms=watchdog_ms
+        host,
+        [node_id],
+        rate_hz=rate_hz,
+        max_torque_nm=max_torque_nm,
+        watchdog_ms=watchdog_ms,
+        peak_torque_nm=torque_nm,
     ) as motion:
-        if abs(torque_nm) > motion.torque_limit_nm:
-            raise BringupError(
-                f"--torque {torque_nm:g} N m is beyond node {node_id}'s torque_limit_nm "
-                f"{motion.torque_limit_nm:g} N m"
-            )
         left = motion.sides[node_id] is WheelSide.LEFT
         torque = (torque_nm, 0.0) if left else (0.0, torque_nm)
         cycles = max(1, round(seconds * rate_hz))
