@@ -99,7 +99,7 @@ def test_dump_and_restore_copy_parameters_but_not_the_node_id(bench: Rig, tmp_pa
     path = tmp_path / "left.json"
     path.write_text(dumped.out)
     assert json.loads(dumped.out)["parameters"]["watchdog_timeout_ms"] == 40
-    # The right driver's own wheel side goes with the dump too: restore it afterwards.
+    # Neither node_id nor wheel_side goes with the dump (test_params_identity.py).
     assert rig.run("params", "restore", "2", str(path)).code == 0
     assert emulator.drivers[2].params["watchdog_timeout_ms"] == 40
     assert emulator.drivers[2].params["node_id"] == 2

@@ -6,8 +6,10 @@ usage error (exit 2) and never reaches the bus. `dump` prints JSON that `restore
 
     {"node_id": 1, "parameters": {"wheel_side": 0, ...}, "read_only": {"uptime_ms": ...}}
 
-`restore` writes every writable parameter of the file except `node_id` (a dump of one driver
-restored to another must not give both the same id; use `set-node-id`), all checked first.
+`restore` writes every writable parameter of the file except `node_id` and `wheel_side`, all
+checked first: a dump of one driver restored to another must not give both the same id (use
+`set-node-id`) nor make both the same wheel (`params set NODE wheel_side 0|1` if that is really
+meant). `set NODE node_id NEW` refuses an id another driver answers to, as `set-node-id` does.
 Writes take effect at once in RAM; `save NODE` keeps them.
 """
 
@@ -30,8 +32,10 @@ from firmware_protocol import (
 from .errors import BringupError, UsageError
 from .host import Host, node_id_arg
 from .output import format_value, print_json, table
+from .set_node_id import require_free
 
-NOT_RESTORED = frozenset({"node_id"})
+NOT_RESTORED = frozenset({"node_id", "wheel_side"})
+"""What makes a driver this driver: a dump restored onto another must not copy it."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -54,7 +58,9 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     dump.add_argument("node", type=node_id_arg, metavar="NODE")
     dump.set_defaults(run=run_dump)
     restore = verbs.add_parser(
-        "restore", parents=[parent], help="write the parameters of a dump (node_id excepted)"
+        "restore",
+        parents=[parent],
+        help="write the parameters of a dump (node_id and wheel_side excepted)",
     )
     restore.add_argument("node", type=node_id_arg, metavar="NODE")
     restore.add_argument("file", type=Path, metavar="FILE.json")
@@ -117,7 +123,10 @@ def check_set(args: argparse.Namespace) -> None:
 
 def run_set(args: argparse.Namespace, host: Host) -> int:
     spec = spec_of(args.name)
-    held = host.write(args.node, spec.name, parse_value(spec, args.value))
+    value = parse_value(spec, args.value)
+    if spec.name == "node_id":
+        require_free(host, args.node, int(value))
+    held = host.write(args.node, spec.name, value)
     if args.json:
         print_json({spec.name: held})
     else:
@@ -181,8 +190,9 @@ def run_restore(args: argparse.Namespace, host: Host) -> int:
     if args.json:
         print_json(written)
     else:
+        kept = " and ".join(sorted(name for name in NOT_RESTORED if name in values))
         print(
-            f"node {args.node}: wrote {len(written)} parameters from {args.file}; "
-            f"'save {args.node}' keeps them"
+            f"node {args.node}: wrote {len(written)} parameters from {args.file}"
+            f"{f' ({kept} left as they are)' if kept else ''}; 'save {args.node}' keeps them"
         )
     return 0

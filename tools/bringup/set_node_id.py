@@ -39,11 +39,16 @@ def check(args: argparse.Namespace) -> None:
         raise UsageError(f"node {args.node} already has node id {args.new}")
 
 
+def require_free(host: Host, node_id: int, new: int) -> None:
+    """BringupError if a driver other than `node_id` answers to `new` (listens a moment)."""
+    host.listen(HEARD_S)
+    if new != node_id and new in host.heartbeats:
+        raise BringupError(f"node id {new} is taken: a driver on the bus answers to it")
+
+
 def run(args: argparse.Namespace, host: Host) -> int:
     node_id, new = args.node, args.new
-    host.listen(HEARD_S)
-    if new in host.heartbeats:
-        raise BringupError(f"node id {new} is taken: a driver on the bus answers to it")
+    require_free(host, node_id, new)
     host.heartbeat(node_id, timeout_s=max(args.timeout, 1.2))
     host.write(node_id, "node_id", new)
     save(host, node_id)
