@@ -61,3 +61,14 @@ def test_check_direction_fix_writes_and_saves_the_motor_direction(
     assert emulator.drivers[1].params["motor_direction"] == -1
     saved = json.loads((rig.flash_dir / "left-driver.json").read_text())
     assert "-1" in json.dumps(saved)
+
+
+def test_the_hint_flips_the_present_motor_direction(bench: tuple[Bench, RobotEmulator]) -> None:
+    rig, _ = bench
+    assert rig.run("params", "set", "1", "motor_direction", "-1").code == 0
+    result = rig.run("check-direction", "--yes", *SLACK)
+    assert result.code == 1
+    assert (
+        "node 1: if the left wheel turned backward, 'params set 1 motor_direction 1', "
+        "else 'params set 1 encoder_direction -1'"
+    ) in result.err

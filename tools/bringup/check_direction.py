@@ -143,11 +143,17 @@ def run(args: argparse.Namespace, host: Host) -> int:
         ]
         print(table(("node", "wheel", "counts", "d speed", "direction", "fixed"), rows))
     if reversed_:
-        hints = "; ".join(
-            f"node {e['node_id']}: if the {e['wheel']} wheel turned backward, "
-            f"'params set {e['node_id']} motor_direction -1', else encoder_direction; "
-            f"or rerun with --fix motor|encoder"
-            for e in reversed_
-        )
+        hints = "; ".join(hint(host, e["node_id"], e["wheel"]) for e in reversed_)
         raise BringupError(f"forward torque gave backward counts. {hints}")
     return 0
+
+
+def hint(host: Host, node_id: int, wheel: str) -> str:
+    """The commands that would fix a reversed wheel: each flips the parameter's present value."""
+    motor, encoder = (-int(host.read(node_id, name)) for name in PARAMETER_OF.values())
+    return (
+        f"node {node_id}: if the {wheel} wheel turned backward, "
+        f"'params set {node_id} motor_direction {motor}', "
+        f"else 'params set {node_id} encoder_direction {encoder}'; "
+        f"or rerun with --fix motor|encoder"
+    )

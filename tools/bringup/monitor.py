@@ -5,7 +5,9 @@ rejections of its ENCODER frames (CRC and others) and the TORQUE rejections it r
 answer SYNC with ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and no TORQUE: it
 is the bus's host while it runs. With `--sync-hz 0` it only listens (next to a running daemon,
 which then is the host). `--duration S` stops after S seconds, `--once` prints one table after
-one refresh period; `--json` prints one JSON object per refresh, one per line.
+one refresh period; `--json` prints one JSON object per refresh, one per line. A NODE named on
+the command line that sends neither HEARTBEAT nor ENCODER within 0.3 s is an error naming it
+(exit 1), as is a bus where no driver is heard.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Any
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
 from firmware_protocol.ids import ENCODER_BASE
 
-from .errors import BringupError
+from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg, positive_float
 from .output import table
 
@@ -114,6 +116,18 @@ class Monitor:
             if isinstance(message, Heartbeat) and message.node_id in self.rows:
                 self.rows[message.node_id].heartbeats += 1
 
+    def silent(self) -> list[int]:
+        """The nodes heard from neither by HEARTBEAT nor by ENCODER yet."""
+        return [
+            n for n, row in self.rows.items() if n not in self.host.heartbeats and not row.encoders
+        ]
+
+    def poll_until_heard(self, until_s: float) -> list[int]:
+        """Poll until every node was heard or `until_s`; the nodes still silent."""
+        while (silent := self.silent()) and (now := time.monotonic()) < until_s:
+            self.poll(min(until_s, now + 0.01))
+        return silent
+
     def snapshot(self, elapsed_s: float) -> list[dict[str, Any]]:
         out = []
         for node_id, row in sorted(self.rows.items()):
@@ -170,6 +184,9 @@ def run(args: argparse.Namespace, host: Host) -> int:
     monitor = Monitor(host, node_ids, args.sync_hz)
     period_s = 1.0 / args.refresh_hz
     started = time.monotonic()
+    silent = monitor.poll_until_heard(started + DISCOVER_S)
+    if silent:
+        raise DriverTimeout(silent[0], "with a HEARTBEAT or an ENCODER", DISCOVER_S)
     end = None if args.duration is None else started + args.duration
     if args.once:
         end = started + period_s
