@@ -4,13 +4,14 @@ frames a daemon would send and read on the other end, one lockstep cycle at a ti
 from __future__ import annotations
 
 import dataclasses
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from afsmc_hil.scenario import Scenario, load_scenario
-from afsmc_hil.transport import CanTransport, open_transport
+from afsmc_hil.transport import CanTransport, Transport, open_transport
 from firmware_protocol import (
     Command,
     CommandCode,
@@ -173,3 +174,22 @@ def lockstep_host(emulator_config: EmulatorConfig | None = None) -> Iterator[Hos
     finally:
         host_end.close()
         device_end.close()
+
+
+def received_now(transport: Transport) -> list[Message]:
+    """The frames waiting on `transport` now, decoded."""
+    received = []
+    while (frame := transport.recv(0.0)) is not None:
+        received.append(decode(frame))
+    return received
+
+
+def received_for(transport: Transport, duration_s: float) -> list[Message]:
+    """Every frame received for `duration_s` of wall time, decoded."""
+    received = []
+    end_s = time.monotonic() + duration_s
+    while (left_s := end_s - time.monotonic()) > 0:
+        frame = transport.recv(left_s)
+        if frame is not None:
+            received.append(decode(frame))
+    return received

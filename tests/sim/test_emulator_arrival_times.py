@@ -7,7 +7,7 @@ import threading
 import time
 import uuid
 
-from afsmc_hil.transport import CanTransport, Transport, open_transport
+from afsmc_hil.transport import CanTransport, open_transport
 from firmware_protocol import (
     Command,
     CommandCode,
@@ -16,24 +16,13 @@ from firmware_protocol import (
     ParamResponse,
     Sync,
     Torque,
-    decode,
     write_request,
 )
 from sim_device.emulator import RobotEmulator
-from tests.sim.rig import LEFT, RIGHT, config
+from tests.sim.rig import LEFT, RIGHT, config, received_for, received_now
 
 WATCHDOG_MS = 50
 STALL_S = 0.15  # three watchdog timeouts
-
-
-def _drain(host: Transport, seconds: float) -> list[object]:
-    out: list[object] = []
-    end = time.monotonic() + seconds
-    while (remaining := end - time.monotonic()) > 0:
-        frame = host.recv(remaining)
-        if frame is not None:
-            out.append(decode(frame))
-    return out
 
 
 def test_frames_that_came_in_time_feed_the_watchdog_though_the_emulator_was_late() -> None:
@@ -46,7 +35,7 @@ def test_frames_that_came_in_time_feed_the_watchdog_though_the_emulator_was_late
         with emulator:
             for tag, node in enumerate((LEFT, RIGHT), start=1):
                 host.send(write_request(node, "watchdog_timeout_ms", WATCHDOG_MS, tag).encode())
-            answers = [m for m in _drain(host, 0.3) if isinstance(m, ParamResponse)]
+            answers = [m for m in received_for(host, 0.3) if isinstance(m, ParamResponse)]
             assert len(answers) == 2
             host.send(Command(0, CommandCode.ENABLE).encode())
             stall = threading.Thread(target=_hold, args=(emulator, STALL_S))
@@ -56,11 +45,11 @@ def test_frames_that_came_in_time_feed_the_watchdog_though_the_emulator_was_late
                     stall.start()
                 host.send(Sync(k).encode())
                 host.send(Torque(k & 0x0F, 0.0, 0.0).encode())
-                faults += [m for m in _drain_now(host) if isinstance(m, Fault)]
+                faults += [m for m in received_now(host) if isinstance(m, Fault)]
                 time.sleep(max(0.0, start + (k + 1) * 0.005 - time.monotonic()))
             stall.join()
             host.send(Command(0, CommandCode.DISABLE).encode())  # before the watchdog expires
-            faults += [m for m in _drain(host, 0.05) if isinstance(m, Fault)]
+            faults += [m for m in received_for(host, 0.05) if isinstance(m, Fault)]
             drivers = emulator.drivers
     finally:
         host.close()
@@ -75,13 +64,6 @@ def _hold(emulator: RobotEmulator, seconds: float) -> None:
     would; the frames sent meanwhile wait on the bus."""
     with emulator._lock:
         time.sleep(seconds)
-
-
-def _drain_now(host: Transport) -> list[object]:
-    out: list[object] = []
-    while (frame := host.recv(0.0)) is not None:
-        out.append(decode(frame))
-    return out
 
 
 def test_the_virtual_bus_gives_arrival_times_on_the_host_clock() -> None:

@@ -9,14 +9,13 @@ from contextlib import contextmanager
 
 import pytest
 
-from afsmc_hil.transport import CanTransport, Transport, open_transport
+from afsmc_hil.transport import CanTransport, open_transport
 from firmware_protocol import (
     Command,
     CommandCode,
     DriverState,
     Encoder,
     Heartbeat,
-    Message,
     Sync,
     Torque,
     TruePose,
@@ -25,7 +24,15 @@ from firmware_protocol import (
 from sim_device.disturbance import Disturbance, DisturbanceProfile
 from sim_device.emulator import EmulatorConfig, RobotEmulator
 from sim_device.lockstep import PumpedTransport, frame_pipe
-from tests.sim.rig import LEFT, RIGHT, config, heartbeats, scenario
+from tests.sim.rig import (
+    LEFT,
+    RIGHT,
+    config,
+    heartbeats,
+    received_for,
+    received_now,
+    scenario,
+)
 
 
 @contextmanager
@@ -41,32 +48,13 @@ def virtual_pair() -> Iterator[tuple[CanTransport, CanTransport]]:
         device.close()
 
 
-def _drain(transport: Transport) -> list[Message]:
-    """What is there now."""
-    received = []
-    while (frame := transport.recv(0.0)) is not None:
-        received.append(decode(frame))
-    return received
-
-
-def _collect(transport: Transport, duration_s: float) -> list[Message]:
-    """Everything received for `duration_s` of wall time."""
-    received = []
-    end_s = time.monotonic() + duration_s
-    while (left_s := end_s - time.monotonic()) > 0:
-        frame = transport.recv(left_s)
-        if frame is not None:
-            received.append(decode(frame))
-    return received
-
-
 def test_a_pumped_host_transport_runs_a_lockstep_cycle_in_one_thread() -> None:
     with virtual_pair() as (host_end, device_end):
         emulator = RobotEmulator(device_end, config(), lockstep=True)
         link = PumpedTransport(host_end, emulator.service)
-        boot = _drain(link)
+        boot = received_now(link)
         link.send(Command(0, CommandCode.ENABLE).encode())
-        assert [h.state for h in heartbeats(_drain(link))] == [DriverState.ENABLED] * 2
+        assert [h.state for h in heartbeats(received_now(link))] == [DriverState.ENABLED] * 2
         for k in range(50):
             link.send(Sync(k).encode())
             replies = []
@@ -89,12 +77,12 @@ def test_a_frame_pipe_carries_a_lockstep_run_like_a_bus() -> None:
     host_end, device_end = frame_pipe()
     emulator = RobotEmulator(device_end, config(), lockstep=True)
     link = PumpedTransport(host_end, emulator.service)
-    _drain(link)
+    received_now(link)
     link.send(Command(0, CommandCode.ENABLE).encode())
-    _drain(link)
+    received_now(link)
     for k in range(10):
         link.send(Sync(k).encode())
-        assert len(_drain(link)) == 3
+        assert len(received_now(link)) == 3
         link.send(Torque(k & 0xF, 0.2, 0.2).encode())
     link.close()
     device_end.close()
@@ -104,7 +92,7 @@ def test_a_frame_pipe_carries_a_lockstep_run_like_a_bus() -> None:
 
 def test_a_lockstep_emulator_serves_from_its_own_thread() -> None:
     with virtual_pair() as (host, device), RobotEmulator(device, config(), lockstep=True) as emu:
-        assert len(heartbeats(_collect(host, 0.2))) == 4
+        assert len(heartbeats(received_for(host, 0.2))) == 4
         host.send(Sync(0).encode())
         replies = []
         for _ in range(3):
@@ -124,9 +112,9 @@ def test_a_real_time_emulator_follows_the_wall_clock() -> None:
         emulator = RobotEmulator(device, emulator_config, lockstep=False)
         started_s = time.monotonic()
         with emulator:
-            received = _collect(host, 0.35)
+            received = received_for(host, 0.35)
             host.send(Sync(9).encode())
-            received += _collect(host, 0.05)
+            received += received_for(host, 0.05)
             elapsed_s = time.monotonic() - started_s
             x_m = emulator.true_pose[0]
             emulator_s = emulator.time_s
@@ -144,12 +132,12 @@ def test_in_real_time_a_driver_stays_in_boot_for_its_boot_duration() -> None:
     with virtual_pair() as (host, device):
         emulator = RobotEmulator(device, config(boot_duration_s=0.2), lockstep=False)
         with emulator:
-            early = _collect(host, 0.05)
+            early = received_for(host, 0.05)
             host.send(Sync(0).encode())
-            early += _collect(host, 0.05)
-            late = _collect(host, 0.25)
+            early += received_for(host, 0.05)
+            late = received_for(host, 0.25)
             host.send(Sync(1).encode())
-            late += _collect(host, 0.05)
+            late += received_for(host, 0.05)
     assert {h.state for h in heartbeats(early)} == {DriverState.BOOT}
     assert not [m for m in early if isinstance(m, Encoder)]  # BOOT does not answer SYNC
     assert [h.state for h in heartbeats(late)][-2:] == [DriverState.IDLE] * 2
