@@ -116,30 +116,37 @@ def _logged(path: Path) -> list[tuple[bool, Frame]]:
     return [(tx, frame) for _, tx, frame in frames]
 
 
+def signal_a_spin(port: str, log: Path, signum: signal.Signals) -> tuple[int, str]:
+    """`afsmc-bringup spin` (node 1, 0.02 N m, 4 s, watchdog 100 ms) as a process, sent
+    `signum` mid-spin; its exit code and standard error."""
+    spin = subprocess.Popen(
+        [
+            *(_script("afsmc-bringup"), "spin", "1", "--torque", "0.02", "--seconds", "4"),
+            *("--yes", "--serial", port, "--log", str(log), "--watchdog-ms", "100"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert spin.stderr is not None
+        started = spin.stderr.readline()  # the wheel is powered: stop it mid-spin
+        assert "N m for 4 s" in started, started
+        time.sleep(0.5)
+        spin.send_signal(signum)
+        _, err = spin.communicate(timeout=10)
+    finally:
+        if spin.poll() is None:
+            spin.kill()
+            spin.communicate()
+    return spin.returncode, err
+
+
 def test_spin_as_a_process_stops_on_sigint_with_zero_torque_last(tmp_path: Path) -> None:
     log = tmp_path / "spin.mcap"
     with emulator_on_pty(tmp_path) as port:
-        spin = subprocess.Popen(
-            [
-                *(_script("afsmc-bringup"), "spin", "1", "--torque", "0.02", "--seconds", "4"),
-                *("--yes", "--serial", port, "--log", str(log), "--watchdog-ms", "100"),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            assert spin.stderr is not None
-            started = spin.stderr.readline()  # the wheel is powered: interrupt it mid-spin
-            assert "N m for 4 s" in started, started
-            time.sleep(0.5)
-            spin.send_signal(signal.SIGINT)
-            _, err = spin.communicate(timeout=10)
-        finally:
-            if spin.poll() is None:
-                spin.kill()
-                spin.communicate()
-    assert spin.returncode == 130, err
+        code, err = signal_a_spin(port, log, signal.SIGINT)
+    assert code == 130, err
     sent = [f for tx, f in _logged(log) if tx]
     torques = [Torque.decode(f) for f in sent if f.arbitration_id == TORQUE_ID]
     assert any(t.left_nm == 0.02 for t in torques)

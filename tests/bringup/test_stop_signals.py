@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -15,7 +13,7 @@ import pytest
 from firmware_protocol import COMMAND_ID, TORQUE_ID, Command, CommandCode, Torque
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
-from tests.bringup.test_serial_link import _logged, _script, emulator_on_pty
+from tests.bringup.test_serial_link import _logged, emulator_on_pty, signal_a_spin
 from tools.bringup import cycle
 from tools.bringup_cli import main
 
@@ -30,30 +28,11 @@ def test_spin_as_a_process_stops_on_sigterm_and_sighup_and_restores_the_watchdog
 ) -> None:
     log = tmp_path / "spin.mcap"
     with emulator_on_pty(tmp_path) as port:
-        spin = subprocess.Popen(
-            [
-                *(_script("afsmc-bringup"), "spin", "1", "--torque", "0.02", "--seconds", "4"),
-                *("--yes", "--serial", port, "--log", str(log), "--watchdog-ms", "100"),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            assert spin.stderr is not None
-            started = spin.stderr.readline()  # the wheel is powered: stop it mid-spin
-            assert "N m for 4 s" in started, started
-            time.sleep(0.5)
-            spin.send_signal(signum)
-            _, err = spin.communicate(timeout=10)
-        finally:
-            if spin.poll() is None:
-                spin.kill()
-                spin.communicate()
+        returncode, err = signal_a_spin(port, log, signum)
         capsys.readouterr()
         assert main(["params", "get", "1", "watchdog_timeout_ms", "--json", "--serial", port]) == 0
         restored = json.loads(capsys.readouterr().out)
-    assert spin.returncode == code, err
+    assert returncode == code, err
     assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
     assert restored == {"watchdog_timeout_ms": 25}
     sent = [f for tx, f in _logged(log) if tx]
