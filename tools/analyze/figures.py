@@ -20,7 +20,7 @@ from afsmc_hil.metrics import TrackingMetrics, run_metrics
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
 from firmware_protocol import e2e, encoder_id
 
-from .errors import AnalysisError
+from .errors import AnalysisError, UnreadableLog
 from .run_log import RunLog
 
 
@@ -43,6 +43,15 @@ def samples(run: RunLog) -> Samples:
     ctrl = run.columns(TOPIC_CONTROLLER)
     if "t_s" not in ctrl or ctrl["t_s"].size < 2:
         raise AnalysisError(f"{run.path}: fewer than two control cycles were logged")
+
+    t_s = ctrl["t_s"]
+    step = np.diff(t_s)
+    if not np.all(step > 0.0):  # also NaN
+        k = int(np.flatnonzero(~(step > 0.0))[0])
+        raise UnreadableLog(
+            f"{run.path}: {TOPIC_CONTROLLER}: the cycle times do not increase "
+            f"(t_s {t_s[k]!r} then {t_s[k + 1]!r}): a damaged message"
+        )
 
     def stack(*names: str) -> np.ndarray:
         return np.column_stack([ctrl[n] for n in names])

@@ -6,6 +6,11 @@ through the message index records that follow the chunk, so message data is slic
 numpy rather than record by record. A chunk without its message indexes (the last one of a cut
 file) is walked record by record instead. Whatever follows the last complete record is counted
 as lost, with the time span the partial chunk's header announced if that much was written.
+
+A damaged file is refused as `UnreadableLog` naming the byte offset and what is wrong, never
+with an index or struct error: message indexes are used only when they tile their chunk exactly
+(each message once, at a message record of the indexed channel and time), else the chunk is
+walked, and a chunk whose records do not fill it, or a record that cannot be parsed, is damaged.
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ _MESSAGE_FIXED = _MESSAGE_DATA_START - 9
 _LENGTH = np.dtype("<u8")
 _DECOMPRESS_THREADS = max(1, min(4, os.cpu_count() or 1))
 _DECOMPRESS_AHEAD = 2 * _DECOMPRESS_THREADS
+# More than any chunk the run log writes: a larger announced size is a damaged header.
+_MAX_CHUNK_BYTES = 1 << 30
 _per_thread = threading.local()
 
 
@@ -102,6 +109,8 @@ class ScanResult:
 def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from("<I", buf, pos)
     pos += 4
+    if pos + n > len(buf):
+        raise ValueError(f"a string of {n} bytes runs past the end of its record")
     return bytes(buf[pos : pos + n]).decode(), pos + n
 
 
@@ -129,25 +138,35 @@ def _schema(content: memoryview) -> Schema:
     name, pos = _string(content, 2)
     encoding, pos = _string(content, pos)
     (n,) = struct.unpack_from("<I", content, pos)
+    if pos + 4 + n > len(content):
+        raise ValueError(f"schema data of {n} bytes runs past the end of its record")
     return Schema(schema_id, name, encoding, bytes(content[pos + 4 : pos + 4 + n]))
 
 
 def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
     if compression == "":
-        return bytes(payload)
-    if compression == "zstd":
+        data = bytes(payload)
+    elif compression == "zstd":
         # One decompression context per thread, reused: making one costs as much as
         # decompressing a small chunk.
         decompressor = getattr(_per_thread, "zstd", None)
         if decompressor is None:
             decompressor = _per_thread.zstd = zstandard.ZstdDecompressor()
         try:
-            return bytes(decompressor.decompress(payload, max_output_size=size))
+            data = bytes(decompressor.decompress(payload, max_output_size=size))
         except zstandard.ZstdError as exc:
-            raise UnreadableLog(f"a chunk does not decompress ({exc})") from exc
-    if compression == "lz4":
-        raise UnreadableLog("lz4-compressed chunks are not written by afsmc-hil")
-    raise UnreadableLog(f"unknown chunk compression {compression!r}")
+            raise UnreadableLog(f"it does not decompress ({exc})") from exc
+    elif compression == "lz4":
+        raise UnreadableLog("lz4-compressed, which afsmc-hil does not write")
+    else:
+        raise UnreadableLog(f"unknown compression {compression!r}")
+    if len(data) != size:
+        raise UnreadableLog(f"it decompresses to {len(data)} bytes, its header announces {size}")
+    return data
+
+
+class _DamagedChunk(Exception):
+    """A chunk's records do not parse (raised inside the chunk, reported with its offset)."""
 
 
 def _walk_chunk(
@@ -158,12 +177,18 @@ def _walk_chunk(
     view = memoryview(data)
     rows: dict[int, list[tuple[int, int, int]]] = {}
     pos = 0
-    while pos + 9 <= len(data):
+    while pos < len(data):
+        if pos + 9 > len(data):
+            raise _DamagedChunk(f"{len(data) - pos} stray bytes at its end")
         opcode, length = _RECORD_HEAD.unpack_from(view, pos)
         content = pos + 9
         if content + length > len(data):
-            break
+            raise _DamagedChunk(
+                f"the record at byte {pos} of the chunk ({length} bytes) runs past its end"
+            )
         if opcode == OP_MESSAGE:
+            if length < _MESSAGE_FIXED:
+                raise _DamagedChunk(f"the message at byte {pos} of the chunk is {length} bytes")
             channel_id, _, log_time = struct.unpack_from("<HIQ", view, content)
             rows.setdefault(channel_id, []).append(
                 (log_time, pos + _MESSAGE_DATA_START, content + length)
@@ -205,14 +230,15 @@ def _from_indexes(
 ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Message positions of a chunk from its message index records, all channels at once."""
     ids = list(indexes)
-    pairs = np.frombuffer(b"".join(indexes.values()), dtype="<u8").reshape(-1, 2).astype(np.int64)
-    offsets = pairs[:, 1]
-    # Each message record's length field: 8 little-endian bytes after its opcode.
+    pairs = np.frombuffer(b"".join(indexes.values()), dtype="<u8").reshape(-1, 2)
     buf = np.frombuffer(data, dtype=np.uint8)
-    lengths = records_at(buf, _LENGTH, offsets + 1).astype(np.int64)
-    if int(lengths.sum()) + 9 * lengths.size != len(data) or not channels:
-        # Schemas and channels share the chunk with messages: walk it once to find them.
+    if not channels or not _tiles(buf, pairs, ids, [len(i) // 16 for i in indexes.values()]):
+        # Schemas and channels share the chunk with messages (or an index is damaged): walk
+        # it once to find them.
         return _walk_chunk(data, channels, schemas)
+    pairs = pairs.astype(np.int64)
+    offsets = pairs[:, 1]
+    lengths = records_at(buf, _LENGTH, offsets + 1).astype(np.int64)
     starts = offsets + _MESSAGE_DATA_START
     ends = offsets + 9 + lengths
     out = {}
@@ -222,6 +248,73 @@ def _from_indexes(
         out[channel_id] = (pairs[first:last, 0], starts[first:last], ends[first:last])
         first = last
     return out
+
+
+def _tiles(buf: np.ndarray, pairs: np.ndarray, ids: list[int], per_channel: list[int]) -> bool:
+    """Whether the index entries (log time, offset) are the chunk's messages exactly: every
+    offset a message record of its channel with its log time, the records end to end from the
+    chunk's first byte to its last, each once."""
+    size = buf.size
+    offsets = pairs[:, 1]
+    if offsets.size == 0 or int(offsets.max()) > size - 9 - _MESSAGE_FIXED:
+        return False
+    offsets = offsets.astype(np.int64)
+    lengths = records_at(buf, _LENGTH, offsets + 1)
+    if int(lengths.max()) > size or np.any(lengths < _MESSAGE_FIXED):
+        return False
+    ends = offsets + 9 + lengths.astype(np.int64)
+    # Distinct starts, each end another start or the chunk's end, and the first at byte 0: the
+    # records follow one another from 0 to the end, each exactly once.
+    starts = np.zeros(size + 1, dtype=bool)
+    starts[offsets] = True
+    starts[size] = True
+    if (
+        np.count_nonzero(starts) != offsets.size + 1
+        or not starts[0]
+        or int(ends.max()) > size
+        or not starts[ends].all()
+    ):
+        return False
+    channel = np.repeat(np.array(ids, dtype=np.int64), per_channel)
+    return bool(
+        np.all(buf[offsets] == OP_MESSAGE)
+        and np.array_equal(records_at(buf, np.dtype("<u2"), offsets + 9), channel)
+        and np.array_equal(records_at(buf, np.dtype("<u8"), offsets + 15), pairs[:, 0])
+    )
+
+
+@dataclass
+class _PendingChunk:
+    """A chunk read but not yet queued: its message indexes follow it."""
+
+    position: int  # of the chunk record in the file
+    compression: str
+    payload: memoryview
+    size: int  # uncompressed
+    indexes: dict[int, bytes] = field(default_factory=dict)
+    index_damaged: bool = False
+
+
+def _chunk(position: int, content: memoryview) -> _PendingChunk:
+    _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
+    compression, p = _string(content, _CHUNK_HEAD.size)
+    (n,) = struct.unpack_from("<Q", content, p)
+    if p + 8 + n > len(content):
+        raise ValueError(f"its {n} bytes of records run past the end of the chunk")
+    if uncompressed_size > _MAX_CHUNK_BYTES:
+        raise ValueError(f"it announces {uncompressed_size} bytes uncompressed")
+    return _PendingChunk(position, compression, content[p + 8 : p + 8 + n], uncompressed_size)
+
+
+def _add_index(chunk: _PendingChunk, content: memoryview) -> None:
+    """One message index of `chunk`; a damaged one (or a channel indexed twice) has the chunk
+    walked instead."""
+    (channel_id,) = struct.unpack_from("<H", content, 0)
+    (n,) = struct.unpack_from("<I", content, 2)
+    if 6 + n > len(content) or n % 16 or channel_id in chunk.indexes:
+        chunk.index_damaged = True
+        return
+    chunk.indexes[channel_id] = bytes(content[6 : 6 + n])
 
 
 def scan(
@@ -242,48 +335,56 @@ def scan(
     size = len(raw)
     pos = len(MAGIC)
     result: ScanResult | None = None
-    pending: tuple[str, memoryview, int, dict[int, bytes]] | None = None
+    pending: _PendingChunk | None = None
     nothing = np.zeros(0, dtype=np.uint8)
     # Chunks are decompressed on worker threads (zstandard releases the interpreter lock), a
     # few ahead of the one being read, and handed to `on_chunk` in file order.
     pool = ThreadPoolExecutor(max_workers=_DECOMPRESS_THREADS)
-    ahead: deque[tuple[Future[bytes] | None, dict[int, bytes]]] = deque()
+    ahead: deque[tuple[int, Future[bytes] | None, dict[int, bytes]]] = deque()
 
     def finish_chunk(last: bool = False) -> None:
         """Queue the pending chunk. The `last` one of a cut file may have lost some of its
-        message indexes, so it is never skipped on what they say."""
+        message indexes, so it is never skipped on what they say; nor is one with a damaged
+        message index, which is walked instead."""
         nonlocal pending
         if pending is None:
             return
-        compression, payload, uncompressed_size, indexes = pending
-        pending = None
+        chunk, pending = pending, None
         assert result is not None
         channels = result.channels
+        indexes = {} if chunk.index_damaged else chunk.indexes
         skip = (
             not last
             and wanted is not None
             and bool(indexes)
             and all(ch in channels and not wanted(channels[ch]) for ch in indexes)
         )
-        work = None if skip else pool.submit(_decompress, compression, payload, uncompressed_size)
-        ahead.append((work, indexes))
+        work = (
+            None if skip else pool.submit(_decompress, chunk.compression, chunk.payload, chunk.size)
+        )
+        ahead.append((chunk.position, work, indexes))
         drain(_DECOMPRESS_AHEAD)
 
     def drain(keep: int) -> None:
         assert result is not None
         channels = result.channels
         while len(ahead) > keep:
-            work, indexes = ahead.popleft()
+            position, work, indexes = ahead.popleft()
             if work is None:
                 counts = {ch: len(index) // 16 for ch, index in indexes.items()}
                 on_chunk(ChunkMessages(nothing, {}, channels, result.schemas, counts))
                 continue
-            data = work.result()
-            by_channel = (
-                _from_indexes(data, indexes, channels, result.schemas)
-                if indexes
-                else _walk_chunk(data, channels, result.schemas)
-            )
+            try:
+                data = work.result()
+                by_channel = (
+                    _from_indexes(data, indexes, channels, result.schemas)
+                    if indexes
+                    else _walk_chunk(data, channels, result.schemas)
+                )
+            except UnreadableLog as exc:
+                raise UnreadableLog(f"the chunk at byte {position}: {exc}") from exc
+            except (_DamagedChunk, struct.error, ValueError, OverflowError) as exc:
+                raise UnreadableLog(f"the chunk at byte {position} is damaged: {exc}") from exc
             counts = {ch: int(entry[0].size) for ch, entry in by_channel.items()}
             on_chunk(
                 ChunkMessages(
@@ -305,26 +406,21 @@ def scan(
             if content_end > size:
                 break
             content = view[content_start:content_end]
-            if result is None:
-                if opcode != OP_HEADER:
-                    raise UnreadableLog("not an MCAP file (no header record)")
-                profile, p = _string(content, 0)
-                library, _ = _string(content, p)
-                result = ScanResult(profile, library, file_size=size)
-            elif opcode == OP_CHUNK:
+            if result is not None and opcode != OP_MESSAGE_INDEX:
                 finish_chunk()
-                _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
-                compression, p = _string(content, _CHUNK_HEAD.size)
-                (n,) = struct.unpack_from("<Q", content, p)
-                pending = (compression, content[p + 8 : p + 8 + n], uncompressed_size, {})
-            elif opcode == OP_MESSAGE_INDEX:
-                if pending is not None:
-                    (channel_id,) = struct.unpack_from("<H", content, 0)
-                    (n,) = struct.unpack_from("<I", content, 2)
-                    pending[3][channel_id] = bytes(content[6 : 6 + n])
-            else:
-                finish_chunk()
-                if opcode == OP_CHANNEL:
+            try:
+                if result is None:
+                    if opcode != OP_HEADER:
+                        raise UnreadableLog("not an MCAP file (no header record)")
+                    profile, p = _string(content, 0)
+                    library, _ = _string(content, p)
+                    result = ScanResult(profile, library, file_size=size)
+                elif opcode == OP_CHUNK:
+                    pending = _chunk(pos, content)
+                elif opcode == OP_MESSAGE_INDEX:
+                    if pending is not None:
+                        _add_index(pending, content)
+                elif opcode == OP_CHANNEL:
                     ch = _channel(content)
                     result.channels[ch.id] = ch
                 elif opcode == OP_SCHEMA:
@@ -337,6 +433,10 @@ def scan(
                     result.complete = True
                     pos = content_end
                     break
+            except (struct.error, ValueError, OverflowError) as exc:
+                raise UnreadableLog(
+                    f"the record at byte {pos} (opcode 0x{opcode:02x}) is damaged: {exc}"
+                ) from exc
             pos = content_end
             if progress is not None:
                 progress(pos, size)

@@ -267,10 +267,20 @@ def read_run_log(
     counts: dict[int, int] = {}
     result_channels: dict[int, str] = {}
 
+    current = [0]  # the channel being read, for the error message
+
     def on_chunk(chunk: ChunkMessages) -> None:
+        try:
+            read_chunk(chunk)
+        except _DECODE_ERRORS as exc:
+            topic = result_channels.get(current[0], f"channel {current[0]}")
+            raise UnreadableLog(f"{topic}: a message cannot be read ({_cause(exc)})") from exc
+
+    def read_chunk(chunk: ChunkMessages) -> None:
         for channel_id, count in chunk.counts.items():
             counts[channel_id] = counts.get(channel_id, 0) + count
         for channel_id, entry in chunk.by_channel.items():
+            current[0] = channel_id
             reader = readers.get(channel_id)
             if reader is None and channel_id not in result_channels:
                 channel = chunk.channels.get(channel_id)
@@ -300,17 +310,69 @@ def read_run_log(
         complete=scanned.complete,
         loss=scanned.loss,
         run_info=scanned.metadata.get("afsmc.run", {}),
-        config=json.loads(scanned.metadata.get("afsmc.config", {}).get("json", "{}")),
+        config=_metadata_json(path, scanned.metadata, "afsmc.config", "json", "{}"),
         summary=scanned.metadata.get("afsmc.summary"),
         message_counts={
             ch.topic: counts.get(ch_id, 0) for ch_id, ch in sorted(scanned.channels.items())
         },
     )
+    _check_metadata(run, scanned.metadata)
     for reader in readers.values():
-        cols, hex_data = reader.finish()
+        try:
+            cols, hex_data = reader.finish()
+        except _DECODE_ERRORS as exc:
+            raise UnreadableLog(
+                f"{path}: {reader.topic}: a message cannot be read ({_cause(exc)})"
+            ) from exc
         run.topics[reader.topic] = cols
         run.field_names[reader.topic] = list(reader.names or [])
         if hex_data is not None:
             run.can_data[reader.topic] = hex_data
         run.log_lines.extend(reader.lines)
     return run
+
+
+# What a damaged message or metadata value raises while it is decoded: JSON and UTF-8 errors
+# are ValueErrors, as is numpy's "could not convert string to float".
+_DECODE_ERRORS = (ValueError, KeyError, IndexError, TypeError, AttributeError, OverflowError)
+
+# The run record's numbers, which the figures read as floats.
+_RUN_INFO_NUMBERS = ("rate_hz", "torque_limit_nm", "settle_band_m", "steady_start_s")
+
+
+def _cause(exc: BaseException) -> str:
+    """What a decoding error says, on one line of bounded length."""
+    text = f"no key {exc}" if isinstance(exc, KeyError) else str(exc)
+    text = " ".join(text.split())
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _metadata_json(
+    path: Path, metadata: dict[str, dict[str, str]], name: str, key: str, default: str
+) -> Any:
+    text = metadata.get(name, {}).get(key, default)
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise UnreadableLog(f"{path}: metadata {name} {key!r} is not JSON ({exc})") from exc
+
+
+def _check_metadata(run: RunLog, metadata: dict[str, dict[str, str]]) -> None:
+    """Refuse damaged metadata now, naming it, rather than fail in a figure later."""
+    if not isinstance(run.config, dict):
+        raise UnreadableLog(f"{run.path}: metadata afsmc.config is not a JSON object")
+    for key in _RUN_INFO_NUMBERS:
+        value = run.run_info.get(key)
+        if value is None:
+            continue
+        try:
+            float(value)
+        except ValueError:
+            raise UnreadableLog(
+                f"{run.path}: metadata afsmc.run {key!r} is not a number ({value!r})"
+            ) from None
+    for key in ("timing", "metrics"):
+        if run.summary is not None and run.summary.get(key):
+            record = _metadata_json(run.path, metadata, "afsmc.summary", key, "{}")
+            if not isinstance(record, dict):
+                raise UnreadableLog(f"{run.path}: metadata afsmc.summary {key!r} is not an object")

@@ -1,0 +1,145 @@
+"""A damaged run log gives a result or one line naming the file and what is wrong (exit 2),
+never a traceback."""
+
+from __future__ import annotations
+
+import random
+import struct
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from afsmc_hil.runlog import TOPIC_CONTROLLER
+from tests.analyze.conftest import analyze
+from tools.analyze.run_log import read_run_log
+
+OP_MESSAGE_INDEX = 0x07
+OP_METADATA = 0x0C
+
+
+def _records(data: bytes) -> list[tuple[int, int, int]]:
+    """(opcode, start, end) of each top-level MCAP record."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        out.append((opcode, pos, pos + 9 + length))
+        pos += 9 + length
+    return out
+
+
+def _metadata_record(data: bytes, name: bytes) -> int:
+    """The start of the metadata record called `name`."""
+    return next(
+        start
+        for opcode, start, _ in _records(data)
+        if opcode == OP_METADATA and data[start + 13 : start + 13 + len(name)] == name
+    )
+
+
+def _one_line_error(err: str, path: Path) -> str:
+    lines = [line for line in err.splitlines() if "incomplete file" not in line]
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"afsmc-analyze: {path}: "), err
+    return lines[0]
+
+
+def test_a_damaged_message_index_offset_is_read_by_walking_its_chunk(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    index = next(start for opcode, start, _ in _records(bytes(data)) if opcode == OP_MESSAGE_INDEX)
+    # The first entry's offset: after the record head, channel id, length and log time.
+    offset_at = index + 9 + 2 + 4 + 8
+    data[offset_at : offset_at + 8] = struct.pack("<Q", 1 << 40)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    whole = read_run_log(Path(short_afsmc["log"]), topics=(TOPIC_CONTROLLER,))
+    read = read_run_log(bad, topics=(TOPIC_CONTROLLER,))
+    for name in ("cycle", "t_s", "torque_left_nm"):
+        np.testing.assert_array_equal(
+            read.columns(TOPIC_CONTROLLER)[name], whole.columns(TOPIC_CONTROLLER)[name]
+        )
+    code, _, err = analyze("check", str(bad), "--max-peak-torque-nm", "1")
+    assert code == 0, err
+
+
+def test_metadata_that_is_not_json_is_refused_naming_the_file_and_the_record(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    start = _metadata_record(bytes(data), b"afsmc.config")
+    value = bytes(data).index(b'{"', start)
+    data[value] = ord("x")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, _, err = analyze("info", str(bad))
+    assert code == 2
+    assert "afsmc.config" in _one_line_error(err, bad)
+
+
+def test_a_record_whose_text_is_not_utf8_is_refused_naming_its_offset(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    start = _metadata_record(bytes(data), b"afsmc.run")
+    data[start + 13] = 0xFF  # the first byte of the record's name
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, _, err = analyze("info", str(bad))
+    assert code == 2
+    assert f"record at byte {start}" in _one_line_error(err, bad)
+
+
+def _mutations(data: bytes, count: int, seed: int) -> list[bytes]:
+    """Random damage: single bit flips, a few random bytes, or a cut."""
+    rng = random.Random(seed)
+    out = []
+    for _ in range(count):
+        b = bytearray(data)
+        kind = rng.choice(("flip", "flip", "bytes", "cut"))
+        if kind == "flip":
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        elif kind == "bytes":
+            for _ in range(rng.randint(2, 10)):
+                b[rng.randrange(len(b))] = rng.randrange(256)
+        else:
+            del b[rng.randrange(8, len(b)) :]
+        out.append(bytes(b))
+    return out
+
+
+def _assert_result_or_one_line(argv: list[str], path: Path) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a damaged torque may overflow its square
+        code, out, err = analyze(*argv)
+    if code == 0 or (code == 1 and argv[0] == "check" and out):
+        return  # a result (a failed bound is one)
+    assert code in (1, 2), (argv, code, err)
+    _one_line_error(err, path)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_every_command_on_a_damaged_log_gives_a_result_or_one_line(
+    short_afsmc: dict[str, Any], tmp_path: Path, seed: int
+) -> None:
+    data = Path(short_afsmc["log"]).read_bytes()
+    for i, damaged in enumerate(_mutations(data, 40, seed)):
+        path = tmp_path / f"damaged-{i}.mcap"
+        path.write_bytes(damaged)
+        for argv in (
+            ["info", str(path)],
+            ["check", str(path), "--max-peak-torque-nm", "1", "--allow-fault"],
+            ["export", str(path), "--candump", str(tmp_path / "frames.log")],
+            ["export", str(path), "--csv", str(tmp_path / "csv")],
+        ):
+            _assert_result_or_one_line(argv, path)
+    for i, damaged in enumerate(_mutations(data, 1, seed + 100)):
+        path = tmp_path / f"report-{i}.mcap"
+        path.write_bytes(damaged)
+        _assert_result_or_one_line(["report", str(path), "--out", str(tmp_path / "r")], path)
+        _assert_result_or_one_line(
+            ["compare", str(path), short_afsmc["log"], "--out", str(tmp_path / "c")], path
+        )
