@@ -43,15 +43,21 @@ BOUNDS = (
         "steady max heading error",
     ),
     Bound("--max-torque-tv-per-s", "metrics", "torque_tv_per_s", "N m/s", "chattering"),
+    Bound("--max-effort-n2m2s", "metrics", "effort_n2m2s", "N² m² s", "control effort"),
     Bound("--max-peak-torque-nm", "metrics", "peak_torque_nm", "N m", "peak torque"),
     Bound("--max-saturation", "metrics", "saturation_fraction", "", "fraction at the limit"),
+    Bound("--max-jitter-p50-us", "timing", "jitter_p50_us", "µs", "median wake-up lateness"),
     Bound("--max-jitter-p99-us", "timing", "jitter_p99_us", "µs", "99th pct wake-up lateness"),
     Bound("--max-jitter-us", "timing", "jitter_max_us", "µs", "largest wake-up lateness"),
+    Bound("--max-compute-p50-us", "timing", "compute_p50_us", "µs", "median compute time"),
     Bound("--max-compute-p99-us", "timing", "compute_p99_us", "µs", "99th pct compute time"),
     Bound("--max-overruns", "timing", "overruns", "", "skipped cycles"),
     Bound("--max-encoder-misses", "timing", "encoder_misses", "", "missed ENCODER frames"),
     Bound("--max-crc-errors", "timing", "crc_errors", "", "ENCODER CRC rejections"),
+    Bound("--max-log-drops", "timing", "log_drops", "", "records the log dropped"),
 )
+"""An upper bound for every figure of `report` but the rate and the cycle count, which say what
+was run rather than how well."""
 
 
 def _dest(bound: Bound) -> str:

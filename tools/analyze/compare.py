@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
+from afsmc_hil.cli_support import EXIT_USAGE
+
 from . import figures, plots
-from .errors import AnalysisError
 from .report import figures_of, open_for_report
 
 
@@ -48,7 +50,8 @@ def _labels(records: list[dict[str, Any]]) -> list[str]:
 
 def run_command(args: argparse.Namespace) -> int:
     if len(args.runs) < 2:
-        raise AnalysisError("compare needs at least two run logs")
+        print("afsmc-analyze compare: give at least two run logs", file=sys.stderr)
+        return EXIT_USAGE
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     runs = [open_for_report(p) for p in args.runs]

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from afsmc_hil.cli_support import EXIT_USAGE
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CAN_TX, TOPIC_LOG
 
-from .errors import AnalysisError
 from .loading import open_run
 from .run_log import ALL_TOPICS, RunLog
 
@@ -103,7 +104,8 @@ def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
 
 def run_command(args: argparse.Namespace) -> int:
     if args.csv is None and args.candump is None:
-        raise AnalysisError("export needs --csv DIR or --candump FILE (or both)")
+        print("afsmc-analyze export: give --csv DIR or --candump FILE (or both)", file=sys.stderr)
+        return EXIT_USAGE
     topics = ALL_TOPICS if args.csv is not None else (TOPIC_CAN_RX, TOPIC_CAN_TX)
     run = open_run(args.run, topics=topics, exact=True)
     if args.csv is not None:

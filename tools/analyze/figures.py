@@ -40,6 +40,8 @@ class Samples:
 
 
 def samples(run: RunLog) -> Samples:
+    if run.tool is not None:
+        raise AnalysisError(f"{run.path}: a log of {run.tool}, which has no control cycles")
     ctrl = run.columns(TOPIC_CONTROLLER)
     if "t_s" not in ctrl or ctrl["t_s"].size < 2:
         raise AnalysisError(f"{run.path}: fewer than two control cycles were logged")

@@ -20,6 +20,9 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
 
 def describe(run: RunLog) -> list[str]:
+    """What `info` prints: a daemon run's controller, rate and ending, or a tool's command."""
+    if run.tool is not None:
+        return _describe_tool_log(run, run.tool)
     ctrl = run.columns(TOPIC_CONTROLLER)
     times = ctrl.get("log_time_ns")
     duration = (int(times[-1]) - int(times[0])) / 1e9 if times is not None and times.size else 0.0
@@ -33,17 +36,40 @@ def describe(run: RunLog) -> list[str]:
         f"duration:    {duration:.3f} s of RUNNING cycles",
         "channels:",
     ]
-    lines += [f"  {topic:<24} {count:>10} messages" for topic, count in run.message_counts.items()]
-    lines.append("state changes and faults:")
-    for line in run.log_lines:
-        rel = (line.t_ns - run.log_lines[0].t_ns) / 1e9
-        level = _LEVELS.get(line.level, str(line.level))
-        lines.append(f"  {rel:9.3f} s {level:<7} {line.name}: {line.message}")
+    lines += _channels_and_lines(run, "state changes and faults:")
     if run.summary is not None:
         cause = run.summary.get("cause") or "none"
         lines.append(f"ended:       {run.summary.get('state', '?')} (fault cause: {cause})")
     else:
         lines.append("ended:       no summary record (the run did not end in order)")
+    loss = loss_line(run)
+    if loss is not None:
+        lines.append(loss)
+    return lines
+
+
+def _channels_and_lines(run: RunLog, heading: str) -> list[str]:
+    lines = [f"  {topic:<24} {count:>10} messages" for topic, count in run.message_counts.items()]
+    lines.append(heading)
+    for line in run.log_lines:
+        rel = (line.t_ns - run.log_lines[0].t_ns) / 1e9
+        level = _LEVELS.get(line.level, str(line.level))
+        lines.append(f"  {rel:9.3f} s {level:<7} {line.name}: {line.message}")
+    return lines
+
+
+def _describe_tool_log(run: RunLog, tool: str) -> list[str]:
+    """A log a tool such as afsmc-bringup wrote: its frames and what it said, no control run
+    (so no summary record, which only a daemon run writes)."""
+    lines = [
+        f"file:        {run.path} ({run.file_size} bytes)",
+        f"complete:    {'yes' if run.complete else 'no'}",
+        f"written by:  {tool}, not a control run",
+        f"command:     {run.run_info.get('command', '?')}",
+        "channels:",
+    ]
+    lines += _channels_and_lines(run, f"what {tool} said:")
+    lines.append(f"ended:       {'closed in order' if run.complete else 'cut short'}")
     loss = loss_line(run)
     if loss is not None:
         lines.append(loss)

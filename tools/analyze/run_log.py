@@ -83,6 +83,11 @@ class RunLog:
         return float(self.run_info.get("rate_hz", "nan"))
 
     @property
+    def tool(self) -> str | None:
+        """The tool that wrote a log that is not a control run (afsmc-bringup's `--log`)."""
+        return self.run_info.get("tool")
+
+    @property
     def controller(self) -> str:
         return self.run_info.get("controller", "?")
 
