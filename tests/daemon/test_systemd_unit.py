@@ -1,0 +1,65 @@
+"""The systemd unit agrees with the daemon: how it is told to be ready, how it exits, what it may
+touch."""
+
+from __future__ import annotations
+
+import configparser
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from afsmc_hil.daemon import EXIT_CONFIG, EXIT_FAULT
+
+UNIT = Path(__file__).resolve().parents[2] / "systemd" / "afsmc-hil.service"
+
+
+def _unit() -> configparser.ConfigParser:
+    parser = configparser.ConfigParser(strict=False, interpolation=None)
+    parser.optionxform = str  # type: ignore[assignment,method-assign]  # keys are case-sensitive
+    parser.read_string(UNIT.read_text(encoding="utf-8"))
+    return parser
+
+
+def test_the_service_is_notify_with_a_watchdog_and_restarts_only_what_a_restart_can_fix() -> None:
+    service = _unit()["Service"]
+    assert service["Type"] == "notify"
+    assert service["WatchdogSec"]
+    assert service["Restart"] == "on-failure"  # a FAULT (exit 1) is restarted ...
+    assert EXIT_FAULT == 1
+    # ... a configuration the daemon refused (exit 2) is not, and a fault that comes back
+    # ends the restarts.
+    assert service["RestartPreventExitStatus"].split() == [str(EXIT_CONFIG)]
+    unit = _unit()["Unit"]
+    assert int(unit["StartLimitBurst"]) <= 5
+    assert int(unit["StartLimitIntervalSec"]) >= 60
+
+
+def test_the_service_runs_unprivileged_with_only_can_and_unix_sockets() -> None:
+    service = _unit()["Service"]
+    assert service["DynamicUser"] == "yes"
+    assert service["NoNewPrivileges"] == "yes"
+    assert service["ProtectSystem"] == "strict"
+    assert service["RestrictAddressFamilies"].split() == ["AF_CAN", "AF_UNIX"]
+    assert set(service["CapabilityBoundingSet"].split()) == {"CAP_SYS_NICE", "CAP_IPC_LOCK"}
+    # The log directory is the one systemd makes writable, and the daemon is told so.
+    assert f"AFSMC_LOG_DIR=/var/log/{service['LogsDirectory']}" in service["Environment"]
+    # Serial ports stay reachable: visible devices, and the group that owns them.
+    assert service["PrivateDevices"] == "no"
+    assert "dialout" in service["SupplementaryGroups"].split()
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+def test_systemd_finds_nothing_wrong_with_the_unit_but_the_missing_program(tmp_path: Path) -> None:
+    unit = tmp_path / UNIT.name
+    unit.write_text(UNIT.read_text(encoding="utf-8"), encoding="utf-8")
+    result = subprocess.run(
+        ["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60
+    )
+    complaints = [
+        line
+        for line in (result.stdout + result.stderr).splitlines()
+        if line.strip() and "/usr/bin/afsmc-hil" not in line  # not installed here
+    ]
+    assert complaints == []
