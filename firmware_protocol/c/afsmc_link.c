@@ -83,7 +83,7 @@ enum afsmc_e2e_result afsmc_e2e_receive(struct afsmc_e2e_receiver *receiver,
                                         const uint8_t *data,
                                         size_t length,
                                         size_t expected_length,
-                                        uint8_t expected_counter)
+                                        int expected_counter)
 {
     uint8_t counter;
     uint8_t delta;
@@ -97,7 +97,8 @@ enum afsmc_e2e_result afsmc_e2e_receive(struct afsmc_e2e_receiver *receiver,
         return AFSMC_E2E_CRC;
     }
     counter = (uint8_t)(data[1] & 0x0Fu);
-    if (expected_counter != AFSMC_E2E_ANY_COUNTER && counter != (expected_counter & 0x0Fu)) {
+    if (expected_counter != AFSMC_E2E_ANY_COUNTER
+        && counter != ((unsigned)expected_counter & 0x0Fu)) {
         receiver->unexpected++;
         return AFSMC_E2E_UNEXPECTED;
     }

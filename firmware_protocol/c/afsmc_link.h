@@ -54,8 +54,9 @@ uint8_t afsmc_e2e_crc(uint16_t arbitration_id, const uint8_t *data, size_t lengt
 /** Put counter (0..15) in the low nibble of data[1] and the CRC in data[0]; call after packing. */
 void afsmc_e2e_protect(uint16_t arbitration_id, uint8_t *data, size_t length, uint8_t counter);
 
-/** Pass as expected_counter when the receiver does not know the cycle's counter. */
-#define AFSMC_E2E_ANY_COUNTER (0xFFu)
+/** Pass as expected_counter when the receiver does not know the cycle's counter (outside
+ *  0..255, so that no SYNC counter is taken for it). */
+#define AFSMC_E2E_ANY_COUNTER (-1)
 
 enum afsmc_e2e_result {
     AFSMC_E2E_OK = 0,
@@ -84,8 +85,9 @@ void afsmc_e2e_receiver_init(struct afsmc_e2e_receiver *receiver, uint8_t max_de
 
 /** Check one frame of the stream and count the outcome (PROTOCOL.md section 7.2). A frame is
  *  accepted (AFSMC_E2E_OK) when length == expected_length, the CRC matches, and its counter
- *  differs from the last accepted one and either equals expected_counter (the low 4 bits of
- *  the last SYNC counter) or, with AFSMC_E2E_ANY_COUNTER, advanced by 1..max_delta since the
+ *  differs from the last accepted one and either equals the low 4 bits of expected_counter
+ *  (the last SYNC counter, 0..255, as received) or, with AFSMC_E2E_ANY_COUNTER, advanced by
+ *  1..max_delta since the
  *  last accepted frame. After AFSMC_E2E_OUT_OF_SEQUENCE the received counter becomes the
  *  reference, so that the stream resynchronises. A driver applies a TORQUE frame and feeds its
  *  watchdog only on AFSMC_E2E_OK. */
@@ -94,7 +96,7 @@ enum afsmc_e2e_result afsmc_e2e_receive(struct afsmc_e2e_receiver *receiver,
                                         const uint8_t *data,
                                         size_t length,
                                         size_t expected_length,
-                                        uint8_t expected_counter);
+                                        int expected_counter);
 
 /* ------------------------------------------------------------------ serial framing */
 

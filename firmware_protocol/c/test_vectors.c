@@ -481,7 +481,14 @@ static void self_checks(void)
     torque_frame(data, 12u);
     expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0x2Cu) == AFSMC_E2E_OK,
            "a gap of cycles is no error when the counter matches the cycle");
-    expect(receiver.accepted == 2u && receiver.unexpected == 1u && receiver.repeated == 1u,
+    torque_frame(data, 15u);
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0xFF) == AFSMC_E2E_OK,
+           "SYNC counter 255 is cycle 15, not an unknown cycle");
+    torque_frame(data, 1u);
+    expect(afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 6u, 6u, 0xFF)
+               == AFSMC_E2E_UNEXPECTED,
+           "with SYNC counter 255 another counter is rejected");
+    expect(receiver.accepted == 3u && receiver.unexpected == 2u && receiver.repeated == 1u,
            "E2E counts with a known cycle");
 
     written = afsmc_serial_encode(0x7FFu, zeros, 8u, wire, sizeof(wire));
