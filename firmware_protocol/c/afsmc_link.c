@@ -68,6 +68,9 @@ uint8_t afsmc_e2e_crc(uint16_t arbitration_id, const uint8_t *data, size_t lengt
 
 void afsmc_e2e_protect(uint16_t arbitration_id, uint8_t *data, size_t length, uint8_t counter)
 {
+    if (length < 2u) {
+        return; /* no room for the CRC and the counter: not a protected frame */
+    }
     data[1] = (uint8_t)((data[1] & 0xF0u) | (counter & 0x0Fu));
     data[0] = afsmc_e2e_crc(arbitration_id, data, length);
 }

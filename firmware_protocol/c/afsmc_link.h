@@ -51,7 +51,8 @@ uint8_t afsmc_e2e_data_id(uint16_t arbitration_id, uint8_t counter);
  *  data id of the counter in the low nibble of data[1]. length must be at least 2. */
 uint8_t afsmc_e2e_crc(uint16_t arbitration_id, const uint8_t *data, size_t length);
 
-/** Put counter (0..15) in the low nibble of data[1] and the CRC in data[0]; call after packing. */
+/** Put counter (0..15) in the low nibble of data[1] and the CRC in data[0]; call after packing.
+ *  A length below 2 leaves the data as it is. */
 void afsmc_e2e_protect(uint16_t arbitration_id, uint8_t *data, size_t length, uint8_t counter);
 
 /** Pass as expected_counter when the receiver does not know the cycle's counter (outside
