@@ -143,3 +143,26 @@ def test_every_command_on_a_damaged_log_gives_a_result_or_one_line(
         _assert_result_or_one_line(
             ["compare", str(path), short_afsmc["log"], "--out", str(tmp_path / "c")], path
         )
+
+
+OP_CHUNK = 0x06
+
+
+def test_a_chunk_whose_records_do_not_match_its_crc_is_refused(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    """A damaged byte inside a chunk that still decompresses and parses would be read as
+    written; the CRC-32 the writer puts in each chunk's header catches it."""
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    chunks = [start for opcode, start, _ in _records(bytes(data)) if opcode == OP_CHUNK]
+    assert chunks
+    for start in chunks:
+        crc_at = start + 9 + 24  # after the record head and start time, end time, size
+        (crc,) = struct.unpack_from("<I", data, crc_at)
+        assert crc != 0  # the writer checks its chunks
+        struct.pack_into("<I", data, crc_at, crc ^ 0x00010000)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, _, err = analyze("check", str(bad), "--max-peak-torque-nm", "1")
+    assert code == 2
+    assert "CRC-32" in _one_line_error(err, bad)

@@ -122,7 +122,7 @@ def run_command(args: argparse.Namespace) -> int:
             "afsmc-analyze check: give at least one bound, e.g. --max-settle-s 2", file=sys.stderr
         )
         return EXIT_USAGE
-    run = open_for_report(args.run)
+    run = open_for_report(args.run, verify=True)  # a gate reads only what was written
     record = figures_of(run)
     results = ending(run, args.allow_fault)
     results += evaluate(record, {k: v for k, v in limits.items() if v is not None})

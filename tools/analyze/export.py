@@ -107,7 +107,7 @@ def run_command(args: argparse.Namespace) -> int:
         print("afsmc-analyze export: give --csv DIR or --candump FILE (or both)", file=sys.stderr)
         return EXIT_USAGE
     topics = ALL_TOPICS if args.csv is not None else (TOPIC_CAN_RX, TOPIC_CAN_TX)
-    run = open_run(args.run, topics=topics, exact=True)
+    run = open_run(args.run, topics=topics, exact=True, verify=True)
     if args.csv is not None:
         for path in write_csv(run, args.csv):
             print(f"wrote {path}")

@@ -33,12 +33,14 @@ def open_run(
     topics: Collection[str] = ALL_TOPICS,
     wanted: dict[str, Collection[str]] | None = None,
     exact: bool = False,
+    verify: bool = False,
 ) -> RunLog:
     run = read_run_log(
         path,
         topics=topics,
         wanted=wanted,
         exact=exact,
+        verify=verify,
         progress=ProgressBar(f"reading {path.name}"),
     )
     line = loss_line(run)

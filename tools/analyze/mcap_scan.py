@@ -19,6 +19,7 @@ import mmap
 import os
 import struct
 import threading
+import zlib
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -143,7 +144,9 @@ def _schema(content: memoryview) -> Schema:
     return Schema(schema_id, name, encoding, bytes(content[pos + 4 : pos + 4 + n]))
 
 
-def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
+def _decompress(compression: str, payload: memoryview, size: int, crc: int = 0) -> bytes:
+    """A chunk's records, checked against the size and (when not 0) the CRC-32 its header
+    announces: a damaged byte inside a chunk that still parses is not read as written."""
     if compression == "":
         data = bytes(payload)
     elif compression == "zstd":
@@ -162,6 +165,10 @@ def _decompress(compression: str, payload: memoryview, size: int) -> bytes:
         raise UnreadableLog(f"unknown compression {compression!r}")
     if len(data) != size:
         raise UnreadableLog(f"it decompresses to {len(data)} bytes, its header announces {size}")
+    if crc and zlib.crc32(data) != crc:
+        raise UnreadableLog(
+            f"its records have CRC-32 {zlib.crc32(data):08x}, its header announces {crc:08x}"
+        )
     return data
 
 
@@ -291,19 +298,22 @@ class _PendingChunk:
     compression: str
     payload: memoryview
     size: int  # uncompressed
+    crc: int  # of the uncompressed records; 0: none written
     indexes: dict[int, bytes] = field(default_factory=dict)
     index_damaged: bool = False
 
 
 def _chunk(position: int, content: memoryview) -> _PendingChunk:
-    _, _, uncompressed_size, _ = _CHUNK_HEAD.unpack_from(content, 0)
+    _, _, uncompressed_size, uncompressed_crc = _CHUNK_HEAD.unpack_from(content, 0)
     compression, p = _string(content, _CHUNK_HEAD.size)
     (n,) = struct.unpack_from("<Q", content, p)
     if p + 8 + n > len(content):
         raise ValueError(f"its {n} bytes of records run past the end of the chunk")
     if uncompressed_size > _MAX_CHUNK_BYTES:
         raise ValueError(f"it announces {uncompressed_size} bytes uncompressed")
-    return _PendingChunk(position, compression, content[p + 8 : p + 8 + n], uncompressed_size)
+    return _PendingChunk(
+        position, compression, content[p + 8 : p + 8 + n], uncompressed_size, uncompressed_crc
+    )
 
 
 def _add_index(chunk: _PendingChunk, content: memoryview) -> None:
@@ -322,12 +332,15 @@ def scan(
     on_chunk: Callable[[ChunkMessages], None],
     progress: Callable[[int, int], None] | None = None,
     wanted: Callable[[Channel], bool] | None = None,
+    verify: bool = False,
 ) -> ScanResult:
     """Walk `raw` (the whole file, read or mapped), calling `on_chunk` for each complete chunk.
 
     With `wanted`, a chunk whose message indexes name only known channels that are not wanted
     is not decompressed: `on_chunk` gets its message counts and no messages. The run log
     writes the Foxglove poses in chunks of their own, so the analysis skips most of their bytes.
+    With `verify`, each chunk decompressed is checked against the CRC-32 in its header (a
+    third more time on a long log).
     """
     view = memoryview(raw)
     if bytes(view[: len(MAGIC)]) != MAGIC:
@@ -360,7 +373,15 @@ def scan(
             and all(ch in channels and not wanted(channels[ch]) for ch in indexes)
         )
         work = (
-            None if skip else pool.submit(_decompress, chunk.compression, chunk.payload, chunk.size)
+            None
+            if skip
+            else pool.submit(
+                _decompress,
+                chunk.compression,
+                chunk.payload,
+                chunk.size,
+                chunk.crc if verify else 0,
+            )
         )
         ahead.append((chunk.position, work, indexes))
         drain(_DECOMPRESS_AHEAD)

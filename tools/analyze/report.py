@@ -34,8 +34,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.set_defaults(command=run_command)
 
 
-def open_for_report(path: Path) -> RunLog:
-    return open_run(path, topics=REPORT_TOPICS, wanted=dict(REPORT_COLUMNS))
+def open_for_report(path: Path, verify: bool = False) -> RunLog:
+    return open_run(path, topics=REPORT_TOPICS, wanted=dict(REPORT_COLUMNS), verify=verify)
 
 
 def figures_of(run: RunLog) -> dict[str, Any]:

@@ -257,8 +257,10 @@ def read_run_log(
     wanted: dict[str, Collection[str]] | None = None,
     exact: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    verify: bool = False,
 ) -> RunLog:
-    """Read `path`: the given topics (each restricted to `wanted[topic]` columns if given)."""
+    """Read `path`: the given topics (each restricted to `wanted[topic]` columns if given);
+    with `verify`, every chunk read checked against its CRC-32."""
     try:
         with path.open("rb") as f:
             # Mapped, not read: an hour-long log is gigabytes, and only the chunks wanted are
@@ -302,7 +304,9 @@ def read_run_log(
                 reader.add(chunk, entry)
 
     try:
-        scanned = scan(raw, on_chunk, progress, wanted=lambda channel: channel.topic in topics)
+        scanned = scan(
+            raw, on_chunk, progress, wanted=lambda channel: channel.topic in topics, verify=verify
+        )
     except UnreadableLog as exc:
         raise UnreadableLog(f"{path}: {exc}") from exc
     if scanned.profile != PROFILE:
