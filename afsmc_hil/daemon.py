@@ -275,6 +275,7 @@ class ControlDaemon:
         self._unknown_frames = 0
         self._cycle = 0
         self._torque_cycle = -1  # the cycle whose TORQUE went out last
+        self._solicited = False  # lockstep: DISABLE sent once to ask for the HEARTBEATs
         self._deadline = 0
 
     # ------------------------------------------------------------------ public
@@ -430,9 +431,17 @@ class ControlDaemon:
                 min(remaining, 0.05) if self.clock.realtime else min(remaining, reply_timeout)
             )
             if frame is None:
-                if not self.clock.realtime:
-                    raise fault()  # in lockstep nothing arrives that has not arrived by now
-                continue
+                if self.clock.realtime:
+                    continue
+                if not self._solicited:
+                    # In lockstep no time passes before the first SYNC, so drivers started
+                    # before this daemon listened sent their boot HEARTBEATs to no one and send
+                    # no more. DISABLE, which changes nothing for a driver not enabled, is
+                    # answered with one.
+                    self._solicited = True
+                    self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
+                    continue
+                raise fault()  # in lockstep nothing arrives that has not arrived by now
             self._handle(frame, self.clock.now_ns(), expected_counter=None)
 
     def _loop(self) -> None:

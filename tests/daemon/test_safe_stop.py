@@ -188,3 +188,19 @@ def test_a_log_that_fails_mid_run_ends_the_run_in_fault_with_a_result() -> None:
     run = run_on_emulator(config(), before_run=install)  # returns: does not raise
     _assert_fault(run, spies[0], FaultCause.INTERNAL, "No space left on device")
     assert any("lost its last records" in warning for warning in run.result.warnings)
+
+
+def test_lockstep_drivers_booted_before_the_daemon_listened_are_asked_for_heartbeats() -> None:
+    """An `afsmc-sim --lockstep` started first sends its boot HEARTBEATs to no one, and in
+    lockstep a driver sends no periodic ones before the first SYNC."""
+    spies: list[BusSpy] = []
+
+    def start_first(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+        while daemon.transport.recv(0.0) is not None:  # the boot heartbeats, lost
+            pass
+        spies.append(BusSpy(daemon.transport))
+        daemon.transport = spies[-1]
+
+    run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=start_first)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert spies[0].commands()[:2] == [CommandCode.DISABLE, CommandCode.ENABLE]
