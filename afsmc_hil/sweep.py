@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from afsmc_hil.config import parse_config
+from afsmc_hil.errors import AfsmcHilError
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
 from afsmc_hil.sweep_spec import METRIC_KEYS, SweepSpec, effective_value, set_dotted
@@ -139,13 +140,22 @@ class PoolExecutor:
                 yield future.result()
 
 
+CONNECT_TIMEOUT_S = 30
+"""How long a Dask sweep waits for its scheduler to answer."""
+
+
 class DaskExecutor:
     """Runs on an existing Dask distributed scheduler (`distributed.Client(address)`)."""
 
     def __init__(self, address: str) -> None:
         from distributed import Client  # only a Dask sweep needs it
 
-        self.client = Client(address, timeout=30)  # type: ignore[no-untyped-call]
+        try:
+            self.client = Client(address, timeout=CONNECT_TIMEOUT_S)  # type: ignore[no-untyped-call]
+        except (OSError, TimeoutError) as exc:
+            raise AfsmcHilError(
+                f"--dask {address}: no Dask scheduler answers there ({exc})"
+            ) from exc
 
     def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
         from distributed import as_completed as dask_as_completed

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import socket
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,7 @@ import pytest
 
 from afsmc_hil.cli import main
 from afsmc_hil.config import parse_config
+from afsmc_hil.errors import AfsmcHilError
 from afsmc_hil.sweep import PoolExecutor, SerialExecutor, run_sweep, summarise
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
@@ -83,6 +85,20 @@ def test_a_sweep_runs_on_a_dask_cluster_with_the_same_result(tmp_path: Path) -> 
         finally:
             executor.close()
     assert without_wall_time(rows) == without_wall_time(run_sweep(spec, SerialExecutor()))
+
+
+def test_a_dask_address_where_no_scheduler_answers_is_one_error_naming_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    pytest.importorskip("distributed")
+    import afsmc_hil.sweep as sweep_module
+
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{probe.getsockname()[1]}"
+    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 1)
+    with pytest.raises(AfsmcHilError, match=f"--dask {address}: no Dask scheduler answers"):
+        sweep_module.DaskExecutor(address)
 
 
 def test_a_broken_bound_or_an_error_is_a_failed_row_with_its_reason(tmp_path: Path) -> None:
