@@ -147,6 +147,11 @@ def test_spin_as_a_process_stops_on_sigint_with_zero_torque_last(tmp_path: Path)
     with emulator_on_pty(tmp_path) as port:
         code, err = signal_a_spin(port, log, signal.SIGINT)
     assert code == 130, err
+    assert_spin_ended_safely(log)
+
+
+def assert_spin_ended_safely(log: Path) -> None:
+    """The spin's log: its torque went out, then zero torque, and DISABLE came last."""
     sent = [f for tx, f in _logged(log) if tx]
     torques = [Torque.decode(f) for f in sent if f.arbitration_id == TORQUE_ID]
     assert any(t.left_nm == 0.02 for t in torques)

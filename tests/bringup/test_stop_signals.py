@@ -10,10 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from firmware_protocol import COMMAND_ID, TORQUE_ID, Command, CommandCode, Torque
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
-from tests.bringup.test_serial_link import _logged, emulator_on_pty, signal_a_spin
+from tests.bringup.test_serial_link import (
+    assert_spin_ended_safely,
+    emulator_on_pty,
+    signal_a_spin,
+)
 from tools.bringup import cycle
 from tools.bringup_cli import main
 
@@ -35,13 +38,7 @@ def test_spin_as_a_process_stops_on_sigterm_and_sighup_and_restores_the_watchdog
     assert returncode == code, err
     assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
     assert restored == {"watchdog_timeout_ms": 25}
-    sent = [f for tx, f in _logged(log) if tx]
-    torques = [Torque.decode(f) for f in sent if f.arbitration_id == TORQUE_ID]
-    assert any(t.left_nm == 0.02 for t in torques)
-    assert torques[-1].left_nm == torques[-1].right_nm == 0.0
-    assert Command.decode([f for f in sent if f.arbitration_id == COMMAND_ID][-1]) == Command(
-        1, CommandCode.DISABLE
-    )
+    assert_spin_ended_safely(log)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
