@@ -1,19 +1,24 @@
 """identify on the emulator whose plant differs from the [robot] model: the estimates of M_v and
-M_w come within 10 % of the plant's, and the [robot] fragment is one the daemon accepts."""
+M_w are the plant's, within their intervals, and the [robot] fragment is one the daemon accepts.
+And the fit's model of how a driver applies a torque: from when it was sent, through the
+current loop's first-order lag."""
 
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from afsmc_hil.config import parse_config
 from sim_device.emulator import RobotEmulator
 from sim_device.plant import PlantParams
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tools.bringup.identification import lagged_impulses
 
 MISMATCHED = PlantParams(chassis_mass_kg=1.3, chassis_inertia_kg_m2=0.013)
 """The robot model says 1.0 kg and 0.01 kg m^2."""
@@ -35,7 +40,7 @@ def test_identify_refuses_without_yes(mismatched: tuple[Bench, RobotEmulator]) -
     assert emulator.counters.frames_received == 0
 
 
-def test_identify_comes_within_ten_percent_of_the_plant(
+def test_identify_finds_the_plants_inertias_within_their_intervals(
     mismatched: tuple[Bench, RobotEmulator], tmp_path: Path
 ) -> None:
     rig, _ = mismatched
@@ -49,10 +54,36 @@ def test_identify_comes_within_ten_percent_of_the_plant(
     true_m_w = MISMATCHED.rotational_inertia_kg_m2
     print(f"M_v {found['m_v_kg']:.5f} +- {found['m_v_kg_95']:.5f} (plant {true_m_v:.5f})")
     print(f"M_w {found['m_w_kg_m2']:.6f} +- {found['m_w_kg_m2_95']:.6f} (plant {true_m_w:.6f})")
-    assert found["m_v_kg"] == pytest.approx(true_m_v, rel=0.10)
-    assert found["m_w_kg_m2"] == pytest.approx(true_m_w, rel=0.10)
-    assert 0 < found["m_v_kg_95"] < 0.1 * true_m_v
+    # The emulator's plant is the fit's model (no friction, no noise): what is left is the
+    # 1 mrad/s speed quantisation. Without the drivers' lag and the command's send time in the
+    # model, both came out about 0.8 % heavy, several times their intervals.
+    assert found["m_v_kg"] == pytest.approx(true_m_v, rel=1e-3)
+    assert found["m_w_kg_m2"] == pytest.approx(true_m_w, rel=1e-3)
+    assert abs(found["m_v_kg"] - true_m_v) < 3 * found["m_v_kg_95"]
+    assert abs(found["m_w_kg_m2"] - true_m_w) < 3 * found["m_w_kg_m2_95"]
+    assert found["current_loop_time_constant_s"] == pytest.approx({"left": 1e-3, "right": 1e-3})
     robot = parse_config(tomllib.loads(out.read_text()), source=str(out)).scenario.robot
     assert robot.translational_inertia_kg == pytest.approx(true_m_v, rel=0.10)
     assert robot.rotational_inertia_kg_m2 == pytest.approx(true_m_w, rel=0.10)
     assert robot.chassis_mass_kg == pytest.approx(1.3, rel=0.12)
+
+
+def test_a_lagged_torque_step_gives_the_first_order_impulse() -> None:
+    t_s = np.array([0.0, 0.01, 0.02])
+    sent_s = np.array([0.003, 0.013, 0.02])
+    lag_s = 0.001
+    impulses = lagged_impulses(t_s, sent_s, np.array([2.0, 2.0, 0.0]), lag_s)
+    rise_s = 0.01 - 0.003
+    first = 2.0 * (rise_s - lag_s * (1.0 - math.exp(-rise_s / lag_s)))
+    assert impulses[0] == pytest.approx(first, rel=1e-12)
+    # The same command again changes nothing: over both intervals, one step's response.
+    held_s = 0.02 - 0.003
+    whole = 2.0 * (held_s - lag_s * (1.0 - math.exp(-held_s / lag_s)))
+    assert impulses.sum() == pytest.approx(whole, rel=1e-12)
+
+
+def test_without_lag_a_command_counts_from_when_it_was_sent() -> None:
+    impulses = lagged_impulses(
+        np.array([0.0, 0.01, 0.02]), np.array([0.004, 0.014, 0.02]), np.array([1.0, -1.0, 0.0]), 0.0
+    )
+    assert impulses == pytest.approx([0.006, 0.004 - 0.006])

@@ -97,15 +97,19 @@ class Sample:
 
     k: int
     t_s: float
-    """When SYNC k was sent, seconds since the loop started."""
+    """When SYNC k was sent, seconds since the loop started. The drivers latch their encoders
+    when it reaches them, one frame's transit later: the best estimate of the sampling instant
+    the host has."""
     encoders: dict[int, Encoder]
     """The accepted ENCODER of each driver that answered in time."""
     left_nm: float | None
     right_nm: float | None
     """The torques sent after this sample (held until the next cycle's TORQUE); None: none."""
     received_s: float
-    """When the last of `encoders` arrived: the drivers latch at SYNC and answer at once, so
-    this is the host's best estimate of the sampling instant (since the loop started)."""
+    """When the last of `encoders` arrived (since the loop started)."""
+    torque_sent_s: float | None = None
+    """When this cycle's TORQUE went out (since the loop started), None if none did: the
+    drivers apply it from then on, a little after the sampling instant."""
 
 
 @dataclass
@@ -162,8 +166,10 @@ class CycleLoop:
         received_s = time.monotonic()
         if before_torque is not None:
             before_torque()
+        torque_sent_s: float | None = None
         if torque is not None:
             left, right = torque
+            torque_sent_s = time.monotonic() - self._t0_s
             self.host.send(Torque(k & 0x0F, left, right))
             self.last_sent = (left, right)
         return Sample(
@@ -173,6 +179,7 @@ class CycleLoop:
             None if torque is None else torque[0],
             None if torque is None else torque[1],
             received_s - self._t0_s,
+            torque_sent_s,
         )
 
     def _collect(self, k: int, window_end_s: float) -> dict[int, Encoder]:

@@ -11,11 +11,16 @@ Integrated over short windows of consecutive samples, each equation is linear in
 
     v(t_j) - v(t_i) = (1 / M_v) int F dt - (b_v / M_v) int v dt + (m_c d / M_v) int w^2 dt
 
-(F the drive force, held over each cycle; the speed integrals by the trapezoid rule). Integrating
-instead of differentiating keeps the speed quantisation and the sampling jitter from being
-amplified; disjoint windows keep the residuals independent, so the ordinary least-squares
-covariance gives honest confidence intervals. M and b follow by the delta method; the intervals
-are +-1.96 standard errors (95 % for the many windows of a run).
+(F the drive force; the speed integrals by the trapezoid rule). The force integral is exact
+for what the drivers do: each wheel's torque follows its commands as a first-order lag (the
+current loop, time constant `current_loop_time_constant_s`), and a command takes effect when it
+was sent, a little after the sample it answers. Taking the command as held from one sample to
+the next instead, with its step at the sampling instant, puts part of each step's impulse in
+the wrong window: that biases 1 / M towards zero (by 0.5 % for a 1 ms lag at 100 Hz), well
+beyond the intervals. Integrating instead of differentiating keeps the speed quantisation and
+the sampling jitter from being amplified; disjoint windows keep the residuals independent, so
+the ordinary least-squares covariance gives honest confidence intervals. M and b follow by the
+delta method; the intervals are +-1.96 standard errors (95 % for the many windows of a run).
 """
 
 from __future__ import annotations
@@ -71,23 +76,60 @@ def identify(
     wheel_radius_m: float,
     half_axle_m: float,
     window: int = 5,
+    torque_sent_s: Array | None = None,
+    lag_right_s: float = 0.0,
+    lag_left_s: float = 0.0,
 ) -> Identification:
-    """Fit both equations. Sample k: speeds at t_s[k]; torques held from k to k + 1.
+    """Fit both equations. Sample k: speeds at t_s[k]; torque commands k sent at
+    torque_sent_s[k] (t_s[k] if not given) and held until the next; each wheel's torque
+    follows its commands with a first-order lag of lag_*_s (0: none), from zero at t_s[0].
 
     NaN speeds mark missing samples: no window spans one.
     """
     r, half_axle = wheel_radius_m, half_axle_m
     v = r * (speed_right_rad_s + speed_left_rad_s) / 2.0
     w = r * (speed_right_rad_s - speed_left_rad_s) / (2.0 * half_axle)
-    force = (torque_right_nm + torque_left_nm) / r
-    turn = (half_axle / r) * (torque_right_nm - torque_left_nm)
+    sent_s = t_s if torque_sent_s is None else torque_sent_s
+    impulse_right = lagged_impulses(t_s, sent_s, torque_right_nm, lag_right_s)
+    impulse_left = lagged_impulses(t_s, sent_s, torque_left_nm, lag_left_s)
+    force = (impulse_right + impulse_left) / r
+    turn = (half_axle / r) * (impulse_right - impulse_left)
     return Identification(
         _fit_axis(t_s, v, force, w * w, window),
         _fit_axis(t_s, w, turn, -w * v, window),
     )
 
 
-def _fit_axis(t_s: Array, x: Array, u: Array, coupling: Array, window: int) -> AxisFit:
+def lagged_impulses(t_s: Array, sent_s: Array, command: Array, lag_s: float) -> Array:
+    """The integral over each [t_s[k], t_s[k + 1]] of a first-order lag (time constant
+    `lag_s`, 0 for none) whose input steps to command[k] at sent_s[k] (clamped into the
+    interval) and holds it; input and output zero before the first command."""
+    impulses = np.empty(max(0, len(t_s) - 1), dtype=np.float64)
+    output = 0.0
+    held = 0.0
+    for k in range(len(impulses)):
+        start, end = float(t_s[k]), float(t_s[k + 1])
+        step = min(max(float(sent_s[k]), start), end)
+        before, output = _lag_segment(output, held, step - start, lag_s)
+        held = float(command[k])
+        after, output = _lag_segment(output, held, end - step, lag_s)
+        impulses[k] = before + after
+    return impulses
+
+
+def _lag_segment(output: float, command: float, span_s: float, lag_s: float) -> tuple[float, float]:
+    """(integral, final output) of a first-order lag over `span_s` at a constant `command`."""
+    if lag_s <= 0.0:
+        return command * span_s, command
+    decay = math.exp(-span_s / lag_s)
+    return (
+        command * span_s + (output - command) * lag_s * (1.0 - decay),
+        command + (output - command) * decay,
+    )
+
+
+def _fit_axis(t_s: Array, x: Array, impulse: Array, coupling: Array, window: int) -> AxisFit:
+    """`impulse[k]`: the integral of the drive term over [t_s[k], t_s[k + 1]]."""
     dt = np.diff(t_s)
     x_mid = 0.5 * (x[:-1] + x[1:])
     c_mid = 0.5 * (coupling[:-1] + coupling[1:])
@@ -103,7 +145,7 @@ def _fit_axis(t_s: Array, x: Array, u: Array, coupling: Array, window: int) -> A
             continue
         rows.append(
             (
-                float(np.sum(u[segment] * dt[segment])),
+                float(np.sum(impulse[segment])),
                 -float(np.sum(x_mid[segment] * dt[segment])),
                 float(np.sum(c_mid[segment] * dt[segment])),
             )

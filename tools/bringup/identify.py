@@ -9,9 +9,11 @@ differential mode (right forward, left back: w moves, v stays about 0), each fol
 coast at zero torque. A doublet ends where it began, at rest. The whole excitation is one
 motion, within `--max-seconds` like every motion (8 steps and 2 coasts of 0.2 s). The fit
 (`identification`) uses the wheel speeds of the ENCODER frames, except those at the signal's
-limit (+-32.767 rad/s: the wheel may be faster), which are left out and counted in the output;
-R and L, and the other values of the printed `[robot]` fragment, come from `--config` (a daemon
-config or a scenario) or control.md's defaults.
+limit (+-32.767 rad/s: the wheel may be faster), which are left out and counted in the output,
+and each driver's `current_loop_time_constant_s` (read before the motion), with which its
+torque follows the commands from the moment each TORQUE was sent. R and L, and the other
+values of the printed `[robot]` fragment, come from `--config` (a daemon config or a scenario)
+or control.md's defaults.
 
 The fragment solves `chassis_mass_kg` and `chassis_inertia_kg_m2` so that the derived M_v and M_w
 of `afsmc_hil.robot.RobotParams` equal the estimates, the other keys being the known ones; the
@@ -28,7 +30,7 @@ import math
 import os
 import sys
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -214,13 +216,23 @@ def _speeds(samples: Sequence[Sample], node_id: int) -> npt.NDArray[np.float64]:
     return np.array([math.nan if abs(v) >= SATURATED_RAD_S else v for v in speeds])
 
 
-def fit(samples: Sequence[Sample], left: int, right: int, robot: RobotParams) -> Identification:
-    """The least-squares fit of `samples`, saturated speeds left out."""
-    t = np.array([s.received_s for s in samples])
+def fit(
+    samples: Sequence[Sample],
+    left: int,
+    right: int,
+    robot: RobotParams,
+    lags_s: Mapping[int, float] | None = None,
+) -> Identification:
+    """The least-squares fit of `samples`, saturated speeds left out: speeds sampled when
+    each SYNC was sent, torques from when each TORQUE was. `lags_s`: each node's
+    `current_loop_time_constant_s` (none given: torque follows its command at once)."""
+    t = np.array([s.t_s for s in samples])
+    sent = np.array([s.t_s if s.torque_sent_s is None else s.torque_sent_s for s in samples])
     speed_left = _speeds(samples, left)
     speed_right = _speeds(samples, right)
     torque_left = np.array([s.left_nm or 0.0 for s in samples])
     torque_right = np.array([s.right_nm or 0.0 for s in samples])
+    lags = {} if lags_s is None else lags_s
     try:
         return identify(
             t,
@@ -230,6 +242,9 @@ def fit(samples: Sequence[Sample], left: int, right: int, robot: RobotParams) ->
             torque_left,
             wheel_radius_m=robot.wheel_radius_m,
             half_axle_m=robot.half_axle_m,
+            torque_sent_s=sent,
+            lag_right_s=lags.get(right, 0.0),
+            lag_left_s=lags.get(left, 0.0),
         )
     except ValueError as exc:
         saturated = saturated_samples(samples, (left, right))
@@ -294,7 +309,14 @@ def fragment(result: Identification, robot: RobotParams) -> str:
     return text
 
 
-def report(result: Identification, saturated: int) -> dict[str, Any]:
+def current_lags_s(host: Host, node_ids: Sequence[int]) -> dict[int, float]:
+    """Each driver's `current_loop_time_constant_s`: how its torque follows a command."""
+    return {n: float(host.read(n, "current_loop_time_constant_s")) for n in node_ids}
+
+
+def report(
+    result: Identification, saturated: int, lags_s: Mapping[int, float], left: int, right: int
+) -> dict[str, Any]:
     tr, rot = result.translational, result.rotational
     return {
         "m_v_kg": tr.inertia.value,
@@ -307,12 +329,14 @@ def report(result: Identification, saturated: int) -> dict[str, Any]:
         "b_w_n_m_s_rad_95": rot.friction.half_width_95,
         "windows": [tr.windows, rot.windows],
         "saturated_samples": saturated,
+        "current_loop_time_constant_s": {"left": lags_s[left], "right": lags_s[right]},
     }
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
     robot = known_robot(args.config)
     plan = excitation(args.torque, args.step_seconds, DEFAULT_COAST_S, args.rate_hz)
+    lags_s = current_lags_s(host, (args.left, args.right))
     samples = record(
         host,
         args.left,
@@ -322,7 +346,7 @@ def run(args: argparse.Namespace, host: Host) -> int:
         max_torque_nm=args.max_torque,
         watchdog_ms=args.watchdog_ms,
     )
-    result = fit(samples, args.left, args.right, robot)
+    result = fit(samples, args.left, args.right, robot, lags_s)
     saturated = saturated_samples(samples, (args.left, args.right))
     text = fragment(result, robot)
     if args.out is not None:
@@ -334,7 +358,7 @@ def run(args: argparse.Namespace, host: Host) -> int:
             file=sys.stderr,
         )
     if args.json:
-        print_json({**report(result, saturated), "fragment": text})
+        print_json({**report(result, saturated, lags_s, args.left, args.right), "fragment": text})
         return 0
     tr, rot = result.translational, result.rotational
     print(f"M_v = {tr.inertia.value:.4g} kg +- {tr.inertia.half_width_95:.2g} (95 %)")
