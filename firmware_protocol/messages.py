@@ -566,9 +566,14 @@ def _value_bytes(message: str, value_type: ValueType, value: object) -> bytes:
     else:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise RangeError(message, "value_float32", value, reason="is not a number")
-        if not math.isfinite(value):
+        try:
+            raw = float(value)
+        except OverflowError:  # an int beyond the float range
+            raise RangeError(
+                message, "value_float32", value, reason="is outside the float32 range"
+            ) from None
+        if not math.isfinite(raw):
             raise RangeError(message, "value_float32", value, reason="is not finite")
-        raw = value
     try:
         return _VALUE_STRUCTS[value_type].pack(raw)
     except OverflowError:

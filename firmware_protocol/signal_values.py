@@ -47,9 +47,14 @@ def scaled_to_raw(
     """
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise RangeError(message, signal, value, reason="is not a number")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+        raw = round(value / scale) if finite else 0
+    except OverflowError:
+        # An int beyond the float range, or a quotient that is (1e308 / 0.001): far outside.
+        raise RangeError(message, signal, value, minimum * scale, maximum * scale, unit) from None
+    if not finite:
         raise RangeError(message, signal, value, reason="is not finite")
-    raw = round(value / scale)
     if not minimum <= raw <= maximum:
         raise RangeError(message, signal, value, minimum * scale, maximum * scale, unit)
     return raw

@@ -331,6 +331,8 @@ def test_true_pose_encoding_rounds_like_cantools(
         (Torque(0, 0.0, -32.769), "right_nm"),
         (Torque(0, math.nan, 0.0), "left_nm"),
         (Torque(0, 0.0, math.inf), "right_nm"),
+        (Torque(0, 1e308, 0.0), "left_nm"),  # the quotient by the scale overflows a float
+        (Torque(0, 0.0, -(10**400)), "right_nm"),  # an int beyond the float range
         (Encoder(0, 0, 0, 0.0), "node_id"),
         (Encoder(32, 0, 0, 0.0), "node_id"),
         (Encoder(1, -1, 0, 0.0), "counter"),
@@ -338,9 +340,11 @@ def test_true_pose_encoding_rounds_like_cantools(
         (Encoder(1, 0, -(2**31) - 1, 0.0), "position_counts"),
         (Encoder(1, 0, 1.5, 0.0), "position_counts"),  # type: ignore[arg-type]
         (Encoder(1, 0, 0, 40.0), "speed_rad_s"),
+        (Encoder(1, 0, 0, -1e308), "speed_rad_s"),
         (Encoder(1, 0, 0, 0.0, 16), "status"),  # type: ignore[arg-type]
         (Heartbeat(1, 4), "state"),  # type: ignore[arg-type]
         (Heartbeat(1, DriverState.IDLE, supply_voltage_v=64.0), "supply_voltage_v"),
+        (Heartbeat(1, DriverState.IDLE, supply_voltage_v=10**400), "supply_voltage_v"),
         (Heartbeat(1, DriverState.IDLE, temperature_c=128), "temperature_c"),
         (Fault(1, 11, DriverState.IDLE), "fault_code"),  # type: ignore[arg-type]
         (Fault(1, FaultCode.ENCODER, DriverState.IDLE, uptime_ms=2**32), "uptime_ms"),
@@ -349,6 +353,8 @@ def test_true_pose_encoding_rounds_like_cantools(
         (ParamRequest(1, ParamOperation.WRITE, 1, ValueType.INT32, 2**31), "value_int32"),
         (ParamRequest(1, ParamOperation.WRITE, 6, ValueType.FLOAT32, 1e39), "value_float32"),
         (ParamRequest(1, ParamOperation.WRITE, 6, ValueType.FLOAT32, math.nan), "value_float32"),
+        (ParamRequest(1, ParamOperation.WRITE, 6, ValueType.FLOAT32, 10**400), "value_float32"),
+        (ParamResponse(1, ParamStatus.OK, 6, ValueType.FLOAT32, -(10**400)), "value_float32"),
         (ParamRequest(1, ParamOperation.WRITE, 256, ValueType.UINT32, 0), "param_id"),
         (ParamResponse(1, ParamStatus.OK, 1, ValueType.UINT32, 1, tag=256), "tag"),
         (TruePose(0, math.nan, 0.0, 0.0), "x_m"),
@@ -358,6 +364,7 @@ def test_true_pose_encoding_rounds_like_cantools(
         (TruePose(1.5, 0.0, 0.0, 0.0), "sync_counter"),  # type: ignore[arg-type]
         (TruePose(0, 0.0, 0.0, 3.5), "theta_rad"),
         (TruePose(0, 0.0, 0.0, math.nan), "theta_rad"),
+        (TruePose(0, 0.0, 0.0, 1e308), "theta_rad"),
     ],
 )
 def test_encoding_an_out_of_range_value_raises_a_range_error_naming_it(
