@@ -21,10 +21,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from can.interfaces import VALID_INTERFACES
+
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.params import check_params, from_table, param, schema_rows, section, spec_of
 from afsmc_hil.scenario import Scenario, parse_scenario, read_scenario_table
 from firmware_protocol.params import parameter
+
+SERIAL_INTERFACE = "serial"
+"""The `bus.interface` of the protocol's own serial framing (`afsmc_hil.transport`)."""
 
 
 @dataclass(frozen=True)
@@ -305,8 +310,19 @@ def parse_config(
             f"{scenario.robot.torque_limit_nm} N m is above safety.torque_limit_nm "
             f"{settings.safety.torque_limit_nm} N m"
         )
+    _check_interface(settings.bus.interface, source=source)
     cross_check(settings, scenario, source=source, rate_source=rate_source)
     return DaemonConfig(settings, scenario, source, {**rest, **own})
+
+
+def _check_interface(interface: str, *, source: str) -> None:
+    """An interface python-can does not know is refused here, naming the key, rather than when
+    the bus is opened (as a failed run that systemd would restart)."""
+    if interface != SERIAL_INTERFACE and interface not in VALID_INTERFACES:
+        raise ConfigError(
+            f"{source}: key 'bus.interface': expected \"{SERIAL_INTERFACE}\" or a python-can "
+            f'interface ({", ".join(sorted(VALID_INTERFACES))}), got "{interface}"'
+        )
 
 
 def cross_check(

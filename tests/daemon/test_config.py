@@ -50,6 +50,10 @@ def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:
         ("[loop]\nmiss_limit = 0\n", "key 'loop.miss_limit': expected a number [1, 1000], got 0"),
         ("[safety]\ntorque_limit_nm = -1\n", "key 'safety.torque_limit_nm'"),
         ("[bus]\nleft_node_id = 2\n", "left_node_id and right_node_id must differ"),
+        (
+            "[bus]\ninterface = 'socketcn'\n",
+            "robot.toml: key 'bus.interface': expected \"serial\" or a python-can interface (",
+        ),
         ("[robot]\ntorque_limit_nm = 0.8\n", "above safety.torque_limit_nm 0.5 N m"),
         ("[loop.realtime]\ngc = 'sometimes'\n", "key 'loop.realtime.gc'"),
         ("[loop.realtime]\nspin = 0.8\n", "key 'loop.realtime.spin': expected a number [0.0, 0.5]"),
