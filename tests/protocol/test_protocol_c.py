@@ -13,7 +13,7 @@ from typing import Any
 import cantools
 import pytest
 
-from firmware_protocol.files import C_DIR, DBC_PATH
+from firmware_protocol.files import C_DIR, DBC_PATH, SPEC_PATH
 
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 GENERATE = ["generate_c_source", "--use-round"]
@@ -84,3 +84,50 @@ def test_generated_c_is_what_cantools_makes_from_the_dbc(tmp_path: Path) -> None
         fresh = (tmp_path / name).read_text(encoding="utf-8")
         kept = (C_DIR / name).read_text(encoding="utf-8")
         assert _without_stamp(fresh) == _without_stamp(kept), f"c/{name} is stale"
+
+
+LONGER_FRAMES = r"""
+#include <stdio.h>
+#include "afsmc_drive.h"
+#include "afsmc_link.h"
+
+int main(void)
+{
+    const uint8_t data[8] = {1u, 1u, 0u, 0u, 0u, 0u, 0u, 0u};
+    struct afsmc_drive_command_t command;
+    struct afsmc_drive_torque_t torque;
+    struct afsmc_e2e_receiver receiver;
+
+    afsmc_e2e_receiver_init(&receiver, 3u);
+    printf("%d %d %d\n",
+           afsmc_drive_command_unpack(&command, data, 3u),
+           afsmc_drive_torque_unpack(&torque, data, 8u),
+           (int)afsmc_e2e_receive(&receiver, AFSMC_TORQUE_ID, data, 8u, AFSMC_TORQUE_LENGTH,
+                                  AFSMC_E2E_ANY_COUNTER));
+    return 0;
+}
+"""
+
+
+@needs_gcc
+def test_firmware_is_told_to_check_the_length_the_generated_unpack_does_not(
+    tmp_path: Path,
+) -> None:
+    assert GCC is not None
+    source = tmp_path / "longer_frames.c"
+    source.write_text(LONGER_FRAMES, encoding="utf-8")
+    binary = tmp_path / "longer_frames"
+    sources = [C_DIR / "afsmc_drive.c", C_DIR / "afsmc_link.c", source]
+    compiled = subprocess.run(
+        [GCC, *CFLAGS, f"-I{C_DIR}", *map(str, sources), "-lm", "-o", str(binary)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert compiled.returncode == 0, compiled.stderr
+    ran = subprocess.run([str(binary)], capture_output=True, text=True, check=True, timeout=60)
+    # A COMMAND of 3 bytes and a TORQUE of 8 unpack; only the E2E check refuses the length.
+    assert ran.stdout.split() == ["0", "0", "1"]
+    spec = " ".join(SPEC_PATH.read_text(encoding="utf-8").split())
+    assert "The generated `*_unpack` functions refuse only a frame shorter than the message" in spec
+    assert "Firmware drops a frame whose length is not the message's own before unpacking" in spec
