@@ -434,6 +434,9 @@ static void self_checks(void)
     uint8_t data[8];
     uint8_t wire[AFSMC_SERIAL_MAX_WIRE];
     uint8_t zeros[8] = {0};
+    /* Identifier 0x800 and a length byte of 3 for 1 data byte, with a good CRC-16. */
+    static const uint8_t bad_id_and_length[] = {
+        0x01u, 0x06u, 0x08u, 0x03u, 0x01u, 0x13u, 0x68u, 0x00u};
     size_t written;
     size_t i;
     unsigned frames = 0u;
@@ -516,6 +519,20 @@ static void self_checks(void)
            "decoder resynchronises after garbage");
     expect(decoder.overlong == 1u && decoder.dropped_bytes == 43u && decoder.frames == 1u,
            "decoder counts what it dropped");
+
+    /* A packet is counted by the first check it fails (PROTOCOL.md section 9). */
+    afsmc_serial_decoder_init(&decoder);
+    written = afsmc_serial_encode(0x041u, zeros, 2u, wire, sizeof(wire));
+    wire[3] = 3u; /* the length byte, 2 before: its CRC no longer matches */
+    for (i = 0u; i < written; i++) {
+        (void)afsmc_serial_decoder_feed(&decoder, wire[i], &frame);
+    }
+    for (i = 0u; i < sizeof(bad_id_and_length); i++) {
+        (void)afsmc_serial_decoder_feed(&decoder, bad_id_and_length[i], &frame);
+    }
+    expect(decoder.crc_errors == 1u && decoder.length_errors == 1u && decoder.id_errors == 0u
+               && decoder.dropped_bytes == (uint32_t)(written - 1u) + 7u && decoder.frames == 0u,
+           "decoder counts a packet by the first check it fails");
 }
 
 int main(void)

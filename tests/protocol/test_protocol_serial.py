@@ -15,6 +15,7 @@ from firmware_protocol import (
     decode_serial,
     encode_serial,
 )
+from firmware_protocol.files import SPEC_PATH
 from firmware_protocol.serial_framing import (
     MAX_ENCODED_LENGTH,
     cobs_decode,
@@ -110,3 +111,18 @@ def test_a_packet_with_a_good_crc_but_a_bad_identifier_or_length_is_refused() ->
 def test_encoding_a_frame_the_link_cannot_carry_raises_range_error(frame: Frame) -> None:
     with pytest.raises(RangeError):
         encode_serial(frame)
+
+
+def test_decoder_counts_a_dropped_packet_by_the_first_check_it_fails_as_protocol_md_says() -> None:
+    body = bytes((0x41, 0x00, 2, 0x11, 0x22))
+    crc = crc16_ccitt_false(body)
+    length_corrupted = cobs_encode(bytes((0x41, 0x00, 3, 0x11, 0x22, crc & 0xFF, crc >> 8)))
+    bad_id_and_length = _packet(0x800, 3, b"\x01")  # good CRC: the length is checked first
+    decoder = SerialDecoder()
+    assert decoder.feed(b"\x00" + length_corrupted + b"\x00" + bad_id_and_length + b"\x00") == []
+    assert decoder.counts == SerialCounts(
+        dropped_bytes=len(length_corrupted) + len(bad_id_and_length), crc=1, length=1
+    )
+    spec = " ".join(SPEC_PATH.read_text(encoding="utf-8").split())
+    assert "counts by the first check that fails, in this order" in spec
+    assert "every byte of a dropped run, its 0x00 delimiter not included" in spec
