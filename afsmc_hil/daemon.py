@@ -296,7 +296,7 @@ class ControlDaemon:
                 self._connect()
             except _StopRequested:
                 # Nothing was enabled yet: DISABLE, for a driver an earlier run left enabled.
-                self._begin_stop("stop requested (SIGTERM or SIGINT) while connecting")
+                self._begin_stop("stop requested (SIGTERM, SIGINT or SIGHUP) while connecting")
             else:
                 self._loop()
             self._set_state(DaemonState.DONE, "safe stop complete")
@@ -505,7 +505,7 @@ class ControlDaemon:
                 estimate = odometry.state  # a miss: go on with the last good sample
 
             if self._stop_requested and self.state is not DaemonState.STOPPING:
-                self._begin_stop("stop requested (SIGTERM or SIGINT)")
+                self._begin_stop("stop requested (SIGTERM, SIGINT or SIGHUP)")
                 stop_deadline = wake + int(settings.safety.stop_timeout_s * 1e9)
 
             state = self.state

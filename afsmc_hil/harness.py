@@ -124,12 +124,16 @@ def summary_metadata(result: RunResult, metrics: TrackingMetrics | None) -> dict
 
 @contextlib.contextmanager
 def stop_signals(daemon: ControlDaemon) -> Iterator[None]:
-    """SIGINT and SIGTERM start the daemon's safe stop while inside the block."""
+    """SIGINT, SIGTERM and SIGHUP start the daemon's safe stop while inside the block.
+
+    SIGHUP is a terminal that went away (a dropped SSH session): its default would end the
+    process with the torque of the last cycle still applied until the drivers' watchdogs trip.
+    """
 
     def stop(_signum: int, _frame: object) -> None:
         daemon.request_stop()
 
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         yield
     finally:

@@ -1,7 +1,8 @@
 """The MCAP writer process behind `ProcessLogSink`: records on stdin, one MCAP file out.
 
-It ignores SIGINT and SIGTERM: the daemon owns the shutdown and closes the pipe when it is
-done, and a signal aimed at the whole process group must not cut the file short. End of file
+It ignores SIGINT, SIGTERM and SIGHUP: the daemon owns the shutdown and closes the pipe when
+it is done, and a signal aimed at the whole process group (Ctrl-C, a terminal that went away)
+must not cut the file short. End of file
 without a close record means the daemon died; the file is still finished, marked as such.
 """
 
@@ -19,6 +20,7 @@ from afsmc_hil.runlog import LogOptions, RunLogWriter
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
     frames = read_frames(sys.stdin.buffer)
     try:
         header = json.loads(next(frames))

@@ -2,14 +2,16 @@
 
 The configuration is read and checked completely before the bus is opened, and so is the log
 directory (created if need be): a bad file or an unusable directory exits 2 having touched
-nothing. SIGTERM and SIGINT start the safe stop (zero torque, drivers disabled, log closed)
-and the exit code is 0; a FAULT exits 1 so that systemd's Restart=on-failure acts.
+nothing. SIGTERM, SIGINT and SIGHUP (a terminal that went away) start the safe stop (zero
+torque, drivers disabled, log closed) and the exit code is 0; a FAULT exits 1 so that systemd's
+Restart=on-failure acts.
 State changes go to stderr, one line each (the journal), and to the run log.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -58,7 +60,10 @@ def add_parser(commands: Any) -> None:
 
 
 def _report(line: str) -> None:
-    print(f"afsmc-hil: {line}", file=sys.stderr, flush=True)
+    # A terminal that went away (SIGHUP) refuses writes: the run goes on to its safe stop, and
+    # the run log has every line.
+    with contextlib.suppress(OSError):
+        print(f"afsmc-hil: {line}", file=sys.stderr, flush=True)
 
 
 def _log_directory(args: argparse.Namespace, config: DaemonConfig) -> Path:

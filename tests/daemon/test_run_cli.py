@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import signal
 import subprocess
 import sys
+import termios
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -174,3 +176,58 @@ def test_an_emulator_that_goes_away_makes_the_daemon_fault_and_exit_1(
     with only_log(tmp_path).open("rb") as f:
         metadata = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
     assert metadata["afsmc.summary"]["state"] == "FAULT"
+
+
+def test_a_terminal_that_goes_away_mid_run_stops_safely_and_leaves_a_complete_log(
+    tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
+) -> None:
+    """`afsmc-hil run` started from an SSH session that drops: the kernel sends SIGHUP to the
+    daemon and its log writer, and the terminal refuses every write after it."""
+    _sim, device = emulator
+    controller, terminal = os.openpty()
+
+    def own_the_terminal() -> None:
+        fcntl.ioctl(0, termios.TIOCSCTTY, 0)  # after setsid: the session's controlling terminal
+
+    daemon = subprocess.Popen(
+        [
+            str(BIN / "afsmc-hil"),
+            "run",
+            "--config",
+            str(write_config(tmp_path, device)),
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdin=terminal,
+        stdout=terminal,
+        stderr=terminal,
+        start_new_session=True,
+        preexec_fn=own_the_terminal,
+    )
+    os.close(terminal)
+    try:
+        seen = b""
+        while b"RUNNING" not in seen:
+            chunk = os.read(controller, 4096)
+            assert chunk, f"the daemon never reached RUNNING: {seen!r}"
+            seen += chunk
+        time.sleep(1.0)
+    finally:
+        os.close(controller)  # the terminal hangs up
+    try:
+        daemon.wait(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+            daemon.wait(timeout=10)
+    assert daemon.returncode == 0
+    with only_log(tmp_path).open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        states = [
+            json.loads(m.data)["message"] for _, _, m in reader.iter_messages(topics=["/afsmc/log"])
+        ]
+    assert summary is not None and summary.statistics is not None  # indexed, complete
+    assert metadata["afsmc.summary"]["state"] == "DONE"
+    assert any(s.startswith("STOPPING: stop requested") for s in states)
