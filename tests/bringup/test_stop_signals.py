@@ -49,10 +49,12 @@ def test_a_signal_during_the_stop_sequence_ends_check_direction_before_the_next_
     stop = cycle._stop
     enabled: list[int] = []
 
-    def stop_while_signalled(host: object, loop: cycle.CycleLoop, node_ids: list[int]) -> None:
+    def stop_while_signalled(
+        host: object, loop: cycle.CycleLoop, node_ids: list[int], **kwargs: object
+    ) -> None:
         enabled.extend(node_ids)
         os.kill(os.getpid(), signum)  # handled at once, in this thread, mid stop sequence
-        stop(host, loop, node_ids)  # type: ignore[arg-type]
+        stop(host, loop, node_ids, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(cycle, "_stop", stop_while_signalled)
     result = rig.run("check-direction", "--yes", "--watchdog-ms", "100")

@@ -24,6 +24,7 @@ from .motion_options import (
     add_torque_argument,
     add_wheel_pair_arguments,
     check_motion,
+    check_wheel_pair,
 )
 from .output import print_json, table
 from .save import save
@@ -64,6 +65,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
 
 
 def check(args: argparse.Namespace) -> None:
+    check_wheel_pair(args)
     check_motion(
         args,
         "check-direction",
@@ -83,6 +85,7 @@ def response(host: Host, node_id: int, args: argparse.Namespace) -> tuple[int, f
         rate_hz=args.rate_hz,
         max_torque_nm=args.max_torque,
         watchdog_ms=args.watchdog_ms,
+        max_seconds=args.max_seconds,
     )
     measured = [s.encoders[node_id] for s in samples if node_id in s.encoders]
     if len(measured) < 2:

@@ -5,14 +5,20 @@
 counter k mod 16) until the receive window closes, then send TORQUE k mod 16, which feeds the
 drivers' watchdogs. After an overrun the loop skips to the next deadline.
 
-`powered(...)` is the only way the tool applies torque. It refuses drivers that are not IDLE or
-speak an incompatible protocol, enables them with zero-torque TORQUE frames from the same cycle
-on, and on the way out (completion, any error, Ctrl-C, a dying driver) sends zero torque, then
-DISABLE, then zero torque again. While it runs, a stop signal (SIGINT, SIGTERM, SIGHUP: Ctrl-C,
-`kill`, a dropped SSH session) only sets a flag that the next cycle turns into `Interrupted`
-(a KeyboardInterrupt), so the stop sequence itself cannot be interrupted; a signal that arrives
-during the stop sequence is raised once the drivers are stopped and the handlers restored, so
-it still ends the command.
+`powered(...)` is the only way the tool applies torque. It refuses drivers that are not IDLE,
+speak an incompatible protocol, are not the wheel the command expects, or whose watchdog the
+control rate could not feed (a period longer than half `watchdog_timeout_ms`); it enables them
+with zero-torque TORQUE frames from the same cycle on (ENABLE repeated until the ENCODER frames
+say ENABLED), and on the way out (completion, any error, Ctrl-C, a dying driver) sends zero
+torque, then DISABLE, then zero torque until each driver confirms it is no longer ENABLED
+(ENCODER or HEARTBEAT), repeating DISABLE meanwhile: one lost frame must not leave a driver
+enabled. A driver that never confirms is an error naming it. A motion's length is measured on
+the clock, not in cycles, so a host that cannot hold the rate does not stretch it; and a motion
+that runs past `--max-seconds` is stopped whatever its caller does. While it runs, a stop signal
+(SIGINT, SIGTERM, SIGHUP: Ctrl-C, `kill`, a dropped SSH session) only sets a flag that the next
+cycle turns into `Interrupted` (a KeyboardInterrupt), so the stop sequence itself cannot be
+interrupted; a signal that arrives during the stop sequence is raised once the drivers are
+stopped and the handlers restored, so it still ends the command.
 """
 
 from __future__ import annotations
@@ -21,11 +27,12 @@ import contextlib
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
 
+from afsmc_hil.runlog import LogLevel
 from firmware_protocol import (
     CommandCode,
     DriverState,
@@ -51,6 +58,14 @@ DEFAULT_RATE_HZ = 200.0
 RECEIVE_WINDOW = 0.6
 """Fraction of the period the host waits for the ENCODER replies."""
 ENABLE_TIMEOUT_S = 0.5
+ENABLE_RESEND_S = 0.05
+"""ENABLE is sent again this often to a driver not yet ENABLED (a lost frame)."""
+DISABLE_CONFIRM_S = 0.5
+"""How long the stop sequence waits for every driver to confirm DISABLE."""
+DISABLE_RESEND_S = 0.02
+"""DISABLE is sent again this often to a driver still ENABLED."""
+MAX_PERIOD_OF_WATCHDOG = 0.5
+"""The control period may be at most this fraction of a driver's `watchdog_timeout_ms`."""
 MISSED_LIMIT_S = 0.1
 """A driver whose ENCODER is missing this long is lost: stop."""
 STOP_CYCLES = 3
@@ -134,6 +149,12 @@ class CycleLoop:
         self._k = 0
         self._t0_s: float | None = None
         self.last_sent: tuple[float, float] | None = None
+
+    @property
+    def next_k(self) -> int:
+        """The deadline index of the next cycle: after an overrun it jumps with the clock, so
+        differences of it measure time in periods, not cycles run."""
+        return self._k
 
     def _wait_until(self, t_s: float) -> None:
         """Read (and note) whatever arrives until `t_s`."""
@@ -222,10 +243,35 @@ class Motion:
     sides: dict[int, WheelSide]
     torque_limit_nm: float
     stop: StopRequest = field(default_factory=StopRequest)
+    max_seconds: float | None = None
+    """No cycle is run once the motion is older than this (`--max-seconds`)."""
+    started_s: float | None = None
+    started_k: int = 0
+
+    def start(self) -> None:
+        """Mark the start of the motion: the drivers are ENABLED."""
+        self.started_s = time.monotonic()
+        self.started_k = self.loop.next_k
+
+    @property
+    def elapsed_periods(self) -> int:
+        """Control periods since `start`, on the clock (an overrun counts what it skipped)."""
+        return self.loop.next_k - self.started_k
+
+    def periods(self, seconds: float) -> int:
+        """How many control periods `seconds` is, at least 1."""
+        return max(1, round(seconds / self.loop.period_s))
 
     def step(self, left_nm: float, right_nm: float) -> Sample:
-        """One cycle applying (left, right); `Interrupted` once a stop signal arrived."""
+        """One cycle applying (left, right); `Interrupted` once a stop signal arrived, and
+        BringupError once the motion is older than `max_seconds`."""
         self.stop.raise_if_set()
+        if (
+            self.max_seconds is not None
+            and self.started_s is not None
+            and time.monotonic() - self.started_s > self.max_seconds
+        ):
+            raise BringupError(f"the motion reached --max-seconds {self.max_seconds:g}: stopped")
         for name, value in (("left", left_nm), ("right", right_nm)):
             if not abs(value) <= self.torque_limit_nm:
                 raise BringupError(
@@ -306,6 +352,8 @@ def powered(
     max_torque_nm: float,
     watchdog_ms: int | None = None,
     peak_torque_nm: float = 0.0,
+    max_seconds: float | None = None,
+    expected_sides: Mapping[int, WheelSide] | None = None,
 ) -> Iterator[Motion]:
     """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE.
 
@@ -313,16 +361,27 @@ def powered(
     value written back after DISABLE), for hosts that cannot hold the default 25 ms.
     `peak_torque_nm`: the largest torque the motion will ask, refused before anything is enabled
     if it is beyond `max_torque_nm` (the tool's `--max-torque`) or a driver's `torque_limit_nm`,
-    the message naming which.
+    the message naming which. `max_seconds`: no cycle runs once the motion is older.
+    `expected_sides`: the wheel each node must be (its HEARTBEAT's `wheel_side`), checked
+    before anything is enabled. A control period longer than `MAX_PERIOD_OF_WATCHDOG` of a
+    driver's watchdog timeout (the one in effect during the motion) is refused likewise.
     """
     sides: dict[int, WheelSide] = {}
     limit = max_torque_nm
+    period_ms = 1000.0 / rate_hz
     if not abs(peak_torque_nm) <= max_torque_nm:
         raise BringupError(
             f"torque {peak_torque_nm:g} N m is beyond --max-torque {max_torque_nm:g} N m"
         )
+    previous_watchdog: dict[int, int] = {}
     for node_id in node_ids:
         sides[node_id] = ready_heartbeat(host, node_id).wheel_side
+        wanted = None if expected_sides is None else expected_sides.get(node_id)
+        if wanted is not None and sides[node_id] is not wanted:
+            raise BringupError(
+                f"node {node_id} must be the {wanted.name} wheel, and its wheel_side says "
+                f"{sides[node_id].name}: not enabling it"
+            )
         driver_limit_nm = float(host.read(node_id, "torque_limit_nm"))
         if not abs(peak_torque_nm) <= driver_limit_nm:
             raise BringupError(
@@ -330,41 +389,90 @@ def powered(
                 f"{driver_limit_nm:g} N m"
             )
         limit = min(limit, driver_limit_nm)
-    previous_watchdog: dict[int, int | float] = {}
+        previous_watchdog[node_id] = int(host.read(node_id, "watchdog_timeout_ms"))
+        in_effect = previous_watchdog[node_id] if watchdog_ms is None else watchdog_ms
+        if period_ms > MAX_PERIOD_OF_WATCHDOG * in_effect:
+            where = (
+                f"node {node_id}'s watchdog_timeout_ms {in_effect}"
+                if watchdog_ms is None
+                else f"--watchdog-ms {watchdog_ms}"
+            )
+            raise BringupError(
+                f"--rate-hz {rate_hz:g} sends TORQUE every {period_ms:g} ms, more than half "
+                f"{where}: raise --rate-hz or --watchdog-ms"
+            )
+    if watchdog_ms is None:
+        previous_watchdog.clear()  # nothing to write back
     loop = CycleLoop(host, node_ids, rate_hz)
-    motion = Motion(loop, sides, limit)
+    motion = Motion(loop, sides, limit, max_seconds=max_seconds)
     with stop_signals_set(motion.stop):
         try:
             if watchdog_ms is not None:
                 for node_id in node_ids:
-                    previous_watchdog[node_id] = host.read(node_id, "watchdog_timeout_ms")
                     host.write(node_id, "watchdog_timeout_ms", watchdog_ms)
             motion.stop.raise_if_set()
             try:
                 _enable(host, loop, node_ids, motion.stop)
                 host.note(f"enabled nodes {list(node_ids)}")
+                motion.start()
                 yield motion
-            finally:
-                _stop(host, loop, node_ids)
-        finally:
-            for node_id, value in previous_watchdog.items():
-                host.write(node_id, "watchdog_timeout_ms", value)
+            except BaseException as exc:
+                _stop(host, loop, node_ids, after=exc)
+                raise
+            _stop(host, loop, node_ids)
+        except BaseException as exc:
+            problem = _restore_watchdog(host, previous_watchdog)
+            if problem is not None:
+                raise BringupError(f"{_what_happened(exc)}; then {problem}") from exc
+            raise
+        problem = _restore_watchdog(host, previous_watchdog)
+        if problem is not None:
+            raise BringupError(problem)
     # A signal during the stop sequence or the watchdog restore: nothing raised it yet, and the
     # caller must not go on to the next motion.
     motion.stop.raise_if_set()
 
 
+def _what_happened(exc: BaseException) -> str:
+    """`exc` as the first half of a message that goes on with what failed after it."""
+    if isinstance(exc, Interrupted):
+        return f"stopped by {exc}"
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    return str(exc) or type(exc).__name__
+
+
+def _restore_watchdog(host: Host, previous: Mapping[int, int]) -> str | None:
+    """Write each node's previous `watchdog_timeout_ms` back, every one tried; what failed."""
+    failures: list[str] = []
+    for node_id, value in previous.items():
+        try:
+            host.write(node_id, "watchdog_timeout_ms", value)
+        except Exception as exc:
+            failures.append(f"restoring watchdog_timeout_ms = {value}: {exc}")
+    return "; ".join(failures) if failures else None
+
+
 def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int], stop: StopRequest) -> None:
+    """ENABLE every node, in a cycle of zero torque, repeated every `ENABLE_RESEND_S` to those
+    whose ENCODER does not say ENABLED yet; DriverTimeout after `ENABLE_TIMEOUT_S`."""
+    waiting = set(node_ids)
+
     def send_enable() -> None:
         for node_id in node_ids:
-            host.command(node_id, CommandCode.ENABLE)
+            if node_id in waiting:
+                host.command(node_id, CommandCode.ENABLE)
 
+    started = time.monotonic()
     loop.cycle((0.0, 0.0), before_torque=send_enable)
-    deadline = time.monotonic() + ENABLE_TIMEOUT_S
-    waiting = set(node_ids)
+    deadline = started + ENABLE_TIMEOUT_S
+    next_send = started + ENABLE_RESEND_S
     while waiting:
         stop.raise_if_set()
-        sample = loop.cycle((0.0, 0.0))
+        resend = time.monotonic() >= next_send
+        if resend:
+            next_send += ENABLE_RESEND_S
+        sample = loop.cycle((0.0, 0.0), before_torque=send_enable if resend else None)
         for node_id in list(waiting):
             encoder = sample.encoders.get(node_id)
             if encoder is not None and encoder.enabled:
@@ -375,24 +483,69 @@ def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int], stop: StopRequ
             raise DriverTimeout(min(waiting), "ENABLE with an ENABLED ENCODER", ENABLE_TIMEOUT_S)
 
 
-def _stop(host: Host, loop: CycleLoop, node_ids: Sequence[int]) -> None:
-    """Zero torque, DISABLE, zero torque: each step tried whatever the one before did."""
+def _stop(
+    host: Host, loop: CycleLoop, node_ids: Sequence[int], *, after: BaseException | None = None
+) -> None:
+    """Zero torque, DISABLE, zero torque until every node confirms it is not ENABLED (an
+    ENCODER without `enabled`, or a HEARTBEAT heard after the DISABLE in another state), with
+    DISABLE repeated every `DISABLE_RESEND_S` meanwhile: each step tried whatever the one
+    before did. BringupError if a step failed or a node never confirmed; `after`, the error
+    that ended the motion, goes first in its message."""
     failure: BaseException | None = None
+
+    def zero_cycle(before_torque: Callable[[], None] | None = None) -> Sample | None:
+        nonlocal failure
+        try:
+            return loop.cycle((0.0, 0.0), before_torque=before_torque)
+        except Exception as exc:
+            failure = failure or exc
+            return None
+
     for _ in range(STOP_CYCLES):
-        try:
-            loop.cycle((0.0, 0.0))
-        except Exception as exc:
-            failure = failure or exc
-    for node_id in node_ids:
-        try:
-            host.command(node_id, CommandCode.DISABLE)
-        except Exception as exc:
-            failure = failure or exc
-    for _ in range(STOP_CYCLES):
-        try:
-            loop.cycle((0.0, 0.0))
-        except Exception as exc:
-            failure = failure or exc
+        zero_cycle()
+    waiting = set(node_ids)
+
+    def send_disable() -> None:
+        nonlocal failure
+        for node_id in node_ids:
+            if node_id in waiting:
+                try:
+                    host.command(node_id, CommandCode.DISABLE)
+                except Exception as exc:
+                    failure = failure or exc
+
+    sent_s = time.monotonic()
+    send_disable()
+    deadline = sent_s + DISABLE_CONFIRM_S
+    next_send = sent_s + DISABLE_RESEND_S
+    cycles = 0
+    while cycles < STOP_CYCLES or (waiting and time.monotonic() < deadline):
+        resend = bool(waiting) and time.monotonic() >= next_send
+        if resend:
+            next_send += DISABLE_RESEND_S
+        sample = zero_cycle(send_disable if resend else None)
+        cycles += 1
+        for node_id in list(waiting):
+            encoder = None if sample is None else sample.encoders.get(node_id)
+            heartbeat = host.heartbeats.get(node_id)
+            if (encoder is not None and not encoder.enabled) or (
+                heartbeat is not None
+                and host.heartbeat_times_s.get(node_id, 0.0) > sent_s
+                and heartbeat.state is not DriverState.ENABLED
+            ):
+                waiting.discard(node_id)
     host.note(f"zero torque, DISABLE sent to nodes {list(node_ids)}")
+    problems: list[str] = []
     if failure is not None:
-        raise BringupError(f"while stopping: {failure}; check the drivers") from failure
+        problems.append(str(failure))
+    problems += [
+        f"node {node_id} did not confirm DISABLE within {DISABLE_CONFIRM_S:g} s "
+        "(its watchdog zeroes the torque once TORQUE frames stop)"
+        for node_id in sorted(waiting)
+    ]
+    if problems:
+        host.note("stop sequence: " + "; ".join(problems), LogLevel.ERROR)
+        before = "" if after is None else f"{_what_happened(after)}; then "
+        raise BringupError(
+            f"{before}while stopping: {'; '.join(problems)}; check the drivers"
+        ) from failure

@@ -274,10 +274,14 @@ class Host:
 
     # ------------------------------------------------------------------- parameters
 
-    def request(self, request: ParamRequest, what: str) -> ParamResponse:
-        """Send `request`, repeat it every 50 ms, and return its answer (or DriverTimeout)."""
+    def request(
+        self, request: ParamRequest, what: str, *, timeout_s: float | None = None
+    ) -> ParamResponse:
+        """Send `request`, repeat it every 50 ms, and return its answer (or DriverTimeout after
+        `timeout_s`, by default the host's)."""
         node_id = request.node_id
-        deadline = time.monotonic() + self.timeout_s
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout_s
         while True:
             self.send(request)
             retry = min(deadline, time.monotonic() + PARAM_RETRY_S)
@@ -291,17 +295,19 @@ class Host:
                 ):
                     return message
             if time.monotonic() >= deadline:
-                raise DriverTimeout(node_id, what, self.timeout_s)
+                raise DriverTimeout(node_id, what, timeout_s)
 
     def _next_tag(self) -> int:
         self._tag = (self._tag + 1) & 0xFF
         return self._tag
 
-    def read(self, node_id: int, name: str) -> int | float:
+    def read(self, node_id: int, name: str, *, timeout_s: float | None = None) -> int | float:
         """The value of parameter `name` on `node_id`."""
         spec = parameter(name)
         response = self.request(
-            read_request(node_id, spec.name, self._next_tag()), f"a READ of {spec.name}"
+            read_request(node_id, spec.name, self._next_tag()),
+            f"a READ of {spec.name}",
+            timeout_s=timeout_s,
         )
         if response.status is not ParamStatus.OK:
             raise BringupError(f"node {node_id}: reading {spec.name}: {response.status.name}")

@@ -52,6 +52,7 @@ from .motion_options import (
     add_torque_argument,
     add_wheel_pair_arguments,
     check_motion,
+    check_wheel_pair,
 )
 from .output import print_json
 
@@ -97,6 +98,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
 
 
 def check(args: argparse.Namespace) -> None:
+    check_wheel_pair(args)
     seconds = motion_seconds(args.step_seconds, DEFAULT_COAST_S)
     check_motion(
         args,
@@ -160,9 +162,14 @@ def record(
     rate_hz: float,
     max_torque_nm: float,
     watchdog_ms: int | None = None,
+    max_seconds: float | None = None,
 ) -> list[Sample]:
-    """Check that the robot is at rest, then run `plan`; the samples of the motion."""
+    """Check that the robot is at rest, then run `plan`; the samples of the motion.
+
+    `plan` has one entry per control period, followed on the clock: after an overrun the
+    entries of the periods skipped are left out, so the motion lasts what the plan says."""
     require_rest(host, (left, right), rate_hz)
+    samples: list[Sample] = []
     with powered(
         host,
         [left, right],
@@ -170,13 +177,12 @@ def record(
         max_torque_nm=max_torque_nm,
         watchdog_ms=watchdog_ms,
         peak_torque_nm=max((max(abs(a), abs(b)) for a, b in plan), default=0.0),
+        max_seconds=max_seconds,
+        expected_sides={left: WheelSide.LEFT, right: WheelSide.RIGHT},
     ) as motion:
-        if motion.sides[left] is not WheelSide.LEFT or motion.sides[right] is not WheelSide.RIGHT:
-            raise BringupError(
-                f"node {left} must be the LEFT wheel and node {right} the RIGHT one "
-                f"(they say {motion.sides[left].name} and {motion.sides[right].name})"
-            )
-        return [motion.step(*torques) for torques in plan]
+        while (index := motion.elapsed_periods) < len(plan):
+            samples.append(motion.step(*plan[index]))
+    return samples
 
 
 def require_rest(host: Host, node_ids: Sequence[int], rate_hz: float) -> None:
@@ -345,6 +351,7 @@ def run(args: argparse.Namespace, host: Host) -> int:
         rate_hz=args.rate_hz,
         max_torque_nm=args.max_torque,
         watchdog_ms=args.watchdog_ms,
+        max_seconds=args.max_seconds,
     )
     result = fit(samples, args.left, args.right, robot, lags_s)
     saturated = saturated_samples(samples, (args.left, args.right))

@@ -24,6 +24,7 @@ from firmware_protocol.ids import ENCODER_BASE
 
 from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg, positive_float
+from .motion_options import RATE_MAX_HZ
 from .output import table
 
 DEFAULT_REFRESH_HZ = 10.0
@@ -50,7 +51,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--sync-hz",
-        type=float,
+        type=sync_hz_arg,
         default=DEFAULT_SYNC_HZ,
         metavar="HZ",
         help=f"SYNC rate; 0: only listen (default: {DEFAULT_SYNC_HZ:g} Hz)",
@@ -58,6 +59,17 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=positive_float, metavar="S", help="stop after S s")
     parser.add_argument("--once", action="store_true", help="print one table and stop")
     parser.set_defaults(run=run)
+
+
+def sync_hz_arg(text: str) -> float:
+    """An argparse type: a SYNC rate, 0 (only listen) up to `RATE_MAX_HZ`."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 <= value <= RATE_MAX_HZ:
+        raise argparse.ArgumentTypeError(f"{text} is outside [0, {RATE_MAX_HZ:g}] Hz")
+    return value
 
 
 @dataclass

@@ -1,7 +1,9 @@
 """Options shared by the subcommands that move a motor: `--yes`, torque and time caps, loop rate.
 
 `check_motion` holds the rules every such subcommand applies before anything is sent: `--yes`,
-the torque within `--max-torque`, and each motion (enable to disable) within `--max-seconds`.
+the torque within `--max-torque`, and each motion (enable to disable) within `--max-seconds`;
+`check_wheel_pair` that `--left` and `--right` are two drivers. `--rate-hz` is at most
+`RATE_MAX_HZ`, the rate the protocol holds on 1 Mbit/s (PROTOCOL.md section 4).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from .host import node_id_arg, positive_float
 
 DEFAULT_MAX_TORQUE_NM = 0.5
 """control.md's tau_max: the tool never asks more of a wheel unless told to."""
+RATE_MAX_HZ = 1000.0
+"""The highest control rate the protocol holds (1 kHz on 1 Mbit/s)."""
 DEFAULT_MAX_SECONDS = 5.0
 """The longest motion, enable to disable, unless told otherwise: a few seconds of torque
 already takes a free robot a long way."""
@@ -60,10 +64,11 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--rate-hz",
-        type=positive_float,
+        type=rate_hz_arg,
         default=DEFAULT_RATE_HZ,
         metavar="HZ",
-        help=f"control rate: SYNC, ENCODER, TORQUE (default: {DEFAULT_RATE_HZ:g} Hz)",
+        help=f"control rate: SYNC, ENCODER, TORQUE, at most {RATE_MAX_HZ:g} Hz "
+        f"(default: {DEFAULT_RATE_HZ:g} Hz)",
     )
     group.add_argument(
         "--watchdog-ms",
@@ -72,6 +77,20 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         help="the drivers' watchdog_timeout_ms during the motion only, restored afterwards "
         "(default: leave it; for hosts that cannot hold 25 ms)",
     )
+
+
+def rate_hz_arg(text: str) -> float:
+    """An argparse type: a control rate, > 0 and at most `RATE_MAX_HZ`."""
+    value = positive_float(text)
+    if not value <= RATE_MAX_HZ:
+        raise argparse.ArgumentTypeError(f"{text} is above {RATE_MAX_HZ:g} Hz")
+    return value
+
+
+def check_wheel_pair(args: argparse.Namespace) -> None:
+    """UsageError if `--left` and `--right` name the same driver."""
+    if args.left == args.right:
+        raise UsageError(f"--left and --right are both node {args.left}: name two drivers")
 
 
 def watchdog_ms_arg(text: str) -> int:

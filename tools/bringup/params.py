@@ -92,7 +92,12 @@ def checked(spec: ParamSpec, value: object) -> int | float:
     try:
         return spec.check(value)
     except RangeError as exc:
-        raise UsageError(f"parameter {exc}") from None
+        raise UsageError(range_text(exc)) from None
+
+
+def range_text(exc: RangeError) -> str:
+    """`parameter NAME: why`, without the codec's `PARAM.` message prefix."""
+    return f"parameter {str(exc).removeprefix(f'{exc.message}.')}"
 
 
 def check_get(args: argparse.Namespace) -> None:
@@ -156,6 +161,8 @@ def load_dump(path: Path) -> dict[str, int | float]:
         document = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise BringupError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise BringupError(f"{path}: not UTF-8 text (write one with params dump)") from None
     except json.JSONDecodeError as exc:
         raise BringupError(f"{path}: not valid JSON: {exc}") from None
     table_ = document.get("parameters") if isinstance(document, dict) else None
@@ -172,7 +179,7 @@ def load_dump(path: Path) -> dict[str, int | float]:
         try:
             values[spec.name] = spec.check(value)
         except RangeError as exc:
-            raise BringupError(f"{path}: parameter {exc}") from None
+            raise BringupError(f"{path}: {range_text(exc)}") from None
     return values
 
 

@@ -1,7 +1,9 @@
 """`set-node-id NODE NEW`: write `node_id`, save, reboot, and find the driver under its new id.
 
 The node id takes effect only after save and reboot (PROTOCOL.md section 8), so the command does
-all three unless `--no-reboot`. It refuses an id another driver on the bus already answers to.
+all three unless `--no-reboot`. It refuses an id another driver on the bus already answers to:
+one heard by its HEARTBEAT, or one that answers a READ sent to that id (a driver whose
+`heartbeat_period_ms` is up to a second long may send no HEARTBEAT while the tool listens).
 """
 
 from __future__ import annotations
@@ -11,12 +13,15 @@ from typing import Any
 
 from firmware_protocol import CommandCode, DriverState
 
-from .errors import BringupError, UsageError
+from .errors import BringupError, DriverTimeout, UsageError
 from .host import BOOT_TIMEOUT_S, Host, node_id_arg
 from .output import print_json
 from .save import save
 
 HEARD_S = 0.3
+PROBE_S = 0.2
+"""How long a READ sent to the new id waits for an answer (a driver answers within 10 ms; the
+request is repeated every 50 ms)."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -40,9 +45,21 @@ def check(args: argparse.Namespace) -> None:
 
 
 def require_free(host: Host, node_id: int, new: int) -> None:
-    """BringupError if a driver other than `node_id` answers to `new` (listens a moment)."""
+    """BringupError if a driver other than `node_id` answers to `new`: heard by its HEARTBEAT
+    while listening a moment, or answering a READ of `serial_number` sent to `new`."""
     host.listen(HEARD_S)
-    if new != node_id and new in host.heartbeats:
+    if new == node_id:
+        return
+    taken = new in host.heartbeats
+    if not taken:
+        try:
+            host.read(new, "serial_number", timeout_s=PROBE_S)
+            taken = True
+        except DriverTimeout:
+            pass
+        except BringupError:  # answered, with a status other than OK: it is there all the same
+            taken = True
+    if taken:
         raise BringupError(f"node id {new} is taken: a driver on the bus answers to it")
 
 

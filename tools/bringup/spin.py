@@ -1,9 +1,10 @@
 """`spin NODE --torque T --seconds S --yes`: open-loop torque on one wheel, then stop.
 
 The torque must be within `--max-torque` and the driver's `torque_limit_nm`; the duration is
-capped by `--max-seconds` (5 s), as every motion is. The driver is fed TORQUE frames every cycle
-(E2E counter from the SYNC counter) and always ends at zero torque and DISABLE: on completion,
-on a stop signal and on any error. Without `--yes` nothing is sent.
+capped by `--max-seconds` (5 s), as every motion is. The duration is on the clock: a host that
+cannot hold `--rate-hz` runs fewer cycles, not a longer spin. The driver is fed TORQUE frames
+every cycle (E2E counter from the SYNC counter) and always ends at zero torque and DISABLE: on
+completion, on a stop signal and on any error. Without `--yes` nothing is sent.
 """
 
 from __future__ import annotations
@@ -56,8 +57,10 @@ def spin(
     rate_hz: float,
     max_torque_nm: float,
     watchdog_ms: int | None = None,
+    max_seconds: float | None = None,
 ) -> list[Sample]:
-    """Apply `torque_nm` to one wheel for `seconds`; the samples of the run."""
+    """Apply `torque_nm` to one wheel for `seconds` (on the clock); the samples of the run.
+    `max_seconds`: the motion is stopped, as an error, once it is older."""
     samples: list[Sample] = []
     with powered(
         host,
@@ -66,16 +69,17 @@ def spin(
         max_torque_nm=max_torque_nm,
         watchdog_ms=watchdog_ms,
         peak_torque_nm=torque_nm,
+        max_seconds=max_seconds,
     ) as motion:
         left = motion.sides[node_id] is WheelSide.LEFT
         torque = (torque_nm, 0.0) if left else (0.0, torque_nm)
-        cycles = max(1, round(seconds * rate_hz))
+        periods = motion.periods(seconds)
         print(
             f"node {node_id}: {torque_nm:g} N m for {seconds:g} s (Ctrl-C stops it at once)",
             file=sys.stderr,
             flush=True,
         )
-        for _ in range(cycles):
+        while motion.elapsed_periods < periods:
             samples.append(motion.step(*torque))
     return samples
 
@@ -106,6 +110,7 @@ def run(args: argparse.Namespace, host: Host) -> int:
         rate_hz=args.rate_hz,
         max_torque_nm=args.max_torque,
         watchdog_ms=args.watchdog_ms,
+        max_seconds=args.max_seconds,
     )
     result = summary(samples, args.node, counts_per_rev)
     if args.json:

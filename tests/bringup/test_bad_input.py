@@ -1,0 +1,86 @@
+"""Bad input to the non-moving subcommands is one line naming what is wrong, never a traceback:
+a dump file that is not UTF-8, a value out of range (named as the user typed it), a SYNC rate
+below zero; and a node id is refused when a driver answers to it, even one whose HEARTBEATs are a
+second apart."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from sim_device.emulator import RobotEmulator
+from tests.bringup.conftest import Bench
+
+Rig = tuple[Bench, RobotEmulator]
+
+
+def test_a_dump_file_that_is_not_utf8_is_one_line(bench: Rig, tmp_path: Path) -> None:
+    rig, emulator = bench
+    path = tmp_path / "dump.json"
+    path.write_bytes(b'\xff\xfe{"parameters": {}}')
+    result = rig.run("params", "restore", "1", str(path))
+    assert result.code == 1
+    assert result.err.strip() == (
+        f"afsmc-bringup: error: {path}: not UTF-8 text (write one with params dump)"
+    )
+    assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (("set", "1", "torque_limit_nm", "nan"), "parameter torque_limit_nm: nan is not finite"),
+        (
+            ("set", "1", "can_bitrate_kbit_s", "300"),
+            "parameter can_bitrate_kbit_s: 300 is not one of [125, 250, 500, 1000]",
+        ),
+    ],
+)
+def test_a_bad_value_names_the_parameter_as_typed(
+    bench: Rig, argv: tuple[str, ...], message: str
+) -> None:
+    rig, emulator = bench
+    result = rig.run("params", *argv)
+    assert result.code == 2
+    assert result.err.strip() == f"afsmc-bringup: error: {message}"
+    assert emulator.counters.frames_received == 0
+
+
+def test_a_dump_with_a_bad_value_names_the_parameter(bench: Rig, tmp_path: Path) -> None:
+    rig, _ = bench
+    path = tmp_path / "dump.json"
+    path.write_text(json.dumps({"parameters": {"watchdog_timeout_ms": 40.0}}))
+    result = rig.run("params", "restore", "1", str(path))
+    assert result.code == 1
+    assert result.err.strip() == (
+        f"afsmc-bringup: error: {path}: parameter watchdog_timeout_ms: 40.0 is not an integer"
+    )
+
+
+@pytest.mark.parametrize("rate", ["-1", "nan", "5000"])
+def test_monitor_refuses_a_sync_rate_out_of_range(bench: Rig, rate: str) -> None:
+    rig, emulator = bench
+    result = rig.run("monitor", "--once", "--sync-hz", rate)
+    assert result.code == 2
+    assert f"argument --sync-hz: {rate} is outside [0, 1000] Hz" in result.err
+    assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize(
+    "argv", [("set-node-id", "2", "1"), ("params", "set", "2", "node_id", "1")]
+)
+def test_an_id_held_by_a_driver_with_slow_heartbeats_is_refused(
+    bench: Rig, argv: tuple[str, ...]
+) -> None:
+    rig, emulator = bench
+    assert rig.run("params", "set", "1", "heartbeat_period_ms", "1000").code == 0
+    time.sleep(0.15)  # the last fast HEARTBEAT is behind: the next is a second away
+    result = rig.run(*argv)
+    assert result.code == 1
+    assert result.err.strip() == (
+        "afsmc-bringup: error: node id 1 is taken: a driver on the bus answers to it"
+    )
+    assert emulator.drivers[2].params["node_id"] == 2

@@ -1,0 +1,217 @@
+"""The guards around every motion: its length is on the clock (a host that overruns does not
+stretch it, and nothing runs past --max-seconds), a lost ENABLE or DISABLE is sent again, a
+DISABLE that no driver confirms is an error naming it, and a rate the watchdog cannot live with,
+a wheel pair that is one driver, or drivers on the wrong wheels are refused before any ENABLE."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol import (
+    COMMAND_ID,
+    TORQUE_ID,
+    Command,
+    CommandCode,
+    DriverState,
+    FaultCode,
+    Frame,
+    Torque,
+)
+from sim_device.emulator import RobotEmulator
+from tests.bringup.conftest import Bench
+from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener
+from tests.mcap_messages import messages_by_topic
+from tools.bringup import cycle
+from tools.bringup.host import Host
+
+Rig = tuple[Bench, RobotEmulator]
+SLACK = ("--watchdog-ms", "100")
+
+
+def _drop_sent(
+    monkeypatch: pytest.MonkeyPatch, code: CommandCode, first: int | None = None
+) -> list[Command]:
+    """Make the host's first `first` COMMAND frames `code` (None: every one) vanish on the way
+    to the bus, as frames lost on a noisy bus do; the list of those lost."""
+    dropped: list[Command] = []
+    send_frame = Host.send_frame
+
+    def lossy(self: Host, frame: Frame) -> None:
+        if frame.arbitration_id == COMMAND_ID:
+            command = Command.decode(frame)
+            if command.command is code and (first is None or len(dropped) < first):
+                dropped.append(command)
+                return
+        send_frame(self, frame)
+
+    monkeypatch.setattr(Host, "send_frame", lossy)
+    return dropped
+
+
+def _driven_span_s(log: Path) -> float:
+    """Seconds from the first to the last TORQUE frame with a torque other than zero."""
+    times = [
+        t_ns
+        for t_ns, m in messages_by_topic(log, ("/afsmc/can/tx",))["/afsmc/can/tx"]
+        if m["id"] == TORQUE_ID
+        and Torque.decode(Frame(TORQUE_ID, m["data"][: m["dlc"]])).left_nm != 0.0
+    ]
+    return (times[-1] - times[0]) / 1e9
+
+
+def test_a_host_that_overruns_every_cycle_does_not_stretch_the_spin(
+    bench: Rig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    collect = cycle.CycleLoop._collect
+
+    def slow(self: cycle.CycleLoop, k: int, window_end_s: float) -> object:
+        found = collect(self, k, window_end_s)
+        time.sleep(0.012)  # a host busy elsewhere: every 5 ms cycle takes three periods
+        return found
+
+    monkeypatch.setattr(cycle.CycleLoop, "_collect", slow)
+    log = tmp_path / "spin.mcap"
+    with listener(rig.channel) as bus:
+        result = rig.run(
+            "spin", "1", "--torque", "0.02", "--seconds", "0.4", "--yes", "--json",
+            "--log", str(log), *SLACK,
+        )  # fmt: skip
+        frames = heard(bus)
+    assert result.code == 0, result.err
+    assert json.loads(result.out)["cycles"] < 50  # 80 periods of 5 ms, each cycle ~3 of them
+    assert _driven_span_s(log) < 0.4 + 0.05
+    assert_stopped_safely(frames, emulator, 1)
+
+
+def test_a_motion_that_runs_past_max_seconds_is_stopped(
+    bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    # A caller that miscounts its motion: the guard of every motion still stops it.
+    monkeypatch.setattr(cycle.Motion, "periods", lambda self, seconds: 10**6)
+    started = time.monotonic()
+    with listener(rig.channel) as bus:
+        result = rig.run(
+            "spin", "1", "--torque", "0.02", "--seconds", "0.2", "--max-seconds", "0.5",
+            "--yes", *SLACK,
+        )  # fmt: skip
+        frames = heard(bus)
+    assert time.monotonic() - started < 3.0
+    assert result.code == 1
+    assert result.err.strip().splitlines()[-1] == (
+        "afsmc-bringup: error: the motion reached --max-seconds 0.5: stopped"
+    )
+    assert_stopped_safely(frames, emulator, 1)
+    assert emulator.drivers[1].params["watchdog_timeout_ms"] == 25
+
+
+def test_a_lost_disable_is_sent_again_and_the_driver_ends_idle(
+    bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    dropped = _drop_sent(monkeypatch, CommandCode.DISABLE, first=1)
+    with listener(rig.channel) as bus:
+        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.2", "--yes", *SLACK)
+        frames = heard(bus)
+    assert dropped == [Command(1, CommandCode.DISABLE)]
+    assert result.code == 0, result.err
+    assert_stopped_safely(frames, emulator, 1)
+    assert emulator.drivers[1].params["watchdog_timeout_ms"] == 25  # restored
+
+
+def test_a_disable_never_confirmed_is_an_error_naming_the_driver(
+    bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    dropped = _drop_sent(monkeypatch, CommandCode.DISABLE)
+    with listener(rig.channel) as bus:
+        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.2", "--yes", *SLACK)
+        frames = heard(bus)
+    assert len(dropped) > 3  # sent again and again while the driver said ENABLED
+    assert result.code == 1
+    message = result.err.strip().splitlines()[-1]
+    assert message.startswith("afsmc-bringup: error: while stopping: node 1 did not confirm ")
+    assert "DISABLE within 0.5 s" in message
+    # The TORQUE frames stopped at zero, so the driver's watchdog ends it: zero torque, FAULT.
+    sent = [t for t in (Torque.decode(f) for f in frames if f.arbitration_id == TORQUE_ID)]
+    assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
+    deadline = time.monotonic() + 1.0
+    while emulator.drivers[1].state is DriverState.ENABLED and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert emulator.drivers[1].fault_code is FaultCode.WATCHDOG
+
+
+def test_a_lost_enable_is_sent_again(bench: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
+    rig, emulator = bench
+    dropped = _drop_sent(monkeypatch, CommandCode.ENABLE, first=1)
+    with listener(rig.channel) as bus:
+        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.2", "--yes", *SLACK)
+        frames = heard(bus)
+    assert dropped == [Command(1, CommandCode.ENABLE)]
+    assert result.code == 0, result.err
+    assert_stopped_safely(frames, emulator, 1)
+
+
+@pytest.mark.parametrize(
+    ("options", "why"),
+    [
+        ((), "--rate-hz 40 sends TORQUE every 25 ms, more than half node 1's "
+         "watchdog_timeout_ms 25: raise --rate-hz or --watchdog-ms"),
+        (("--watchdog-ms", "40"), "more than half --watchdog-ms 40"),
+    ],
+    ids=["driver's watchdog", "--watchdog-ms"],
+)  # fmt: skip
+def test_a_rate_too_slow_for_the_watchdog_is_refused_before_enabling(
+    bench: Rig, options: tuple[str, ...], why: str
+) -> None:
+    rig, emulator = bench
+    with listener(rig.channel) as bus:
+        result = rig.run(
+            "spin", "1", "--torque", "0.02", "--seconds", "0.2", "--yes", "--rate-hz", "40",
+            *options,
+        )  # fmt: skip
+        frames = heard(bus)
+    assert result.code == 1
+    assert why in result.err
+    assert commands(frames) == []
+    assert emulator.drivers[1].params["watchdog_timeout_ms"] == 25
+
+
+def test_a_rate_above_what_the_protocol_holds_is_a_usage_error(bench: Rig) -> None:
+    rig, emulator = bench
+    result = rig.run(
+        "spin", "1", "--torque", "0.02", "--seconds", "0.2", "--yes", "--rate-hz", "5000"
+    )
+    assert result.code == 2
+    assert "argument --rate-hz: 5000 is above 1000 Hz" in result.err
+    assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize("command", ["check-direction", "identify"])
+def test_left_and_right_must_be_two_drivers(bench: Rig, command: str) -> None:
+    rig, emulator = bench
+    result = rig.run(command, "--left", "2", "--right", "2", "--yes")
+    assert result.code == 2
+    assert result.err.strip() == (
+        "afsmc-bringup: error: --left and --right are both node 2: name two drivers"
+    )
+    assert emulator.counters.frames_received == 0
+
+
+def test_identify_with_the_wheels_swapped_enables_nothing(bench: Rig) -> None:
+    rig, emulator = bench
+    with listener(rig.channel) as bus:
+        result = rig.run("identify", "--left", "2", "--right", "1", "--yes", *SLACK)
+        frames = heard(bus)
+    assert result.code == 1
+    assert result.err.strip() == (
+        "afsmc-bringup: error: node 2 must be the LEFT wheel, and its wheel_side says RIGHT: "
+        "not enabling it"
+    )
+    assert [c for c in commands(frames) if c.command is CommandCode.ENABLE] == []
+    assert all(d.state is DriverState.IDLE for d in emulator.drivers.values())
