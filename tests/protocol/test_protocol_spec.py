@@ -94,3 +94,13 @@ def test_spec_tells_a_true_pose_receiver_to_unwrap_from_the_initial_pose() -> No
     assert "The receiver unwraps by continuity, starting from the configured initial pose" in text
     assert "`unwrap_true_position(previous_m, wrapped_m)`" in text
     assert "masks `sync_counter` to its low 4 bits" in text
+
+
+def test_spec_gives_the_serial_line_settings_the_hosts_use_by_default() -> None:
+    from afsmc_hil.config import BusConfig
+    from tools.bringup.host import DEFAULT_BAUD
+
+    text = " ".join(SPEC.split())
+    assert BusConfig().serial_baud == DEFAULT_BAUD
+    assert f"Line settings: {DEFAULT_BAUD} baud unless both ends are set otherwise" in text
+    assert "8 data bits, no parity, 1 stop bit, no flow control" in text
