@@ -92,6 +92,11 @@ RECEIVE_WINDOW_MAX = 0.9
 a cycle that woke late keeps the rest for the controller and its TORQUE."""
 
 
+RUN_UNTIL_STOPPED_WINDOW_S = 600.0
+"""A run until stopped (`loop.forever`) keeps the timing of this much of its last RUNNING time
+for the summary's figures, and no trace: a service that runs for days must not grow."""
+
+
 @dataclass(frozen=True)
 class LoopConfig:
     """The fixed-rate control loop."""
@@ -113,7 +118,13 @@ class LoopConfig:
     duration_s: float = param(
         0.0, "s", "time in RUNNING before the safe stop; 0 takes the scenario's duration_s", ge=0.0
     )
-    forever: bool = param(False, "", "run until SIGTERM, whatever the durations say")
+    forever: bool = param(
+        False,
+        "",
+        "run until SIGTERM, whatever the durations say; such a run keeps no per-cycle trace, so "
+        "its summary has no figures of merit (afsmc-analyze report computes them from the log) "
+        f"and timing percentiles of its last {RUN_UNTIL_STOPPED_WINDOW_S:g} s",
+    )
     lockstep_reply_timeout_s: float = param(
         2.0,
         "s",

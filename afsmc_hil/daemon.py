@@ -20,6 +20,7 @@ from __future__ import annotations
 import array
 import enum
 import math
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.clock import Clock, wait_until
-from afsmc_hil.config import RECEIVE_WINDOW_MAX, DaemonConfig
+from afsmc_hil.config import RECEIVE_WINDOW_MAX, RUN_UNTIL_STOPPED_WINDOW_S, DaemonConfig
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
@@ -145,18 +146,45 @@ class DriverLink:
 
 @dataclass
 class Timing:
-    """Per-cycle timing of the RUNNING phase, kept compactly for the summary."""
+    """Per-cycle timing of the RUNNING phase, kept compactly for the summary.
+
+    A cycle's samples are appended until there are `limit` of them; then each one takes the
+    place of the oldest (`overwrite_oldest`), so that only the last `limit` cycles are kept.
+    """
 
     lateness_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
     compute_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
     overruns: int = 0
+    limit: int = sys.maxsize
+    next_slot: int = 0  # once full: where the oldest sample is
+    overwritten: int = 0
+
+    @property
+    def cycles(self) -> int:
+        return len(self.lateness_ns) + self.overwritten
+
+    def overwrite_oldest(self, lateness_ns: int, compute_ns: int) -> None:
+        i = self.next_slot
+        self.lateness_ns[i] = lateness_ns
+        self.compute_ns[i] = compute_ns
+        self.next_slot = i + 1 if i + 1 < self.limit else 0
+        self.overwritten += 1
+
+    def recent_lateness_ns(self, n: int) -> array.array[int]:
+        """The wake-up lateness of (at most) the last `n` cycles kept, in no particular order."""
+        late = self.lateness_ns
+        full = len(late) >= self.limit
+        end = self.next_slot if full else len(late)
+        if end >= n or not full:
+            return late[max(0, end - n) : end]
+        return late[:end] + late[len(late) - min(n - end, len(late) - end) :]
 
     def summary(self, rate_hz: float, **counts: int) -> dict[str, float | int]:
         late = np.frombuffer(self.lateness_ns, dtype=np.int64) / 1e3
         comp = np.frombuffer(self.compute_ns, dtype=np.int64) / 1e3
         return {
             "rate_hz": rate_hz,
-            "cycles": int(late.size),
+            "cycles": self.cycles,
             "overruns": self.overruns,
             **loop_time_figures(late, comp),
             **counts,
@@ -261,7 +289,12 @@ class ControlDaemon:
         self._miss_limit = s.loop.miss_limit
         self._heartbeat_timeout_ns = int(s.safety.heartbeat_timeout_s * 1e9)
         self.state = DaemonState.INIT
+        # A run until stopped keeps no trace (its figures of merit come from the run log) and
+        # the timing of a bounded window: its memory must not grow with the hours it runs.
+        self._keep_trace = config.duration_s is not None
         self.timing = Timing()
+        if not self._keep_trace:
+            self.timing.limit = max(1, round(RUN_UNTIL_STOPPED_WINDOW_S * config.rate_hz))
         self.trace = Trace()
         self.warnings: list[str] = []
         self._stop_requested = False
@@ -714,7 +747,7 @@ class ControlDaemon:
         return f"{d.name} is {hb.state.name}"
 
     def _status_line(self) -> str:
-        late = self.timing.lateness_ns[-status_window(self.rate_hz) :]
+        late = self.timing.recent_lateness_ns(status_window(self.rate_hz))
         jitter_max = max(late) / 1e3 if late else 0.0
         drivers = " ".join(
             f"{d.side.name.lower()}={d.state.name if d.state is not None else '?'}"
@@ -811,7 +844,8 @@ class ControlDaemon:
         elif held is not None and counter == held[0].cycle & 0x0F and math.isnan(held[0].true_x_m):
             record, row = held
             self._held = (record._replace(true_x_m=x, true_y_m=y, true_theta_rad=true[2]), row)
-            self.trace.true[row] = true
+            if row >= 0:
+                self.trace.true[row] = true
             t_ns = record.deadline_ns
         self._records.append(TruePoseRecord(t_ns, *true))
 
@@ -843,17 +877,23 @@ class ControlDaemon:
         ref: ReferenceSample,
         out: ControlOutput,
     ) -> None:
-        trace = self.trace
-        row = len(trace.t_s)
-        trace.t_s.append(t_s)
-        trace.est.append((est.x_m, est.y_m, est.theta_rad))
-        trace.ref.append((ref.x_m, ref.y_m, ref.theta_rad))
-        trace.torque.append((out.tau_right_nm, out.tau_left_nm))
         true = self._pending_true or _NO_POSE
         self._pending_true = None
-        trace.true.append(true)
-        self.timing.lateness_ns.append(lateness)
-        self.timing.compute_ns.append(compute)
+        row = -1
+        if self._keep_trace:
+            trace = self.trace
+            row = len(trace.t_s)
+            trace.t_s.append(t_s)
+            trace.est.append((est.x_m, est.y_m, est.theta_rad))
+            trace.ref.append((ref.x_m, ref.y_m, ref.theta_rad))
+            trace.torque.append((out.tau_right_nm, out.tau_left_nm))
+            trace.true.append(true)
+        timing = self.timing
+        if len(timing.lateness_ns) < timing.limit:
+            timing.lateness_ns.append(lateness)
+            timing.compute_ns.append(compute)
+        else:
+            timing.overwrite_oldest(lateness, compute)
         # The previous cycle's record was released after this cycle's receive window.
         self._held = (
             CycleRecord(

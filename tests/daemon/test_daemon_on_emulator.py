@@ -424,3 +424,40 @@ def test_a_true_pose_one_cycle_late_is_paired_with_its_cycle_in_the_trace_and_lo
     assert [(m["true_x_m"], m["true_y_m"], m["true_theta_rad"]) for m in logged] == [
         tuple(row) for row in true_late.tolist()
     ]
+
+
+class _StopAfterSyncs(BusSpy):
+    """A BusSpy that asks the daemon to stop once it has sent `syncs` SYNCs (a SIGTERM)."""
+
+    def __init__(self, inner: Any, daemon: ControlDaemon, syncs: int) -> None:
+        super().__init__(inner)
+        self.daemon = daemon
+        self.stop_at = syncs
+
+    def send(self, frame: Frame) -> None:
+        super().send(frame)
+        if self.syncs == self.stop_at:
+            self.daemon.request_stop()
+
+
+def test_a_run_until_stopped_keeps_no_trace_and_the_timing_of_a_bounded_window(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A service that runs for days at `loop.forever` must not grow with the cycles it runs
+    (the trace took over 400 bytes a cycle, and the figures of merit computed from it at the
+    stop took seconds an hour); its log has every cycle."""
+    import afsmc_hil.daemon as daemon_module
+
+    monkeypatch.setattr(daemon_module, "RUN_UNTIL_STOPPED_WINDOW_S", 1.0, raising=False)
+    daemons: list[ControlDaemon] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.transport = _StopAfterSyncs(daemon.transport, daemon, syncs=700)
+        daemons.append(daemon)
+
+    run = run_on_emulator(config(loop={"forever": True}), before_run=install)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert run.result.trace.t_s == [] and run.metrics is None
+    timing = daemons[0].timing
+    assert len(timing.lateness_ns) == len(timing.compute_ns) == 200  # 1 s at 200 Hz
+    assert run.result.timing["cycles"] >= 690  # every RUNNING cycle is counted
