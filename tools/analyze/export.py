@@ -17,6 +17,7 @@ import numpy as np
 from afsmc_hil.cli_support import EXIT_USAGE
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CAN_TX, TOPIC_LOG
 
+from .errors import UnreadableLog
 from .loading import open_run
 from .run_log import ALL_TOPICS, RunLog
 
@@ -83,8 +84,13 @@ def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
     rows: list[tuple[int, int, bytes]] = []
     for topic in (TOPIC_CAN_RX, TOPIC_CAN_TX):
         cols = run.columns(topic)
-        if "id" not in cols:
+        if not cols.get("log_time_ns", np.zeros(0)).size:
             continue
+        if "id" not in cols or "dlc" not in cols or topic not in run.can_data:
+            raise UnreadableLog(
+                f"{run.path}: {topic} has no id, dlc and data fields: not the CAN frames "
+                "afsmc-hil writes"
+            )
         data = run.can_data[topic]
         for t, ident, dlc, payload in zip(
             cols["log_time_ns"].tolist(),

@@ -39,12 +39,32 @@ class Samples:
         return bool(self.true.size) and not bool(np.isnan(self.true).all())
 
 
+# The controller fields the figures are drawn from (the true pose is optional).
+_CONTROLLER_NEEDS = (
+    "t_s",
+    "x_m",
+    "y_m",
+    "theta_rad",
+    "ref_x_m",
+    "ref_y_m",
+    "ref_theta_rad",
+    "torque_right_nm",
+    "torque_left_nm",
+)
+
+
 def samples(run: RunLog) -> Samples:
     if run.tool is not None:
         raise AnalysisError(f"{run.path}: a log of {run.tool}, which has no control cycles")
     ctrl = run.columns(TOPIC_CONTROLLER)
-    if "t_s" not in ctrl or ctrl["t_s"].size < 2:
+    if ctrl.get("log_time_ns", np.zeros(0)).size < 2:
         raise AnalysisError(f"{run.path}: fewer than two control cycles were logged")
+    missing = [name for name in _CONTROLLER_NEEDS if name not in ctrl]
+    if missing:
+        raise UnreadableLog(
+            f"{run.path}: {TOPIC_CONTROLLER} has no field {', '.join(missing)}: not the "
+            "message afsmc-hil writes"
+        )
 
     t_s = ctrl["t_s"]
     step = np.diff(t_s)
@@ -60,7 +80,7 @@ def samples(run: RunLog) -> Samples:
 
     true = (
         stack("true_x_m", "true_y_m", "true_theta_rad")
-        if "true_x_m" in ctrl
+        if all(n in ctrl for n in ("true_x_m", "true_y_m", "true_theta_rad"))
         else np.full((ctrl["t_s"].size, 3), np.nan)
     )
     return Samples(
@@ -136,7 +156,12 @@ def _encoder_crc_times(run: RunLog) -> np.ndarray:
         return cached
     rx = run.columns(TOPIC_CAN_RX)
     times = np.zeros(0, dtype=np.int64)
-    if "id" in rx:
+    if rx.get("log_time_ns", np.zeros(0)).size:
+        if "id" not in rx or "dlc" not in rx or TOPIC_CAN_RX not in run.can_data:
+            raise UnreadableLog(
+                f"{run.path}: {TOPIC_CAN_RX} has no id, dlc and data fields: not the CAN "
+                "frames afsmc-hil writes"
+            )
         ids = rx["id"].astype(np.int64)
         encoder = np.isin(ids, encoder_ids(run))
         data = run.can_data[TOPIC_CAN_RX][encoder]
