@@ -23,10 +23,10 @@ from typing import Any
 from afsmc_hil.cli_support import add_debug_flag, usable_log_directory
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
-from afsmc_hil.errors import ConfigError
+from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
-from afsmc_hil.scenario import Scenario
+from afsmc_hil.scenario import Scenario, read_scenario_table
 
 DEFAULT_SCENARIO = "paper-circle"
 
@@ -93,11 +93,15 @@ def run(args: argparse.Namespace) -> int:
     """The `demo` command: 0 when every run ended in a safe stop; errors raise AfsmcHilError."""
     loop: dict[str, object] = {}
     if args.duration is not None:
-        if not args.duration > 0:
+        if not (args.duration > 0 and math.isfinite(args.duration)):
             raise ConfigError(
                 f"--duration: expected a positive number of seconds, got {args.duration}"
             )
         loop["duration_s"] = args.duration
+    try:
+        read_scenario_table(args.scenario)
+    except ScenarioError as exc:
+        raise ConfigError(f"--scenario: {exc}") from None
     base = config_for_scenario(args.scenario, bus={"interface": "virtual"}, loop=loop)
     log_dir = None if args.no_log else usable_log_directory(args.log_dir, "--log-dir")
     scenario = base.scenario
@@ -125,9 +129,8 @@ def run(args: argparse.Namespace) -> int:
         for name, run in runs.items():
             print(json.dumps(json_record(scenario, name, run)))
     else:
-        print(
-            format_table(scenario, {name: run.metrics for name, run in runs.items() if run.metrics})
-        )
+        results = {name: run.metrics for name, run in runs.items() if run.metrics}
+        print(format_table(scenario, results, duration_s=base.duration_s))
         for name, run in runs.items():
             t = run.result.timing
             print(
@@ -150,11 +153,15 @@ def json_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[s
     }
 
 
-def format_table(scenario: Scenario, results: dict[str, TrackingMetrics]) -> str:
-    """A plain-text table: one row per figure of merit, one column per controller."""
+def format_table(
+    scenario: Scenario, results: dict[str, TrackingMetrics], *, duration_s: float | None = None
+) -> str:
+    """A plain-text table: one row per figure of merit, one column per controller; the header
+    says the runs' `duration_s` (default: the scenario's)."""
+    duration_s = scenario.duration_s if duration_s is None else duration_s
     header = (
         f"scenario {scenario.name}: {scenario.description}\n"
-        f"{scenario.duration_s:g} s at {scenario.control_rate_hz:g} Hz with encoder odometry; "
+        f"{duration_s:g} s at {scenario.control_rate_hz:g} Hz with encoder odometry; "
         "metrics on the true pose\n"
         f"(settling band {scenario.metrics.settle_band_m * 1e3:g} mm, "
         f"steady window from t = {scenario.metrics.steady_start_s:g} s)"

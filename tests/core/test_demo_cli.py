@@ -127,3 +127,23 @@ def test_the_demo_writes_one_mcap_log_per_run_where_asked(tmp_path: Path) -> Non
 def test_no_command_prints_usage_and_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([]) == 2
     assert "demo" in capsys.readouterr().err
+
+
+def test_the_table_says_the_duration_the_runs_had(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--duration", "0.5", "--no-log"]) == 0
+    assert "0.5 s at 200 Hz with encoder odometry" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["--scenario", "no-such-scenario"], "--scenario: unknown scenario 'no-such-scenario'"),
+        (["--duration", "inf"], "--duration: expected a positive number of seconds, got inf"),
+    ],
+)
+def test_a_bad_option_is_an_error_naming_the_option(
+    argv: list[str], says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", "--no-log", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"afsmc-hil: error: {says}") and err.count("\n") == 1
