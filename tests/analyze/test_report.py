@@ -83,3 +83,24 @@ def test_report_counts_the_crc_rejections_the_daemon_counted(tmp_path: Path) -> 
     record = json.loads(out)
     assert record["timing"]["crc_errors"] == counted
     assert record["frames"]["crc_rejections"] == counted
+
+
+def test_compare_keeps_apart_runs_whose_files_have_the_same_name(
+    short_afsmc: dict[str, Any], full_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    # Logs of two jobs, each saved as run.mcap: each keeps its own column and JSON entry.
+    (tmp_path / "before").mkdir()
+    (tmp_path / "after").mkdir()
+    before, after = tmp_path / "before" / "run.mcap", tmp_path / "after" / "run.mcap"
+    before.write_bytes(Path(short_afsmc["log"]).read_bytes())
+    after.write_bytes(Path(full_afsmc["log"]).read_bytes())
+    code, out, err = analyze(
+        "compare", str(before), str(after), "--out", str(tmp_path / "c"), "--json"
+    )
+    assert code == 0, err
+    record = json.loads(out)
+    assert len(record) == 2
+    assert sorted(r["timing"]["cycles"] for r in record.values()) == sorted(
+        [short_afsmc["timing"]["cycles"], full_afsmc["timing"]["cycles"]]
+    )
+    assert all(str(before) in label or str(after) in label for label in record)

@@ -42,10 +42,17 @@ def table(labels: list[str], records: list[dict[str, Any]]) -> list[str]:
 
 
 def _labels(records: list[dict[str, Any]]) -> list[str]:
-    labels = [str(r["controller"]) for r in records]
-    if len(set(labels)) < len(labels):
-        labels = [f"{r['controller']} ({Path(r['log']).stem})" for r in records]
-    return labels
+    """The controller's name, then with the file's name, then with its path: the first that
+    tells every run apart (they key the JSON and the plots' legends)."""
+    for label in (
+        lambda r: str(r["controller"]),
+        lambda r: f"{r['controller']} ({Path(r['log']).stem})",
+        lambda r: f"{r['controller']} ({r['log']})",
+    ):
+        labels = [label(r) for r in records]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [f"{label} [{i}]" for i, label in enumerate(labels, 1)]
 
 
 def run_command(args: argparse.Namespace) -> int:
