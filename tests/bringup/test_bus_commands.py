@@ -43,7 +43,9 @@ def test_scan_of_an_empty_bus_fails_in_one_line(bench: Rig) -> None:
         "scan", "--interface", "virtual", "--channel", "nobody-here", "--listen", "0.1"
     )
     assert result.code == 1
-    assert result.err.strip() == "afsmc-bringup: error: no driver sent a HEARTBEAT within 0.1 s"
+    assert result.err.strip() == (
+        "afsmc-bringup: error: no driver sent a HEARTBEAT within 0.1 s nor answered a READ"
+    )
 
 
 def test_info_reads_every_parameter(bench: Rig) -> None:

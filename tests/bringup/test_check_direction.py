@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 from collections.abc import Iterator
@@ -11,6 +12,9 @@ import pytest
 
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tools.bringup import check_direction
+from tools.bringup.errors import BringupError
+from tools.bringup.host import Host
 
 SLACK = ("--watchdog-ms", "100")
 
@@ -72,3 +76,27 @@ def test_the_hint_flips_the_present_motor_direction(bench: tuple[Bench, RobotEmu
         "node 1: if the left wheel turned backward, 'params set 1 motor_direction 1', "
         "else 'params set 1 encoder_direction -1'"
     ) in result.err
+
+
+def test_a_fix_whose_second_check_fails_puts_the_parameter_back_and_saves_nothing(
+    reversed_left: tuple[Bench, RobotEmulator], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = reversed_left
+    real = check_direction.response
+    calls: list[int] = []
+
+    def fails_after_the_flip(host: Host, node_id: int, args: argparse.Namespace) -> object:
+        calls.append(node_id)
+        if len(calls) == 2:  # the check after motor_direction was flipped
+            raise BringupError("node 1 left ENABLED: FAULT (OVERCURRENT)")
+        return real(host, node_id, args)
+
+    monkeypatch.setattr(check_direction, "response", fails_after_the_flip)
+    result = rig.run("check-direction", "--yes", "--fix", *SLACK)
+    assert result.code == 1
+    assert result.err.strip().splitlines()[-1] == (
+        "afsmc-bringup: error: node 1 left ENABLED: FAULT (OVERCURRENT); "
+        "motor_direction is back to 1, nothing saved"
+    )
+    assert emulator.drivers[1].params["motor_direction"] == 1
+    assert not (rig.flash_dir / "left-driver.json").exists()

@@ -7,7 +7,8 @@ directions wrong: either the motor turns backward (fix `motor_direction`)
 or the encoder counts backward while the wheel goes forward (fix `encoder_direction`). The
 encoder alone cannot tell which: watch the wheel. Without `--fix` the tool says which commands
 would fix it; `--fix motor` (the default of `--fix`) or `--fix encoder` flips that parameter,
-checks again and saves.
+checks again and saves. If that second check does not end forward (an error, a stop signal, or
+still backward), the parameter is written back as it was and nothing is saved.
 """
 
 from __future__ import annotations
@@ -115,12 +116,18 @@ def run(args: argparse.Namespace, host: Host) -> int:
             name = PARAMETER_OF[args.fix]
             flipped = -int(host.read(node_id, name))
             host.write(node_id, name, flipped)
-            moved, speed_change = response(host, node_id, args)
-            if speed_change <= 0:
-                raise BringupError(
-                    f"node {node_id}: still backward after {name} = {flipped}; "
-                    f"the other parameter was the wrong one"
-                )
+            try:
+                moved, speed_change = response(host, node_id, args)
+                if speed_change <= 0:
+                    raise BringupError(
+                        f"node {node_id}: still backward after {name} = {flipped}; "
+                        f"the other parameter was the wrong one"
+                    )
+            except BaseException as exc:
+                replacement = _undo(host, node_id, name, -flipped, exc)
+                if replacement is None:
+                    raise
+                raise replacement from exc
             save(host, node_id)
             entry.update(
                 fixed=f"{name} = {flipped}",
@@ -149,6 +156,24 @@ def run(args: argparse.Namespace, host: Host) -> int:
         hints = "; ".join(hint(host, e["node_id"], e["wheel"]) for e in reversed_)
         raise BringupError(f"forward torque gave backward counts. {hints}")
     return 0
+
+
+def _undo(
+    host: Host, node_id: int, name: str, original: int, exc: BaseException
+) -> BringupError | None:
+    """Write `name` back to `original` after the check of a fix failed with `exc`. The error to
+    raise instead of `exc`: one saying so (or that the write failed); None: raise `exc`."""
+    try:
+        host.write(node_id, name, original)
+    except Exception as undo_failed:
+        what = str(exc) if isinstance(exc, Exception) else "interrupted"
+        return BringupError(
+            f"{what}; then writing {name} = {original} back failed: {undo_failed}; "
+            f"the driver holds the flipped value in RAM (unsaved)"
+        )
+    if isinstance(exc, BringupError):
+        return BringupError(f"{exc}; {name} is back to {original}, nothing saved")
+    return None
 
 
 def hint(host: Host, node_id: int, wheel: str) -> str:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
@@ -296,6 +296,29 @@ class Host:
                     return message
             if time.monotonic() >= deadline:
                 raise DriverTimeout(node_id, what, timeout_s)
+
+    def probe(
+        self, node_ids: Iterable[int], name: str, timeout_s: float
+    ) -> dict[int, ParamResponse]:
+        """A READ of `name` sent to each of `node_ids` at once, repeated every 50 ms: the
+        answer of each node that answered within `timeout_s` (whatever its status). For finding
+        drivers that send no HEARTBEAT while the host listens (`heartbeat_period_ms` is up to
+        1 s); one request outstanding per node, as PROTOCOL.md section 8 allows."""
+        requests = {n: read_request(n, name, self._next_tag()) for n in node_ids}
+        answered: dict[int, ParamResponse] = {}
+        deadline = time.monotonic() + timeout_s
+        while len(answered) < len(requests) and time.monotonic() < deadline:
+            for node_id, request in requests.items():
+                if node_id not in answered:
+                    self.send(request)
+            retry = min(deadline, time.monotonic() + PARAM_RETRY_S)
+            while len(answered) < len(requests) and (remaining := retry - time.monotonic()) > 0:
+                message = self.receive(remaining)
+                if isinstance(message, ParamResponse) and message.node_id in requests:
+                    request = requests[message.node_id]
+                    if (message.param_id, message.tag) == (request.param_id, request.tag):
+                        answered[message.node_id] = message
+        return answered
 
     def _next_tag(self) -> int:
         self._tag = (self._tag + 1) & 0xFF

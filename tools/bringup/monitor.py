@@ -6,8 +6,8 @@ answer SYNC with ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and n
 is the bus's host while it runs. With `--sync-hz 0` it only listens (next to a running daemon,
 which then is the host). `--duration S` stops after S seconds, `--once` prints one table after
 one refresh period; `--json` prints one JSON object per refresh, one per line. A NODE named on
-the command line that sends neither HEARTBEAT nor ENCODER within 0.3 s is an error naming it
-(exit 1), as is a bus where no driver is heard.
+the command line that sends neither HEARTBEAT nor ENCODER within 0.3 s, nor answers a READ, is
+an error naming it (exit 1), as is a bus where no driver is found (as `scan` finds them).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg, positive_float
 from .motion_options import RATE_MAX_HZ
 from .output import table
+from .scan import PROBE_S, discover
 
 DEFAULT_REFRESH_HZ = 10.0
 DEFAULT_SYNC_HZ = 50.0
@@ -189,14 +190,18 @@ def render(rows: list[dict[str, Any]]) -> str:
 def run(args: argparse.Namespace, host: Host) -> int:
     node_ids: list[int] = list(dict.fromkeys(args.nodes))
     if not node_ids:
-        host.listen(DISCOVER_S)
-        node_ids = sorted(host.heartbeats)
+        node_ids = discover(host, DISCOVER_S)
         if not node_ids:
-            raise BringupError(f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s")
+            raise BringupError(
+                f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s nor answered a READ"
+            )
     monitor = Monitor(host, node_ids, args.sync_hz)
     period_s = 1.0 / args.refresh_hz
     started = time.monotonic()
     silent = monitor.poll_until_heard(started + DISCOVER_S)
+    if silent:  # a driver with a long heartbeat_period_ms, and no SYNC to answer
+        answered = host.probe(silent, "heartbeat_period_ms", PROBE_S)
+        silent = [n for n in silent if n not in answered]
     if silent:
         raise DriverTimeout(silent[0], "with a HEARTBEAT or an ENCODER", DISCOVER_S)
     end = None if args.duration is None else started + args.duration

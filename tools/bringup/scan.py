@@ -1,11 +1,18 @@
-"""`scan`: every driver on the bus, found by its HEARTBEAT, with state, fault and versions."""
+"""`scan`: every driver on the bus, with state, fault and versions.
+
+A driver is found by its HEARTBEAT within `--listen`, or else by answering a READ sent to every
+node id not heard (a `heartbeat_period_ms` may be up to a second, longer than the listen); the
+tool then waits up to that driver's period for its HEARTBEAT. A driver that answers but sends no
+HEARTBEAT at all is listed with its state unknown (`state` null in `--json`).
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
 from typing import Any
 
-from firmware_protocol import ProtocolVersion, is_compatible
+from firmware_protocol import NODE_ID_MAX, NODE_ID_MIN, ParamStatus, ProtocolVersion, is_compatible
 
 from .errors import BringupError, DriverTimeout
 from .host import Host, positive_float
@@ -13,6 +20,22 @@ from .output import firmware_text, heartbeat_fields, print_json, table
 
 DEFAULT_LISTEN_S = 0.3
 """Three default heartbeat periods."""
+PROBE_S = 0.15
+"""How long the READs sent to the node ids not heard wait for answers (three tries)."""
+HEARTBEAT_MARGIN_S = 0.1
+"""Past a found driver's `heartbeat_period_ms`, how long its HEARTBEAT is waited for."""
+HEARTBEAT_KEYS = (
+    "node_id",
+    "state",
+    "fault",
+    "protocol",
+    "wheel_side",
+    "params_unsaved",
+    "torque_rejects",
+    "temperature_c",
+    "supply_voltage_v",
+)
+"""The keys of `heartbeat_fields`: null for a driver found without a HEARTBEAT."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -33,15 +56,35 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=run)
 
 
-def scan(host: Host, listen_s: float) -> list[dict[str, Any]]:
-    """What each driver heard within `listen_s` says about itself, by node id."""
+def discover(host: Host, listen_s: float) -> list[int]:
+    """The node ids of every driver: heard by HEARTBEAT within `listen_s`, or answering a READ
+    sent to each id not heard; for those, their HEARTBEAT is waited for up to their period."""
     host.listen(listen_s)
-    found = []
-    for node_id in sorted(host.heartbeats):
-        entry = heartbeat_fields(host.heartbeats[node_id])
-        heartbeat = host.heartbeats[node_id]
-        version = ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor)
-        entry["compatible"] = is_compatible(version)
+    silent = [n for n in range(NODE_ID_MIN, NODE_ID_MAX + 1) if n not in host.heartbeats]
+    answered = host.probe(silent, "heartbeat_period_ms", PROBE_S)
+    if answered:
+        period_s = max(
+            float(r.value) / 1000 if r.status is ParamStatus.OK else 1.0 for r in answered.values()
+        )
+        deadline = time.monotonic() + period_s + HEARTBEAT_MARGIN_S
+        while any(n not in host.heartbeats for n in answered) and (
+            (remaining := deadline - time.monotonic()) > 0
+        ):
+            host.receive(remaining)
+    return sorted(set(host.heartbeats) | set(answered))
+
+
+def scan(host: Host, listen_s: float) -> list[dict[str, Any]]:
+    """What each driver found (`discover`) says about itself, by node id."""
+    found: list[dict[str, Any]] = []
+    for node_id in discover(host, listen_s):
+        heartbeat = host.heartbeats.get(node_id)
+        if heartbeat is None:
+            entry = dict.fromkeys(HEARTBEAT_KEYS) | {"node_id": node_id, "compatible": None}
+        else:
+            entry = heartbeat_fields(heartbeat)
+            version = ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor)
+            entry["compatible"] = is_compatible(version)
         for name in ("firmware_version", "serial_number"):
             try:
                 entry[name] = int(host.read(node_id, name))
@@ -59,18 +102,22 @@ def run(args: argparse.Namespace, host: Host) -> int:
         rows = [
             (
                 e["node_id"],
-                e["wheel_side"].lower(),
-                e["state"],
-                fault_text_of(e["fault"]),
+                "?" if e["state"] is None else e["wheel_side"].lower(),
+                "no HEARTBEAT" if e["state"] is None else e["state"],
+                "?" if e["state"] is None else fault_text_of(e["fault"]),
                 "?" if e["firmware_version"] is None else firmware_text(e["firmware_version"]),
-                e["protocol"] + ("" if e["compatible"] else " (incompatible)"),
+                "?"
+                if e["state"] is None
+                else e["protocol"] + ("" if e["compatible"] else " (incompatible)"),
                 "?" if e["serial_number"] is None else f"0x{e['serial_number']:08X}",
             )
             for e in found
         ]
         print(table(("node", "wheel", "state", "fault", "firmware", "protocol", "serial"), rows))
     if not found:
-        raise BringupError(f"no driver sent a HEARTBEAT within {args.listen:g} s")
+        raise BringupError(
+            f"no driver sent a HEARTBEAT within {args.listen:g} s nor answered a READ"
+        )
     return 0
 
 

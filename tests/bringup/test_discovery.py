@@ -1,0 +1,81 @@
+"""scan and monitor find a driver that answers although it sends no HEARTBEAT while they listen:
+one whose heartbeat_period_ms is a second (as the protocol allows), or one whose HEARTBEATs
+stopped."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from sim_device.emulator import RobotEmulator
+from sim_device.faults import Faults
+from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tools.bringup.scan import HEARTBEAT_KEYS
+
+Rig = tuple[Bench, RobotEmulator]
+
+
+def _slow_right(rig: Bench) -> None:
+    assert rig.run("params", "set", "2", "heartbeat_period_ms", "1000").code == 0
+    time.sleep(0.15)  # the last fast HEARTBEAT is behind: the next is a second away
+
+
+def test_scan_finds_a_driver_whose_heartbeats_are_a_second_apart(bench: Rig) -> None:
+    rig, _ = bench
+    _slow_right(rig)
+    result = rig.run("scan", "--json")
+    assert result.code == 0, result.err
+    found = json.loads(result.out)
+    assert [(d["node_id"], d["state"], d["wheel_side"]) for d in found] == [
+        (1, "IDLE", "LEFT"),
+        (2, "IDLE", "RIGHT"),
+    ]
+
+
+def test_monitor_shows_a_driver_whose_heartbeats_are_a_second_apart(bench: Rig) -> None:
+    rig, _ = bench
+    _slow_right(rig)
+    result = rig.run("monitor", "--once", "--json")
+    assert result.code == 0, result.err
+    assert [d["node_id"] for d in json.loads(result.out)["drivers"]] == [1, 2]
+
+
+def test_monitor_of_a_named_quiet_driver_that_answers_shows_it(bench: Rig) -> None:
+    rig, _ = bench
+    _slow_right(rig)
+    result = rig.run("monitor", "2", "--once", "--sync-hz", "0", "--json")
+    assert result.code == 0, result.err
+    assert [d["node_id"] for d in json.loads(result.out)["drivers"]] == [2]
+
+
+@pytest.fixture
+def silent_left(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> Iterator[Rig]:
+    """The left driver's HEARTBEATs stop from the start; it answers everything else."""
+    rig = Bench(capsys, tmp_path)
+    config = dataclasses.replace(emulator_config(tmp_path), faults=Faults(heartbeat_stop_node_id=1))
+    with running_emulator(rig.channel, config) as emulator:
+        yield rig, emulator
+
+
+def test_scan_lists_a_driver_without_heartbeats_with_its_state_unknown(
+    silent_left: Rig,
+) -> None:
+    rig, _ = silent_left
+    result = rig.run("scan", "--json")
+    assert result.code == 0, result.err
+    left, right = json.loads(result.out)
+    assert left == dict.fromkeys(HEARTBEAT_KEYS) | {
+        "node_id": 1,
+        "compatible": None,
+        "firmware_version": left["firmware_version"],
+        "serial_number": left["serial_number"],
+    }
+    assert left["serial_number"] is not None
+    assert right["state"] == "IDLE"
+    table = rig.run("scan")
+    assert table.out.splitlines()[1].split()[:4] == ["1", "?", "no", "HEARTBEAT"]
