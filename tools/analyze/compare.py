@@ -44,12 +44,12 @@ def table(labels: list[str], records: list[dict[str, Any]]) -> list[str]:
 def _labels(records: list[dict[str, Any]]) -> list[str]:
     """The controller's name, then with the file's name, then with its path: the first that
     tells every run apart (they key the JSON and the plots' legends)."""
-    for label in (
-        lambda r: str(r["controller"]),
-        lambda r: f"{r['controller']} ({Path(r['log']).stem})",
-        lambda r: f"{r['controller']} ({r['log']})",
+    names = [str(r["controller"]) for r in records]
+    for labels in (
+        names,
+        [f"{n} ({Path(r['log']).stem})" for n, r in zip(names, records, strict=True)],
+        [f"{n} ({r['log']})" for n, r in zip(names, records, strict=True)],
     ):
-        labels = [label(r) for r in records]
         if len(set(labels)) == len(labels):
             return labels
     return [f"{label} [{i}]" for i, label in enumerate(labels, 1)]
