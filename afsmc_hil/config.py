@@ -92,9 +92,10 @@ RECEIVE_WINDOW_MAX = 0.9
 a cycle that woke late keeps the rest for the controller and its TORQUE."""
 
 
-RUN_UNTIL_STOPPED_WINDOW_S = 600.0
-"""A run until stopped (`loop.forever`) keeps the timing of this much of its last RUNNING time
-for the summary's figures, and no trace: a service that runs for days must not grow."""
+RUN_UNTIL_STOPPED_WINDOW_S = 120.0
+"""A run until stopped (`loop.forever`) keeps the samples of its first this many seconds in
+RUNNING for the summary's figures of merit, and the timing of its last ones for the timing
+figures: a service that runs for days must not grow with them."""
 
 
 @dataclass(frozen=True)
@@ -121,9 +122,10 @@ class LoopConfig:
     forever: bool = param(
         False,
         "",
-        "run until SIGTERM, whatever the durations say; such a run keeps no per-cycle trace, so "
-        "its summary has no figures of merit (afsmc-analyze report computes them from the log) "
-        f"and timing percentiles of its last {RUN_UNTIL_STOPPED_WINDOW_S:g} s",
+        "run until SIGTERM, whatever the durations say; the summary of such a run has the "
+        f"figures of merit of its first {RUN_UNTIL_STOPPED_WINDOW_S:g} s of tracking and the "
+        f"timing percentiles of its last {RUN_UNTIL_STOPPED_WINDOW_S:g} s (afsmc-analyze "
+        "report has them for the whole run, from the log)",
     )
     lockstep_reply_timeout_s: float = param(
         2.0,

@@ -289,12 +289,14 @@ class ControlDaemon:
         self._miss_limit = s.loop.miss_limit
         self._heartbeat_timeout_ns = int(s.safety.heartbeat_timeout_s * 1e9)
         self.state = DaemonState.INIT
-        # A run until stopped keeps no trace (its figures of merit come from the run log) and
-        # the timing of a bounded window: its memory must not grow with the hours it runs.
-        self._keep_trace = config.duration_s is not None
+        # A run until stopped keeps the trace of its first window and the timing of its last:
+        # its memory must not grow with the hours it runs.
         self.timing = Timing()
-        if not self._keep_trace:
-            self.timing.limit = max(1, round(RUN_UNTIL_STOPPED_WINDOW_S * config.rate_hz))
+        self._trace_limit = sys.maxsize
+        if config.duration_s is None:
+            self.timing.limit = self._trace_limit = max(
+                2, round(RUN_UNTIL_STOPPED_WINDOW_S * config.rate_hz)
+            )
         self.trace = Trace()
         self.warnings: list[str] = []
         self._stop_requested = False
@@ -879,15 +881,16 @@ class ControlDaemon:
     ) -> None:
         true = self._pending_true or _NO_POSE
         self._pending_true = None
-        row = -1
-        if self._keep_trace:
-            trace = self.trace
-            row = len(trace.t_s)
+        trace = self.trace
+        row = len(trace.t_s)
+        if row < self._trace_limit:
             trace.t_s.append(t_s)
             trace.est.append((est.x_m, est.y_m, est.theta_rad))
             trace.ref.append((ref.x_m, ref.y_m, ref.theta_rad))
             trace.torque.append((out.tau_right_nm, out.tau_left_nm))
             trace.true.append(true)
+        else:
+            row = -1
         timing = self.timing
         if len(timing.lateness_ns) < timing.limit:
             timing.lateness_ns.append(lateness)

@@ -440,12 +440,12 @@ class _StopAfterSyncs(BusSpy):
             self.daemon.request_stop()
 
 
-def test_a_run_until_stopped_keeps_no_trace_and_the_timing_of_a_bounded_window(
+def test_a_run_until_stopped_keeps_the_samples_of_a_bounded_window(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """A service that runs for days at `loop.forever` must not grow with the cycles it runs
     (the trace took over 400 bytes a cycle, and the figures of merit computed from it at the
-    stop took seconds an hour); its log has every cycle."""
+    stop took seconds an hour): the trace of its first window, the timing of its last."""
     import afsmc_hil.daemon as daemon_module
 
     monkeypatch.setattr(daemon_module, "RUN_UNTIL_STOPPED_WINDOW_S", 1.0, raising=False)
@@ -457,7 +457,10 @@ def test_a_run_until_stopped_keeps_no_trace_and_the_timing_of_a_bounded_window(
 
     run = run_on_emulator(config(loop={"forever": True}), before_run=install)
     assert run.result.state is DaemonState.DONE, run.result.message
-    assert run.result.trace.t_s == [] and run.metrics is None
+    trace = run.result.trace
+    assert trace.t_s == pytest.approx([k / 200 for k in range(200)])  # its first second
+    assert len(trace.est) == len(trace.ref) == len(trace.true) == len(trace.torque) == 200
+    assert run.metrics is not None
     timing = daemons[0].timing
     assert len(timing.lateness_ns) == len(timing.compute_ns) == 200  # 1 s at 200 Hz
     assert run.result.timing["cycles"] >= 690  # every RUNNING cycle is counted
