@@ -84,6 +84,10 @@ def ending(run: RunLog, allow_fault: bool = False) -> list[tuple[bool, str]]:
     problems = []
     if run.summary is None:
         problems.append("ended = unknown (no summary record: the run did not end in order)")
+    elif "state" not in run.summary:
+        # The log writer process closed the file for a daemon that was killed.
+        note = run.summary.get("ended") or "a summary record without a state"
+        problems.append(f"ended = unknown ({note}: the run did not end in order)")
     elif run.summary.get("state") != "DONE":
         cause = run.summary.get("cause") or "none"
         message = run.summary.get("message")

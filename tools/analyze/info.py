@@ -37,15 +37,23 @@ def describe(run: RunLog) -> list[str]:
         "channels:",
     ]
     lines += _channels_and_lines(run, "state changes and faults:")
-    if run.summary is not None:
+    if run.summary is not None and "state" in run.summary:
         cause = run.summary.get("cause") or "none"
-        lines.append(f"ended:       {run.summary.get('state', '?')} (fault cause: {cause})")
+        lines.append(f"ended:       {run.summary['state']} (fault cause: {cause})")
+    elif run.summary is not None:
+        # The writer process closed the file for a daemon that was killed: its reason.
+        lines.append(f"ended:       unknown ({_writer_note(run.summary)})")
     else:
         lines.append("ended:       no summary record (the run did not end in order)")
     loss = loss_line(run)
     if loss is not None:
         lines.append(loss)
     return lines
+
+
+def _writer_note(summary: dict[str, str]) -> str:
+    """What a summary record without a state says instead (the log writer's reason)."""
+    return summary.get("ended") or "a summary record without a state"
 
 
 def _channels_and_lines(run: RunLog, heading: str) -> list[str]:
