@@ -102,8 +102,9 @@ EXIT_FAULT = 1
 EXIT_CONFIG = 2
 
 
-_ENABLE_RETRY_NS = 100_000_000
-"""While CONNECTING, ENABLE goes again this often until both drivers report ENABLED."""
+_COMMAND_RETRY_NS = 100_000_000
+"""While CONNECTING, ENABLE goes again this often until both drivers report ENABLED; while
+STOPPING, DISABLE until both report IDLE."""
 
 
 class _StopRequested(Exception):
@@ -499,7 +500,7 @@ class ControlDaemon:
         status_every = status_window(self.rate_hz)
 
         arm_deadline = enable_again = 0
-        stop_deadline = 0
+        stop_deadline = disable_again = 0
         k_running = 0  # the deadline index at which RUNNING began: t = 0 on the reference
         last_sample_ns: int | None = None
         last_watchdog_s = -math.inf
@@ -542,13 +543,14 @@ class ControlDaemon:
             if self._stop_requested and self.state is not DaemonState.STOPPING:
                 self._begin_stop("stop requested (SIGTERM, SIGINT or SIGHUP)")
                 stop_deadline = wake + int(settings.safety.stop_timeout_s * 1e9)
+                disable_again = wake + _COMMAND_RETRY_NS
 
             state = self.state
             if state is DaemonState.CONNECTING:
                 if k == 0:
                     self._enable(wake)
                     arm_deadline = wake + int(settings.safety.arm_timeout_s * 1e9)
-                    enable_again = wake + _ENABLE_RETRY_NS
+                    enable_again = wake + _COMMAND_RETRY_NS
                 elif all(d.state is DriverState.ENABLED for d in self.drivers):
                     self._set_state(DaemonState.ARMED, "both drivers enabled, zero torque")
                     self.notifier.ready(self._status_line())
@@ -566,7 +568,7 @@ class ControlDaemon:
                     # ENABLE, or the HEARTBEAT that answers it, was lost: ask again (an ENABLED
                     # driver answers with a HEARTBEAT and stays as it is).
                     self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode(), wake)
-                    enable_again = wake + _ENABLE_RETRY_NS
+                    enable_again = wake + _COMMAND_RETRY_NS
             elif state is DaemonState.ARMED:
                 self._set_state(DaemonState.RUNNING, f"tracking with {controller.name}")
                 k_running = k
@@ -608,6 +610,7 @@ class ControlDaemon:
                 if run_cycles is not None and k - k_running + 1 >= run_cycles:
                     self._begin_stop(f"duration of {duration:g} s reached")
                     stop_deadline = wake + int(settings.safety.stop_timeout_s * 1e9)
+                    disable_again = wake + _COMMAND_RETRY_NS
             else:
                 # Zero torque outside RUNNING: it feeds the watchdog of an enabled driver.
                 self._send(Torque(k & 0x0F, 0.0, 0.0).encode(), wake)
@@ -633,6 +636,11 @@ class ControlDaemon:
                                 if d.state is not DriverState.IDLE
                             ),
                         )
+                    if wake >= disable_again:
+                        # DISABLE, or the HEARTBEAT that answers it, was lost: ask again (an IDLE
+                        # driver answers with a HEARTBEAT and stays as it is).
+                        self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode(), wake)
+                        disable_again = wake + _COMMAND_RETRY_NS
             self._flush_records()
 
             if self.notifier.enabled:

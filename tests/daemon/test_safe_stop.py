@@ -39,10 +39,12 @@ class _Spy(BusSpy):
         swallow_disable: bool = False,
         fault_node: int = 0,
         lose_first_enable: bool = False,
+        lose_first_disable: bool = False,
     ) -> None:
         super().__init__(inner)
         self.swallow_disable = swallow_disable
         self.lose_first_enable = lose_first_enable
+        self.lose_first_disable = lose_first_disable
         self.fault_node = fault_node
         self.disable_sent = False
         self.injected = False
@@ -56,7 +58,8 @@ class _Spy(BusSpy):
             return
         if command is CommandCode.DISABLE:
             self.disable_sent = True
-            if self.swallow_disable:
+            if self.swallow_disable or self.lose_first_disable:
+                self.lose_first_disable = False
                 self.sent.append(frame)
                 return
         super().send(frame)
@@ -155,6 +158,14 @@ def test_an_enable_lost_on_the_way_is_sent_again_and_the_run_arms() -> None:
     assert not spy.lose_first_enable  # the first one never reached the drivers
     assert run.result.state is DaemonState.DONE, run.result.message
     assert spy.commands().count(CommandCode.ENABLE) == 2
+
+
+def test_a_disable_lost_on_the_way_is_sent_again_and_the_run_stops_in_order() -> None:
+    run, spy = _run(config(loop={"duration_s": 0.5}), lose_first_disable=True)
+    assert not spy.lose_first_disable  # the first one never reached the drivers
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert spy.commands().count(CommandCode.DISABLE) == 2
+    assert_stopped_safely(spy)
 
 
 class _FullDisk:
