@@ -9,6 +9,7 @@ the torque figures on every cycle. The timing figures come from the daemon's own
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -191,9 +192,17 @@ def frame_health(run: RunLog) -> FrameHealth:
     return FrameHealth(np.arange(n), missed, crc)
 
 
+# The counts the daemon's summary record has whole: a record the log dropped takes its
+# cycle's misses and frames with it, and leaves the same gap in the cycle numbers as a cycle
+# the loop skipped.
+_COUNTED_BY_THE_DAEMON = ("overruns", "encoder_misses", "crc_errors", "log_drops")
+
+
 def timing(run: RunLog) -> dict[str, Any]:
-    """The demo's "timing" keys, computed from the logged cycles; `log_drops` is only known
-    from a summary record (a drop is a record that never reached the file)."""
+    """The demo's "timing" keys: the cycles and percentiles of the logged cycles; the counts
+    (overruns, encoder misses, CRC errors, log drops) the daemon's, from its summary record,
+    else from the log (gaps in the cycle numbers, the misses and CRC failures logged, no
+    drops: a drop is a record that never reached the file)."""
     cols = run.columns(TOPIC_TIMING)
     late = cols.get("lateness_us", np.zeros(0))
     comp = cols.get("compute_us", np.zeros(0))
@@ -201,15 +210,23 @@ def timing(run: RunLog) -> dict[str, Any]:
     skipped = int(np.sum(np.diff(cycle) - 1)) if cycle.size > 1 else 0
     recorded: dict[str, Any] = {}
     if run.summary and run.summary.get("timing"):
-        import json
-
         recorded = json.loads(run.summary["timing"])
+    logged = {
+        "overruns": skipped,
+        "encoder_misses": int(np.sum(cols.get("encoder_missed", np.zeros(0)))),
+        "crc_errors": int(_encoder_crc_times(run).size),
+        "log_drops": 0,
+    }
+    counts = {
+        key: int(recorded[key]) if isinstance(recorded.get(key), int) else logged[key]
+        for key in _COUNTED_BY_THE_DAEMON
+    }
     return {
         "rate_hz": run.rate_hz,
         "cycles": int(late.size),
-        "overruns": skipped,
+        "overruns": counts["overruns"],
         **loop_time_figures(late, comp),
-        "encoder_misses": int(np.sum(cols.get("encoder_missed", np.zeros(0)))),
-        "crc_errors": int(_encoder_crc_times(run).size),
-        "log_drops": int(recorded.get("log_drops", 0)),
+        "encoder_misses": counts["encoder_misses"],
+        "crc_errors": counts["crc_errors"],
+        "log_drops": counts["log_drops"],
     }
