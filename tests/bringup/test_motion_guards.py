@@ -5,8 +5,10 @@ a wheel pair that is one driver, or drivers on the wrong wheels are refused befo
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -22,7 +24,8 @@ from firmware_protocol import (
     Torque,
 )
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
+from sim_device.faults import Faults
+from tests.bringup.conftest import Bench, emulator_config, running_emulator
 from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener
 from tests.mcap_messages import messages_by_topic
 from tools.bringup import cycle
@@ -215,3 +218,46 @@ def test_identify_with_the_wheels_swapped_enables_nothing(bench: Rig) -> None:
     )
     assert [c for c in commands(frames) if c.command is CommandCode.ENABLE] == []
     assert all(d.state is DriverState.IDLE for d in emulator.drivers.values())
+
+
+@pytest.fixture
+def slow_replies(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> Iterator[Rig]:
+    """Drivers whose every frame goes out 4 ms late: after the 3 ms receive window of 200 Hz."""
+    rig = Bench(capsys, tmp_path)
+    config = dataclasses.replace(emulator_config(tmp_path), faults=Faults(latency_s=0.004))
+    with running_emulator(rig.channel, config) as emulator:
+        yield rig, emulator
+
+
+def test_encoder_frames_later_than_the_receive_window_are_named_as_late(
+    slow_replies: Rig,
+) -> None:
+    rig, emulator = slow_replies
+    with listener(rig.channel) as bus:
+        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.5", "--yes", *SLACK)
+        frames = heard(bus)
+    assert result.code == 1
+    message = result.err.strip().splitlines()[-1]
+    assert message.startswith(
+        "afsmc-bringup: error: node 1's ENCODER frames come after the receive window "
+        "(3 ms at 200 Hz; "
+    )
+    assert message.endswith("late in a row): try a lower --rate-hz")
+    sent = [Torque.decode(f) for f in frames if f.arbitration_id == TORQUE_ID]
+    assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
+    assert emulator.drivers[1].state is DriverState.IDLE
+    # The cure the message names: at 50 Hz the window is 12 ms.
+    slower = rig.run(
+        "spin", "1", "--torque", "0.02", "--seconds", "0.3", "--yes", "--rate-hz", "50", *SLACK
+    )
+    assert slower.code == 0, slower.err
+
+
+def test_spin_prints_speeds_without_float_noise(bench: Rig) -> None:
+    rig, _ = bench
+    result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.3", "--yes", *SLACK)
+    assert result.code == 0, result.err
+    lines = dict(line.split(None, 1) for line in result.out.splitlines()[:-1])
+    for key in ("moved_rev", "final_speed_rad_s", "peak_speed_rad_s"):
+        text = lines[key].strip()
+        assert text == f"{float(text):.7g}", text  # not 12.181000000000001

@@ -134,6 +134,8 @@ class LinkCounts:
     received: int = 0
     missed: int = 0
     consecutive_missed: int = 0
+    late_since_received: int = 0
+    """ENCODER frames that came after the receive window, since the last one in time."""
 
 
 class CycleLoop:
@@ -157,10 +159,14 @@ class CycleLoop:
         return self._k
 
     def _wait_until(self, t_s: float) -> None:
-        """Read (and note) whatever arrives until `t_s`."""
+        """Read (and note) whatever arrives until `t_s`; an ENCODER of a node of the loop is
+        one that came after its receive window, counted."""
         while (remaining := t_s - time.monotonic()) > 0:
             frame = self.host.receive_frame(remaining)
             if frame is not None:
+                node_id = _encoder_node(frame)
+                if node_id in self.counts:
+                    self.counts[node_id].late_since_received += 1
                 self.host.decode(frame)
 
     def cycle(
@@ -224,6 +230,7 @@ class CycleLoop:
             if node_id in found:
                 counts.received += 1
                 counts.consecutive_missed = 0
+                counts.late_since_received = 0
             else:
                 counts.missed += 1
                 counts.consecutive_missed += 1
@@ -293,7 +300,22 @@ class Motion:
                     state = heartbeat.state.name
                 raise BringupError(f"node {node_id} left ENABLED: {state}{why}")
             if self.loop.counts[node_id].consecutive_missed * self.loop.period_s > MISSED_LIMIT_S:
-                raise DriverTimeout(node_id, "SYNC with its ENCODER", MISSED_LIMIT_S)
+                raise _late(self.loop, node_id) or DriverTimeout(
+                    node_id, "SYNC with its ENCODER", MISSED_LIMIT_S
+                )
+
+
+def _late(loop: CycleLoop, node_id: int) -> BringupError | None:
+    """The error to give for a node whose ENCODER frames come, but after the receive window;
+    None if none came late since its last one in time."""
+    late = loop.counts[node_id].late_since_received
+    if not late:
+        return None
+    window_ms = RECEIVE_WINDOW * loop.period_s * 1000
+    return BringupError(
+        f"node {node_id}'s ENCODER frames come after the receive window ({window_ms:.3g} ms "
+        f"at {1 / loop.period_s:g} Hz; {late} late in a row): try a lower --rate-hz"
+    )
 
 
 def _fault_of(host: Host, node_id: int) -> str:
@@ -480,7 +502,10 @@ def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int], stop: StopRequ
             elif encoder is not None and encoder.fault:
                 raise BringupError(f"node {node_id} faulted on ENABLE{_fault_of(host, node_id)}")
         if waiting and time.monotonic() > deadline:
-            raise DriverTimeout(min(waiting), "ENABLE with an ENABLED ENCODER", ENABLE_TIMEOUT_S)
+            first = min(waiting)
+            raise _late(loop, first) or DriverTimeout(
+                first, "ENABLE with an ENABLED ENCODER", ENABLE_TIMEOUT_S
+            )
 
 
 def _stop(

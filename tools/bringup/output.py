@@ -62,6 +62,10 @@ def protocol_text(value: int) -> str:
 
 
 def mapping_lines(data: Mapping[str, object]) -> str:
-    """`key: value` lines, keys aligned."""
+    """`key: value` lines, keys aligned; floats with 7 significant digits (no `0.1 + 0.2`
+    noise: the speeds of the ENCODER signal have a 0.001 step)."""
     width = max((len(k) for k in data), default=0)
-    return "\n".join(f"{key.ljust(width)}  {value}" for key, value in data.items())
+    return "\n".join(
+        f"{key.ljust(width)}  {f'{value:.7g}' if isinstance(value, float) else value}"
+        for key, value in data.items()
+    )
