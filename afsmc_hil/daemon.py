@@ -339,6 +339,9 @@ class ControlDaemon:
         except DaemonFault as fault:
             cause, message = fault.cause, fault.message
             self._enter_fault(fault)
+        except TransportError as exc:  # a receive failed: the bus or link went away
+            cause, message = FaultCause.TRANSPORT, str(exc)
+            self._enter_fault(DaemonFault(cause, message))
         except Exception as exc:  # any bug must still end in zero torque
             cause, message = FaultCause.INTERNAL, f"{type(exc).__name__}: {exc}"
             self._log(LogLevel.FATAL, "traceback", traceback.format_exc())

@@ -18,6 +18,7 @@ from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.transport import TransportError
 from firmware_protocol import (
     SYNC_ID,
     TORQUE_ID,
@@ -155,6 +156,34 @@ def test_an_emulator_that_stops_answering_is_a_fault_within_the_miss_limit() -> 
     assert spy.syncs == 303
     assert_stopped_safely(spy)
     assert run.result.exit_code == 1
+
+
+class _LinkLostAfterSyncs(BusSpy):
+    """A BusSpy whose receive fails once `syncs` SYNCs went out, as a serial link whose other
+    end was closed does; sending still works."""
+
+    def __init__(self, inner: Any, syncs: int) -> None:
+        super().__init__(inner)
+        self.fail_after = syncs
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        if self.syncs > self.fail_after:
+            raise TransportError("cannot read from /dev/ttyACM0: it reports data but gives none")
+        return super().recv(timeout_s)
+
+
+def test_a_link_that_fails_on_receive_is_a_bus_failure_with_a_safe_stop() -> None:
+    spies: list[BusSpy] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(_LinkLostAfterSyncs(daemon.transport, syncs=300))
+        daemon.transport = spies[-1]
+
+    run = run_on_emulator(config(), before_run=install)
+    assert run.result.state is DaemonState.FAULT
+    assert run.result.cause is FaultCause.TRANSPORT  # not an internal error
+    assert run.result.message.startswith("cannot read from /dev/ttyACM0")
+    assert_stopped_safely(spies[0])
 
 
 def test_a_driver_that_never_answers_stops_the_start_up() -> None:
