@@ -1,14 +1,19 @@
-"""Logs with the afsmc-hil profile that another writer made: a channel short of the fields the
-figures need is refused in one line naming it, not a traceback."""
+"""Logs with the afsmc-hil profile that another writer made or filtered: a channel short of the
+fields the figures need is refused in one line naming it, not a traceback, and a channel left
+out gives no figures rather than zeros."""
 
 from __future__ import annotations
 
+import json
+import warnings
 from pathlib import Path
+from typing import Any
 
+from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from afsmc_hil.cdr import TIME_TYPE, Field, FixedMessage
-from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER
+from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
 from tests.analyze.conftest import analyze
 
 PERIOD_NS = 5_000_000
@@ -60,3 +65,43 @@ def test_can_frames_without_a_payload_are_refused_naming_the_channel(tmp_path: P
     code, _, err = analyze("export", str(path), "--candump", str(tmp_path / "run.log"))
     assert code == 2 and err.count("\n") == 1, err
     assert f"{path}: {TOPIC_CAN_RX} has no id, dlc and data fields" in err
+
+
+def test_a_log_without_its_timing_channel_has_no_loop_times_and_fails_their_bounds(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    # The run log filtered down to everything but /afsmc/timing, as `mcap filter` can.
+    path = tmp_path / "filtered.mcap"
+    with Path(short_afsmc["log"]).open("rb") as src, path.open("wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        writer.start(profile=reader.get_header().profile, library="mcap filter")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic == TOPIC_TIMING:
+                continue
+            if channel.id not in channels:
+                assert schema is not None
+                if schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(
+                        schema.name, schema.encoding, schema.data
+                    )
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id]
+                )
+            writer.add_message(
+                channels[channel.id], message.log_time, message.data, message.publish_time
+            )
+        for metadata in reader.iter_metadata():
+            writer.add_metadata(metadata.name, metadata.metadata)
+        writer.finish()  # type: ignore[no-untyped-call]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nor a plotting library's warning about an empty plot
+        code, out, err = analyze("report", str(path), "--out", str(tmp_path / "r"), "--json")
+    assert code == 0 and err == "", err
+    timing = json.loads(out)["timing"]
+    assert timing["cycles"] == 0
+    assert all(timing[key] is None for key in ("jitter_p99_us", "jitter_max_us", "compute_p50_us"))
+    code, out, _ = analyze("check", str(path), "--max-jitter-us", "1000")
+    assert code == 1 and out.splitlines() == ["FAIL jitter_max_us = none µs (bound <= 1000 µs)"]

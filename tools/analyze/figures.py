@@ -221,11 +221,17 @@ def timing(run: RunLog) -> dict[str, Any]:
         key: int(recorded[key]) if isinstance(recorded.get(key), int) else logged[key]
         for key in _COUNTED_BY_THE_DAEMON
     }
+    loop_times: dict[str, float | None] = dict(loop_time_figures(late, comp))
+    for key in loop_times:
+        # No timing messages under cycles that ran (a log filtered down to some topics): the
+        # lateness and compute time are not known, not 0.
+        if ("lateness_us" if key.startswith("jitter") else "compute_us") not in cols:
+            loop_times[key] = None
     return {
         "rate_hz": run.rate_hz,
         "cycles": int(late.size),
         "overruns": counts["overruns"],
-        **loop_time_figures(late, comp),
+        **loop_times,
         "encoder_misses": counts["encoder_misses"],
         "crc_errors": counts["crc_errors"],
         "log_drops": counts["log_drops"],

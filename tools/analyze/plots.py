@@ -144,7 +144,8 @@ def lateness_histogram(run: RunLog, path: Path) -> Path:
     late = run.columns(TOPIC_TIMING).get("lateness_us", np.zeros(0))
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.hist(late, bins=100, label=f"{late.size} cycles")
-    ax.set_yscale("log")
+    if late.size:  # no cycles: nothing to put on a log scale
+        ax.set_yscale("log")
     ax.set_xlabel("wake-up lateness [µs]")
     ax.set_ylabel("cycles")
     ax.set_title("wake-up lateness")
