@@ -4,13 +4,16 @@ touch."""
 from __future__ import annotations
 
 import configparser
+import re
 import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
 
+from afsmc_hil.config import DaemonSettings
 from afsmc_hil.daemon import EXIT_CONFIG, EXIT_FAULT
+from afsmc_hil.params import schema_rows
 
 UNIT = Path(__file__).resolve().parents[2] / "systemd" / "afsmc-hil.service"
 
@@ -48,6 +51,13 @@ def test_the_service_runs_unprivileged_with_only_can_and_unix_sockets() -> None:
     # Serial ports stay reachable: visible devices, and the group that owns them.
     assert service["PrivateDevices"] == "no"
     assert "dialout" in service["SupplementaryGroups"].split()
+
+
+def test_the_config_keys_the_unit_names_are_the_daemons() -> None:
+    keys = {row.key for row in schema_rows(DaemonSettings)}
+    named = re.findall(r"\[([a-z_.]+)\] ([a-z_]+)", UNIT.read_text(encoding="utf-8"))
+    assert named  # the comments say which keys the settings are for
+    assert [f"{table}.{key}" for table, key in named if f"{table}.{key}" not in keys] == []
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
