@@ -36,7 +36,7 @@ from .bringup import (
 )
 from .bringup.cycle import Interrupted
 from .bringup.errors import BringupError, UsageError
-from .bringup.host import bus_options, open_host
+from .bringup.host import bus_options, check_bus_options, open_host
 
 PROG = "afsmc-bringup"
 EXIT_INTERRUPTED = 130
@@ -69,6 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(arguments)
     try:
+        check_bus_options(args)
         check = getattr(args, "check", None)
         if check is not None:
             check(args)

@@ -84,3 +84,22 @@ def test_an_id_held_by_a_driver_with_slow_heartbeats_is_refused(
         "afsmc-bringup: error: node id 1 is taken: a driver on the bus answers to it"
     )
     assert emulator.drivers[2].params["node_id"] == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (("--serial", "/dev/ttyACM0", "--interface", "virtual"), "--serial and --interface"),
+        (("--serial", "/dev/ttyACM0", "--channel", "can1"), "--serial and --channel"),
+        (("--baud", "115200"), "--baud is the baud rate of --serial"),
+    ],
+)
+def test_bus_options_that_name_two_buses_are_a_usage_error(
+    bench: Rig, argv: tuple[str, ...], named: str
+) -> None:
+    rig, emulator = bench
+    result = rig.run_raw("scan", *argv)
+    assert result.code == 2
+    assert result.err.startswith(f"afsmc-bringup: error: {named}")
+    assert len(result.err.strip().splitlines()) == 1
+    assert emulator.counters.frames_received == 0

@@ -41,7 +41,7 @@ from firmware_protocol import (
     write_request,
 )
 
-from .errors import BringupError, DriverTimeout
+from .errors import BringupError, DriverTimeout, UsageError
 from .recording import FrameRecorder
 
 DEFAULT_INTERFACE = "socketcan"
@@ -86,13 +86,11 @@ def bus_options() -> argparse.ArgumentParser:
     bus = parent.add_argument_group("bus")
     bus.add_argument(
         "--interface",
-        default=DEFAULT_INTERFACE,
         metavar="NAME",
         help=f"python-can interface: socketcan, virtual, pcan, ... (default: {DEFAULT_INTERFACE})",
     )
     bus.add_argument(
         "--channel",
-        default=DEFAULT_CHANNEL,
         metavar="CHANNEL",
         help=f"CAN channel (default: {DEFAULT_CHANNEL})",
     )
@@ -105,7 +103,6 @@ def bus_options() -> argparse.ArgumentParser:
     bus.add_argument(
         "--baud",
         type=int,
-        default=DEFAULT_BAUD,
         metavar="N",
         help=f"baud rate of --serial (default: {DEFAULT_BAUD})",
     )
@@ -130,8 +127,34 @@ def bus_options() -> argparse.ArgumentParser:
     return parent
 
 
+def check_bus_options(args: argparse.Namespace) -> None:
+    """UsageError for bus options that name two buses; then the defaults filled in."""
+    can_options = [
+        option
+        for option, value in (
+            ("--interface", args.interface),
+            ("--channel", args.channel),
+            ("--bitrate", args.bitrate),
+        )
+        if value is not None
+    ]
+    if args.serial is not None and can_options:
+        raise UsageError(
+            f"--serial and {'/'.join(can_options)} name two buses: give the serial port "
+            "or the CAN options, not both"
+        )
+    if args.serial is None and args.baud is not None:
+        raise UsageError("--baud is the baud rate of --serial: give --serial PORT too")
+    if args.interface is None:
+        args.interface = DEFAULT_INTERFACE
+    if args.channel is None:
+        args.channel = DEFAULT_CHANNEL
+    if args.baud is None:
+        args.baud = DEFAULT_BAUD
+
+
 def open_bus(args: argparse.Namespace) -> Transport:
-    """The transport the bus options describe."""
+    """The transport the bus options describe (`check_bus_options` has checked them)."""
     if args.serial is not None:
         return open_transport("serial", args.serial, serial_baud=args.baud)
     return open_transport(args.interface, args.channel, bitrate=args.bitrate)
