@@ -40,7 +40,11 @@ class Notifier:
         """
         if self._socket is None or self._address is None:
             return False
-        payload = "\n".join(f"{key}={value}" for key, value in fields.items()).encode()
+        # A newline ends an assignment: one inside a value (a fault message in STATUS) would cut
+        # the status short and send the rest as assignments of its own.
+        payload = "\n".join(
+            f"{key}={value}".replace("\n", " ") for key, value in fields.items()
+        ).encode()
         try:
             self._socket.sendto(payload, self._address)
         except OSError:

@@ -37,6 +37,19 @@ def test_notifications_arrive_as_newline_separated_assignments(
     notifier.close()
 
 
+def test_a_newline_in_a_status_does_not_make_an_assignment_of_its_own(
+    manager: tuple[socket.socket, str],
+) -> None:
+    sock, path = manager
+    notifier = Notifier({"NOTIFY_SOCKET": path})
+    assert notifier.stopping("state=FAULT internal error: OSError: first line\nREADY=1")
+    assert (
+        sock.recv(4096)
+        == b"STOPPING=1\nSTATUS=state=FAULT internal error: OSError: first line READY=1"
+    )
+    notifier.close()
+
+
 def test_abstract_socket_names_are_supported() -> None:
     name = f"afsmc-test-{os.getpid()}"
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
