@@ -13,6 +13,8 @@ from afsmc_hil.log_sink import LogSinkError
 from afsmc_hil.transport import TransportError
 
 PROG = "afsmc-hil"
+EXIT_INTERRUPTED = 130
+"""The shell's code for a command ended by Ctrl-C (128 + SIGINT)."""
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -41,3 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except KeyboardInterrupt:
+        # Only before the safe-stop handlers are in place (or after them): nothing is enabled.
+        if args.debug:
+            raise
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
