@@ -1,6 +1,6 @@
 """scan and monitor find a driver that answers although it sends no HEARTBEAT while they listen:
 one whose heartbeat_period_ms is a second (as the protocol allows), or one whose HEARTBEATs
-stopped."""
+stopped. A monitor that only listens (next to a daemon, the bus's host) sends no READ for it."""
 
 from __future__ import annotations
 
@@ -12,9 +12,12 @@ from pathlib import Path
 
 import pytest
 
+from firmware_protocol import COMMAND_ID, NODE_ID_MAX, SYNC_ID, TORQUE_ID, Frame
+from firmware_protocol.ids import PARAM_REQUEST_BASE
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.bringup.test_spin import heard, listener
 from tools.bringup.scan import HEARTBEAT_KEYS
 
 Rig = tuple[Bench, RobotEmulator]
@@ -45,12 +48,38 @@ def test_monitor_shows_a_driver_whose_heartbeats_are_a_second_apart(bench: Rig) 
     assert [d["node_id"] for d in json.loads(result.out)["drivers"]] == [1, 2]
 
 
-def test_monitor_of_a_named_quiet_driver_that_answers_shows_it(bench: Rig) -> None:
+def _host_frames(frames: list[Frame]) -> list[Frame]:
+    """The frames only a host sends: COMMAND, SYNC, TORQUE, PARAM_REQUEST."""
+    return [
+        f
+        for f in frames
+        if f.arbitration_id in (COMMAND_ID, SYNC_ID, TORQUE_ID)
+        or PARAM_REQUEST_BASE < f.arbitration_id <= PARAM_REQUEST_BASE + NODE_ID_MAX
+    ]
+
+
+def test_monitor_that_only_listens_sends_no_read_to_find_drivers(bench: Rig) -> None:
+    rig, _ = bench
+    # Next to a running daemon, the bus's one host: a READ would be a second host's frame.
+    with listener(rig.channel) as bus:
+        result = rig.run("monitor", "--once", "--sync-hz", "0", "--json")
+        frames = heard(bus)
+    assert result.code == 0, result.err
+    assert [d["node_id"] for d in json.loads(result.out)["drivers"]] == [1, 2]
+    assert _host_frames(frames) == []
+
+
+def test_monitor_that_only_listens_names_a_quiet_driver_without_asking_it(bench: Rig) -> None:
     rig, _ = bench
     _slow_right(rig)
-    result = rig.run("monitor", "2", "--once", "--sync-hz", "0", "--json")
-    assert result.code == 0, result.err
-    assert [d["node_id"] for d in json.loads(result.out)["drivers"]] == [2]
+    with listener(rig.channel) as bus:
+        result = rig.run("monitor", "2", "--once", "--sync-hz", "0")
+        frames = heard(bus)
+    assert result.code == 1
+    assert result.err.strip() == (
+        "afsmc-bringup: error: node 2 did not answer with a HEARTBEAT or an ENCODER within 0.3 s"
+    )
+    assert _host_frames(frames) == []
 
 
 @pytest.fixture

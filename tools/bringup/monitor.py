@@ -4,10 +4,12 @@ Per driver: state, fault, position counts, wheel speed, HEARTBEAT and ENCODER fr
 rejections of its ENCODER frames (CRC and others) and the TORQUE rejections it reports. Drivers
 answer SYNC with ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and no TORQUE: it
 is the bus's host while it runs. With `--sync-hz 0` it only listens (next to a running daemon,
-which then is the host). `--duration S` stops after S seconds, `--once` prints one table after
-one refresh period; `--json` prints one JSON object per refresh, one per line. A NODE named on
-the command line that sends neither HEARTBEAT nor ENCODER within 0.3 s, nor answers a READ, is
-an error naming it (exit 1), as is a bus where no driver is found (as `scan` finds them).
+which then is the host): it sends nothing at all, so it finds drivers by their HEARTBEAT only.
+`--duration S` stops after S seconds, `--once` prints one table after one refresh period;
+`--json` prints one JSON object per refresh, one per line. A NODE named on the command line that
+sends neither HEARTBEAT nor ENCODER within 0.3 s, nor answers a READ (not sent with
+`--sync-hz 0`), is an error naming it (exit 1), as is a bus where no driver is found (as `scan`
+finds them, or by HEARTBEAT with `--sync-hz 0`).
 """
 
 from __future__ import annotations
@@ -189,17 +191,22 @@ def render(rows: list[dict[str, Any]]) -> str:
 
 def run(args: argparse.Namespace, host: Host) -> int:
     node_ids: list[int] = list(dict.fromkeys(args.nodes))
+    # Next to a daemon, the bus's one host (PROTOCOL.md): not even a READ may go out.
+    only_listen = args.sync_hz == 0
     if not node_ids:
-        node_ids = discover(host, DISCOVER_S)
+        if only_listen:
+            host.listen(DISCOVER_S)
+            node_ids = sorted(host.heartbeats)
+        else:
+            node_ids = discover(host, DISCOVER_S)
         if not node_ids:
-            raise BringupError(
-                f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s nor answered a READ"
-            )
+            how = " (--sync-hz 0: no READ sent)" if only_listen else " nor answered a READ"
+            raise BringupError(f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s{how}")
     monitor = Monitor(host, node_ids, args.sync_hz)
     period_s = 1.0 / args.refresh_hz
     started = time.monotonic()
     silent = monitor.poll_until_heard(started + DISCOVER_S)
-    if silent:  # a driver with a long heartbeat_period_ms, and no SYNC to answer
+    if silent and not only_listen:
         answered = host.probe(silent, "heartbeat_period_ms", PROBE_S)
         silent = [n for n in silent if n not in answered]
     if silent:
