@@ -46,12 +46,15 @@ def tasks(spec: SweepSpec) -> list[RunTask]:
     """Every run of the sweep, in a fixed order; `relative` values already resolved."""
     base_doc, base_source, name = read_scenario_table(spec.base_scenario)
     base = parse_scenario(base_doc, source=base_source, name=name)
+    # a key the scenario does not have would fail every run: one error before any
+    base_values = {
+        v.key: effective_value(base, v.key, where=f"{spec.source}: key 'vary[{i}].key'")
+        for i, v in enumerate(spec.vary)
+    }
     relative = {v.key for v in spec.vary if v.relative}
     out: list[RunTask] = []
     for draw, values in spec.parameter_sets():
-        resolved = tuple(
-            (k, effective_value(base, k) * x if k in relative else x) for k, x in values.items()
-        )
+        resolved = tuple((k, base_values[k] * x if k in relative else x) for k, x in values.items())
         for controller in spec.controllers:
             out.append(
                 RunTask(

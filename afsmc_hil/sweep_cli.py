@@ -177,7 +177,10 @@ def run_tune_command(args: argparse.Namespace) -> int:
     base = parse_scenario(doc, source=source, name=name)
     rng = np.random.default_rng([spec.seed, 7919])
     candidates: list[dict[str, float]] = [
-        {g.key: effective_value(base, g.key) for g in settings.gains}
+        {
+            g.key: effective_value(base, g.key, where=f"{spec.source}: key 'tune.gain[{i}].key'")
+            for i, g in enumerate(settings.gains)
+        }
     ]
     for _ in range(settings.candidates - 1):
         cand = {}

@@ -52,6 +52,7 @@ import numpy as np
 from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.metrics import TrackingMetrics
+from afsmc_hil.scenario import Scenario
 
 DISTRIBUTIONS = ("uniform", "normal", "choice", "grid")
 METRIC_KEYS = tuple(TrackingMetrics.__dataclass_fields__)
@@ -145,11 +146,13 @@ def parse_sweep_spec(doc: Mapping[str, Any], *, source: str) -> SweepSpec:
     if not isinstance(controllers, list) or not controllers:
         raise SweepSpecError(f"{source}: key 'controllers': expected a list of controller names")
     for name in controllers:
-        if name not in CONTROLLERS:
+        if not isinstance(name, str) or name not in CONTROLLERS:
             raise SweepSpecError(
                 f"{source}: key 'controllers': unknown controller {name!r}; expected one of: "
                 f"{', '.join(CONTROLLERS)}"
             )
+    if len(set(controllers)) != len(controllers):
+        raise SweepSpecError(f"{source}: key 'controllers': a controller is named twice")
     runs = doc.get("runs", 1)
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise SweepSpecError(f"{source}: key 'runs': expected an integer >= 1, got {runs!r}")
@@ -241,14 +244,23 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     return parse_sweep_spec(doc, source=source)
 
 
-def effective_value(scenario: object, key: str) -> float:
-    """The value a dotted key has in a parsed scenario (defaults included), for `relative`."""
+def effective_value(scenario: Scenario, key: str, *, where: str) -> float:
+    """The value a dotted key has in a parsed scenario (defaults included), for `relative`;
+    a `SweepSpecError` starting with `where` when the scenario has no number there."""
+    return float(scenario_number(scenario, key, where=where))
+
+
+def scenario_number(scenario: Scenario, key: str, *, where: str) -> int | float:
+    """The number (an int for an integer key) at a dotted key of a parsed scenario."""
     node: Any = scenario
-    for part in key.split("."):
-        node = node[int(part)] if part.isdigit() else getattr(node, part)
+    try:
+        for part in key.split("."):
+            node = node[int(part)] if part.isdigit() else getattr(node, part)
+    except (AttributeError, IndexError, KeyError, TypeError):
+        node = None
     if isinstance(node, bool) or not isinstance(node, int | float):
-        raise TypeError(f"{key} is not a number in the scenario")
-    return float(node)
+        raise SweepSpecError(f"{where}: {key} is not a number of the scenario {scenario.name}")
+    return node
 
 
 def set_dotted(doc: dict[str, Any], key: str, value: float, *, source: str) -> None:

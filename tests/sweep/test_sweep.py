@@ -102,10 +102,10 @@ def test_a_dask_address_where_no_scheduler_answers_is_one_error_naming_it(
 
 
 def test_a_broken_bound_or_an_error_is_a_failed_row_with_its_reason(tmp_path: Path) -> None:
-    text = SPEC + '\n[[vary]]\nkey = "plant.no_such_key"\ndistribution = "grid"\nvalues = [1.0]\n'
+    text = SPEC + '\n[[vary]]\nkey = "plant.half_axle_m"\ndistribution = "grid"\nvalues = [-0.1]\n'
     rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
     assert len(rows) == 6 and all(r["failed"] for r in rows)
-    assert all("unknown key 'plant.no_such_key'" in r["reason"] for r in rows)
+    assert all("key 'plant.half_axle_m': expected a number > 0" in r["reason"] for r in rows)
     # a bound: 3 s runs of the paper circle settle after more than 0.5 s
     tight = SPEC.replace("settle_time_s = 1.4", "settle_time_s = 0.5")
     rows = run_sweep(load_sweep_spec(spec_file(tmp_path, tight)), SerialExecutor())
@@ -178,3 +178,52 @@ def test_the_shipped_robustness_spec_is_valid() -> None:
     assert spec.total_runs == 600
     first = next(spec.parameter_sets())[1]
     assert set(first) == {v.key for v in spec.vary}
+
+
+@pytest.mark.parametrize(
+    ("vary", "message"),
+    [
+        (
+            '[[vary]]\nkey = "plant.chassis_mas_kg"\ndistribution = "grid"\nvalues = [1.0]\n',
+            "key 'vary[3].key': plant.chassis_mas_kg is not a number of the scenario",
+        ),
+        (
+            '[[vary]]\nkey = "plant.no_such_radius"\ndistribution = "normal"\nmean = 1.0\n'
+            "std = 0.01\nrelative = true\n",
+            "key 'vary[3].key': plant.no_such_radius is not a number of the scenario",
+        ),
+        (
+            '[[vary]]\nkey = "disturbance.force_n.sines.0.amplitude"\ndistribution = "grid"\n'
+            "values = [0.1]\n",
+            "key 'vary[3].key': disturbance.force_n.sines.0.amplitude is not a number",
+        ),
+    ],
+)
+def test_a_varied_key_the_scenario_does_not_have_is_one_error_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], vary: str, message: str
+) -> None:
+    out = tmp_path / "out"
+    spec = spec_file(tmp_path, SPEC + vary)
+    assert main(["sweep", str(spec), "--out", str(out), "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and str(spec) in err
+    assert not out.exists()
+
+
+def test_tune_refuses_a_gain_the_scenario_does_not_have(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = SPEC + (
+        "\n[tune]\ncandidates = 2\n"
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "key 'tune.gain[0].key': controller.sliding.surface_gain is not a number" in err
+
+
+@pytest.mark.parametrize("controllers", ['[["afsmc"]]', "[1]", '["afsmc", "afsmc"]'])
+def test_a_controllers_list_of_anything_but_distinct_names_is_refused(controllers: str) -> None:
+    with pytest.raises(SweepSpecError, match="key 'controllers'"):
+        parse_sweep_spec(tomllib.loads(f"controllers = {controllers}\n"), source="s.toml")
