@@ -18,13 +18,14 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from afsmc_hil.cli_support import add_debug_flag
-from afsmc_hil.errors import ConfigError
+from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
 from afsmc_hil.sweep import (
     DaskExecutor,
@@ -76,8 +77,41 @@ def _executor(args: argparse.Namespace) -> Executor:
     return PoolExecutor()
 
 
+def _usable_folder(folder: Path) -> None:
+    """A ConfigError before the first run if `folder` cannot be made or written: the results
+    of a sweep must not wait for a folder they cannot go to."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        reason = f"{existing} is a file, not a folder"
+    elif not os.access(existing, os.W_OK | os.X_OK):
+        reason = f"{existing} is not writable"
+    else:
+        return
+    raise ConfigError(f"--out {folder}: cannot write there: {reason}")
+
+
+def _usable_file(path: Path) -> None:
+    """A ConfigError before the first run if `path` cannot be written."""
+    if path.is_dir():
+        reason = "it is a folder"
+    elif not path.parent.is_dir():
+        reason = f"no folder {path.parent}"
+    elif not os.access(path if path.exists() else path.parent, os.W_OK):
+        reason = "not writable"
+    else:
+        return
+    raise ConfigError(f"--out {path}: cannot write there: {reason}")
+
+
+def _write_failed(exc: OSError) -> AfsmcHilError:
+    return AfsmcHilError(f"cannot write {exc.filename}: {exc.strerror or exc}")
+
+
 def run_sweep_command(args: argparse.Namespace) -> int:
     spec = load_sweep_spec(args.spec)
+    _usable_folder(args.out)
     executor = _executor(args)
     progress = Progress(spec.total_runs)
     try:
@@ -85,14 +119,17 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     finally:
         if isinstance(executor, DaskExecutor):
             executor.close()
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(args.out / "runs.csv", rows)
     summary = summarise(rows, spec.controllers)
-    write_csv(args.out / "summary.csv", summary)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     from afsmc_hil.sweep_plots import write_plots  # matplotlib: only a sweep pays its import
 
-    plots = write_plots(args.out, rows, spec)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_csv(args.out / "runs.csv", rows)
+        write_csv(args.out / "summary.csv", summary)
+        (args.out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+        plots = write_plots(args.out, rows, spec)
+    except OSError as exc:
+        raise _write_failed(exc) from exc
     failed = sum(bool(r["failed"]) for r in rows)
     print(f"{len(rows)} runs, {failed} failed; table {args.out / 'runs.csv'}, {len(plots)} plots")
     for line in summary_lines(summary):
@@ -173,6 +210,8 @@ def _score(values: list[float | None], objective: str) -> float:
 def run_tune_command(args: argparse.Namespace) -> int:
     spec = load_sweep_spec(args.spec)
     settings = _tune_settings(spec)
+    if args.out is not None:
+        _usable_file(args.out)
     doc, source, name = read_scenario_table(spec.base_scenario)
     base = parse_scenario(doc, source=source, name=name)
     rng = np.random.default_rng([spec.seed, 7919])
@@ -219,7 +258,10 @@ def run_tune_command(args: argparse.Namespace) -> int:
     fragment = toml_fragment(best, settings, best_score, runs_each, spec)
     print(fragment, end="")
     if args.out is not None:
-        args.out.write_text(fragment, encoding="utf-8")
+        try:
+            args.out.write_text(fragment, encoding="utf-8")
+        except OSError as exc:
+            raise _write_failed(exc) from exc
     return 0 if math.isfinite(best_score) else 1
 
 

@@ -227,3 +227,34 @@ def test_tune_refuses_a_gain_the_scenario_does_not_have(
 def test_a_controllers_list_of_anything_but_distinct_names_is_refused(controllers: str) -> None:
     with pytest.raises(SweepSpecError, match="key 'controllers'"):
         parse_sweep_spec(tomllib.loads(f"controllers = {controllers}\n"), source="s.toml")
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_error_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    taken = tmp_path / "taken"
+    taken.write_text("a file, not a folder\n")
+    spec = str(spec_file(tmp_path))
+    for out in (taken, taken / "out"):
+        assert main(["sweep", spec, "--out", str(out), "--jobs", "1"]) == 2
+        captured = capsys.readouterr()
+        assert captured.out == ""  # no run was made
+        assert captured.err.startswith(f"afsmc-hil: error: --out {out}: cannot write there")
+        assert captured.err.count("\n") == 1
+    assert taken.read_text() == "a file, not a folder\n"
+
+
+def test_tune_with_an_out_file_that_cannot_be_written_stops_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = SPEC + (
+        "\n[tune]\ncandidates = 2\n"
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    spec = str(spec_file(tmp_path, text))
+    for out in (tmp_path, tmp_path / "no-such-folder" / "gains.toml"):
+        assert main(["tune", spec, "--out", str(out), "--jobs", "1"]) == 2
+        captured = capsys.readouterr()
+        assert captured.out == ""
+        assert captured.err.startswith(f"afsmc-hil: error: --out {out}: cannot write there")
+        assert captured.err.count("\n") == 1
