@@ -7,8 +7,13 @@ invisible as long as a wheel turns less than 2^31 counts per sample.
 
 Each step integrates the exact arc of constant curvature through the travels of both wheels:
 the chord `ds * sinc(dtheta / 2)` along the mid heading `theta + dtheta / 2`. When `dtheta` is tiny
-the sinc factor is 1 to machine precision and the step is the second-order Runge-Kutta (midpoint)
-update. The heading is not wrapped, so it stays continuous over many turns.
+the sinc factor is its series `1 - dtheta^2 / 24` (equal to it to machine precision there, and free
+of 0 / 0), a correction of the second-order Runge-Kutta (midpoint) update. The heading is not
+wrapped, so it stays continuous over many turns.
+
+Velocities come from the drivers' reported wheel speeds. A reported speed at the limit of the
+ENCODER frame's signal (+-32.767 rad/s, PROTOCOL.md) is saturated, not measured: in such a sample
+both velocities come from the count deltas over the sample interval, as without reported speeds.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import math
 
 from afsmc_hil.robot import RobotParams, RobotState
+from firmware_protocol.messages import SPEED_MAX_RAD_S
 
 _WRAP = 1 << 32
 _HALF = 1 << 31
@@ -23,6 +29,9 @@ _HALF = 1 << 31
 _SERIES_BELOW_RAD = 1e-4
 _MINUS_SERIES_BELOW_RAD = -_SERIES_BELOW_RAD
 _sin, _cos = math.sin, math.cos
+# A reported wheel speed at the ENCODER signal's limit is saturated, not measured.
+_SPEED_HIGH = SPEED_MAX_RAD_S
+_SPEED_LOW = -SPEED_MAX_RAD_S
 
 # Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
 # typing.NamedTuple and costs a third as much, which matters at every control step.
@@ -74,8 +83,8 @@ class Odometry:
         """Advance by one sample.
 
         `period_s` is the measured time since the previous sample; it is used only for the
-        velocities when the drivers report no wheel speeds. Reported speeds are the drivers'
-        raw readings and get the same direction sign as the counts.
+        velocities when the drivers report no wheel speeds or a saturated one. Reported speeds
+        are the drivers' raw readings and get the same direction sign as the counts.
         """
         last_right, last_left = self._last_right, self._last_left
         self._last_right, self._last_left = counts_right, counts_left
@@ -100,7 +109,12 @@ class Odometry:
         y = self._y = self._y + chord * _sin(mid)
         theta = self._theta = theta + dtheta
 
-        if speed_right_rad_s is not None and speed_left_rad_s is not None:
+        if (
+            speed_right_rad_s is not None
+            and speed_left_rad_s is not None
+            and _SPEED_LOW < speed_right_rad_s < _SPEED_HIGH
+            and _SPEED_LOW < speed_left_rad_s < _SPEED_HIGH
+        ):
             right = self._sign_right * speed_right_rad_s
             left = self._sign_left * speed_left_rad_s
             v = self._v = self._half_r * (right + left)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from afsmc_hil.metrics import TrackingMetrics
+from afsmc_hil.references import LineReference
 from afsmc_hil.scenario import Scenario, load_scenario
 from afsmc_hil.simulation import RunRecord, run_scenario
 
@@ -143,3 +144,15 @@ def test_a_heavier_robot_than_modelled_is_still_tracked() -> None:
 def test_the_run_is_deterministic(runs: Runs) -> None:
     again = run_scenario(load_scenario("paper-circle"), "afsmc")
     np.testing.assert_array_equal(again.table, runs.record("paper-circle", "afsmc").table)
+
+
+@pytest.mark.parametrize("controller", ["afsmc", "smc", "kanayama"])
+def test_a_line_that_starts_behind_the_robot_is_tracked(controller: str) -> None:
+    # The robot faces 2.5 rad away from the line: on the way round its wheels pass the 32.767
+    # rad/s that the drivers can report, and odometry must not take that for their speed.
+    scenario = dataclasses.replace(
+        load_scenario("paper-circle"), reference=LineReference(heading_rad=2.5)
+    )
+    m = run_scenario(scenario, controller).metrics()
+    assert m.settle_time_s is not None and m.settle_time_s < 5.0
+    assert m.steady_max_error_m < 0.001

@@ -8,6 +8,7 @@ import pytest
 
 from afsmc_hil.odometry import Odometry, count_delta
 from afsmc_hil.robot import RobotParams
+from firmware_protocol.messages import SPEED_MAX_RAD_S
 from sim_device.sensors import wrap_int32
 
 ROBOT = RobotParams()
@@ -88,6 +89,18 @@ def test_velocity_comes_from_reported_wheel_speeds_when_present() -> None:
     state = odometry.update(10, 10, 0.005, 3.0, 1.0)
     assert state.v_m_s == pytest.approx(ROBOT.wheel_radius_m * 2.0)
     assert state.w_rad_s == pytest.approx(ROBOT.wheel_radius_m * 2.0 / (2 * ROBOT.half_axle_m))
+
+
+def test_a_saturated_reported_speed_gives_way_to_the_count_deltas() -> None:
+    # The ENCODER frame's speed saturates at +-32.767 rad/s: wheels turning at +-40 rad/s
+    # report the limits, which would read as a slower spin than the counts show.
+    odometry = Odometry(ROBOT)
+    odometry.update(0, 0, 0.005, 0.0, 0.0)
+    counts = round(40.0 * 0.005 / STEP_M * ROBOT.wheel_radius_m)
+    state = odometry.update(counts, -counts, 0.005, SPEED_MAX_RAD_S, -SPEED_MAX_RAD_S)
+    assert state.v_m_s == 0.0
+    assert state.w_rad_s == pytest.approx(counts * STEP_M / ROBOT.half_axle_m / 0.005)
+    assert state.w_rad_s > 1.2 * ROBOT.wheel_radius_m * SPEED_MAX_RAD_S / ROBOT.half_axle_m
 
 
 def test_velocity_comes_from_count_deltas_without_reported_speeds() -> None:
