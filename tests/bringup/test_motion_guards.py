@@ -91,6 +91,33 @@ def test_a_host_that_overruns_every_cycle_does_not_stretch_the_spin(
     assert_stopped_safely(frames, emulator, 1)
 
 
+def test_a_host_that_stalls_near_the_end_of_a_spin_commands_no_torque_past_it(
+    bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    step = cycle.Motion.step
+    driven: list[int] = []  # the deadline of each torque, in periods from the motion's start
+    stalled: list[int] = []
+
+    def stall_once(self: cycle.Motion, left_nm: float, right_nm: float) -> cycle.Sample:
+        sample = step(self, left_nm, right_nm)
+        driven.append(sample.k - self.started_k)
+        if driven[-1] >= 78 and not stalled:
+            stalled.append(driven[-1])
+            time.sleep(0.03)  # six periods of 5 ms: the spin's 80 are over after it
+        return sample
+
+    monkeypatch.setattr(cycle.Motion, "step", stall_once)
+    with listener(rig.channel) as bus:
+        result = rig.run(
+            "spin", "1", "--torque", "0.02", "--seconds", "0.4", "--yes", "--json", *SLACK
+        )
+        frames = heard(bus)
+    assert result.code == 0, result.err
+    assert max(driven) < 80  # the stall ends the spin: no cycle of torque after it
+    assert_stopped_safely(frames, emulator, 1)
+
+
 def test_a_motion_that_runs_past_max_seconds_is_stopped(
     bench: Rig, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -154,9 +154,16 @@ class CycleLoop:
 
     @property
     def next_k(self) -> int:
-        """The deadline index of the next cycle: after an overrun it jumps with the clock, so
-        differences of it measure time in periods, not cycles run."""
-        return self._k
+        """The deadline index of the next cycle, were it run now: after an overrun it jumps
+        with the clock, so differences of it measure time in periods, not cycles run."""
+        return self._deadline_index(time.monotonic())
+
+    def _deadline_index(self, now_s: float) -> int:
+        """The deadline the cycle that starts at `now_s` runs at: the next one in order, or,
+        when that one is a period gone already, the next one still ahead (the overrun skips)."""
+        if self._t0_s is None or now_s <= self._t0_s + (self._k + 1) * self.period_s:
+            return self._k
+        return int((now_s - self._t0_s) / self.period_s) + 1
 
     def _wait_until(self, t_s: float) -> None:
         """Read (and note) whatever arrives until `t_s`; an ENCODER of a node of the loop is
@@ -178,14 +185,11 @@ class CycleLoop:
         now = time.monotonic()
         if self._t0_s is None:
             self._t0_s = now
-        deadline = self._t0_s + self._k * self.period_s
-        if now > deadline + self.period_s:
-            skipped = int((now - self._t0_s) / self.period_s) + 1
+        k = self._deadline_index(now)
+        if k != self._k:
             self.overruns += 1
-            self._k = skipped
-            deadline = self._t0_s + skipped * self.period_s
-        self._wait_until(deadline)
-        k = self._k
+            self._k = k
+        self._wait_until(self._t0_s + k * self.period_s)
         self._k += 1
         sent_s = time.monotonic()
         self.host.send(Sync(k & 0xFF))
