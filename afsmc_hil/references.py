@@ -187,7 +187,7 @@ class WaypointReference(Reference):
     def __post_init__(self) -> None:
         check_params(self)
         points = [tuple(map(float, p)) for p in self.waypoints_m]
-        if self.closed and points[0] != points[-1]:
+        if self.closed and points and points[0] != points[-1]:
             points.append(points[0])
         minimum = 4 if self.closed else 2
         if len(points) < minimum:

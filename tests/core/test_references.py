@@ -100,6 +100,12 @@ def test_waypoints_that_make_the_path_stop_are_rejected() -> None:
         WaypointReference(waypoints_m=((0, 0), (1, 0), (1.001, 0.0), (0, 0.02)))
 
 
+@pytest.mark.parametrize("closed", [False, True])
+def test_an_empty_waypoint_list_is_rejected(closed: bool) -> None:
+    with pytest.raises(ConfigError, match="waypoints_m: expected at least"):
+        WaypointReference(waypoints_m=(), closed=closed)
+
+
 def test_coincident_waypoints_are_rejected() -> None:
     with pytest.raises(ConfigError, match="coincide"):
         WaypointReference(waypoints_m=((0, 0), (0, 0), (1, 0)))
