@@ -13,9 +13,10 @@ import copy
 import csv
 import math
 import os
+import signal
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -119,15 +120,22 @@ def _show(value: object) -> str:
 
 
 class Executor(Protocol):
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]: ...
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
+        """The rows of `tasks` as they finish; closing the generator cancels the rest."""
+        ...
 
 
 class SerialExecutor:
     """Every run in this process, one after the other."""
 
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
         for task in tasks:
             yield run_task(task)
+
+
+def _worker_signals() -> None:
+    # A forked worker inherits the sweep command's SIGTERM handler; it ends on SIGTERM instead.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 class PoolExecutor:
@@ -136,11 +144,16 @@ class PoolExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
 
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
-        with ProcessPoolExecutor(max_workers=self.workers) as pool:
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
+        pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_worker_signals)
+        try:
             futures: list[Future[dict[str, Any]]] = [pool.submit(run_task, t) for t in tasks]
             for future in as_completed(futures):
                 yield future.result()
+        finally:
+            # on an interrupt, the runs not started are dropped and the workers end after
+            # the one they are in, so none outlives the sweep
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 CONNECT_TIMEOUT_S = 30
@@ -160,12 +173,15 @@ class DaskExecutor:
                 f"--dask {address}: no Dask scheduler answers there ({exc})"
             ) from exc
 
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Iterator[dict[str, Any]]:
+    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
         from distributed import as_completed as dask_as_completed
 
         futures = self.client.map(run_task, list(tasks), pure=False)
-        for future in dask_as_completed(futures):  # type: ignore[no-untyped-call]
-            yield future.result()
+        try:
+            for future in dask_as_completed(futures):  # type: ignore[no-untyped-call]
+                yield future.result()
+        finally:
+            self.client.cancel(futures)  # type: ignore[no-untyped-call]
 
     def close(self) -> None:
         self.client.close()  # type: ignore[no-untyped-call]
@@ -180,6 +196,12 @@ class Progress:
         self.failed = 0
         self.start = time.monotonic()
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def end(self) -> None:
+        """Ends the line of a sweep that stopped before its last run."""
+        if self.enabled and 0 < self.done < self.total:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
 
     def update(self, row: dict[str, Any]) -> None:
         self.done += 1
@@ -205,16 +227,32 @@ def run_sweep(
     *,
     progress: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Every row of the sweep, sorted by (draw, controller order)."""
+    """Every row of the sweep, sorted by (draw, controller order). A KeyboardInterrupt
+    (Ctrl-C) while it runs is a `SweepInterrupted` with the rows of the runs that finished."""
     todo = tasks(spec)
     rows: list[dict[str, Any]] = []
-    for row in executor.map_unordered(todo):
-        rows.append(row)
-        if progress is not None:
-            progress(row)
     order = {name: i for i, name in enumerate(spec.controllers)}
+    results = executor.map_unordered(todo)
+    try:
+        for row in results:
+            rows.append(row)
+            if progress is not None:
+                progress(row)
+    except KeyboardInterrupt:
+        results.close()
+        rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
+        raise SweepInterrupted(rows, len(todo)) from None
     rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
     return rows
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by Ctrl-C (or SIGTERM turned into one) before its last run."""
+
+    def __init__(self, rows: list[dict[str, Any]], total: int) -> None:
+        super().__init__(f"interrupted after {len(rows)} of {total} runs")
+        self.rows = rows
+        self.total = total
 
 
 def summarise(rows: Iterable[dict[str, Any]], controllers: Sequence[str]) -> list[dict[str, Any]]:

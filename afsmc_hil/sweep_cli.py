@@ -15,10 +15,14 @@ the daemon's config accepts.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
 import os
+import signal
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +37,7 @@ from afsmc_hil.sweep import (
     PoolExecutor,
     Progress,
     SerialExecutor,
+    SweepInterrupted,
     run_sweep,
     summarise,
     write_csv,
@@ -109,24 +114,59 @@ def _write_failed(exc: OSError) -> AfsmcHilError:
     return AfsmcHilError(f"cannot write {exc.filename}: {exc.strerror or exc}")
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[list[int]]:
+    """SIGTERM (a batch system, `timeout`, `kill`) stops the sweep as Ctrl-C does, so its
+    finished runs are kept and its workers end; the list holds the signals received."""
+    received: list[int] = []
+
+    def interrupt(signum: int, _frame: object) -> None:
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield received
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _write_tables(out: Path, rows: list[dict[str, Any]], spec: SweepSpec) -> list[dict[str, Any]]:
+    summary = summarise(rows, spec.controllers)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_csv(out / "runs.csv", rows)
+        write_csv(out / "summary.csv", summary)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    except OSError as exc:
+        raise _write_failed(exc) from exc
+    return summary
+
+
 def run_sweep_command(args: argparse.Namespace) -> int:
     spec = load_sweep_spec(args.spec)
     _usable_folder(args.out)
     executor = _executor(args)
     progress = Progress(spec.total_runs)
-    try:
-        rows = run_sweep(spec, executor, progress=progress.update)
-    finally:
-        if isinstance(executor, DaskExecutor):
-            executor.close()
-    summary = summarise(rows, spec.controllers)
+    with _sigterm_as_interrupt() as signals:
+        try:
+            rows = run_sweep(spec, executor, progress=progress.update)
+        except SweepInterrupted as stop:
+            progress.end()
+            _write_tables(args.out, stop.rows, spec)
+            print(
+                f"afsmc-hil: sweep {stop}; the finished ones are in {args.out / 'runs.csv'}, "
+                "summary.csv and summary.json (no plots)",
+                file=sys.stderr,
+            )
+            return 128 + (signals[-1] if signals else signal.SIGINT)
+        finally:
+            if isinstance(executor, DaskExecutor):
+                executor.close()
+    summary = _write_tables(args.out, rows, spec)
     from afsmc_hil.sweep_plots import write_plots  # matplotlib: only a sweep pays its import
 
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
-        write_csv(args.out / "runs.csv", rows)
-        write_csv(args.out / "summary.csv", summary)
-        (args.out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
         plots = write_plots(args.out, rows, spec)
     except OSError as exc:
         raise _write_failed(exc) from exc
@@ -235,7 +275,10 @@ def run_tune_command(args: argparse.Namespace) -> int:
     )
     progress = Progress(runs_each * len(candidates))
     results: list[tuple[float, dict[str, float]]] = []
-    try:
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(_sigterm_as_interrupt())
+        if isinstance(executor, DaskExecutor):
+            stack.callback(executor.close)
         for cand in candidates:
             # the gains join the sweep's own parameters as fixed values
             fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
@@ -245,9 +288,6 @@ def run_tune_command(args: argparse.Namespace) -> int:
             rows = run_sweep(sub, executor, progress=progress.update)
             score = _score([r.get(settings.metric) for r in rows], settings.objective)
             results.append((score, cand))
-    finally:
-        if isinstance(executor, DaskExecutor):
-            executor.close()
     best_score, best = min(results, key=lambda r: r[0])
     base_score = results[0][0]
     print(

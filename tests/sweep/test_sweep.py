@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import csv
+import itertools
+import json
+import multiprocessing
+import os
 import re
+import signal
 import socket
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +20,14 @@ import pytest
 from afsmc_hil.cli import main
 from afsmc_hil.config import parse_config
 from afsmc_hil.errors import AfsmcHilError
-from afsmc_hil.sweep import PoolExecutor, SerialExecutor, run_sweep, summarise
+from afsmc_hil.sweep import (
+    PoolExecutor,
+    RunTask,
+    SerialExecutor,
+    SweepInterrupted,
+    run_sweep,
+    summarise,
+)
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
 SPEC = """
@@ -258,3 +272,69 @@ def test_tune_with_an_out_file_that_cannot_be_written_stops_before_any_run(
         assert captured.out == ""
         assert captured.err.startswith(f"afsmc-hil: error: --out {out}: cannot write there")
         assert captured.err.count("\n") == 1
+
+
+def interrupt_at_run(
+    monkeypatch: pytest.MonkeyPatch, number: int, interrupt: Callable[[], None]
+) -> None:
+    """Runs of the sweep in this process, with `interrupt` called as run `number` starts."""
+    import afsmc_hil.sweep as sweep_module
+
+    started = itertools.count(1)
+    real_run = sweep_module.run_task
+
+    def run(task: RunTask) -> dict[str, Any]:
+        if next(started) == number:
+            interrupt()
+        return real_run(task)
+
+    monkeypatch.setattr(sweep_module, "run_task", run)
+
+
+def ctrl_c() -> None:
+    raise KeyboardInterrupt
+
+
+def sigterm() -> None:
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+@pytest.mark.parametrize(("interrupt", "code"), [(ctrl_c, 130), (sigterm, 143)])
+def test_an_interrupted_sweep_keeps_the_runs_that_finished(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    interrupt: Callable[[], None],
+    code: int,
+) -> None:
+    interrupt_at_run(monkeypatch, 4, interrupt)
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--jobs", "1"]) == code
+    err = capsys.readouterr().err
+    assert err == (
+        f"afsmc-hil: sweep interrupted after 3 of 6 runs; the finished ones are in "
+        f"{out / 'runs.csv'}, summary.csv and summary.json (no plots)\n"
+    )
+    with (out / "runs.csv").open(newline="") as f:
+        kept = list(csv.DictReader(f))
+    assert [(r["draw"], r["controller"]) for r in kept] == [
+        ("0", "afsmc"),
+        ("0", "smc"),
+        ("1", "afsmc"),
+    ]
+    assert all(r["rmse_m"] for r in kept)
+    summary = json.loads((out / "summary.json").read_text())
+    assert {(s["controller"], s["runs"]) for s in summary} == {("afsmc", 2), ("smc", 1)}
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_an_interrupted_pool_leaves_no_worker_behind(tmp_path: Path) -> None:
+    spec = load_sweep_spec(spec_file(tmp_path))
+
+    def stop(_row: dict[str, Any]) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted) as stopped:
+        run_sweep(spec, PoolExecutor(2), progress=stop)
+    assert len(stopped.value.rows) == 1 and stopped.value.total == 6
+    assert multiprocessing.active_children() == []
