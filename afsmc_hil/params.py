@@ -41,6 +41,8 @@ class ParamSpec:
         """Why `value` (already of the right type) is out of range, or None when it is not."""
         if self.choices and value not in self.choices:
             return f"one of {self.range_text()}"
+        if isinstance(value, tuple):
+            return None if _all_finite(value) else "finite numbers"
         if isinstance(value, bool) or not isinstance(value, int | float):
             return None
         if isinstance(value, float) and not math.isfinite(value):
@@ -64,6 +66,14 @@ class ParamSpec:
         if self.ge is not None and self.le is not None:
             return f"[{_num(self.ge)}, {_num(self.le)}]"
         return ", ".join(part for part in (low, high) if part)
+
+
+def _all_finite(values: tuple[object, ...]) -> bool:
+    """Whether no float in `values` (an array, perhaps of arrays) is NaN or infinite."""
+    return all(
+        _all_finite(v) if isinstance(v, tuple) else not isinstance(v, float) or math.isfinite(v)
+        for v in values
+    )
 
 
 def param(

@@ -132,6 +132,15 @@ def test_out_of_range_value_names_the_range(tmp_path: Path) -> None:
     assert "key 'reference.radius_m': expected a number > 0, got -0.1" in message
 
 
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_a_waypoint_that_is_not_finite_names_the_key(tmp_path: Path, value: str) -> None:
+    message = error_of(
+        tmp_path,
+        f'[reference]\ntype = "waypoints"\nwaypoints_m = [[0, 0], [{value}, 1], [1, 1]]\n',
+    )
+    assert "key 'reference.waypoints_m': expected finite numbers" in message
+
+
 def test_choice_keys_name_their_choices(tmp_path: Path) -> None:
     message = error_of(tmp_path, "[robot]\nencoder_sign_left = 0\n")
     assert "key 'robot.encoder_sign_left': expected one of 1, -1, got 0" in message
