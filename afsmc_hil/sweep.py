@@ -256,28 +256,54 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 def summarise(rows: Iterable[dict[str, Any]], controllers: Sequence[str]) -> list[dict[str, Any]]:
-    """Per controller and metric: median, p95, worst (max) over the runs that finished, and
-    the failure rate."""
+    """Per controller and metric: median, p95 (numpy's linear percentiles) and worst (max) over
+    the runs that have the metric, and the failure rate. A run that tracked but never settled
+    has an infinite settling time: it is the worst, and in the median and p95 as one."""
     table = list(rows)
     out: list[dict[str, Any]] = []
     for controller in controllers:
         mine = [r for r in table if r["controller"] == controller]
         failures = sum(bool(r["failed"]) for r in mine)
         for metric in METRIC_KEYS:
-            values = np.array([r[metric] for r in mine if _finite(r.get(metric))], dtype=float)
+            values = sorted(_metric_values(mine, metric))
             out.append(
                 {
                     "controller": controller,
                     "metric": metric,
                     "runs": len(mine),
-                    "finite": int(values.size),
-                    "median": float(np.median(values)) if values.size else None,
-                    "p95": float(np.percentile(values, 95)) if values.size else None,
-                    "worst": float(values.max()) if values.size else None,
+                    "finite": sum(math.isfinite(v) for v in values),
+                    "median": percentile(values, 50) if values else None,
+                    "p95": percentile(values, 95) if values else None,
+                    "worst": values[-1] if values else None,
                     "failure_rate": failures / len(mine) if mine else None,
                 }
             )
     return out
+
+
+def _metric_values(rows: Iterable[dict[str, Any]], metric: str) -> list[float]:
+    values: list[float] = []
+    for r in rows:
+        value = r.get(metric)
+        if isinstance(value, int | float) and math.isfinite(value):
+            values.append(float(value))
+        elif metric == "settle_time_s" and value is None and _finite(r.get("rmse_m")):
+            values.append(math.inf)  # it tracked, and never stayed in the band
+    return values
+
+
+def percentile(ordered: Sequence[float], q: float) -> float:
+    """The q-th percentile of sorted values, interpolated linearly as numpy's default; a
+    neighbour at +inf makes it +inf (numpy would give NaN)."""
+    position = q / 100.0 * (len(ordered) - 1)
+    low = math.floor(position)
+    high = min(low + 1, len(ordered) - 1)
+    fraction = position - low
+    if fraction == 0.0 or ordered[low] == ordered[high]:
+        return float(ordered[low])
+    if math.isinf(ordered[high]):
+        return math.inf
+    return float(np.percentile(ordered[low : high + 1], fraction * 100.0))
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:

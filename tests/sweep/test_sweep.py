@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -338,3 +339,38 @@ def test_an_interrupted_pool_leaves_no_worker_behind(tmp_path: Path) -> None:
         run_sweep(spec, PoolExecutor(2), progress=stop)
     assert len(stopped.value.rows) == 1 and stopped.value.total == 6
     assert multiprocessing.active_children() == []
+
+
+def tracked(controller: str, settle_time_s: float | None, **metrics: float) -> dict[str, Any]:
+    return {
+        "controller": controller,
+        "failed": settle_time_s is None,
+        "settle_time_s": settle_time_s,
+        "rmse_m": 0.01,
+        **metrics,
+    }
+
+
+def test_a_run_that_never_settled_is_the_worst_settling_time_of_the_summary() -> None:
+    rows = [tracked("afsmc", t) for t in (1.0, 1.2, 1.1, None)]
+    rows.append({"controller": "afsmc", "failed": True, "reason": "error: ..."})  # no metrics
+    summary = {s["metric"]: s for s in summarise(rows, ["afsmc"])}
+    settle = summary["settle_time_s"]
+    assert (settle["runs"], settle["finite"], settle["failure_rate"]) == (5, 3, 0.4)
+    # the unsettled run is counted as infinitely long: it is the worst, and it moves the median
+    assert settle["worst"] == math.inf and settle["p95"] == math.inf
+    assert settle["median"] == pytest.approx(1.15)
+    assert summary["rmse_m"]["worst"] == 0.01 and summary["rmse_m"]["finite"] == 4
+
+
+def test_the_summary_percentiles_are_the_linear_ones_of_the_runs() -> None:
+    settle = [1.0 + 0.01 * k for k in (7, 3, 19, 0, 11, 5, 2, 16, 8, 13, 1, 4)]
+    rows = [tracked("smc", t, peak_torque_nm=t / 4) for t in settle]
+    summary = {s["metric"]: s for s in summarise(rows, ["smc"])}
+    ordered = sorted(settle)
+    # 12 runs: the median halfway between the 6th and 7th, p95 at 10.45 of 0..11
+    assert summary["settle_time_s"]["median"] == pytest.approx((ordered[5] + ordered[6]) / 2)
+    p95 = ordered[10] + 0.45 * (ordered[11] - ordered[10])
+    assert summary["settle_time_s"]["p95"] == pytest.approx(p95)
+    assert summary["settle_time_s"]["worst"] == max(settle)
+    assert summary["peak_torque_nm"]["p95"] == pytest.approx(p95 / 4)
