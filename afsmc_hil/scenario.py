@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 from afsmc_hil.controllers import ControllerConfig
-from afsmc_hil.errors import ScenarioError
+from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.params import SchemaRow, check_params, from_table, param, schema_rows, section
 from afsmc_hil.references import REFERENCES, CircleReference, Reference
 from afsmc_hil.robot import RobotParams
@@ -57,7 +57,9 @@ class Scenario:
     """One run: reference, start, duration, rate, robot, plant, controller, noise, faults."""
 
     description: str = param("", "", "one line saying what the scenario shows")
-    duration_s: float = param(20.0, "s", "simulated duration of the run", gt=0)
+    duration_s: float = param(
+        20.0, "s", "simulated duration of the run; at least one control period", gt=0
+    )
     control_rate_hz: float = param(200.0, "Hz", "control rate", gt=0, le=10000)
     seed: int = param(
         0, "", "seed of the noise generator (numpy default_rng) and of the random faults", ge=0
@@ -99,6 +101,12 @@ class Scenario:
 
     def __post_init__(self) -> None:
         check_params(self)
+        # Shorter, a run has no control step after the first sample: nothing to measure.
+        if self.duration_s * self.control_rate_hz < 1.0:
+            raise ConfigError(
+                "Scenario.duration_s: expected at least one control period "
+                f"(1 / control_rate_hz = {1.0 / self.control_rate_hz:g} s), got {self.duration_s!r}"
+            )
 
 
 def parse_scenario(table: Mapping[str, object], *, source: str, name: str) -> Scenario:

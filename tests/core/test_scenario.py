@@ -165,6 +165,13 @@ def test_unknown_controller_type_lists_the_controllers(tmp_path: Path) -> None:
     assert 'key \'controller.type\': expected one of "afsmc", "smc", "kanayama"' in message
 
 
+def test_a_run_shorter_than_one_control_period_is_refused(tmp_path: Path) -> None:
+    message = error_of(tmp_path, "duration_s = 0.001\ncontrol_rate_hz = 200.0\n")
+    assert "duration_s: expected at least one control period (1 / control_rate_hz = 0.005 s)" in (
+        message
+    )
+
+
 def test_a_key_that_should_be_a_table_is_named(tmp_path: Path) -> None:
     assert "key 'plant': expected a table" in error_of(tmp_path, "plant = 3\n")
 
