@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.cli_support import add_debug_flag
+from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
 from afsmc_hil.sweep import (
@@ -38,6 +39,7 @@ from afsmc_hil.sweep import (
     Progress,
     SerialExecutor,
     SweepInterrupted,
+    percentile,
     run_sweep,
     summarise,
     write_csv,
@@ -217,6 +219,11 @@ def _tune_settings(spec: SweepSpec) -> TuneSettings:
     if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 1:
         raise ConfigError(f"{source}: key 'tune.candidates': expected an integer >= 1")
     controller = t.pop("controller", spec.controllers[0])
+    if not isinstance(controller, str) or controller not in CONTROLLERS:
+        raise ConfigError(
+            f"{source}: key 'tune.controller': unknown controller {controller!r}; expected one "
+            f"of: {', '.join(CONTROLLERS)}"
+        )
     gains_doc = t.pop("gain", [])
     if t:
         raise ConfigError(f"{source}: unknown key 'tune.{next(iter(t))}'")
@@ -241,10 +248,12 @@ def _tune_settings(spec: SweepSpec) -> TuneSettings:
 
 
 def _score(values: list[float | None], objective: str) -> float:
-    finite = [v for v in values if v is not None and math.isfinite(v)]
-    if len(finite) < len(values) or not finite:
-        return math.inf  # a failed or unsettled run is worse than any finite score
-    return float(max(finite) if objective == "worst" else np.percentile(finite, 95))
+    # a failed or unsettled run counts as worse than any finite value: it is the worst case,
+    # and one of the runs the p95 is taken over, as in the sweep's summary
+    scored = sorted(v if v is not None and math.isfinite(v) else math.inf for v in values)
+    if not scored:
+        return math.inf
+    return scored[-1] if objective == "worst" else percentile(scored, 95)
 
 
 def run_tune_command(args: argparse.Namespace) -> int:

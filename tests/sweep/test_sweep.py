@@ -20,7 +20,7 @@ import pytest
 
 from afsmc_hil.cli import main
 from afsmc_hil.config import parse_config
-from afsmc_hil.errors import AfsmcHilError
+from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.sweep import (
     PoolExecutor,
     RunTask,
@@ -29,6 +29,7 @@ from afsmc_hil.sweep import (
     run_sweep,
     summarise,
 )
+from afsmc_hil.sweep_cli import _tune_settings
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
 SPEC = """
@@ -374,3 +375,40 @@ def test_the_summary_percentiles_are_the_linear_ones_of_the_runs() -> None:
     assert summary["settle_time_s"]["p95"] == pytest.approx(p95)
     assert summary["settle_time_s"]["worst"] == max(settle)
     assert summary["peak_torque_nm"]["p95"] == pytest.approx(p95 / 4)
+
+
+def test_tune_by_p95_takes_gains_whose_p95_is_best_even_if_a_run_did_not_settle(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import afsmc_hil.sweep as sweep_module
+
+    def run(task: RunTask) -> dict[str, Any]:
+        # the given gains settle in 1 s but for one run in 40; the other candidate in 2 s
+        given = dict(task.params)["controller.sliding.surface_gain_per_s"] == 6.0
+        settle = (None if task.draw == 0 else 1.0) if given else 2.0
+        return {
+            "draw": task.draw,
+            "controller": task.controller,
+            "failed": settle is None,
+            "settle_time_s": settle,
+            "rmse_m": 0.01,
+        }
+
+    monkeypatch.setattr(sweep_module, "run_task", run)
+    text = SPEC.replace("runs = 3", "runs = 40") + (
+        '\n[tune]\nmetric = "settle_time_s"\nobjective = "p95"\ncandidates = 2\n'
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "p95 settle_time_s 1 (given gains: 1)" in printed
+    assert "surface_gain_per_s = 6.0\n" in printed
+
+
+def test_tune_refuses_an_unknown_controller() -> None:
+    text = SPEC + (
+        '\n[tune]\ncontroller = "pid"\n'
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    with pytest.raises(ConfigError, match=r"key 'tune.controller': unknown controller 'pid'"):
+        _tune_settings(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
