@@ -280,6 +280,32 @@ def test_encoder_frames_later_than_the_receive_window_are_named_as_late(
     assert slower.code == 0, slower.err
 
 
+@pytest.fixture
+def replies_a_period_late(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> Iterator[Rig]:
+    """Drivers whose every frame goes out 5.5 ms late: in the next cycle's window at 200 Hz."""
+    rig = Bench(capsys, tmp_path)
+    config = dataclasses.replace(emulator_config(tmp_path), faults=Faults(latency_s=0.0055))
+    with running_emulator(rig.channel, config) as emulator:
+        yield rig, emulator
+
+
+def test_encoder_frames_a_period_late_are_named_as_late(replies_a_period_late: Rig) -> None:
+    rig, emulator = replies_a_period_late
+    result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.5", "--yes", *SLACK)
+    assert result.code == 1
+    message = result.err.strip().splitlines()[-1]
+    assert message.startswith(
+        "afsmc-bringup: error: node 1's ENCODER frames come after the receive window "
+        "(3 ms at 200 Hz; "
+    ), message  # not "node 1 did not answer ENABLE with an ENABLED ENCODER"
+    assert message.endswith("late in a row): try a lower --rate-hz")
+    assert emulator.drivers[1].state is DriverState.IDLE
+    slower = rig.run(
+        "spin", "1", "--torque", "0.02", "--seconds", "0.3", "--yes", "--rate-hz", "50", *SLACK
+    )
+    assert slower.code == 0, slower.err
+
+
 def test_spin_prints_speeds_without_float_noise(bench: Rig) -> None:
     rig, _ = bench
     result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.3", "--yes", *SLACK)

@@ -23,7 +23,6 @@ stopped and the handlers restored, so it still ends the command.
 
 from __future__ import annotations
 
-import contextlib
 import signal
 import threading
 import time
@@ -35,6 +34,7 @@ from types import FrameType
 from afsmc_hil.runlog import LogLevel
 from firmware_protocol import (
     CommandCode,
+    CounterError,
     DriverState,
     E2EChecker,
     Encoder,
@@ -135,7 +135,8 @@ class LinkCounts:
     missed: int = 0
     consecutive_missed: int = 0
     late_since_received: int = 0
-    """ENCODER frames that came after the receive window, since the last one in time."""
+    """ENCODER frames that came after their receive window (between cycles, or in a later
+    cycle's window, its counter an earlier SYNC's), since the last one in time."""
 
 
 class CycleLoop:
@@ -225,8 +226,13 @@ class CycleLoop:
                 break
             node_id = _encoder_node(frame)
             if node_id in self.checkers:
-                with contextlib.suppress(ProtocolError):  # counted by the checker
+                try:
                     found[node_id] = self.checkers[node_id].accept(frame, k & 0x0F)
+                except CounterError as exc:  # counted by the checker
+                    if exc.kind == "unexpected":  # intact, but an earlier SYNC's: it came late
+                        self.counts[node_id].late_since_received += 1
+                except ProtocolError:
+                    pass  # counted by the checker
             else:
                 host.decode(frame)
         for node_id in self.node_ids:
