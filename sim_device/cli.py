@@ -40,7 +40,7 @@ from firmware_protocol import (
     NODE_ID_MAX,
     NODE_ID_MIN,
 )
-from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.emulator import CONTROL_PERIOD_MAX_S, EmulatorConfig, RobotEmulator
 from sim_device.faults import Faults
 from sim_device.pty_link import open_pty_link
 
@@ -253,6 +253,11 @@ def _rate_hz(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (math.isfinite(value) and 0 < value <= RATE_MAX_HZ):
         raise argparse.ArgumentTypeError(f"{value:g} Hz is outside (0, {RATE_MAX_HZ:g}]")
+    if 1.0 / value > CONTROL_PERIOD_MAX_S:
+        raise argparse.ArgumentTypeError(
+            f"{value:g} Hz is below 1/{CONTROL_PERIOD_MAX_S:g} Hz, a control period longer "
+            "than the emulator takes"
+        )
     return value
 
 

@@ -94,6 +94,9 @@ _NODE_BASE_MASK = 0x7E0
 _MAX_WAIT_S = 0.05
 """Longest wait for a frame in `run`, so that `stop` is noticed promptly."""
 _SERIAL_NUMBER_BASE = 0x5E000000
+CONTROL_PERIOD_MAX_S = 3600.0
+"""The longest control period the emulator takes: one SYNC an hour (lockstep integrates a
+whole period per SYNC)."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +109,11 @@ class EmulatorConfig:
     noise: NoiseParams = field(default_factory=NoiseParams)
     seed: int = param(0, "", "seed of the encoder noise and of the random faults", ge=0)
     control_period_s: float = param(
-        0.005, "s", "the host's control period: one lockstep SYNC, and the TRUE_POSE rate", gt=0
+        0.005,
+        "s",
+        "the host's control period: one lockstep SYNC, and the TRUE_POSE rate",
+        gt=0,
+        le=CONTROL_PERIOD_MAX_S,
     )
     left_node_id: int = param(1, "", "node id of the left driver", ge=NODE_ID_MIN, le=NODE_ID_MAX)
     right_node_id: int = param(2, "", "node id of the right driver", ge=NODE_ID_MIN, le=NODE_ID_MAX)
@@ -253,7 +260,9 @@ class RobotEmulator:
         boot_ns = 0 if lockstep else round(config.boot_duration_s * _NS_PER_S)
 
         def at_ns(node_id: int, t_s: float) -> tuple[int | None, int]:
-            return config.node_slot(node_id), round(t_s * _NS_PER_S)
+            # A time the schema lets through may be past any run (1e300 s): that is never.
+            t_ns = t_s * _NS_PER_S
+            return config.node_slot(node_id), NEVER_NS if t_ns >= NEVER_NS else round(t_ns)
 
         self._stuck_slot, self._stuck_ns = at_ns(
             faults.stuck_encoder_node_id, faults.stuck_encoder_at_s

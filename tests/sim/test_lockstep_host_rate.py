@@ -85,6 +85,7 @@ def test_a_control_period_replaces_the_scenarios_and_sets_the_true_pose_thinning
         ("2000.5", "2000.5 Hz is outside (0, 2000]"),
         ("nan", "nan Hz is outside (0, 2000]"),
         ("fast", "'fast' is not a number"),
+        ("1e-300", "1e-300 Hz is below 1/3600 Hz, a control period longer than the emulator"),
     ],
 )
 def test_a_rate_outside_the_daemons_range_is_bad_usage(
