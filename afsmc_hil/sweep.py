@@ -28,7 +28,13 @@ from afsmc_hil.config import parse_config
 from afsmc_hil.errors import AfsmcHilError
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
-from afsmc_hil.sweep_spec import METRIC_KEYS, SweepSpec, effective_value, set_dotted
+from afsmc_hil.sweep_spec import (
+    METRIC_KEYS,
+    SweepSpec,
+    SweepSpecError,
+    scenario_number,
+    set_dotted,
+)
 
 
 @dataclass(frozen=True)
@@ -47,15 +53,33 @@ def tasks(spec: SweepSpec) -> list[RunTask]:
     """Every run of the sweep, in a fixed order; `relative` values already resolved."""
     base_doc, base_source, name = read_scenario_table(spec.base_scenario)
     base = parse_scenario(base_doc, source=base_source, name=name)
-    # a key the scenario does not have would fail every run: one error before any
-    base_values = {
-        v.key: effective_value(base, v.key, where=f"{spec.source}: key 'vary[{i}].key'")
-        for i, v in enumerate(spec.vary)
-    }
+    # a key the scenario does not have, or an integer key given fractions, would fail every
+    # run: one error before any
+    base_values: dict[str, float] = {}
+    integers: set[str] = set()
+    for i, v in enumerate(spec.vary):
+        value = scenario_number(base, v.key, where=f"{spec.source}: key 'vary[{i}].key'")
+        if isinstance(value, int):
+            if v.distribution not in ("choice", "grid") or v.relative:
+                raise SweepSpecError(
+                    f"{spec.source}: key 'vary[{i}]': {v.key} is an integer; vary it by choice "
+                    "or grid, without relative"
+                )
+            fractions = [x for x in v.values if not x.is_integer()]
+            if fractions:
+                raise SweepSpecError(
+                    f"{spec.source}: key 'vary[{i}].values': {v.key} is an integer, "
+                    f"got {fractions[0]:g}"
+                )
+            integers.add(v.key)
+        base_values[v.key] = float(value)
     relative = {v.key for v in spec.vary if v.relative}
     out: list[RunTask] = []
     for draw, values in spec.parameter_sets():
-        resolved = tuple((k, base_values[k] * x if k in relative else x) for k, x in values.items())
+        resolved = tuple(
+            (k, int(x) if k in integers else base_values[k] * x if k in relative else x)
+            for k, x in values.items()
+        )
         for controller in spec.controllers:
             out.append(
                 RunTask(

@@ -28,6 +28,7 @@ from afsmc_hil.sweep import (
     SweepInterrupted,
     run_sweep,
     summarise,
+    tasks,
 )
 from afsmc_hil.sweep_cli import _tune_settings
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
@@ -412,3 +413,28 @@ def test_tune_refuses_an_unknown_controller() -> None:
     )
     with pytest.raises(ConfigError, match=r"key 'tune.controller': unknown controller 'pid'"):
         _tune_settings(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
+
+
+def test_integer_scenario_keys_can_be_varied_by_choice_or_grid(tmp_path: Path) -> None:
+    text = SPEC + (
+        '\n[[vary]]\nkey = "seed"\ndistribution = "choice"\nvalues = [1, 2, 3]\n'
+        '\n[[vary]]\nkey = "plant.encoder_cpr"\ndistribution = "grid"\nvalues = [2048]\n'
+    )
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    assert len(rows) == 6 and all(r["rmse_m"] is not None for r in rows)  # every run ran
+    assert {type(r["seed"]) for r in rows} == {int} and {r["plant.encoder_cpr"] for r in rows} == {
+        2048
+    }
+
+
+@pytest.mark.parametrize(
+    ("vary", "message"),
+    [
+        ('distribution = "uniform"\nlow = 1000\nhigh = 5000\n', "vary it by choice or grid"),
+        ('distribution = "grid"\nvalues = [2048.5]\n', "'vary[3].values': plant.encoder_cpr is"),
+    ],
+)
+def test_an_integer_key_given_fractions_is_refused_before_any_run(vary: str, message: str) -> None:
+    text = SPEC + f'\n[[vary]]\nkey = "plant.encoder_cpr"\n{vary}'
+    with pytest.raises(SweepSpecError, match=re.escape(message)):
+        tasks(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
