@@ -54,11 +54,13 @@ from afsmc_hil.scenario import InitialPose
 from afsmc_hil.transport import Transport, TransportError
 from firmware_protocol import (
     COMMAND_ID,
+    PARAMETERS,
     SYNC_ID,
     TORQUE_ID,
     Command,
     Frame,
     LengthError,
+    ParamId,
     ParamRequest,
     ProtocolError,
     TruePose,
@@ -147,6 +149,14 @@ class EmulatorConfig:
                     f"faults.{knob}: node {node_id} is neither the left driver "
                     f"({self.left_node_id}) nor the right driver ({self.right_node_id})"
                 )
+        # The drivers' factory counts_per_rev is the encoder's: it must be a value they hold.
+        counts_per_rev = PARAMETERS[ParamId.COUNTS_PER_REV]
+        if not counts_per_rev.accepts(self.plant.encoder_cpr):
+            raise ConfigError(
+                f"plant.encoder_cpr: {self.plant.encoder_cpr} counts is outside the range of "
+                f"the drivers' counts_per_rev parameter, [{counts_per_rev.minimum}, "
+                f"{counts_per_rev.maximum}]"
+            )
 
     @classmethod
     def from_scenario(

@@ -55,3 +55,16 @@ def test_the_installed_program_exits_2_on_a_missing_scenario_file() -> None:
     )
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1
+
+
+def test_a_plant_encoder_finer_than_counts_per_rev_holds_exits_2_naming_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "fine.toml"
+    path.write_text("[plant]\nencoder_cpr = 20000000\n", encoding="utf-8")
+    _one_line_exit_2(
+        ["--scenario", str(path)],
+        "fine.toml: plant.encoder_cpr: 20000000 counts is outside the range of the drivers' "
+        "counts_per_rev parameter, [1, 16777216]",
+        capsys,
+    )

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from afsmc_hil.errors import ConfigError
 from afsmc_hil.scenario import InitialPose
 from firmware_protocol import CommandCode, EncoderStatus, position_delta_counts
 from firmware_protocol.messages import HEADING_SCALE_RAD, POSE_SCALE_M
@@ -125,3 +126,12 @@ def test_position_counts_wrap_around_int32() -> None:
     assert first == start
     assert last < 0  # wrapped past 2^31 - 1
     assert position_delta_counts(last, first) > 50
+
+
+def test_the_plants_encoder_must_give_a_count_per_rev_the_drivers_parameter_holds() -> None:
+    finest = dataclasses.replace(scenario().plant, encoder_cpr=2**24)
+    with lockstep_host(config(plant=finest)) as host:
+        assert host.read(LEFT, "counts_per_rev").value == 2**24
+    too_fine = dataclasses.replace(scenario().plant, encoder_cpr=2**24 + 1)
+    with pytest.raises(ConfigError, match=r"plant\.encoder_cpr: 16777217 counts is outside"):
+        config(plant=too_fine)
