@@ -50,7 +50,8 @@ class RunTask:
 
 
 def tasks(spec: SweepSpec) -> list[RunTask]:
-    """Every run of the sweep, in a fixed order; `relative` values already resolved."""
+    """Every run of the sweep, in a fixed order; `relative` values already resolved, and the
+    scenario's `seed` (noise, random faults) drawn for each draw unless the spec varies it."""
     base_doc, base_source, name = read_scenario_table(spec.base_scenario)
     base = parse_scenario(base_doc, source=base_source, name=name)
     # a key the scenario does not have, or an integer key given fractions, would fail every
@@ -80,6 +81,10 @@ def tasks(spec: SweepSpec) -> list[RunTask]:
             (k, int(x) if k in integers else base_values[k] * x if k in relative else x)
             for k, x in values.items()
         )
+        if "seed" not in values:
+            # the noise and the random faults of a draw are its own, as its parameters are
+            run_seed = np.random.default_rng([spec.seed, draw, 1]).integers(2**31)
+            resolved += (("seed", int(run_seed)),)
         for controller in spec.controllers:
             out.append(
                 RunTask(

@@ -34,6 +34,8 @@ Distributions: uniform (low, high), normal (mean, std), choice (values: one draw
 grid (values: the sweep runs every combination of the grids, `runs` draws at each). Draw n of a
 sweep uses a generator seeded with `(seed, n)`, so the parameter sets are the same whatever the
 executor and the order runs finish in. Every controller runs on the same parameter sets.
+Unless the spec varies `seed`, each draw also sets the scenario's `seed` (encoder noise, random
+faults) from `(seed, n)`: the runs of a draw share one noise realisation, the draws do not.
 Pure computation, no I/O except `load_sweep_spec`.
 """
 

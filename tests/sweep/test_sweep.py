@@ -438,3 +438,18 @@ def test_an_integer_key_given_fractions_is_refused_before_any_run(vary: str, mes
     text = SPEC + f'\n[[vary]]\nkey = "plant.encoder_cpr"\n{vary}'
     with pytest.raises(SweepSpecError, match=re.escape(message)):
         tasks(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
+
+
+def test_each_draw_has_its_own_noise_and_every_controller_the_same(tmp_path: Path) -> None:
+    text = (
+        'base_scenario = "paper-circle"\ncontrollers = ["afsmc", "smc"]\nruns = 3\nseed = 4\n'
+        'duration_s = 1.0\n[[vary]]\nkey = "noise.encoder_counts"\ndistribution = "grid"\n'
+        "values = [3.0]\n"
+    )
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    afsmc = [r for r in rows if r["controller"] == "afsmc"]
+    smc = [r for r in rows if r["controller"] == "smc"]
+    assert len({r["seed"] for r in afsmc}) == 3 and len({r["iae_m_s"] for r in afsmc}) == 3
+    assert [r["seed"] for r in afsmc] == [r["seed"] for r in smc]
+    again = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    assert without_wall_time(again) == without_wall_time(rows)
