@@ -71,15 +71,28 @@ def test_a_log_without_its_timing_channel_has_no_loop_times_and_fails_their_boun
     short_afsmc: dict[str, Any], tmp_path: Path
 ) -> None:
     # The run log filtered down to everything but /afsmc/timing, as `mcap filter` can.
-    path = tmp_path / "filtered.mcap"
-    with Path(short_afsmc["log"]).open("rb") as src, path.open("wb") as dst:
+    path = _rewrite(Path(short_afsmc["log"]), tmp_path / "filtered.mcap", skip_topic=TOPIC_TIMING)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nor a plotting library's warning about an empty plot
+        code, out, err = analyze("report", str(path), "--out", str(tmp_path / "r"), "--json")
+    assert code == 0 and err == "", err
+    timing = json.loads(out)["timing"]
+    assert timing["cycles"] == 0
+    assert all(timing[key] is None for key in ("jitter_p99_us", "jitter_max_us", "compute_p50_us"))
+    code, out, _ = analyze("check", str(path), "--max-jitter-us", "1000")
+    assert code == 1 and out.splitlines() == ["FAIL jitter_max_us = none µs (bound <= 1000 µs)"]
+
+
+def _rewrite(source: Path, path: Path, *, skip_topic: str = "", **writer_options: Any) -> Path:
+    """`source`'s messages and metadata written again by the mcap library's Writer."""
+    with source.open("rb") as src, path.open("wb") as dst:
         reader = make_reader(src)
-        writer = Writer(dst)
-        writer.start(profile=reader.get_header().profile, library="mcap filter")
+        writer = Writer(dst, **writer_options)
+        writer.start(profile=reader.get_header().profile, library="mcap")
         schemas: dict[int, int] = {}
         channels: dict[int, int] = {}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic == TOPIC_TIMING:
+            if channel.topic == skip_topic:
                 continue
             if channel.id not in channels:
                 assert schema is not None
@@ -96,12 +109,18 @@ def test_a_log_without_its_timing_channel_has_no_loop_times_and_fails_their_boun
         for metadata in reader.iter_metadata():
             writer.add_metadata(metadata.name, metadata.metadata)
         writer.finish()  # type: ignore[no-untyped-call]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # nor a plotting library's warning about an empty plot
-        code, out, err = analyze("report", str(path), "--out", str(tmp_path / "r"), "--json")
-    assert code == 0 and err == "", err
-    timing = json.loads(out)["timing"]
-    assert timing["cycles"] == 0
-    assert all(timing[key] is None for key in ("jitter_p99_us", "jitter_max_us", "compute_p50_us"))
-    code, out, _ = analyze("check", str(path), "--max-jitter-us", "1000")
-    assert code == 1 and out.splitlines() == ["FAIL jitter_max_us = none µs (bound <= 1000 µs)"]
+    return path
+
+
+def test_a_log_written_without_chunks_is_read_whole(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    path = _rewrite(Path(short_afsmc["log"]), tmp_path / "flat.mcap", use_chunking=False)
+    code, out, err = analyze("report", str(path), "--out", str(tmp_path / "r"), "--json")
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["metrics"] == short_afsmc["metrics"]
+    assert record["timing"]["cycles"] == short_afsmc["timing"]["cycles"]
+    code, out, _ = analyze("info", str(path))
+    counts = {line.split()[0]: line.split()[1] for line in out.splitlines() if "messages" in line}
+    assert counts[TOPIC_CONTROLLER] == str(short_afsmc["timing"]["cycles"])

@@ -4,8 +4,10 @@ It walks the top-level records from the start (it never needs the summary sectio
 crashed writer never wrote), decompresses each chunk once, and finds each channel's messages
 through the message index records that follow the chunk, so message data is sliced out with
 numpy rather than record by record. A chunk without its message indexes (the last one of a cut
-file) is walked record by record instead. Whatever follows the last complete record is counted
-as lost, with the time span the partial chunk's header announced if that much was written.
+file) is walked record by record instead, and so are message records outside any chunk (a file
+written without chunking), in runs of a few megabytes. Whatever follows the last complete
+record is counted as lost, with the time span the partial chunk's header announced if that
+much was written.
 
 A damaged file is refused as `UnreadableLog` naming the byte offset and what is wrong, never
 with an index or struct error: message indexes are used only when they tile their chunk exactly
@@ -51,6 +53,8 @@ _DECOMPRESS_THREADS = max(1, min(4, os.cpu_count() or 1))
 _DECOMPRESS_AHEAD = 2 * _DECOMPRESS_THREADS
 # More than any chunk the run log writes: a larger announced size is a damaged header.
 _MAX_CHUNK_BYTES = 1 << 30
+# Messages outside chunks (a file written without chunking) are read this many bytes at a time.
+_LOOSE_RUN_BYTES = 16 << 20
 _per_thread = threading.local()
 
 
@@ -301,6 +305,7 @@ class _PendingChunk:
     crc: int  # of the uncompressed records; 0: none written
     indexes: dict[int, bytes] = field(default_factory=dict)
     index_damaged: bool = False
+    loose: bool = False  # message records outside any chunk, read as one uncompressed chunk
 
 
 def _chunk(position: int, content: memoryview) -> _PendingChunk:
@@ -353,7 +358,7 @@ def scan(
     # Chunks are decompressed on worker threads (zstandard releases the interpreter lock), a
     # few ahead of the one being read, and handed to `on_chunk` in file order.
     pool = ThreadPoolExecutor(max_workers=_DECOMPRESS_THREADS)
-    ahead: deque[tuple[int, Future[bytes] | None, dict[int, bytes]]] = deque()
+    ahead: deque[tuple[str, Future[bytes] | None, dict[int, bytes]]] = deque()
 
     def finish_chunk(last: bool = False) -> None:
         """Queue the pending chunk. The `last` one of a cut file may have lost some of its
@@ -383,14 +388,15 @@ def scan(
                 chunk.crc if verify else 0,
             )
         )
-        ahead.append((chunk.position, work, indexes))
+        where = f"the {'messages' if chunk.loose else 'chunk'} at byte {chunk.position}"
+        ahead.append((where, work, indexes))
         drain(_DECOMPRESS_AHEAD)
 
     def drain(keep: int) -> None:
         assert result is not None
         channels = result.channels
         while len(ahead) > keep:
-            position, work, indexes = ahead.popleft()
+            where, work, indexes = ahead.popleft()
             if work is None:
                 counts = {ch: len(index) // 16 for ch, index in indexes.items()}
                 on_chunk(ChunkMessages(nothing, {}, channels, result.schemas, counts))
@@ -403,9 +409,9 @@ def scan(
                     else _walk_chunk(data, channels, result.schemas)
                 )
             except UnreadableLog as exc:
-                raise UnreadableLog(f"the chunk at byte {position}: {exc}") from exc
+                raise UnreadableLog(f"{where}: {exc}") from exc
             except (_DamagedChunk, struct.error, ValueError, OverflowError) as exc:
-                raise UnreadableLog(f"the chunk at byte {position} is damaged: {exc}") from exc
+                raise UnreadableLog(f"{where} is damaged: {exc}") from exc
             counts = {ch: int(entry[0].size) for ch, entry in by_channel.items()}
             on_chunk(
                 ChunkMessages(
@@ -427,6 +433,25 @@ def scan(
             if content_end > size:
                 break
             content = view[content_start:content_end]
+            if opcode == OP_MESSAGE and result is not None:
+                # A message outside any chunk: gathered with the ones just before it.
+                if (
+                    pending is not None
+                    and pending.loose
+                    and pending.position + pending.size == pos
+                    and pending.size < _LOOSE_RUN_BYTES
+                ):
+                    pending.size = content_end - pending.position
+                    pending.payload = view[pending.position : content_end]
+                else:
+                    finish_chunk()
+                    pending = _PendingChunk(
+                        pos, "", view[pos:content_end], content_end - pos, 0, loose=True
+                    )
+                pos = content_end
+                if progress is not None:
+                    progress(pos, size)
+                continue
             if result is not None and opcode != OP_MESSAGE_INDEX:
                 finish_chunk()
             try:
@@ -439,7 +464,7 @@ def scan(
                 elif opcode == OP_CHUNK:
                     pending = _chunk(pos, content)
                 elif opcode == OP_MESSAGE_INDEX:
-                    if pending is not None:
+                    if pending is not None and not pending.loose:
                         _add_index(pending, content)
                 elif opcode == OP_CHANNEL:
                     ch = _channel(content)
