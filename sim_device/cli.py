@@ -229,9 +229,16 @@ def _fault_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) 
         if value is None:
             continue
         try:
-            Faults(**{f.name: value})
+            alone = Faults(**{f.name: value})
         except ConfigError as exc:
             parser.error(f"{_flag(f.name)}: {exc}")
+        drivers = (args.left_node_id, args.right_node_id)
+        for node_id in alone.node_ids.values():
+            if node_id not in drivers:
+                parser.error(
+                    f"{_flag(f.name)}: node {node_id} is neither the left driver ({drivers[0]}) "
+                    f"nor the right driver ({drivers[1]})"
+                )
         overrides[f.name] = value
     return overrides
 

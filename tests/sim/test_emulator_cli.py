@@ -140,6 +140,14 @@ def test_sigint_stops_a_real_time_emulator_cleanly() -> None:
         (["--left-node-id", "40"], "--left-node-id: 40 is outside [1, 31]"),
         (["--left-node-id", "2"], "--left-node-id and --right-node-id are both 2"),
         (["--serial-pty", "--interface", "virtual"], "--serial-pty opens its own link"),
+        (
+            ["--mute-node-id", "9"],
+            "--mute-node-id: node 9 is neither the left driver (1) nor the right driver (2)",
+        ),
+        (
+            ["--left-node-id", "5", "--reset-node-id", "1"],
+            "--reset-node-id: node 1 is neither the left driver (5) nor the right driver (2)",
+        ),
     ],
 )
 def test_bad_usage_exits_2_naming_the_flag(

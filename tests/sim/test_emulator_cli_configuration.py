@@ -25,7 +25,6 @@ def _one_line_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixtur
     [
         (["--scenario", "no-such-scenario"], "unknown scenario 'no-such-scenario'"),
         (["--scenario", "/nonexistent.toml"], "/nonexistent.toml: cannot read the scenario"),
-        (["--mute-node-id", "9"], "faults.mute_node_id: node 9 is neither the left driver"),
     ],
 )
 def test_a_bad_configuration_is_one_line_and_exit_2(
@@ -66,5 +65,18 @@ def test_a_plant_encoder_finer_than_counts_per_rev_holds_exits_2_naming_the_key(
         ["--scenario", str(path)],
         "fine.toml: plant.encoder_cpr: 20000000 counts is outside the range of the drivers' "
         "counts_per_rev parameter, [1, 16777216]",
+        capsys,
+    )
+
+
+def test_a_fault_on_no_driver_in_the_scenario_file_is_one_line_naming_the_file_and_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "ghost.toml"
+    path.write_text("[faults]\nmute_node_id = 9\n", encoding="utf-8")
+    _one_line_exit_2(
+        ["--scenario", str(path)],
+        "ghost.toml: faults.mute_node_id: node 9 is neither the left driver (1) nor the right "
+        "driver (2)",
         capsys,
     )
