@@ -231,12 +231,31 @@ def _tune_settings(spec: SweepSpec) -> TuneSettings:
         raise ConfigError(f"{source}: key 'tune.gain': expected [[tune.gain]] tables")
     gains: list[Vary] = []
     log_scale: set[str] = set()
+    varied = {v.key for v in spec.vary}
     for i, g in enumerate(gains_doc):
         if not isinstance(g, dict) or not str(g.get("key", "")).startswith("controller."):
             raise ConfigError(f"{source}: key 'tune.gain[{i}].key': expected a controller.* key")
+        unknown = sorted(set(g) - {"key", "low", "high", "log"})
+        if unknown:
+            raise ConfigError(
+                f"{source}: unknown key 'tune.gain[{i}].{unknown[0]}'; expected one of: "
+                "high, key, log, low"
+            )
+        if not isinstance(g.get("log", True), bool):
+            raise ConfigError(f"{source}: key 'tune.gain[{i}].log': expected true or false")
+        if g["key"] in varied or any(g["key"] == other.key for other in gains):
+            # a gain drawn by [[vary]] too would hide the candidate's value
+            raise ConfigError(
+                f"{source}: key 'tune.gain[{i}].key': {g['key']} is also in [[vary]] or tuned twice"
+            )
         low, high = g.get("low"), g.get("high")
-        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in (low, high)):
-            raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected numbers low and high")
+        if not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in (low, high)
+        ):
+            raise ConfigError(
+                f"{source}: key 'tune.gain[{i}]': expected finite numbers low and high"
+            )
         if not 0 < float(low) <= float(high):  # type: ignore[arg-type]
             raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected 0 < low <= high")
         gains.append(Vary(g["key"], "uniform", low=float(low), high=float(high)))  # type: ignore[arg-type]

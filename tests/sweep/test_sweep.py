@@ -453,3 +453,28 @@ def test_each_draw_has_its_own_noise_and_every_controller_the_same(tmp_path: Pat
     assert [r["seed"] for r in afsmc] == [r["seed"] for r in smc]
     again = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
     assert without_wall_time(again) == without_wall_time(rows)
+
+
+@pytest.mark.parametrize(
+    ("gain", "message"),
+    [
+        ("low = 3.0\nhigh = 12.0\nstep = 0.5\n", "unknown key 'tune.gain[0].step'"),
+        ('low = 3.0\nhigh = 12.0\nlog = "no"\n', "'tune.gain[0].log': expected true or false"),
+        ("low = 3.0\nhigh = inf\n", "'tune.gain[0]': expected finite numbers low and high"),
+    ],
+)
+def test_a_bad_tune_gain_table_names_the_key(gain: str, message: str) -> None:
+    text = f'[tune]\n[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\n{gain}'
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        _tune_settings(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
+
+
+def test_tune_refuses_a_gain_that_the_sweep_also_varies() -> None:
+    text = (
+        '[[vary]]\nkey = "controller.sliding.surface_gain_per_s"\ndistribution = "uniform"\n'
+        "low = 4.0\nhigh = 8.0\n"
+        '[tune]\n[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\n'
+        "high = 12.0\n"
+    )
+    with pytest.raises(ConfigError, match=re.escape("surface_gain_per_s is also in [[vary]]")):
+        _tune_settings(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
