@@ -18,7 +18,7 @@ import select
 import termios
 import tty
 
-from afsmc_hil.transport import SerialTransport
+from afsmc_hil.transport import SerialTransport, TransportError
 
 
 class PtyPort:
@@ -67,8 +67,19 @@ class PtyPort:
 
 
 def open_pty_link() -> tuple[SerialTransport, str]:
-    """A serial transport on a new pty pair, and the device path a client opens."""
-    controller_fd, terminal_fd = os.openpty()
-    tty.setraw(terminal_fd)
-    path = os.ttyname(terminal_fd)
+    """A serial transport on a new pty pair, and the device path a client opens.
+
+    TransportError when the system gives no pty (none left, /dev/pts not mounted).
+    """
+    try:
+        controller_fd, terminal_fd = os.openpty()
+    except OSError as exc:
+        raise TransportError(f"cannot open a pseudo-terminal: {exc}") from exc
+    try:
+        tty.setraw(terminal_fd)
+        path = os.ttyname(terminal_fd)
+    except (OSError, termios.error) as exc:
+        for fd in (controller_fd, terminal_fd):
+            os.close(fd)
+        raise TransportError(f"cannot set up the pseudo-terminal: {exc}") from exc
     return SerialTransport(PtyPort(controller_fd, terminal_fd, path)), path

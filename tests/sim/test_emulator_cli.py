@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import shutil
 import signal
 import subprocess
@@ -172,4 +174,17 @@ def test_an_error_is_one_line_and_exit_1(
     err = capsys.readouterr().err
     assert err.startswith("afsmc-sim: error: ")
     assert message in err
+    assert err.count("\n") == 1
+
+
+def test_a_system_without_a_free_pty_is_one_line_and_exit_1(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def no_pty() -> tuple[int, int]:
+        raise OSError(errno.ENOENT, "No such file or directory")  # /dev/ptmx missing
+
+    monkeypatch.setattr(os, "openpty", no_pty)
+    assert main(["--serial-pty"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("afsmc-sim: error: cannot open a pseudo-terminal: ")
     assert err.count("\n") == 1
