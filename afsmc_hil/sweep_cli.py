@@ -9,7 +9,23 @@ and PNG plots (metric distributions, metrics against each varied parameter). `tu
 search over the gains of the spec's `[tune]` table (the base gains are candidate 0, so it never
 returns worse gains than it was given), scoring each candidate by the worst case or the p95 of
 one metric over the spec's runs; it prints the best gains and writes them as a TOML fragment
-the daemon's config accepts.
+the daemon's config accepts. The spec's `[tune]` table, every key with its default:
+
+    [tune]
+    controller = "afsmc"                  # default: the first of the spec's controllers
+    metric = "steady_max_error_m"         # any metric key of the demo's "metrics"
+    objective = "worst"                   # or "p95"
+    candidates = 16                       # the given gains and 15 random ones
+
+    [[tune.gain]]                         # at least one; a controller.* key not in [[vary]]
+    key = "controller.sliding.min_switching_gain_m_s2"
+    low = 0.02                            # required, 0 < low <= high
+    high = 0.5                            # required
+    log = true                            # draw log-uniformly; false: uniformly
+
+A run that fails or does not settle counts as worse than any finite value of the metric.
+Ctrl-C or SIGTERM stops a sweep with the finished runs written (`runs.csv` and the summary of
+them, no plots), exit 130 or 143; it cannot be resumed.
 """
 
 from __future__ import annotations

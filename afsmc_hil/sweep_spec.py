@@ -1,16 +1,18 @@
 """Sweep specifications: which scenario, which controllers, which parameters vary, and how.
 
-A sweep spec is a TOML file:
+A sweep spec is a TOML file; every key is optional, the defaults are `base_scenario =
+"paper-circle"`, `controllers = ["afsmc"]`, `runs = 1`, `seed = 0`, `duration_s = 0.0`, no
+bounds and nothing varied. An example:
 
     base_scenario = "paper-circle"        # shipped name or path
     controllers = ["afsmc", "smc", "kanayama"]
     runs = 200                            # random draws (per grid point, when there are grids)
-    seed = 1
+    seed = 1                              # an integer >= 0
     duration_s = 0.0                      # 0: the scenario's
 
     [bounds]                              # a run that breaks one is a failure
-    settle_time_s = 2.0                   # any metric key of the demo's "metrics"
-    steady_max_error_m = 0.002
+    settle_time_s = 2.0                   # any metric key of the demo's "metrics"; a run that
+    steady_max_error_m = 0.002            #   does not settle breaks a settle_time_s bound
 
     [[vary]]
     key = "plant.chassis_mass_kg"         # a dotted scenario key; list items by index:
@@ -31,7 +33,9 @@ A sweep spec is a TOML file:
     values = [0.04, 0.1, 0.2]
 
 Distributions: uniform (low, high), normal (mean, std), choice (values: one drawn per run) and
-grid (values: the sweep runs every combination of the grids, `runs` draws at each). Draw n of a
+grid (values: the sweep runs every combination of the grids, `runs` draws at each); `relative`
+defaults to false. The key must be a number of the base scenario (defaults count); an integer
+key (`seed`, `plant.encoder_cpr`) takes choice or grid values that are whole numbers. Draw n of a
 sweep uses a generator seeded with `(seed, n)`, so the parameter sets are the same whatever the
 executor and the order runs finish in. Every controller runs on the same parameter sets.
 Unless the spec varies `seed`, each draw also sets the scenario's `seed` (encoder noise, random

@@ -11,6 +11,7 @@ import os
 import re
 import signal
 import socket
+import textwrap
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -478,3 +479,29 @@ def test_tune_refuses_a_gain_that_the_sweep_also_varies() -> None:
     )
     with pytest.raises(ConfigError, match=re.escape("surface_gain_per_s is also in [[vary]]")):
         _tune_settings(parse_sweep_spec(tomllib.loads(text), source="s.toml"))
+
+
+def test_the_documented_tune_table_is_one_tune_accepts_with_its_defaults() -> None:
+    import afsmc_hil.sweep_cli as sweep_cli
+
+    doc = sweep_cli.__doc__ or ""
+    block = doc[doc.index("every key with its default:") : doc.index("A run that fails")]
+    table = tomllib.loads(textwrap.dedent(block.split("\n", 1)[1]))
+    documented = _tune_settings(parse_sweep_spec(table, source="doc"))
+    defaults = _tune_settings(
+        parse_sweep_spec({"tune": {"gain": table["tune"]["gain"]}}, source="doc")
+    )
+    assert documented == defaults
+
+
+def test_the_documented_spec_defaults_are_the_parsed_ones() -> None:
+    import afsmc_hil.sweep_spec as sweep_spec
+
+    doc = " ".join((sweep_spec.__doc__ or "").split())
+    defaults = parse_sweep_spec({}, source="doc")
+    assert (
+        f'base_scenario = "{defaults.base_scenario}"`, '
+        f'`controllers = ["{defaults.controllers[0]}"]`, '
+        f"`runs = {defaults.runs}`, `seed = {defaults.seed}`, `duration_s = {defaults.duration_s}`"
+    ) in doc
+    assert len(defaults.controllers) == 1 and not defaults.bounds and not defaults.vary
