@@ -67,6 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--serial-pty opens its own link: give it without --interface/--channel")
     if args.left_node_id == args.right_node_id:
         parser.error(f"--left-node-id and --right-node-id are both {args.left_node_id}")
+    if args.flash_dir is not None and args.flash_dir.exists() and not args.flash_dir.is_dir():
+        # The drivers would boot in FAULT PARAMETERS on it and every save fail.
+        parser.error(f"--flash-dir {args.flash_dir}: not a directory")
     overrides = _fault_overrides(parser, args)
     try:
         return serve(args, overrides)

@@ -188,3 +188,14 @@ def test_a_system_without_a_free_pty_is_one_line_and_exit_1(
     err = capsys.readouterr().err
     assert err.startswith("afsmc-sim: error: cannot open a pseudo-terminal: ")
     assert err.count("\n") == 1
+
+
+def test_a_flash_dir_that_is_a_file_is_bad_usage_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    saved = tmp_path / "left-driver.json"
+    saved.write_text("{}", encoding="utf-8")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--flash-dir", str(saved)])
+    assert exit_info.value.code == 2
+    assert f"--flash-dir {saved}: not a directory" in capsys.readouterr().err
