@@ -9,7 +9,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.runlog import CycleRecord, RunLogWriter
+from afsmc_hil.runlog import CanRecord, CycleRecord, RunLogWriter
 
 RATE_HZ = 200.0
 PERIOD_NS = 5_000_000
@@ -60,12 +60,20 @@ def done_summary(timing: Mapping[str, Any]) -> dict[str, str]:
     return {"state": "DONE", "cause": "", "message": "", "timing": json.dumps(dict(timing))}
 
 
-def write_log(path: Path, cycles: Iterable[int], summary: Mapping[str, str] | None = None) -> Path:
-    """A run log of the given cycles, closed with `summary` (None: no summary record)."""
+def write_log(
+    path: Path,
+    cycles: Iterable[int],
+    summary: Mapping[str, str] | None = None,
+    frames: Iterable[CanRecord] = (),
+) -> Path:
+    """A run log of the given cycles, then `frames`, closed with `summary` (None: no summary
+    record)."""
     writer = RunLogWriter(
         path, epoch_offset_ns=OFFSET_NS, run_info=RUN_INFO, config={}, internal_names=()
     )
     for k in cycles:
         writer.write_cycle(cycle(k))
+    for frame in frames:
+        writer.write(frame)
     writer.close(summary)
     return path

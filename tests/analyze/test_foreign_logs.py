@@ -13,8 +13,10 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from afsmc_hil.cdr import TIME_TYPE, Field, FixedMessage
-from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
+from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING, CanRecord
+from firmware_protocol import e2e, encoder_id
 from tests.analyze.conftest import analyze
+from tests.analyze.synthetic import write_log
 
 PERIOD_NS = 5_000_000
 
@@ -124,3 +126,17 @@ def test_a_log_written_without_chunks_is_read_whole(
     code, out, _ = analyze("info", str(path))
     counts = {line.split()[0]: line.split()[1] for line in out.splitlines() if "messages" in line}
     assert counts[TOPIC_CONTROLLER] == str(short_afsmc["timing"]["cycles"])
+
+
+def test_crc_rejections_in_a_log_without_its_timing_channel_are_counted_per_second(
+    tmp_path: Path,
+) -> None:
+    # An ENCODER frame of the left driver whose CRC byte is wrong, 0.5 s into a 2 s run.
+    bad_frame = CanRecord(100 * PERIOD_NS, False, encoder_id(1), bytes(8))
+    assert e2e.profile2_crc(encoder_id(1), bytes(8)) != 0
+    run = write_log(tmp_path / "run.mcap", range(400), frames=[bad_frame])
+    path = _rewrite(run, tmp_path / "filtered.mcap", skip_topic=TOPIC_TIMING)
+    code, out, err = analyze("report", str(path), "--out", str(tmp_path / "r"), "--json")
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["frames"]["crc_rejections"] == record["timing"]["crc_errors"] == 1

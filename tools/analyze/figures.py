@@ -173,20 +173,20 @@ def _encoder_crc_times(run: RunLog) -> np.ndarray:
 
 
 def frame_health(run: RunLog) -> FrameHealth:
+    """Per second of the cycles' span (the timing channel's, else the controller's); frames
+    received before the first cycle or after the last count in the first or last second."""
     timing = run.columns(TOPIC_TIMING)
-    t0 = int(timing["log_time_ns"][0]) if timing.get("log_time_ns", np.zeros(0)).size else 0
-    crc_times = _encoder_crc_times(run)
-    last = max(
-        int(timing["log_time_ns"][-1])
-        if "log_time_ns" in timing and timing["log_time_ns"].size
-        else t0,
-        int(crc_times.max()) if crc_times.size else t0,
-    )
+    cycle_times = timing.get("log_time_ns", np.zeros(0, dtype=np.int64))
+    if not cycle_times.size:
+        cycle_times = run.columns(TOPIC_CONTROLLER).get("log_time_ns", cycle_times)
+    t0 = int(cycle_times[0]) if cycle_times.size else 0
+    last = int(cycle_times[-1]) if cycle_times.size else t0
     n = max(1, (last - t0) // 1_000_000_000 + 1)
     missed: np.ndarray = np.zeros(n)
     if "encoder_missed" in timing:
         sec = np.clip((timing["log_time_ns"] - t0) // 1_000_000_000, 0, n - 1)
         missed = np.bincount(sec, weights=timing["encoder_missed"], minlength=n)
+    crc_times = _encoder_crc_times(run)
     crc_sec = np.clip((crc_times - t0) // 1_000_000_000, 0, n - 1)
     crc = np.bincount(crc_sec, minlength=n).astype(float)
     return FrameHealth(np.arange(n), missed, crc)
