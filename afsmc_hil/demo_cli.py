@@ -103,6 +103,11 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         raise ConfigError(f"--scenario: {exc}") from None
     base = config_for_scenario(args.scenario, bus={"interface": "virtual"}, loop=loop)
+    if args.duration is not None and args.duration * base.rate_hz < 1.0:
+        raise ConfigError(
+            f"--duration: {args.duration:g} s is shorter than one control period "
+            f"({1e3 / base.rate_hz:g} ms at {base.rate_hz:g} Hz): the metrics need two samples"
+        )
     log_dir = None if args.no_log else usable_log_directory(args.log_dir, "--log-dir")
     scenario = base.scenario
     names = list(CONTROLLERS) if args.compare else [args.controller or scenario.controller.type]
@@ -118,9 +123,9 @@ def run(args: argparse.Namespace) -> int:
             stop_on_signals=True,
         )
         if run.result.exit_code != 0 or run.metrics is None:
+            why = run.result.message or "too short for the metrics"
             print(
-                f"afsmc-hil demo: {name} run ended in {run.result.state.value}: "
-                f"{run.result.message}",
+                f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}",
                 file=sys.stderr,
             )
             return 1

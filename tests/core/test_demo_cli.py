@@ -139,6 +139,10 @@ def test_the_table_says_the_duration_the_runs_had(capsys: pytest.CaptureFixture[
     [
         (["--scenario", "no-such-scenario"], "--scenario: unknown scenario 'no-such-scenario'"),
         (["--duration", "inf"], "--duration: expected a positive number of seconds, got inf"),
+        (
+            ["--duration", "0.001"],
+            "--duration: 0.001 s is shorter than one control period (5 ms at 200 Hz)",
+        ),
     ],
 )
 def test_a_bad_option_is_an_error_naming_the_option(
