@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from afsmc_hil import demo_cli, run_cli, sweep_cli
-from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
+from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.log_sink import LogSinkError
 from afsmc_hil.transport import TransportError
@@ -19,6 +19,7 @@ EXIT_INTERRUPTED = 130
 Handler = Callable[[argparse.Namespace], int]
 
 
+@quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser(PROG, "AFSMC trajectory-tracking daemon for differential-drive robots.")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")

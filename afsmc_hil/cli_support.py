@@ -3,15 +3,50 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import os
+import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import ParamSpec
 
 from afsmc_hil import __version__
 from afsmc_hil.errors import ConfigError
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
+"""What the shell shows for a program that wrote to a pipe whose reader had gone (`| head`)."""
+
+_P = ParamSpec("_P")
+
+
+def quiet_on_broken_pipe(main: Callable[_P, int]) -> Callable[_P, int]:
+    """`main`, ending with EXIT_BROKEN_PIPE and no traceback when its output's reader has gone
+    (`afsmc-analyze export --csv - | head`). What a `finally` does on the way (a motion's stop
+    sequence, a log's close) has run by then."""
+
+    @functools.wraps(main)
+    def wrapped(*args: _P.args, **kwargs: _P.kwargs) -> int:
+        try:
+            try:
+                code = main(*args, **kwargs)
+            except SystemExit:  # argparse's --help, --version and usage errors
+                sys.stdout.flush()
+                raise
+            sys.stdout.flush()  # here, not at exit, where the error would be a traceback
+            return code
+        except BrokenPipeError:
+            # Python would flush stdout again at exit and print the error: point it elsewhere.
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            except (OSError, ValueError):  # no real file behind stdout (a test's capture)
+                pass
+            return EXIT_BROKEN_PIPE
+
+    return wrapped
 
 
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:

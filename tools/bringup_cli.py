@@ -18,7 +18,7 @@ import contextlib
 import sys
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
+from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
 from afsmc_hil.errors import AfsmcHilError
 from firmware_protocol import ProtocolError
 
@@ -64,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
     arguments = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
