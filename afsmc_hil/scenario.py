@@ -167,6 +167,10 @@ def read_scenario_table(
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ScenarioError(f"{path}: cannot read the scenario: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(
+                f"{path}: not UTF-8 text, as TOML must be (byte {exc.start}: {exc.reason})"
+            ) from None
         return _parse_toml(text, source=str(path)), str(path), path.stem
     resource = resources.files(SHIPPED_PACKAGE) / f"{name_or_path}.toml"
     if not resource.is_file():

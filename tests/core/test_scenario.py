@@ -190,6 +190,13 @@ def test_a_missing_file_is_a_scenario_error(tmp_path: Path) -> None:
         load_scenario(str(tmp_path / "absent.toml"))
 
 
+def test_a_file_that_is_not_utf8_is_a_scenario_error(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes("duration_s = 3.0  # r\u00e9glage\n".encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"latin1\.toml: not UTF-8 text"):
+        load_scenario(str(path))
+
+
 def test_an_unknown_name_lists_the_shipped_scenarios() -> None:
     with pytest.raises(ScenarioError, match=r"unknown scenario 'circle'.*paper-circle"):
         load_scenario("circle")

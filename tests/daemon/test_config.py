@@ -75,6 +75,13 @@ def test_a_missing_config_file_is_named(tmp_path: Path) -> None:
         load_config(tmp_path / "nope.toml")
 
 
+def test_a_config_file_that_is_not_utf8_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('scenario = "paper-circle"  # r\u00e9glage\n'.encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"latin1\.toml: not UTF-8 text, as TOML must be"):
+        load_config(path)
+
+
 def test_the_schema_documents_every_daemon_key_with_unit_and_default() -> None:
     table = config_schema_markdown()
     assert "| `loop.rate_hz` | number | Hz | 0.0 |" in table
