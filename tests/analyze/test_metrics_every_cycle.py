@@ -4,14 +4,18 @@ daemon's summary and in the analysis of its log."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 from pathlib import Path
 from typing import Any
 
+import matplotlib.image as plt_image
 import numpy as np
 import pytest
 
+from afsmc_hil.cli import main as afsmc_hil_main
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import tracking_metrics
@@ -122,3 +126,30 @@ def test_a_run_without_any_pose_has_no_error_figures() -> None:
     )
     assert m.settle_time_s is None and math.isnan(m.rmse_m) and math.isnan(m.iae_m_s)
     assert m.peak_torque_nm == pytest.approx(0.1)
+
+
+LINE_BLUE = np.array([0x1F, 0x77, 0xB4]) / 255  # matplotlib's first line colour
+
+
+def _draws_a_line_across(png: Path) -> bool:
+    """Whether the first line's colour covers more pixels than half the image is wide (its
+    legend entry alone covers a few dozen)."""
+    image = plt_image.imread(png)[:, :, :3]
+    pixels = int(np.all(np.abs(image - LINE_BLUE) < 0.08, axis=2).sum())
+    return pixels > int(image.shape[1]) // 2
+
+
+def test_at_1khz_the_report_draws_the_error_and_tracking_lines(tmp_path: Path) -> None:
+    # In lockstep at 1 kHz as well, only every few cycles have a true pose: the lines join
+    # those cycles instead of breaking at the NaN between each two (which drew nothing).
+    text = (Path(__file__).parents[2] / "scenarios" / "paper-circle.toml").read_text()
+    scenario = tmp_path / "circle-1khz.toml"
+    scenario.write_text(text.replace("control_rate_hz = 200.0", "control_rate_hz = 1000.0"))
+    argv = ["demo", "--scenario", str(scenario), "--duration", "2", "--log-dir", str(tmp_path)]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert afsmc_hil_main(argv) == 0
+    (log,) = tmp_path.glob("*.mcap")
+    code, _, err = analyze("report", str(log), "--out", str(tmp_path / "report"))
+    assert code == 0, err
+    for name in ("errors.png", "tracking_x.png", "tracking_y.png"):
+        assert _draws_a_line_across(tmp_path / "report" / name), name

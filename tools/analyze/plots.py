@@ -45,7 +45,9 @@ def trajectory(runs: Sequence[tuple[str, Samples]], path: Path, title: str) -> P
         k = _thin(s.t_s.size)
         ax.plot(s.estimate[k, 0], s.estimate[k, 1], label=f"{label} estimate")
         if s.has_true:
-            ax.plot(s.true[k, 0], s.true[k, 1], ":", label=f"{label} true pose")
+            true = _posed(s)[1]
+            k = _thin(true.shape[0])
+            ax.plot(true[k, 0], true[k, 1], ":", label=f"{label} true pose")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -55,8 +57,14 @@ def trajectory(runs: Sequence[tuple[str, Samples]], path: Path, title: str) -> P
     return _save(fig, path)
 
 
-def _actual(s: Samples) -> np.ndarray:
-    return s.true if s.has_true else s.estimate
+def _posed(s: Samples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time, pose and reference of the cycles with a pose: the true pose when logged (above
+    200 Hz only every few cycles have one, and a line through NaNs draws nothing), else the
+    estimate."""
+    if not s.has_true:
+        return s.t_s, s.estimate, s.reference
+    rows = ~np.isnan(s.true).any(axis=1)
+    return s.t_s[rows], s.true[rows], s.reference[rows]
 
 
 def tracking(runs: Sequence[tuple[str, Samples]], axis: int, path: Path) -> Path:
@@ -67,8 +75,9 @@ def tracking(runs: Sequence[tuple[str, Samples]], axis: int, path: Path) -> Path
     k = _thin(first.t_s.size)
     ax.plot(first.t_s[k], first.reference[k, axis], "k--", label=f"reference {name}_r")
     for label, s in runs:
-        k = _thin(s.t_s.size)
-        ax.plot(s.t_s[k], _actual(s)[k, axis], label=f"{label} {name}")
+        t_s, pose, _ = _posed(s)
+        k = _thin(t_s.size)
+        ax.plot(t_s[k], pose[k, axis], label=f"{label} {name}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"{name} [m]")
     ax.set_title(f"tracking along {name.upper()}")
@@ -81,12 +90,12 @@ def errors(runs: Sequence[tuple[str, Samples]], path: Path) -> Path:
     """Position error e_A and wrapped heading error over time."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for label, s in runs:
-        k = _thin(s.t_s.size)
-        pose = _actual(s)
-        e = np.hypot(pose[:, 0] - s.reference[:, 0], pose[:, 1] - s.reference[:, 1])
-        heading = np.remainder(s.reference[:, 2] - pose[:, 2] + np.pi, 2 * np.pi) - np.pi
-        top.plot(s.t_s[k], e[k] * 1e3, label=label)
-        bottom.plot(s.t_s[k], heading[k], label=label)
+        t_s, pose, ref = _posed(s)
+        k = _thin(t_s.size)
+        e = np.hypot(pose[:, 0] - ref[:, 0], pose[:, 1] - ref[:, 1])
+        heading = np.remainder(ref[:, 2] - pose[:, 2] + np.pi, 2 * np.pi) - np.pi
+        top.plot(t_s[k], e[k] * 1e3, label=label)
+        bottom.plot(t_s[k], heading[k], label=label)
     top.set_ylabel("position error e_A [mm]")
     top.set_yscale("symlog", linthresh=0.01)
     bottom.set_ylabel("heading error [rad]")
