@@ -191,6 +191,14 @@ def run_on_emulator(
     CLI's demo); call it from the main thread then.
     """
     bus = config.settings.bus
+    # Checked before any bus is opened: a configuration the emulator refuses leaves none open.
+    emulator_config = EmulatorConfig.from_scenario(
+        config.scenario,
+        control_period_s=1.0 / config.rate_hz,  # loop.rate_hz may override the scenario's
+        left_node_id=bus.left_node_id,
+        right_node_id=bus.right_node_id,
+        faults=faults,
+    )
     emulator_side: Transport
     daemon_side: Transport
     if link == "pipe":
@@ -201,17 +209,12 @@ def run_on_emulator(
         daemon_side = CanTransport(can.Bus(interface="virtual", channel=channel))
     else:
         raise ValueError(f"link: expected 'virtual' or 'pipe', got {link!r}")
-    emulator = RobotEmulator(
-        emulator_side,
-        EmulatorConfig.from_scenario(
-            config.scenario,
-            control_period_s=1.0 / config.rate_hz,  # loop.rate_hz may override the scenario's
-            left_node_id=bus.left_node_id,
-            right_node_id=bus.right_node_id,
-            faults=faults,
-        ),
-        lockstep=not realtime,
-    )
+    try:
+        emulator = RobotEmulator(emulator_side, emulator_config, lockstep=not realtime)
+    except BaseException:
+        daemon_side.close()
+        emulator_side.close()
+        raise
     clock: Clock
     transport: Transport
     if realtime:
