@@ -177,6 +177,9 @@ class SerialTransport:
         self.decoder = SerialDecoder()
         self._pending: deque[Frame] = deque()
         self.rejected = 0
+        # PROTOCOL.md section 9: one 0x00 before the first packet, so that a receiver that
+        # caught the line mid-run (or garbage before it) takes that packet whole.
+        self._lead_delimiter = True
         # A port with a file descriptor (a tty, a pty) is waited on with select and read with
         # os.read: setting pyserial's timeout before each read would reconfigure the port
         # (a tcsetattr) every time, hundreds of microseconds per control cycle.
@@ -186,6 +189,9 @@ class SerialTransport:
 
     def send(self, frame: Frame) -> None:
         packet = encode_serial(frame)
+        if self._lead_delimiter:
+            packet = b"\x00" + packet
+            self._lead_delimiter = False
         try:
             if self._fd is not None:
                 # One os.write takes a whole packet in the common case, at a third of pyserial's

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import select
 import uuid
 
 import can
@@ -114,7 +115,17 @@ def test_serial_transport_reads_frames_through_garbage_on_a_pty() -> None:
         assert transport.recv(1.0) == Frame(0x041, bytes(8))
         assert transport.dropped == 1
         transport.send(Frame(0x002, b"\x01\x02"))
-        assert os.read(controller, 64) == encode_serial(Frame(0x002, b"\x01\x02"))
+        transport.send(Frame(0x001, b"\x07"))
+        # One 0x00 before the first packet (PROTOCOL.md section 9), none after.
+        expected = (
+            b"\x00"
+            + encode_serial(Frame(0x002, b"\x01\x02"))
+            + encode_serial(Frame(0x001, b"\x07"))
+        )
+        written = b""
+        while len(written) < len(expected) and select.select([controller], [], [], 1.0)[0]:
+            written += os.read(controller, 64)
+        assert written == expected
         assert transport.recv(0.05) is None
     finally:
         transport.close()
