@@ -13,7 +13,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser
+from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
 
 from .analyze import check, compare, export, info, report
 from .analyze.errors import AnalysisError, UnreadableLog
@@ -21,6 +21,7 @@ from .analyze.errors import AnalysisError, UnreadableLog
 PROG = "afsmc-analyze"
 
 
+@quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser(PROG, "Analyse afsmc-hil MCAP run logs.")
     subparsers = parser.add_subparsers(dest="name", required=True, metavar="COMMAND")
@@ -35,6 +36,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         print(f"{PROG}: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        raise  # the reader of our output has gone: no message (quiet_on_broken_pipe)
     except (AnalysisError, OSError, ValueError) as exc:
         if args.debug:
             traceback.print_exc()

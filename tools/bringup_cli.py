@@ -82,6 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        raise  # the reader of our output has gone: no message (quiet_on_broken_pipe)
     except (BringupError, ProtocolError, AfsmcHilError, OSError) as exc:
         if args.debug:
             raise

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -78,3 +80,17 @@ def test_check_on_a_bring_up_log_says_it_has_no_control_cycles(tmp_path: Path) -
     path = _bringup_log(tmp_path / "bringup.mcap")
     code, _, err = analyze("check", str(path), "--max-log-drops", "0")
     assert code == 1 and "a log of afsmc-bringup, which has no control cycles" in err
+
+
+def test_info_into_a_pipe_whose_reader_has_gone_ends_quietly(short_afsmc: dict[str, Any]) -> None:
+    """`afsmc-analyze info RUN.mcap | head -1`: no traceback, the shell's code for SIGPIPE."""
+    script = Path(sys.executable).parent / "afsmc-analyze"
+    proc = subprocess.Popen(
+        [str(script), "info", short_afsmc["log"]], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    proc.stderr.close()
+    assert proc.wait(timeout=120) == 141
+    assert err == ""
