@@ -147,7 +147,9 @@ class DriverLink:
 
 @dataclass
 class Timing:
-    """Per-cycle timing of the RUNNING phase, kept compactly for the summary.
+    """Per-cycle timing, kept compactly for the summary: the lateness and compute samples (and
+    so `cycles`) of the RUNNING phase; `overruns` of the whole loop, arming and stop included,
+    as the drivers' encoder misses are.
 
     A cycle's samples are appended until there are `limit` of them; then each one takes the
     place of the oldest (`overwrite_oldest`), so that only the last `limit` cycles are kept.
