@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import copy
 import csv
+import itertools
 import math
 import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Generator, Iterable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -49,9 +50,11 @@ class RunTask:
     bounds: tuple[tuple[str, float], ...]
 
 
-def tasks(spec: SweepSpec) -> list[RunTask]:
+def tasks(spec: SweepSpec) -> Iterator[RunTask]:
     """Every run of the sweep, in a fixed order; `relative` values already resolved, and the
-    scenario's `seed` (noise, random faults) drawn for each draw unless the spec varies it."""
+    scenario's `seed` (noise, random faults) drawn for each draw unless the spec varies it.
+    The spec is checked against its scenario here; the runs are made as they are taken, so
+    a sweep of millions starts at once and holds only the runs in flight."""
     base_doc, base_source, name = read_scenario_table(spec.base_scenario)
     base = parse_scenario(base_doc, source=base_source, name=name)
     # a key the scenario does not have, or an integer key given fractions, would fail every
@@ -75,7 +78,12 @@ def tasks(spec: SweepSpec) -> list[RunTask]:
             integers.add(v.key)
         base_values[v.key] = float(value)
     relative = {v.key for v in spec.vary if v.relative}
-    out: list[RunTask] = []
+    return _runs(spec, base_values, integers, relative)
+
+
+def _runs(
+    spec: SweepSpec, base_values: dict[str, float], integers: set[str], relative: set[str]
+) -> Iterator[RunTask]:
     for draw, values in spec.parameter_sets():
         resolved = tuple(
             (k, int(x) if k in integers else base_values[k] * x if k in relative else x)
@@ -86,17 +94,14 @@ def tasks(spec: SweepSpec) -> list[RunTask]:
             run_seed = np.random.default_rng([spec.seed, draw, 1]).integers(2**31)
             resolved += (("seed", int(run_seed)),)
         for controller in spec.controllers:
-            out.append(
-                RunTask(
-                    draw,
-                    controller,
-                    resolved,
-                    spec.base_scenario,
-                    spec.duration_s,
-                    tuple(spec.bounds.items()),
-                )
+            yield RunTask(
+                draw,
+                controller,
+                resolved,
+                spec.base_scenario,
+                spec.duration_s,
+                tuple(spec.bounds.items()),
             )
-    return out
 
 
 def run_task(task: RunTask) -> dict[str, Any]:
@@ -149,7 +154,7 @@ def _show(value: object) -> str:
 
 
 class Executor(Protocol):
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
+    def map_unordered(self, tasks: Iterable[RunTask]) -> Generator[dict[str, Any], None, None]:
         """The rows of `tasks` as they finish; closing the generator cancels the rest."""
         ...
 
@@ -157,7 +162,7 @@ class Executor(Protocol):
 class SerialExecutor:
     """Every run in this process, one after the other."""
 
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
+    def map_unordered(self, tasks: Iterable[RunTask]) -> Generator[dict[str, Any], None, None]:
         for task in tasks:
             yield run_task(task)
 
@@ -173,17 +178,32 @@ class PoolExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
 
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
+    def map_unordered(self, tasks: Iterable[RunTask]) -> Generator[dict[str, Any], None, None]:
         pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_worker_signals)
+        todo = iter(tasks)
+        in_flight: set[Future[dict[str, Any]]] = set()
         try:
-            futures: list[Future[dict[str, Any]]] = [pool.submit(run_task, t) for t in tasks]
-            for future in as_completed(futures):
-                yield future.result()
+            while True:
+                for task in itertools.islice(
+                    todo, IN_FLIGHT_PER_WORKER * self.workers - len(in_flight)
+                ):
+                    in_flight.add(pool.submit(run_task, task))
+                if not in_flight:
+                    return
+                done, in_flight = wait(in_flight, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield future.result()
         finally:
             # on an interrupt, the runs not started are dropped and the workers end after
             # the one they are in, so none outlives the sweep
             pool.shutdown(wait=True, cancel_futures=True)
 
+
+IN_FLIGHT_PER_WORKER = 4
+"""Runs handed to a local pool ahead of the results, per worker."""
+
+DASK_IN_FLIGHT = 4096
+"""Runs handed to a Dask scheduler ahead of the results: enough for a large cluster."""
 
 CONNECT_TIMEOUT_S = 30
 """How long a Dask sweep waits for its scheduler to answer."""
@@ -202,15 +222,22 @@ class DaskExecutor:
                 f"--dask {address}: no Dask scheduler answers there ({exc})"
             ) from exc
 
-    def map_unordered(self, tasks: Sequence[RunTask]) -> Generator[dict[str, Any], None, None]:
+    def map_unordered(self, tasks: Iterable[RunTask]) -> Generator[dict[str, Any], None, None]:
         from distributed import as_completed as dask_as_completed
 
-        futures = self.client.map(run_task, list(tasks), pure=False)
+        todo = iter(tasks)
+        first = [self._submit(t) for t in itertools.islice(todo, DASK_IN_FLIGHT)]
+        in_flight = dask_as_completed(first)  # type: ignore[no-untyped-call]
         try:
-            for future in dask_as_completed(futures):  # type: ignore[no-untyped-call]
+            for future in in_flight:
                 yield future.result()
+                for task in itertools.islice(todo, 1):
+                    in_flight.add(self._submit(task))  # type: ignore[no-untyped-call]
         finally:
-            self.client.cancel(futures)  # type: ignore[no-untyped-call]
+            self.client.cancel(list(in_flight.futures))  # type: ignore[no-untyped-call]
+
+    def _submit(self, task: RunTask) -> Any:
+        return self.client.submit(run_task, task, pure=False)
 
     def close(self) -> None:
         self.client.close()  # type: ignore[no-untyped-call]
@@ -259,6 +286,7 @@ def run_sweep(
     """Every row of the sweep, sorted by (draw, controller order). A KeyboardInterrupt
     (Ctrl-C) while it runs is a `SweepInterrupted` with the rows of the runs that finished."""
     todo = tasks(spec)
+    total = spec.total_runs
     rows: list[dict[str, Any]] = []
     order = {name: i for i, name in enumerate(spec.controllers)}
     results = executor.map_unordered(todo)
@@ -270,7 +298,7 @@ def run_sweep(
     except KeyboardInterrupt:
         results.close()
         rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
-        raise SweepInterrupted(rows, len(todo)) from None
+        raise SweepInterrupted(rows, total) from None
     rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
     return rows
 

@@ -505,3 +505,30 @@ def test_the_documented_spec_defaults_are_the_parsed_ones() -> None:
         f"`runs = {defaults.runs}`, `seed = {defaults.seed}`, `duration_s = {defaults.duration_s}`"
     ) in doc
     assert len(defaults.controllers) == 1 and not defaults.bounds and not defaults.vary
+
+
+def test_a_sweep_of_a_billion_runs_starts_at_once_and_can_be_stopped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import afsmc_hil.sweep as sweep_module
+
+    def run(task: RunTask) -> dict[str, Any]:
+        return {"draw": task.draw, "controller": task.controller, "failed": False}
+
+    monkeypatch.setattr(sweep_module, "run_task", run)
+    spec = load_sweep_spec(spec_file(tmp_path, SPEC.replace("runs = 3", "runs = 1000000000")))
+    done: list[dict[str, Any]] = []
+
+    def stop_after_three(row: dict[str, Any]) -> None:
+        done.append(row)
+        if len(done) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted) as stopped:
+        run_sweep(spec, SerialExecutor(), progress=stop_after_three)
+    assert stopped.value.total == 2 * 10**9
+    assert [(r["draw"], r["controller"]) for r in stopped.value.rows] == [
+        (0, "afsmc"),
+        (0, "smc"),
+        (1, "afsmc"),
+    ]
