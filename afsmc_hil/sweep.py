@@ -126,7 +126,9 @@ def run_task(task: RunTask) -> dict[str, Any]:
         reason = ""
         if run.result.exit_code != 0:
             reason = f"{run.result.state.value}: {run.result.message}"
-        elif not metrics or not _finite(metrics.get("rmse_m")):
+        elif run.metrics is None:
+            reason = "too short: fewer than 2 control cycles, no figures of merit"
+        elif not _finite(metrics.get("rmse_m")):
             reason = "diverged: no finite tracking error"
         else:
             broken = [

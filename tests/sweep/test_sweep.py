@@ -532,3 +532,13 @@ def test_a_sweep_of_a_billion_runs_starts_at_once_and_can_be_stopped(
         (0, "smc"),
         (1, "afsmc"),
     ]
+
+
+def test_a_run_too_short_for_figures_of_merit_says_so_rather_than_diverged(
+    tmp_path: Path,
+) -> None:
+    text = 'controllers = ["afsmc"]\nruns = 1\nduration_s = 0.001\n'
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    assert [r["reason"] for r in rows] == [
+        "too short: fewer than 2 control cycles, no figures of merit"
+    ]
