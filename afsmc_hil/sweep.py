@@ -301,6 +301,10 @@ def run_sweep(
         results.close()
         rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
         raise SweepInterrupted(rows, total) from None
+    except Exception as exc:  # the executor itself: a worker killed (out of memory), a cluster gone
+        results.close()
+        rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
+        raise SweepBroken(rows, total, f"{type(exc).__name__}: {str(exc).rstrip('.')}") from exc
     rows.sort(key=lambda r: (r["draw"], order[r["controller"]]))
     return rows
 
@@ -310,6 +314,15 @@ class SweepInterrupted(KeyboardInterrupt):
 
     def __init__(self, rows: list[dict[str, Any]], total: int) -> None:
         super().__init__(f"interrupted after {len(rows)} of {total} runs")
+        self.rows = rows
+        self.total = total
+
+
+class SweepBroken(AfsmcHilError):
+    """A sweep whose executor failed (not a run: those are failed rows) before its last run."""
+
+    def __init__(self, rows: list[dict[str, Any]], total: int, reason: str) -> None:
+        super().__init__(f"sweep stopped after {len(rows)} of {total} runs: {reason}")
         self.rows = rows
         self.total = total
 

@@ -54,6 +54,7 @@ from afsmc_hil.sweep import (
     PoolExecutor,
     Progress,
     SerialExecutor,
+    SweepBroken,
     SweepInterrupted,
     percentile,
     run_sweep,
@@ -178,6 +179,13 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 128 + (signals[-1] if signals else signal.SIGINT)
+        except SweepBroken as broken:
+            progress.end()
+            _write_tables(args.out, broken.rows, spec)
+            raise AfsmcHilError(
+                f"{broken}; the finished ones are in {args.out / 'runs.csv'}, summary.csv and "
+                "summary.json (no plots)"
+            ) from broken
         finally:
             if isinstance(executor, DaskExecutor):
                 executor.close()

@@ -13,7 +13,8 @@ import signal
 import socket
 import textwrap
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Generator, Iterable
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from afsmc_hil.sweep import (
     SerialExecutor,
     SweepInterrupted,
     run_sweep,
+    run_task,
     summarise,
     tasks,
 )
@@ -542,3 +544,37 @@ def test_a_run_too_short_for_figures_of_merit_says_so_rather_than_diverged(
     assert [r["reason"] for r in rows] == [
         "too short: fewer than 2 control cycles, no figures of merit"
     ]
+
+
+class DyingPool:
+    """A pool whose third run kills its worker, as the kernel's OOM killer would."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers
+
+    def map_unordered(self, tasks: Iterable[RunTask]) -> Generator[dict[str, Any], None, None]:
+        for n, task in enumerate(tasks):
+            if n == 2:
+                raise BrokenProcessPool("A process in the process pool was terminated abruptly")
+            yield run_task(task)
+
+
+def test_a_worker_that_dies_keeps_the_runs_that_finished_and_is_one_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import afsmc_hil.sweep_cli as sweep_cli
+
+    monkeypatch.setattr(sweep_cli, "PoolExecutor", DyingPool)
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--jobs", "2"]) == 1
+    err = capsys.readouterr().err
+    assert err == (
+        "afsmc-hil: error: sweep stopped after 2 of 6 runs: BrokenProcessPool: A process in the "
+        f"process pool was terminated abruptly; the finished ones are in {out / 'runs.csv'}, "
+        "summary.csv and summary.json (no plots)\n"
+    )
+    with (out / "runs.csv").open(newline="") as f:
+        assert [(r["draw"], r["controller"]) for r in csv.DictReader(f)] == [
+            ("0", "afsmc"),
+            ("0", "smc"),
+        ]
