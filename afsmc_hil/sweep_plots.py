@@ -1,4 +1,8 @@
-"""Plots of a sweep: metric distributions per controller, and metrics against each parameter."""
+"""Plots of a sweep: metric distributions per controller, and metrics against each parameter.
+
+A run that tracked but never settled has no settling time to draw: the settling-time plots
+count such runs in their legend and mark them with an x along the top of the scatter plots.
+"""
 
 from __future__ import annotations
 
@@ -32,6 +36,21 @@ def _values(rows: Sequence[dict[str, Any]], controller: str, key: str) -> list[f
     ]
 
 
+def _never_settled(rows: Sequence[dict[str, Any]], controller: str) -> list[dict[str, Any]]:
+    return [
+        r
+        for r in rows
+        if r["controller"] == controller
+        and r.get("settle_time_s") is None
+        and isinstance(r.get("rmse_m"), int | float)
+        and math.isfinite(r["rmse_m"])
+    ]
+
+
+def _label(controller: str, runs: int, unsettled: int) -> str:
+    return f"{controller} ({runs} runs" + (f", {unsettled} never settled)" if unsettled else ")")
+
+
 def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> list[Path]:
     """PNG files in `out/plots/`; returns their paths."""
     folder = out / "plots"
@@ -39,10 +58,12 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
     written: list[Path] = []
     for metric, label in PLOTTED.items():
         fig, ax = plt.subplots(figsize=(6, 4))
-        for controller in spec.controllers:
+        for i, controller in enumerate(spec.controllers):
             values = _values(rows, controller, metric)
-            if values:
-                ax.hist(values, bins=20, alpha=0.5, label=f"{controller} ({len(values)} runs)")
+            unsettled = len(_never_settled(rows, controller)) if metric == "settle_time_s" else 0
+            if values or unsettled:
+                legend = _label(controller, len(values), unsettled)
+                ax.hist(values, bins=20, alpha=0.5, color=f"C{i}", label=legend)
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
         ax.set_title(f"{metric} over the sweep")
@@ -55,7 +76,7 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
         written.append(path)
         for vary in spec.vary:
             fig, ax = plt.subplots(figsize=(6, 4))
-            for controller in spec.controllers:
+            for i, controller in enumerate(spec.controllers):
                 pairs = [
                     (float(r[vary.key]), float(r[metric]))
                     for r in rows
@@ -65,7 +86,17 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
                 ]
                 if pairs:
                     xs, ys = zip(*pairs, strict=True)
-                    ax.scatter(xs, ys, s=10, alpha=0.7, label=controller)
+                    ax.scatter(xs, ys, s=10, alpha=0.7, color=f"C{i}", label=controller)
+                never = _never_settled(rows, controller) if metric == "settle_time_s" else []
+                if never:
+                    ax.scatter(
+                        [float(r[vary.key]) for r in never],
+                        [0.97] * len(never),
+                        marker="x",
+                        color=f"C{i}",
+                        transform=ax.get_xaxis_transform(),  # x in data, y along the top
+                        label=f"{controller} never settled ({len(never)})",
+                    )
             ax.set_xlabel(vary.key)
             ax.set_ylabel(label)
             ax.set_title(f"{metric} against {vary.key}")

@@ -578,3 +578,31 @@ def test_a_worker_that_dies_keeps_the_runs_that_finished_and_is_one_error(
             ("0", "afsmc"),
             ("0", "smc"),
         ]
+
+
+def test_the_settling_time_plots_show_the_runs_that_never_settled(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from matplotlib.figure import Figure
+
+    from afsmc_hil.sweep_plots import write_plots
+
+    legends: dict[str, list[str]] = {}
+
+    def record(fig: Figure, path: Path, **_kwargs: Any) -> None:
+        legend = fig.axes[0].get_legend()
+        legends[Path(path).name] = [t.get_text() for t in legend.get_texts()] if legend else []
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    spec = load_sweep_spec(spec_file(tmp_path))
+    others = {"disturbance.force_n.constant": 0.0, "initial_pose.x_m": 0.2}
+    rows = [
+        {**tracked("afsmc", 1.1), "plant.chassis_mass_kg": 0.9, **others},
+        {**tracked("afsmc", None), "plant.chassis_mass_kg": 1.2, **others},
+    ]
+    write_plots(tmp_path, rows, spec)
+    assert legends["dist_settle_time_s.png"] == ["afsmc (1 runs, 1 never settled)"]
+    assert legends["settle_time_s_vs_plant_chassis_mass_kg.png"] == [
+        "afsmc",
+        "afsmc never settled (1)",
+    ]
