@@ -299,20 +299,13 @@ def _score(values: list[float | None], objective: str) -> float:
     return scored[-1] if objective == "worst" else percentile(scored, 95)
 
 
-def run_tune_command(args: argparse.Namespace) -> int:
-    spec = load_sweep_spec(args.spec)
-    settings = _tune_settings(spec)
-    if args.out is not None:
-        _usable_file(args.out)
-    doc, source, name = read_scenario_table(spec.base_scenario)
-    base = parse_scenario(doc, source=source, name=name)
-    rng = np.random.default_rng([spec.seed, 7919])
-    candidates: list[dict[str, float]] = [
-        {
-            g.key: effective_value(base, g.key, where=f"{spec.source}: key 'tune.gain[{i}].key'")
-            for i, g in enumerate(settings.gains)
-        }
-    ]
+def _candidates(
+    given: dict[str, float], settings: TuneSettings, seed: int
+) -> Iterator[dict[str, float]]:
+    """The given gains, then random ones: made one at a time, so a search of any size starts
+    at once."""
+    yield given
+    rng = np.random.default_rng([seed, 7919])
     for _ in range(settings.candidates - 1):
         cand = {}
         for g in settings.gains:
@@ -320,18 +313,32 @@ def run_tune_command(args: argparse.Namespace) -> int:
                 cand[g.key] = float(math.exp(rng.uniform(math.log(g.low), math.log(g.high))))
             else:
                 cand[g.key] = float(rng.uniform(g.low, g.high))
-        candidates.append(cand)
+        yield cand
+
+
+def run_tune_command(args: argparse.Namespace) -> int:
+    spec = load_sweep_spec(args.spec)
+    settings = _tune_settings(spec)
+    if args.out is not None:
+        _usable_file(args.out)
+    doc, source, name = read_scenario_table(spec.base_scenario)
+    base = parse_scenario(doc, source=source, name=name)
+    given = {
+        g.key: effective_value(base, g.key, where=f"{spec.source}: key 'tune.gain[{i}].key'")
+        for i, g in enumerate(settings.gains)
+    }
     executor = _executor(args)
     runs_each = (
         math.prod(len(v.values) for v in spec.grids) * spec.runs if spec.grids else spec.runs
     )
-    progress = Progress(runs_each * len(candidates))
-    results: list[tuple[float, dict[str, float]]] = []
+    progress = Progress(runs_each * settings.candidates)
+    base_score: float | None = None
+    best_score, best = math.inf, given
     with contextlib.ExitStack() as stack:
         stack.enter_context(_sigterm_as_interrupt())
         if isinstance(executor, DaskExecutor):
             stack.callback(executor.close)
-        for cand in candidates:
+        for cand in _candidates(given, settings, spec.seed):
             # the gains join the sweep's own parameters as fixed values
             fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
             sub = dataclasses.replace(
@@ -339,11 +346,13 @@ def run_tune_command(args: argparse.Namespace) -> int:
             )
             rows = run_sweep(sub, executor, progress=progress.update)
             score = _score([r.get(settings.metric) for r in rows], settings.objective)
-            results.append((score, cand))
-    best_score, best = min(results, key=lambda r: r[0])
-    base_score = results[0][0]
+            if base_score is None:
+                base_score = score
+            if cand is given or score < best_score:  # a tie keeps the earlier: the given gains
+                best_score, best = score, cand
     print(
-        f"random search, {len(candidates)} candidates x {runs_each} runs of {spec.base_scenario} "
+        f"random search, {settings.candidates} candidates x {runs_each} runs of "
+        f"{spec.base_scenario} "
         f"with {settings.controller}: {settings.objective} {settings.metric} "
         f"{best_score:.4g} (given gains: {base_score:.4g})"
     )

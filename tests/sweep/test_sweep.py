@@ -606,3 +606,15 @@ def test_the_settling_time_plots_show_the_runs_that_never_settled(
         "afsmc",
         "afsmc never settled (1)",
     ]
+
+
+def test_tune_with_a_billion_candidates_starts_at_once_and_can_be_stopped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    interrupt_at_run(monkeypatch, 3, ctrl_c)
+    text = SPEC.replace("runs = 3", "runs = 1") + (
+        "\n[tune]\ncandidates = 1000000000\n"
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == 130
+    assert capsys.readouterr().err == "afsmc-hil: interrupted\n"
