@@ -245,6 +245,8 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
         doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise SweepSpecError(f"{source}: cannot read the sweep spec: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SweepSpecError(f"{source}: not UTF-8 text (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepSpecError(f"{source}: not valid TOML: {exc}") from None
     return parse_sweep_spec(doc, source=source)

@@ -618,3 +618,10 @@ def test_tune_with_a_billion_candidates_starts_at_once_and_can_be_stopped(
     )
     assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == 130
     assert capsys.readouterr().err == "afsmc-hil: interrupted\n"
+
+
+def test_a_spec_that_is_not_utf8_is_one_error_naming_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes("runs = 1  # Gr\xf6\xdfe\n".encode("latin-1"))
+    with pytest.raises(SweepSpecError, match=f"{re.escape(str(path))}: not UTF-8 text"):
+        load_sweep_spec(path)
