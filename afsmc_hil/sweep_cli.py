@@ -24,8 +24,8 @@ the daemon's config accepts. The spec's `[tune]` table, every key with its defau
     log = true                            # draw log-uniformly; false: uniformly
 
 A run that fails or does not settle counts as worse than any finite value of the metric.
-Ctrl-C or SIGTERM stops a sweep with the finished runs written (`runs.csv` and the summary of
-them, no plots), exit 130 or 143; it cannot be resumed.
+Ctrl-C or SIGTERM (exit 130 or 143), or a worker process that dies (exit 1), stops a sweep with
+the finished runs written (`runs.csv` and the summary of them, no plots); it cannot be resumed.
 """
 
 from __future__ import annotations
