@@ -111,7 +111,7 @@ class SweepSpec:
         """(draw number, {key: value}) of every run, in a fixed order."""
         grids = self.grids
         randoms = [v for v in self.vary if v.distribution != "grid"]
-        points = list(itertools.product(*(g.values for g in grids))) if grids else [()]
+        points = itertools.product(*(g.values for g in grids))  # one at a time: no grid is too big
         n = 0
         for point in points:
             for _ in range(self.runs):

@@ -625,3 +625,27 @@ def test_a_spec_that_is_not_utf8_is_one_error_naming_the_file(tmp_path: Path) ->
     path.write_bytes("runs = 1  # Gr\xf6\xdfe\n".encode("latin-1"))
     with pytest.raises(SweepSpecError, match=f"{re.escape(str(path))}: not UTF-8 text"):
         load_sweep_spec(path)
+
+
+def test_a_sweep_over_a_trillion_grid_points_starts_at_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import afsmc_hil.sweep as sweep_module
+
+    def run(task: RunTask) -> dict[str, Any]:
+        return {"draw": task.draw, "controller": task.controller, **dict(task.params)}
+
+    monkeypatch.setattr(sweep_module, "run_task", run)
+    keys = ("plant.chassis_mass_kg", "plant.com_offset_m", "initial_pose.x_m", "initial_pose.y_m")
+    grid = [1.0 + k / 1000 for k in range(1000)]
+    doc = {"vary": [{"key": k, "distribution": "grid", "values": grid} for k in keys]}
+    spec = parse_sweep_spec(doc, source="s.toml")
+
+    def stop_after_two(row: dict[str, Any]) -> None:
+        if row["draw"] == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted) as stopped:
+        run_sweep(spec, SerialExecutor(), progress=stop_after_two)
+    assert stopped.value.total == 10**12
+    assert [r["initial_pose.y_m"] for r in stopped.value.rows] == [1.0, 1.001]
