@@ -133,6 +133,8 @@ def run_task(task: RunTask) -> dict[str, Any]:
         else:
             broken = [
                 f"{k} {_show(metrics.get(k))} > {bound:g}"
+                if metrics.get(k) is not None
+                else f"{k} {_missing(k)}, bound {bound:g}"
                 for k, bound in task.bounds
                 if not (_finite(metrics.get(k)) and float(metrics[k] or 0.0) <= bound)
             ]
@@ -153,6 +155,15 @@ def _finite(value: object) -> bool:
 
 def _show(value: object) -> str:
     return "none" if value is None else f"{value:g}"
+
+
+def _missing(metric: str) -> str:
+    """Why a run that tracked has no value of `metric`."""
+    if metric == "settle_time_s":
+        return "never settled"
+    if metric.startswith("steady_"):
+        return "not measured: the run ends before metrics.steady_start_s"
+    return "not measured"
 
 
 class Executor(Protocol):

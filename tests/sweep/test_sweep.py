@@ -649,3 +649,13 @@ def test_a_sweep_over_a_trillion_grid_points_starts_at_once(
         run_sweep(spec, SerialExecutor(), progress=stop_after_two)
     assert stopped.value.total == 10**12
     assert [r["initial_pose.y_m"] for r in stopped.value.rows] == [1.0, 1.001]
+
+
+def test_a_bound_on_a_figure_the_run_has_none_of_says_why(tmp_path: Path) -> None:
+    text = SPEC.replace("runs = 3", "runs = 1").replace("duration_s = 3.0", "duration_s = 0.5")
+    text = text.replace("settle_time_s = 1.4", "settle_time_s = 1.4\nsteady_max_error_m = 0.002")
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    assert [r["reason"] for r in rows] == [
+        "settle_time_s never settled, bound 1.4; steady_max_error_m not measured: the run ends "
+        "before metrics.steady_start_s, bound 0.002"
+    ] * 2
