@@ -23,7 +23,8 @@ the daemon's config accepts. The spec's `[tune]` table, every key with its defau
     high = 0.5                            # required
     log = true                            # draw log-uniformly; false: uniformly
 
-A run that fails or does not settle counts as worse than any finite value of the metric.
+A run that raises, faults, diverges or is too short, or has no value of the metric (never
+settled), counts as worse than any value; one that only breaks a bound counts by its value.
 Ctrl-C or SIGTERM (exit 130 or 143), or a worker process that dies (exit 1), stops a sweep with
 the finished runs written (`runs.csv` and the summary of them, no plots); it cannot be resumed.
 """
@@ -290,13 +291,27 @@ def _tune_settings(spec: SweepSpec) -> TuneSettings:
     )
 
 
-def _score(values: list[float | None], objective: str) -> float:
-    # a failed or unsettled run counts as worse than any finite value: it is the worst case,
-    # and one of the runs the p95 is taken over, as in the sweep's summary
-    scored = sorted(v if v is not None and math.isfinite(v) else math.inf for v in values)
+def _score(rows: list[dict[str, Any]], metric: str, objective: str) -> float:
+    # a run that did not run its course (raised, faulted, diverged, too short) or has no value
+    # (never settled) counts as worse than any value: a candidate whose runs fault early must
+    # not win on the figures of a short run. It is the worst case, and one of the runs the
+    # p95 is taken over, as in the sweep's summary.
+    scored = sorted(
+        float(r[metric]) if _ran_its_course(r) and _is_finite(r.get(metric)) else math.inf
+        for r in rows
+    )
     if not scored:
         return math.inf
     return scored[-1] if objective == "worst" else percentile(scored, 95)
+
+
+def _ran_its_course(row: dict[str, Any]) -> bool:
+    """Not failed, or failed only by breaking bounds (a reason that starts with a metric)."""
+    return not row.get("failed") or str(row.get("reason", "")).split(" ", 1)[0] in METRIC_KEYS
+
+
+def _is_finite(value: object) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
 
 
 def _candidates(
@@ -345,7 +360,7 @@ def run_tune_command(args: argparse.Namespace) -> int:
                 spec, controllers=(settings.controller,), vary=spec.vary + fixed
             )
             rows = run_sweep(sub, executor, progress=progress.update)
-            score = _score([r.get(settings.metric) for r in rows], settings.objective)
+            score = _score(rows, settings.metric, settings.objective)
             if base_score is None:
                 base_score = score
             if cand is given or score < best_score:  # a tie keeps the earlier: the given gains

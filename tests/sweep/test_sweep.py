@@ -487,7 +487,7 @@ def test_the_documented_tune_table_is_one_tune_accepts_with_its_defaults() -> No
     import afsmc_hil.sweep_cli as sweep_cli
 
     doc = sweep_cli.__doc__ or ""
-    block = doc[doc.index("every key with its default:") : doc.index("A run that fails")]
+    block = doc[doc.index("every key with its default:") : doc.index("A run that raises")]
     table = tomllib.loads(textwrap.dedent(block.split("\n", 1)[1]))
     documented = _tune_settings(parse_sweep_spec(table, source="doc"))
     defaults = _tune_settings(
@@ -659,3 +659,33 @@ def test_a_bound_on_a_figure_the_run_has_none_of_says_why(tmp_path: Path) -> Non
         "settle_time_s never settled, bound 1.4; steady_max_error_m not measured: the run ends "
         "before metrics.steady_start_s, bound 0.002"
     ] * 2
+
+
+def test_tune_does_not_take_gains_whose_runs_fault_early_for_their_short_figures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import afsmc_hil.sweep as sweep_module
+
+    def run(task: RunTask) -> dict[str, Any]:
+        # the given gains track with some chattering; the other candidate runs away at once,
+        # and the few cycles before its FAULT have hardly any
+        given = dict(task.params)["controller.sliding.surface_gain_per_s"] == 6.0
+        reason = "" if given else "FAULT: tracking error beyond the safety limit"
+        return {
+            "draw": task.draw,
+            "controller": task.controller,
+            "failed": bool(reason),
+            "reason": reason,
+            "torque_tv_per_s": 10.0 if given else 1.0,
+            "rmse_m": 0.01,
+        }
+
+    monkeypatch.setattr(sweep_module, "run_task", run)
+    text = SPEC + (
+        '\n[tune]\nmetric = "torque_tv_per_s"\ncandidates = 2\n'
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "worst torque_tv_per_s 10 (given gains: 10)" in printed
+    assert "surface_gain_per_s = 6.0\n" in printed
