@@ -151,13 +151,28 @@ def _sigterm_as_interrupt() -> Iterator[list[int]]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _strict_json(value: Any) -> Any:
+    """`value` with each infinite or NaN float as the string "inf", "-inf" or "nan": JSON has
+    no such numbers (Python writes Infinity, which jq and JavaScript refuse), and null already
+    means "not measured"."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {key: _strict_json(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_strict_json(item) for item in value]
+    return value
+
+
 def _write_tables(out: Path, rows: list[dict[str, Any]], spec: SweepSpec) -> list[dict[str, Any]]:
     summary = summarise(rows, spec.controllers)
     try:
         out.mkdir(parents=True, exist_ok=True)
         write_csv(out / "runs.csv", rows)
         write_csv(out / "summary.csv", summary)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+        (out / "summary.json").write_text(
+            json.dumps(_strict_json(summary), indent=2, allow_nan=False), encoding="utf-8"
+        )
     except OSError as exc:
         raise _write_failed(exc) from exc
     return summary

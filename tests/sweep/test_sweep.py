@@ -33,7 +33,7 @@ from afsmc_hil.sweep import (
     summarise,
     tasks,
 )
-from afsmc_hil.sweep_cli import _tune_settings
+from afsmc_hil.sweep_cli import _tune_settings, _write_tables
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
 SPEC = """
@@ -689,3 +689,20 @@ def test_tune_does_not_take_gains_whose_runs_fault_early_for_their_short_figures
     printed = capsys.readouterr().out
     assert "worst torque_tv_per_s 10 (given gains: 10)" in printed
     assert "surface_gain_per_s = 6.0\n" in printed
+
+
+def test_the_summary_json_is_strict_json_with_an_unsettled_run_as_the_string_inf(
+    tmp_path: Path,
+) -> None:
+    spec = load_sweep_spec(spec_file(tmp_path))
+    rows = [tracked("afsmc", 1.0), tracked("afsmc", None)]
+    _write_tables(tmp_path / "out", rows, spec)
+
+    def refuse(constant: str) -> None:
+        raise ValueError(f"not JSON: {constant}")
+
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(), parse_constant=refuse)
+    settle = next(
+        s for s in summary if s["controller"] == "afsmc" and s["metric"] == "settle_time_s"
+    )
+    assert settle["worst"] == "inf" and settle["median"] == "inf"
