@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil import __version__
+from tests.closed_pipe import run_into_a_closed_pipe
 
 SCRIPTS = ["afsmc-hil", "afsmc-sim", "afsmc-analyze", "afsmc-bringup"]
 
@@ -34,14 +35,5 @@ def test_console_script_prints_help(name: str) -> None:
 
 def test_output_into_a_pipe_whose_reader_has_gone_ends_quietly() -> None:
     """`afsmc-hil demo --json | head`: no traceback, the shell's code for SIGPIPE (128 + 13)."""
-    proc = subprocess.Popen(
-        [_script("afsmc-hil"), "demo", "--json", "--compare", "--duration", "0.2", "--no-log"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
-    assert proc.stdout is not None and proc.stderr is not None
-    proc.stdout.close()
-    err = proc.stderr.read().decode()
-    proc.stderr.close()
-    assert proc.wait(timeout=120) == 141
-    assert err == ""
+    demo = [_script("afsmc-hil"), "demo", "--json", "--compare", "--duration", "0.2", "--no-log"]
+    assert run_into_a_closed_pipe(demo) == (141, "")

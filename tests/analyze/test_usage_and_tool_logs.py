@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 from firmware_protocol import Frame
 from tests.analyze.conftest import analyze
+from tests.closed_pipe import run_into_a_closed_pipe
 from tools.analyze.check import BOUNDS
 from tools.bringup.recording import FrameRecorder
 
@@ -85,12 +85,4 @@ def test_check_on_a_bring_up_log_says_it_has_no_control_cycles(tmp_path: Path) -
 def test_info_into_a_pipe_whose_reader_has_gone_ends_quietly(short_afsmc: dict[str, Any]) -> None:
     """`afsmc-analyze info RUN.mcap | head -1`: no traceback, the shell's code for SIGPIPE."""
     script = Path(sys.executable).parent / "afsmc-analyze"
-    proc = subprocess.Popen(
-        [str(script), "info", short_afsmc["log"]], stdout=subprocess.PIPE, stderr=subprocess.PIPE
-    )
-    assert proc.stdout is not None and proc.stderr is not None
-    proc.stdout.close()
-    err = proc.stderr.read().decode()
-    proc.stderr.close()
-    assert proc.wait(timeout=120) == 141
-    assert err == ""
+    assert run_into_a_closed_pipe([str(script), "info", short_afsmc["log"]]) == (141, "")

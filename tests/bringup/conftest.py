@@ -16,6 +16,7 @@ import pytest
 from afsmc_hil.scenario import load_scenario
 from afsmc_hil.transport import open_transport
 from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.faults import Faults
 from sim_device.plant import PlantParams
 from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
 from tools.bringup_cli import main
@@ -40,10 +41,22 @@ def running_emulator(channel: str, config: EmulatorConfig) -> Iterator[RobotEmul
 
 
 def emulator_config(
-    flash_dir: Path | None = None, plant: PlantParams | None = None
+    flash_dir: Path | None = None, plant: PlantParams | None = None, faults: Faults | None = None
 ) -> EmulatorConfig:
     config = EmulatorConfig.from_scenario(load_scenario("paper-circle"), flash_dir=flash_dir)
-    return config if plant is None else dataclasses.replace(config, plant=plant)
+    if plant is not None:
+        config = dataclasses.replace(config, plant=plant)
+    return config if faults is None else dataclasses.replace(config, faults=faults)
+
+
+@contextmanager
+def bench_on(
+    capsys: pytest.CaptureFixture[str], flash_dir: Path, config: EmulatorConfig
+) -> Iterator[tuple[Bench, RobotEmulator]]:
+    """The CLI pointed at an emulator of `config` on a fresh virtual channel."""
+    rig = Bench(capsys, flash_dir)
+    with running_emulator(rig.channel, config) as emulator:
+        yield rig, emulator
 
 
 class Bench:

@@ -4,7 +4,6 @@ stopped. A monitor that only listens (next to a daemon, the bus's host) sends no
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from collections.abc import Iterator
@@ -16,7 +15,7 @@ from firmware_protocol import COMMAND_ID, NODE_ID_MAX, SYNC_ID, TORQUE_ID, Frame
 from firmware_protocol.ids import PARAM_REQUEST_BASE
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.bringup.conftest import Bench, bench_on, emulator_config
 from tests.bringup.test_spin import heard, listener
 from tools.bringup.scan import HEARTBEAT_KEYS
 
@@ -85,10 +84,9 @@ def test_monitor_that_only_listens_names_a_quiet_driver_without_asking_it(bench:
 @pytest.fixture
 def silent_left(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> Iterator[Rig]:
     """The left driver's HEARTBEATs stop from the start; it answers everything else."""
-    rig = Bench(capsys, tmp_path)
-    config = dataclasses.replace(emulator_config(tmp_path), faults=Faults(heartbeat_stop_node_id=1))
-    with running_emulator(rig.channel, config) as emulator:
-        yield rig, emulator
+    config = emulator_config(tmp_path, faults=Faults(heartbeat_stop_node_id=1))
+    with bench_on(capsys, tmp_path, config) as rig:
+        yield rig
 
 
 def test_scan_lists_a_driver_without_heartbeats_with_its_state_unknown(

@@ -5,7 +5,6 @@ a wheel pair that is one driver, or drivers on the wrong wheels are refused befo
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from collections.abc import Iterator
@@ -25,7 +24,7 @@ from firmware_protocol import (
 )
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.bringup.conftest import Bench, bench_on, emulator_config
 from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener
 from tests.mcap_messages import messages_by_topic
 from tools.bringup import cycle
@@ -250,10 +249,9 @@ def test_identify_with_the_wheels_swapped_enables_nothing(bench: Rig) -> None:
 @pytest.fixture
 def slow_replies(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> Iterator[Rig]:
     """Drivers whose every frame goes out 4 ms late: after the 3 ms receive window of 200 Hz."""
-    rig = Bench(capsys, tmp_path)
-    config = dataclasses.replace(emulator_config(tmp_path), faults=Faults(latency_s=0.004))
-    with running_emulator(rig.channel, config) as emulator:
-        yield rig, emulator
+    config = emulator_config(tmp_path, faults=Faults(latency_s=0.004))
+    with bench_on(capsys, tmp_path, config) as rig:
+        yield rig
 
 
 def test_encoder_frames_later_than_the_receive_window_are_named_as_late(
@@ -283,10 +281,9 @@ def test_encoder_frames_later_than_the_receive_window_are_named_as_late(
 @pytest.fixture
 def replies_a_period_late(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> Iterator[Rig]:
     """Drivers whose every frame goes out 5.5 ms late: in the next cycle's window at 200 Hz."""
-    rig = Bench(capsys, tmp_path)
-    config = dataclasses.replace(emulator_config(tmp_path), faults=Faults(latency_s=0.0055))
-    with running_emulator(rig.channel, config) as emulator:
-        yield rig, emulator
+    config = emulator_config(tmp_path, faults=Faults(latency_s=0.0055))
+    with bench_on(capsys, tmp_path, config) as rig:
+        yield rig
 
 
 def test_encoder_frames_a_period_late_are_named_as_late(replies_a_period_late: Rig) -> None:
