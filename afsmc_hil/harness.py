@@ -128,12 +128,17 @@ def stop_signals(daemon: ControlDaemon) -> Iterator[None]:
 
     SIGHUP is a terminal that went away (a dropped SSH session): its default would end the
     process with the torque of the last cycle still applied until the drivers' watchdogs trip.
+    A SIGHUP that the process was started ignoring (`nohup`) stays ignored: the run was meant
+    to outlive the terminal.
     """
 
     def stop(_signum: int, _frame: object) -> None:
         daemon.request_stop()
 
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    signals = [signal.SIGINT, signal.SIGTERM]
+    if signal.getsignal(signal.SIGHUP) != signal.SIG_IGN:
+        signals.append(signal.SIGHUP)
+    previous = {s: signal.signal(s, stop) for s in signals}
     try:
         yield
     finally:

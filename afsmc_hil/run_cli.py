@@ -4,7 +4,8 @@ The configuration is read and checked completely before the bus is opened, and s
 directory (created if need be): a bad file or an unusable directory exits 2 having touched
 nothing. SIGTERM, SIGINT and SIGHUP (a terminal that went away) start the safe stop (zero
 torque, drivers disabled, log closed) and the exit code is 0; a FAULT exits 1 so that systemd's
-Restart=on-failure acts.
+Restart=on-failure acts. Under `nohup`, which starts the daemon with SIGHUP ignored, the run
+outlives the terminal.
 State changes go to stderr, one line each (the journal), and to the run log.
 """
 
