@@ -67,6 +67,22 @@ def _report(line: str) -> None:
         print(f"afsmc-hil: {line}", file=sys.stderr, flush=True)
 
 
+def _print_record(line: str) -> None:
+    """The `--json` record on stdout. A terminal that went away (SIGHUP) refuses it: the run's
+    own exit code stands, and the log's summary has the same. A pipe whose reader has gone is
+    the CLI's to report (exit 141)."""
+    try:
+        print(line, flush=True)
+    except BrokenPipeError:
+        raise
+    except OSError:
+        # The line stays in stdout's buffer and would fail again at exit: let it go nowhere.
+        with contextlib.suppress(OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+
+
 def _log_directory(args: argparse.Namespace, config: DaemonConfig) -> Path:
     """The run log's folder, created if need be, or a ConfigError naming where it was set."""
     env = os.environ.get("AFSMC_LOG_DIR")
@@ -141,5 +157,5 @@ def run(args: argparse.Namespace) -> int:
             "metrics": metrics.as_dict() if metrics is not None else None,
             "log": str(path) if path is not None else None,
         }
-        print(json.dumps(record), flush=True)
+        _print_record(json.dumps(record))
     return result.exit_code

@@ -178,11 +178,13 @@ def test_an_emulator_that_goes_away_makes_the_daemon_fault_and_exit_1(
     assert metadata["afsmc.summary"]["state"] == "FAULT"
 
 
+@pytest.mark.parametrize("json_flag", [[], ["--json"]], ids=["text", "json"])
 def test_a_terminal_that_goes_away_mid_run_stops_safely_and_leaves_a_complete_log(
-    tmp_path: Path, emulator: tuple[subprocess.Popen[str], str]
+    tmp_path: Path, emulator: tuple[subprocess.Popen[str], str], json_flag: list[str]
 ) -> None:
     """`afsmc-hil run` started from an SSH session that drops: the kernel sends SIGHUP to the
-    daemon and its log writer, and the terminal refuses every write after it."""
+    daemon and its log writer, and the terminal refuses every write after it, the `--json`
+    record at the end too."""
     _sim, device = emulator
     controller, terminal = os.openpty()
 
@@ -197,6 +199,7 @@ def test_a_terminal_that_goes_away_mid_run_stops_safely_and_leaves_a_complete_lo
             str(write_config(tmp_path, device)),
             "--log-dir",
             str(tmp_path),
+            *json_flag,
         ],
         stdin=terminal,
         stdout=terminal,
