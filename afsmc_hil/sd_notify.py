@@ -12,6 +12,11 @@ import os
 import socket
 from collections.abc import Mapping
 
+_SEPARATORS_TO_SPACES = str.maketrans({"\n": " ", "\r": " ", "\0": " "})
+"""systemd ends an assignment at a newline or a carriage return, so one inside a value (a fault
+message in STATUS) would cut the status short and send the rest as assignments of its own; and
+it ignores a whole message that holds a NUL byte (STOPPING=1 with it)."""
+
 
 class Notifier:
     """Sends READY=1, WATCHDOG=1, STATUS=..., STOPPING=1 to the service manager."""
@@ -40,10 +45,8 @@ class Notifier:
         """
         if self._socket is None or self._address is None:
             return False
-        # A newline ends an assignment: one inside a value (a fault message in STATUS) would cut
-        # the status short and send the rest as assignments of its own.
         payload = "\n".join(
-            f"{key}={value}".replace("\n", " ") for key, value in fields.items()
+            f"{key}={value}".translate(_SEPARATORS_TO_SPACES) for key, value in fields.items()
         ).encode()
         try:
             self._socket.sendto(payload, self._address)

@@ -50,6 +50,20 @@ def test_a_newline_in_a_status_does_not_make_an_assignment_of_its_own(
     notifier.close()
 
 
+def test_a_carriage_return_or_nul_in_a_status_leaves_one_status_that_systemd_takes(
+    manager: tuple[socket.socket, str],
+) -> None:
+    """systemd splits assignments at a carriage return as at a newline, and ignores a whole
+    message that holds a NUL byte."""
+    sock, path = manager
+    notifier = Notifier({"NOTIFY_SOCKET": path})
+    assert notifier.stopping("state=FAULT bus failure: cannot write\r\nREADY=1\0 end")
+    assert (
+        sock.recv(4096) == b"STOPPING=1\nSTATUS=state=FAULT bus failure: cannot write  READY=1  end"
+    )
+    notifier.close()
+
+
 def test_abstract_socket_names_are_supported() -> None:
     name = f"afsmc-test-{os.getpid()}"
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
