@@ -386,7 +386,9 @@ def percentile(ordered: Sequence[float], q: float) -> float:
         return float(ordered[low])
     if math.isinf(ordered[high]):
         return math.inf
-    return float(np.percentile(ordered[low : high + 1], fraction * 100.0))
+    # over all the values, as numpy does: over the two neighbours alone the fraction is
+    # rounded again, and the figure can differ from numpy's in its last digit
+    return float(np.percentile(ordered, q))
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:

@@ -18,6 +18,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from afsmc_hil.cli import main
@@ -379,6 +380,15 @@ def test_the_summary_percentiles_are_the_linear_ones_of_the_runs() -> None:
     assert summary["settle_time_s"]["p95"] == pytest.approx(p95)
     assert summary["settle_time_s"]["worst"] == max(settle)
     assert summary["peak_torque_nm"]["p95"] == pytest.approx(p95 / 4)
+
+
+def test_the_summary_percentiles_are_numpys_to_the_last_digit() -> None:
+    # four runs: p95 at 2.85 of 0..3, where interpolating between the two neighbours
+    # alone gave 2.135 and numpy over the runs gives 2.1349999999999993
+    settle = [1.0, 1.0, 1.2, 2.3]
+    summary = {s["metric"]: s for s in summarise([tracked("smc", t) for t in settle], ["smc"])}
+    assert summary["settle_time_s"]["p95"] == float(np.percentile(settle, 95))
+    assert summary["settle_time_s"]["median"] == float(np.median(settle))
 
 
 def test_tune_by_p95_takes_gains_whose_p95_is_best_even_if_a_run_did_not_settle(
