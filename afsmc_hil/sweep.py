@@ -204,6 +204,14 @@ class PoolExecutor:
                 if not in_flight:
                     return
                 done, in_flight = wait(in_flight, return_when=FIRST_COMPLETED)
+                broken = [f for f in done if f.exception() is not None]
+                if broken:
+                    # a worker that dies fails every run in flight at once: the runs that
+                    # finished before it are rows all the same
+                    for future in [*done, *in_flight]:
+                        if future.done() and not future.cancelled() and future.exception() is None:
+                            yield future.result()
+                    broken[0].result()
                 for future in done:
                     yield future.result()
         finally:

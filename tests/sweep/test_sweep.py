@@ -14,6 +14,7 @@ import socket
 import textwrap
 import tomllib
 from collections.abc import Callable, Generator, Iterable
+from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from afsmc_hil.sweep import (
     PoolExecutor,
     RunTask,
     SerialExecutor,
+    SweepBroken,
     SweepInterrupted,
     run_sweep,
     run_task,
@@ -588,6 +590,51 @@ def test_a_worker_that_dies_keeps_the_runs_that_finished_and_is_one_error(
             ("0", "afsmc"),
             ("0", "smc"),
         ]
+
+
+class PoolWithAWorkerKilled:
+    """A process pool whose third run's worker was killed, with the other runs finished."""
+
+    def __init__(self, max_workers: int, initializer: Callable[[], None]) -> None:
+        self.submitted = 0
+
+    def submit(self, fn: Callable[[RunTask], dict[str, Any]], task: RunTask) -> Future[Any]:
+        self.submitted += 1
+        future: Future[Any] = Future()
+        if self.submitted == 3:
+            future.set_exception(BrokenProcessPool("A process in the process pool was killed"))
+        else:
+            future.set_result({"draw": task.draw, "controller": task.controller})
+        return future
+
+    def shutdown(self, wait: bool, cancel_futures: bool) -> None:
+        pass
+
+
+def test_a_worker_that_dies_in_the_pool_keeps_every_run_that_had_finished(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import afsmc_hil.sweep as sweep_module
+
+    def dead_worker_first(
+        futures: set[Future[Any]], return_when: str
+    ) -> tuple[list[Future[Any]], set[Future[Any]]]:
+        # the pool fails the dead worker's run as the others finish: it can come first
+        done = sorted(futures, key=lambda f: f.exception() is None)
+        return done, set()
+
+    monkeypatch.setattr(sweep_module, "ProcessPoolExecutor", PoolWithAWorkerKilled)
+    monkeypatch.setattr(sweep_module, "wait", dead_worker_first)
+    spec = load_sweep_spec(spec_file(tmp_path))
+    with pytest.raises(SweepBroken) as broken:
+        run_sweep(spec, PoolExecutor(2))
+    assert [(r["draw"], r["controller"]) for r in broken.value.rows] == [
+        (0, "afsmc"),
+        (0, "smc"),
+        (1, "smc"),
+        (2, "afsmc"),
+        (2, "smc"),
+    ]
 
 
 def test_the_settling_time_plots_show_the_runs_that_never_settled(
