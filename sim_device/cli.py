@@ -11,7 +11,8 @@ whose device path is the one line printed on stdout). `--rate-hz` is the host's 
 (default: the scenario's): in lockstep the robot advances one period of it per SYNC; in real
 time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
 `[faults]` table, override it. SIGINT and SIGTERM stop it cleanly (exit 0); an error is one line
-on stderr and exit 1, bad usage or a bad configuration (scenario, fault, rate) exit 2.
+on stderr and exit 1, bad usage or a bad configuration (scenario, fault, rate) exit 2. The rate,
+from the flag or the scenario, is at most the daemon's 2000 Hz and at least 1/3600 Hz.
 """
 
 from __future__ import annotations
@@ -176,6 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
 def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
     """Build the emulator the arguments describe and serve until SIGINT or SIGTERM."""
     scenario = load_scenario(args.scenario)
+    if args.rate_hz is None:
+        problem = _rate_problem(scenario.control_rate_hz)
+        if problem is not None:
+            raise ConfigError(
+                f"{scenario.source}: key 'control_rate_hz': {problem}; give --rate-hz or set "
+                "another control_rate_hz"
+            )
     try:
         faults = dataclasses.replace(scenario.faults, **fault_overrides)
         config = EmulatorConfig.from_scenario(
@@ -262,14 +270,22 @@ def _rate_hz(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    problem = _rate_problem(value)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return value
+
+
+def _rate_problem(value: float) -> str | None:
+    """What is wrong with `value` as the host's control rate, from the flag or the scenario."""
     if not (math.isfinite(value) and 0 < value <= RATE_MAX_HZ):
-        raise argparse.ArgumentTypeError(f"{value:g} Hz is outside (0, {RATE_MAX_HZ:g}]")
+        return f"{value:g} Hz is outside (0, {RATE_MAX_HZ:g}]"
     if 1.0 / value > CONTROL_PERIOD_MAX_S:
-        raise argparse.ArgumentTypeError(
+        return (
             f"{value:g} Hz is below 1/{CONTROL_PERIOD_MAX_S:g} Hz, a control period longer "
             "than the emulator takes"
         )
-    return value
+    return None
 
 
 def _node_id(text: str) -> int:

@@ -80,3 +80,20 @@ def test_a_fault_on_no_driver_in_the_scenario_file_is_one_line_naming_the_file_a
         "driver (2)",
         capsys,
     )
+
+
+@pytest.mark.parametrize(
+    ("rate_hz", "why"),
+    [("5000.0", "5000 Hz is outside (0, 2000]"), ("0.0001", "0.0001 Hz is below 1/3600 Hz")],
+)
+def test_a_scenario_control_rate_the_rate_flag_refuses_exits_2_naming_the_key(
+    rate_hz: str, why: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "rate.toml"
+    path.write_text(f"control_rate_hz = {rate_hz}\nduration_s = 1e5\n", encoding="utf-8")
+    # Refused before the link is opened: this serial port does not exist.
+    _one_line_exit_2(
+        ["--interface", "serial", "--channel", str(tmp_path / "no-tty"), "--scenario", str(path)],
+        f"rate.toml: key 'control_rate_hz': {why}",
+        capsys,
+    )
