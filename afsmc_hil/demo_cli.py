@@ -124,8 +124,10 @@ def run(args: argparse.Namespace) -> int:
         )
         if run.result.exit_code != 0 or run.metrics is None:
             why = run.result.message or "too short for the metrics"
+            # The log of a run that failed is where its cause is: say where it went.
+            log = f" (log {run.log_path})" if run.log_path else ""
             print(
-                f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}",
+                f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
                 file=sys.stderr,
             )
             return 1

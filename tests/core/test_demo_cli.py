@@ -151,3 +151,16 @@ def test_a_bad_option_is_an_error_naming_the_option(
     assert main(["demo", "--no-log", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"afsmc-hil: error: {says}") and err.count("\n") == 1
+
+
+def test_a_run_that_ends_in_fault_exits_1_saying_where_its_log_is(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "mute.toml"
+    path.write_text("duration_s = 1.0\n[faults]\nmute_node_id = 1\n", encoding="utf-8")
+    logs = tmp_path / "logs"
+    assert main(["demo", "--scenario", str(path), "--log-dir", str(logs)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "afsmc run ended in FAULT" in err
+    (log,) = logs.iterdir()
+    assert f"(log {log})" in err
