@@ -13,7 +13,13 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
+from afsmc_hil.cli_support import (
+    EXIT_FAILED,
+    EXIT_USAGE,
+    add_debug_flag,
+    make_parser,
+    quiet_on_broken_pipe,
+)
 
 from .analyze import check, compare, export, info, report
 from .analyze.errors import AnalysisError, UnreadableLog
@@ -27,6 +33,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     subparsers = parser.add_subparsers(dest="name", required=True, metavar="COMMAND")
     for module in (info, report, compare, check, export):
         module.add_parser(subparsers)
+    for command in subparsers.choices.values():  # `--debug` after the command too
+        add_debug_flag(command)
     args = parser.parse_args(argv)
     try:
         code: int = args.command(args)

@@ -86,3 +86,9 @@ def test_info_into_a_pipe_whose_reader_has_gone_ends_quietly(short_afsmc: dict[s
     """`afsmc-analyze info RUN.mcap | head -1`: no traceback, the shell's code for SIGPIPE."""
     script = Path(sys.executable).parent / "afsmc-analyze"
     assert run_into_a_closed_pipe([str(script), "info", short_afsmc["log"]]) == (141, "")
+
+
+def test_debug_after_the_command_shows_the_traceback(tmp_path: Path) -> None:
+    code, _, err = analyze("info", str(tmp_path / "missing.mcap"), "--debug")
+    assert code == 2
+    assert err.startswith("Traceback (most recent call last)") and "missing.mcap" in err

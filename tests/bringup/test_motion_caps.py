@@ -25,8 +25,9 @@ def test_identify_refuses_steps_that_make_the_motion_longer_than_max_seconds(ben
     rig, emulator = bench
     result = rig.run("identify", "--step-seconds", "10", "--yes")
     assert result.code == 2
-    assert "--step-seconds 10 makes a motion of 80.4 s" in result.err
-    assert "--max-seconds 5" in result.err
+    assert result.err.strip() == (
+        "afsmc-bringup: error: --step-seconds 10 (a motion of 80.4 s) is above --max-seconds 5"
+    )
     assert emulator.counters.frames_received == 0
 
 

@@ -105,7 +105,7 @@ def check(args: argparse.Namespace) -> None:
         "identify",
         torque_nm=args.torque,
         seconds=seconds,
-        duration=f"--step-seconds {args.step_seconds:g} makes a motion of {seconds:g} s",
+        duration=f"--step-seconds {args.step_seconds:g} (a motion of {seconds:g} s)",
     )
     known_robot(args.config)
     check_out(args.out)
