@@ -3,8 +3,9 @@
 Both sides do the same work on the same frames: encode the signals, compute the E2E Profile 2
 CRC, decode, and check the CRC. Times are per frame: the best of several rounds (the code's own
 cost; a slower round is the machine doing something else) and, in brackets, their median (what a
-busy machine gives). Prints figures; asserts nothing. Goal: at most 2 us per frame and at least 10
-times faster than cantools, on the best rounds.
+busy machine gives). The codec's and cantools' rounds alternate, so that both see the same
+minutes of a machine whose speed changes. Prints figures; asserts nothing. Goal: at most 2 us
+per frame and at least 10 times faster than cantools, on the best rounds.
 
     .venv/bin/python benchmarks/bench_codec.py [--rounds 25]
 """
@@ -57,12 +58,22 @@ def _torques(rng: random.Random) -> list[Torque]:
 
 def _per_frame_us(run: Callable[[], None], rounds: int) -> tuple[float, float]:
     """The best and the median time per frame over `rounds` runs of `run`, in microseconds."""
-    times = []
+    return _interleaved_per_frame_us([run], rounds)[0]
+
+
+def _interleaved_per_frame_us(
+    runs: list[Callable[[], None]], rounds: int
+) -> list[tuple[float, float]]:
+    """`_per_frame_us` of each of `runs`, their rounds taken in turn: one round of each, then
+    the next. A machine whose speed changes from minute to minute then gives each the same
+    minutes, and a ratio of two of them compares like with like."""
+    times: list[list[float]] = [[] for _ in runs]
     for _ in range(rounds):
-        start = time.perf_counter()
-        run()
-        times.append((time.perf_counter() - start) / FRAMES * 1e6)
-    return min(times), statistics.median(times)
+        for run, samples in zip(runs, times, strict=True):
+            start = time.perf_counter()
+            run()
+            samples.append((time.perf_counter() - start) / FRAMES * 1e6)
+    return [(min(samples), statistics.median(samples)) for samples in times]
 
 
 def _codec_run(messages: list[Encoder] | list[Torque]) -> Callable[[], None]:
@@ -164,10 +175,12 @@ def main() -> None:
     for name, messages in (("ENCODER", _encoders(rng)), ("TORQUE", _torques(rng))):
         for message in messages:  # the two sides must agree on every frame before timing
             assert decode(message.encode()) == message
-        codec_us, codec_median_us = _per_frame_us(_codec_run(messages), rounds)
-        encode_us, _ = _per_frame_us(_codec_encode_run(messages), rounds)
-        decode_us, _ = _per_frame_us(_codec_decode_run(messages), rounds)
-        cantools_us, cantools_median_us = _per_frame_us(_cantools_run(db, messages), rounds)
+        (codec_us, codec_median_us), (cantools_us, cantools_median_us) = _interleaved_per_frame_us(
+            [_codec_run(messages), _cantools_run(db, messages)], rounds
+        )
+        (encode_us, _), (decode_us, _) = _interleaved_per_frame_us(
+            [_codec_encode_run(messages), _codec_decode_run(messages)], rounds
+        )
         ratio = cantools_us / codec_us
         met = met and codec_us <= GOAL_US and ratio >= GOAL_RATIO
         print(
