@@ -86,7 +86,10 @@ def test_physical_input_gives_torques_within_the_limit(
     out = make_controller(ROBOT, CONFIG, name).step(state, reference)
     assert abs(out.tau_right_nm) <= LIMIT
     assert abs(out.tau_left_nm) <= LIMIT
-    assert out.saturated == (max(abs(out.tau_right_nm), abs(out.tau_left_nm)) >= LIMIT * 0.999)
+    # Saturated: a wheel was cut back to the limit. Not saturated: the torques fit, which they
+    # may do within a hair of the limit.
+    if out.saturated:
+        assert max(abs(out.tau_right_nm), abs(out.tau_left_nm)) == pytest.approx(LIMIT, rel=1e-12)
 
 
 INPUTS = [("state", f) for f in RobotState._fields] + [
