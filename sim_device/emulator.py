@@ -535,7 +535,9 @@ class RobotEmulator:
             if self._outbox:
                 self._release(t_ns)
         now_ns = self._now_ns
-        counts_right, counts_left, speed_right, speed_left = self._plant.read_encoders()
+        counts_right, counts_left, speed_right, speed_left, x_m, y_m, theta_rad = (
+            self._plant.read_encoders_and_pose()
+        )
         if seen is not None:
             counter = seen.data[0]
             left, right = self._drivers
@@ -544,10 +546,9 @@ class RobotEmulator:
             left.on_sync(counter, now_ns, counts_left, speed_left, stuck_now and stuck == _LEFT)
             right.on_sync(counter, now_ns, counts_right, speed_right, stuck_now and stuck == _RIGHT)
         if index % self._true_pose_every == 0:
-            self._send_true_pose(frame.data[0])
+            self._send_true_pose(frame.data[0], x_m, y_m, theta_rad)
 
-    def _send_true_pose(self, sync_counter: int) -> None:
-        x_m, y_m, theta_rad = self._plant.pose
+    def _send_true_pose(self, sync_counter: int, x_m: float, y_m: float, theta_rad: float) -> None:
         try:
             frame = TruePose(sync_counter, x_m, y_m, math.remainder(theta_rad, math.tau)).encode()
         except ProtocolError:
@@ -599,7 +600,6 @@ class RobotEmulator:
         steps = -(-span_ns // self._max_step_ns)
         h_s = span_ns / steps / _NS_PER_S
         left, right = self._drivers
-        plant_step = self._plant.step
         ahead_left = left.current_steps(h_s, steps)
         ahead_right = None if ahead_left is None else right.current_steps(h_s, steps)
         if ahead_left is not None and ahead_right is not None:  # no overcurrent trip ahead
@@ -607,9 +607,9 @@ class RobotEmulator:
             left.settle_current(applied_left)
             right.settle_current(applied_right)
             self._now_ns = t_end_ns
-            for tau_left_nm, tau_right_nm in zip(lefts, rights, strict=True):
-                plant_step(h_s, tau_right_nm, tau_left_nm)
+            self._plant.step_each(h_s, rights, lefts)
             return
+        plant_step = self._plant.step
         for i in range(1, steps + 1):
             t_ns = t0_ns + span_ns * i // steps
             self._now_ns = t_ns

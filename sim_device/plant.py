@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import cmath
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -271,12 +272,23 @@ class Plant:
 
     def step(self, dt_s: float, tau_right_nm: float, tau_left_nm: float) -> None:
         """Hold the torques for `dt_s` seconds and integrate the motion."""
+        self._hold_each(dt_s, ((tau_right_nm, tau_left_nm),))
+
+    def step_each(
+        self, dt_s: float, taus_right_nm: Iterable[float], taus_left_nm: Iterable[float]
+    ) -> None:
+        """`step(dt_s, right, left)` for each pair of torques in turn, in one call.
+
+        The same numbers bit for bit as the calls one by one, at a fraction of their cost: the
+        emulator integrates a control period as substeps of its drivers' lagged torques. A
+        torque that is not finite raises before the plant moves.
+        """
+        self._hold_each(dt_s, zip(taus_right_nm, taus_left_nm, strict=True))
+
+    def _hold_each(self, dt_s: float, torques: Iterable[tuple[float, float]]) -> None:
+        """Hold each (right, left) pair of torques for `dt_s` seconds in turn."""
         if not dt_s > 0.0:
             raise ValueError(f"Plant.step: dt_s must be > 0, got {dt_s!r}")
-        limit = self._torque_limit_nm
-        # One chained comparison per torque on the usual way; false for NaN and infinities too.
-        if not (-limit <= tau_right_nm <= limit and -limit <= tau_left_nm <= limit):
-            tau_right_nm, tau_left_nm = self._limited_finite(tau_right_nm, tau_left_nm)
         period_s, steps, h, half_h, sixth_h, sixth_h_c = self._substeps
         if dt_s != period_s:
             steps = max(1, math.ceil(dt_s / self.params.internal_step_s - 1e-9))
@@ -285,16 +297,9 @@ class Plant:
             sixth_h = h / 6.0
             sixth_h_c = complex(sixth_h, 0.0)
             self._substeps = (dt_s, steps, h, half_h, sixth_h, sixth_h_c)
-        # Torque and disturbance enter v' and w' as the free terms of each stage: the torque is
-        # held, the disturbance is sampled at the start, middle and end of each step.
-        drive = self._drive_per_nm * (tau_right_nm + tau_left_nm)
-        turn = self._turn_per_nm * (tau_right_nm - tau_left_nm)
-        drive_start = drive_mid = drive_end = drive
-        turn_start = turn_mid = turn_end = turn
+        limit = self._torque_limit_nm
+        drive_per_nm, turn_per_nm = self._drive_per_nm, self._turn_per_nm
         disturbed = self._disturbed
-        t_start = self._t
-        if disturbed:
-            drive_end, turn_end = self._free_terms(drive, turn, t_start)
         kappa, mu = self._kappa, self._mu
         # The position as x + i y: rect(v, theta) is v cos(theta) + i v sin(theta) in one call,
         # rounded exactly as the two products are, and complex sums add each part alone. The
@@ -302,38 +307,52 @@ class Plant:
         # complex times complex skips the failed try of float times complex.
         rect, two = cmath.rect, _TWO
         xy, theta, travel, v, w = self._xy, self._theta, self._travel, self._v, self._w
-        for i in range(steps):
+        t_start = self._t
+        for tau_right_nm, tau_left_nm in torques:
+            # One chained comparison per torque on the usual way; false for NaN and infinities.
+            if not (-limit <= tau_right_nm <= limit and -limit <= tau_left_nm <= limit):
+                tau_right_nm, tau_left_nm = self._limited_finite(tau_right_nm, tau_left_nm)
+            # Torque and disturbance enter v' and w' as the free terms of each stage: the torque
+            # is held, the disturbance is sampled at the start, middle and end of each step.
+            drive = drive_per_nm * (tau_right_nm + tau_left_nm)
+            turn = turn_per_nm * (tau_right_nm - tau_left_nm)
+            drive_start = drive_mid = drive_end = drive
+            turn_start = turn_mid = turn_end = turn
             if disturbed:
-                drive_start, turn_start = drive_end, turn_end
-                drive_mid, turn_mid = self._free_terms(drive, turn, t_start + (i + 0.5) * h)
-                drive_end, turn_end = self._free_terms(drive, turn, t_start + (i + 1) * h)
-            # Stage 1 at the start; stages 2 and 3 at the middle; stage 4 at the end.
-            a1 = drive_start + kappa * w * w
-            b1 = turn_start - mu * w * v
-            v2 = v + half_h * a1
-            w2 = w + half_h * b1
-            th2 = theta + half_h * w
-            a2 = drive_mid + kappa * w2 * w2
-            b2 = turn_mid - mu * w2 * v2
-            v3 = v + half_h * a2
-            w3 = w + half_h * b2
-            th3 = theta + half_h * w2
-            a3 = drive_mid + kappa * w3 * w3
-            b3 = turn_mid - mu * w3 * v3
-            v4 = v + h * a3
-            w4 = w + h * b3
-            th4 = theta + h * w3
-            a4 = drive_end + kappa * w4 * w4
-            b4 = turn_end - mu * w4 * v4
-            xy += sixth_h_c * (
-                rect(v, theta) + two * (rect(v2, th2) + rect(v3, th3)) + rect(v4, th4)
-            )
-            theta += sixth_h * (w + 2.0 * (w2 + w3) + w4)
-            travel += sixth_h * (v + 2.0 * (v2 + v3) + v4)
-            v += sixth_h * (a1 + 2.0 * (a2 + a3) + a4)
-            w += sixth_h * (b1 + 2.0 * (b2 + b3) + b4)
+                drive_end, turn_end = self._free_terms(drive, turn, t_start)
+            for i in range(steps):
+                if disturbed:
+                    drive_start, turn_start = drive_end, turn_end
+                    drive_mid, turn_mid = self._free_terms(drive, turn, t_start + (i + 0.5) * h)
+                    drive_end, turn_end = self._free_terms(drive, turn, t_start + (i + 1) * h)
+                # Stage 1 at the start; stages 2 and 3 at the middle; stage 4 at the end.
+                a1 = drive_start + kappa * w * w
+                b1 = turn_start - mu * w * v
+                v2 = v + half_h * a1
+                w2 = w + half_h * b1
+                th2 = theta + half_h * w
+                a2 = drive_mid + kappa * w2 * w2
+                b2 = turn_mid - mu * w2 * v2
+                v3 = v + half_h * a2
+                w3 = w + half_h * b2
+                th3 = theta + half_h * w2
+                a3 = drive_mid + kappa * w3 * w3
+                b3 = turn_mid - mu * w3 * v3
+                v4 = v + h * a3
+                w4 = w + h * b3
+                th4 = theta + h * w3
+                a4 = drive_end + kappa * w4 * w4
+                b4 = turn_end - mu * w4 * v4
+                xy += sixth_h_c * (
+                    rect(v, theta) + two * (rect(v2, th2) + rect(v3, th3)) + rect(v4, th4)
+                )
+                theta += sixth_h * (w + 2.0 * (w2 + w3) + w4)
+                travel += sixth_h * (v + 2.0 * (v2 + v3) + v4)
+                v += sixth_h * (a1 + 2.0 * (a2 + a3) + a4)
+                w += sixth_h * (b1 + 2.0 * (b2 + b3) + b4)
+            t_start += dt_s
         self._xy, self._theta, self._travel, self._v, self._w = xy, theta, travel, v, w
-        self._t = t_start + dt_s
+        self._t = t_start
 
     def _free_terms(self, drive: float, turn: float, t_s: float) -> tuple[float, float]:
         """The torque terms of (v', w') less the disturbance at time `t_s`."""
@@ -382,7 +401,12 @@ def _as_terms(profile: DisturbanceProfile) -> _Terms:
 
 
 def _saturated_raw(raw: float) -> float:
-    """A wheel speed in protocol steps outside the int16 range: rounded, then saturated."""
+    """A wheel speed in protocol steps, rounded, then saturated to the int16 range."""
+    # Beyond the limit rounding cannot bring it back in: no need to round.
+    if _SPEED_RAW_LIMIT < raw < _INF:
+        return _SPEED_RAW_LIMIT
+    if -_INF < raw < -_SPEED_RAW_LIMIT:
+        return -_SPEED_RAW_LIMIT
     return float(max(-WHEEL_SPEED_RAW_LIMIT, min(WHEEL_SPEED_RAW_LIMIT, round(raw))))
 
 

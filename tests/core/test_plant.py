@@ -197,5 +197,41 @@ def test_plant_refuses_non_finite_torque() -> None:
         Plant(PARAMS).step(0.005, math.nan, 0.0)
 
 
+_DISTURBED = Disturbance(
+    force_n=DisturbanceProfile(
+        constant=0.05, sines=(Sine(amplitude=0.1, frequency_rad_s=7.0, phase_rad=0.3),)
+    ),
+    torque_nm=DisturbanceProfile(sines=(Sine(amplitude=0.01, frequency_rad_s=2.0),)),
+)
+
+
+@given(
+    torques=st.lists(st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8)), max_size=12),
+    dt_s=st.sampled_from([0.001, 0.0004, 0.0025]),
+    disturbed=st.booleans(),
+)
+def test_stepping_each_torque_in_one_call_is_stepping_them_one_by_one(
+    torques: list[tuple[float, float]], dt_s: float, disturbed: bool
+) -> None:
+    disturbance = _DISTURBED if disturbed else Disturbance()
+    one_by_one = Plant(PARAMS, v_m_s=0.1, w_rad_s=0.5, disturbance=disturbance)
+    at_once = Plant(PARAMS, v_m_s=0.1, w_rad_s=0.5, disturbance=disturbance)
+    for right, left in torques:
+        one_by_one.step(dt_s, right, left)
+    at_once.step_each(dt_s, [right for right, _ in torques], [left for _, left in torques])
+    assert at_once.state == one_by_one.state  # bit for bit
+    assert at_once.time_s == one_by_one.time_s
+    assert at_once.wheel_angles_rad == one_by_one.wheel_angles_rad
+
+
+def test_stepping_each_torque_refuses_a_non_finite_one_before_moving() -> None:
+    plant = Plant(PARAMS, v_m_s=0.1)
+    before = plant.state
+    with pytest.raises(ValueError, match="finite"):
+        plant.step_each(0.001, [0.1, 0.1, math.inf], [0.1, 0.1, 0.1])
+    assert plant.state == before
+    assert plant.time_s == 0.0
+
+
 def test_wheel_speed_signal_matches_the_wire_protocol() -> None:
     assert pytest.approx(SPEED_MAX_RAD_S) == WHEEL_SPEED_RAW_LIMIT * WHEEL_SPEED_RESOLUTION_RAD_S
