@@ -5,7 +5,10 @@ import math
 from pathlib import Path
 from typing import Any
 
+import can
 import cantools
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 from firmware_protocol import DBC_PATH, Frame, encoder_checker
 from tests.analyze.conftest import analyze
@@ -69,3 +72,38 @@ def test_candump_export_decodes_with_cantools_and_passes_the_e2e_check(
             checkers[ident].accept(Frame(ident, data))
     for checker in checkers.values():
         assert checker.counts.crc == 0 and checker.counts.accepted > 0
+
+
+def _logged_frames(path: Path) -> list[tuple[int, bool, int, bytes]]:
+    """Both CAN channels' frames as the mcap library reads them: log time order, frames of the
+    same time in the order they were written (log time, received, id, payload)."""
+    ros2 = DecoderFactory()
+    frames = []
+    with path.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(
+            topics=["/afsmc/can/rx", "/afsmc/can/tx"], log_time_order=True
+        ):
+            decoder = ros2.decoder_for(channel.message_encoding, schema)
+            assert decoder is not None
+            frame = decoder(message.data)
+            received = channel.topic == "/afsmc/can/rx"
+            frames.append((message.log_time, received, frame.id, bytes(frame.data[: frame.dlc])))
+    return frames
+
+
+def test_candump_export_reads_back_with_python_can_frame_for_frame_in_bus_order(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    # In lockstep a cycle's SYNC, the ENCODER replies and the TORQUE share one log time: the
+    # dump keeps them in the order they went over the bus.
+    dump = tmp_path / "run.log"
+    code, _, _ = analyze("export", short_afsmc["log"], "--candump", str(dump))
+    assert code == 0
+    logged = _logged_frames(Path(short_afsmc["log"]))
+    read = list(can.LogReader(dump))
+    assert len(read) == len(logged)
+    assert [(m.arbitration_id, bytes(m.data)) for m in read] == [
+        (ident, data) for _, _, ident, data in logged
+    ]
+    assert [round(m.timestamp * 1e6) for m in read] == [t // 1000 for t, *_ in logged]
+    assert {m.channel for m in read} == {"can0"}

@@ -80,8 +80,9 @@ _INTEGER = {
 
 
 def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
-    """Every logged CAN frame, received and sent, in log time order."""
-    rows: list[tuple[int, int, bytes]] = []
+    """Every logged CAN frame, received and sent, in log time order; frames of the same log
+    time (a lockstep cycle's) in the order they were written, which is the bus's."""
+    rows: list[tuple[int, int, int, bytes]] = []
     for topic in (TOPIC_CAN_RX, TOPIC_CAN_TX):
         cols = run.columns(topic)
         if not cols.get("log_time_ns", np.zeros(0)).size:
@@ -92,19 +93,21 @@ def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
                 "afsmc-hil writes"
             )
         data = run.can_data[topic]
-        for t, ident, dlc, payload in zip(
+        order = run.file_order.get(topic, np.zeros(data.shape[0], dtype=np.int64))
+        for t, place, ident, dlc, payload in zip(
             cols["log_time_ns"].tolist(),
+            order.tolist(),
             cols["id"].astype(np.int64).tolist(),
             cols["dlc"].astype(np.int64).tolist(),
             data,
             strict=True,
         ):
-            rows.append((t, ident, payload[:dlc].tobytes()))
-    rows.sort(key=lambda r: r[0])
+            rows.append((t, place, ident, payload[:dlc].tobytes()))
+    rows.sort(key=lambda r: (r[0], r[1]))
     return [
         f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
         f"{ident:03X}#{payload.hex().upper()}"
-        for t, ident, payload in rows
+        for t, _, ident, payload in rows
     ]
 
 
@@ -113,7 +116,7 @@ def run_command(args: argparse.Namespace) -> int:
         print("afsmc-analyze export: give --csv DIR or --candump FILE (or both)", file=sys.stderr)
         return EXIT_USAGE
     topics = ALL_TOPICS if args.csv is not None else (TOPIC_CAN_RX, TOPIC_CAN_TX)
-    run = open_run(args.run, topics=topics, exact=True, verify=True)
+    run = open_run(args.run, topics=topics, exact=True, verify=True, file_order=True)
     if args.csv is not None:
         for path in write_csv(run, args.csv):
             print(f"wrote {path}")

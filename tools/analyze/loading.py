@@ -34,6 +34,7 @@ def open_run(
     wanted: dict[str, Collection[str]] | None = None,
     exact: bool = False,
     verify: bool = False,
+    file_order: bool = False,
 ) -> RunLog:
     run = read_run_log(
         path,
@@ -41,6 +42,7 @@ def open_run(
         wanted=wanted,
         exact=exact,
         verify=verify,
+        file_order=file_order,
         progress=ProgressBar(f"reading {path.name}"),
     )
     line = loss_line(run)

@@ -6,7 +6,8 @@ objects. CDR channels (fixed-size messages, laid out from the file's own `ros2ms
 `afsmc_hil.cdr`) are read a chunk at a time as numpy records; JSON channels in batches of a few
 megabytes by `numbers`. Columns are named as in the message (`x_m`, `torque_left_nm`,
 `pose.position.x`, `timestamp.sec`), plus `log_time_ns`; integers are int64, other numbers
-float64, a CAN payload goes to `RunLog.can_data`.
+float64, a CAN payload goes to `RunLog.can_data`. Asked for, each message's place in the file
+goes to `RunLog.file_order`, for merging channels whose messages share a log time.
 """
 
 from __future__ import annotations
@@ -77,6 +78,9 @@ class RunLog:
     log_lines: list[LogLine] = field(default_factory=list)
     field_names: dict[str, list[str]] = field(default_factory=dict)
     derived: dict[str, np.ndarray] = field(default_factory=dict)  # figures computed once
+    # topic -> each message's place in the file (chunk number << 32 | offset in the chunk), so
+    # that messages of several topics with one log time sort as they were written
+    file_order: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def rate_hz(self) -> float:
@@ -109,9 +113,12 @@ class RunLog:
 class _CdrTopicReader:
     """One CDR topic's fixed-size messages, read per chunk as numpy records."""
 
-    def __init__(self, topic: str, message: FixedMessage, wanted: Collection[str] | None) -> None:
+    def __init__(
+        self, topic: str, message: FixedMessage, wanted: Collection[str] | None, order: bool
+    ) -> None:
         self.topic = topic
         self.message = message
+        self.order: list[np.ndarray] | None = [] if order else None
         self.names = [c.name for c in message.columns if c.count == 1]
         self._keep = [n for n in self.names if wanted is None or n in wanted]
         self._array = [c.name for c in message.columns if c.count > 1]
@@ -119,8 +126,12 @@ class _CdrTopicReader:
         self.lines: list[LogLine] = []
         self.count = 0
 
-    def add(self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    def add(
+        self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray], place: int
+    ) -> None:
         times, starts, ends = entry
+        if self.order is not None:
+            self.order.append((place << 32) + starts)
         size = self.message.size
         if np.any(ends - starts != size):
             bad = int(np.count_nonzero(ends - starts != size))
@@ -151,7 +162,7 @@ class _CdrTopicReader:
 
 
 def _cdr_reader(
-    chunk: ChunkMessages, channel: Channel, wanted: Collection[str] | None
+    chunk: ChunkMessages, channel: Channel, wanted: Collection[str] | None, order: bool
 ) -> _CdrTopicReader:
     schema = chunk.schemas.get(channel.schema_id)
     if schema is None or schema.encoding != "ros2msg":
@@ -161,14 +172,17 @@ def _cdr_reader(
         message = parse_ros2msg(schema.name, schema.data.decode())
     except (MessageDefinitionError, UnicodeDecodeError) as exc:
         raise UnreadableLog(f"{channel.topic}: schema {schema.name} cannot be read: {exc}") from exc
-    return _CdrTopicReader(channel.topic, message, wanted)
+    return _CdrTopicReader(channel.topic, message, wanted, order)
 
 
 class _TopicReader:
     """One JSON topic's messages, gathered per chunk and turned into columns per batch."""
 
-    def __init__(self, topic: str, wanted: Collection[str] | None, exact: bool) -> None:
+    def __init__(
+        self, topic: str, wanted: Collection[str] | None, exact: bool, order: bool
+    ) -> None:
         self.topic = topic
+        self.order: list[np.ndarray] | None = [] if order else None
         self.wanted = wanted
         self.exact = exact
         self.names: list[str] | None = None
@@ -182,8 +196,12 @@ class _TopicReader:
         self.lines: list[LogLine] = []
         self.count = 0
 
-    def add(self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    def add(
+        self, chunk: ChunkMessages, entry: tuple[np.ndarray, np.ndarray, np.ndarray], place: int
+    ) -> None:
         times, starts, ends = entry
+        if self.order is not None:
+            self.order.append((place << 32) + starts)
         view = chunk.view
         part = b"".join([view[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)])
         if self.names is None:
@@ -258,9 +276,11 @@ def read_run_log(
     exact: bool = False,
     progress: Callable[[int, int], None] | None = None,
     verify: bool = False,
+    file_order: bool = False,
 ) -> RunLog:
     """Read `path`: the given topics (each restricted to `wanted[topic]` columns if given);
-    with `verify`, every chunk read checked against its CRC-32."""
+    with `verify`, every chunk read checked against its CRC-32; with `file_order`, each
+    message's place in the file kept in `RunLog.file_order`."""
     try:
         with path.open("rb") as f:
             # Mapped, not read: an hour-long log is gigabytes, and only the chunks wanted are
@@ -275,6 +295,7 @@ def read_run_log(
     result_channels: dict[int, str] = {}
 
     current = [0]  # the channel being read, for the error message
+    chunks_read = [0]  # chunks handed over so far: they come in file order
 
     def on_chunk(chunk: ChunkMessages) -> None:
         try:
@@ -284,6 +305,8 @@ def read_run_log(
             raise UnreadableLog(f"{topic}: a message cannot be read ({_cause(exc)})") from exc
 
     def read_chunk(chunk: ChunkMessages) -> None:
+        place = chunks_read[0]
+        chunks_read[0] += 1
         for channel_id, count in chunk.counts.items():
             counts[channel_id] = counts.get(channel_id, 0) + count
         for channel_id, entry in chunk.by_channel.items():
@@ -296,12 +319,12 @@ def read_run_log(
                 if channel is not None and topic in topics:
                     columns = (wanted or {}).get(topic)
                     reader = readers[channel_id] = (
-                        _cdr_reader(chunk, channel, columns)
+                        _cdr_reader(chunk, channel, columns, file_order)
                         if channel.message_encoding == "cdr"
-                        else _TopicReader(topic, columns, exact)
+                        else _TopicReader(topic, columns, exact, file_order)
                     )
             if reader is not None and entry[0].size:
-                reader.add(chunk, entry)
+                reader.add(chunk, entry, place)
 
     try:
         scanned = scan(
@@ -337,6 +360,10 @@ def read_run_log(
         run.field_names[reader.topic] = list(reader.names or [])
         if hex_data is not None:
             run.can_data[reader.topic] = hex_data
+        if reader.order is not None:
+            run.file_order[reader.topic] = (
+                np.concatenate(reader.order) if reader.order else np.zeros(0, dtype=np.int64)
+            )
         run.log_lines.extend(reader.lines)
     return run
 
