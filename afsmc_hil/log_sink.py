@@ -23,6 +23,7 @@ import json
 import os
 import pickle
 import select
+import signal
 import struct
 import subprocess
 import sys
@@ -72,23 +73,33 @@ def _clip(record: Record) -> Record:
 
 
 class InlineLogSink:
-    """Writes every record at once, in the caller's thread. Never drops."""
+    """Writes every record at once, in the caller's thread. Never drops: a record that cannot
+    be written (the log disk full) is a LogSinkError."""
 
     def __init__(self, writer: RunLogWriter) -> None:
         self._writer = writer
         self.drops = 0
 
     def put(self, record: Record) -> bool:
-        self._writer.write(record)
+        try:
+            self._writer.write(record)
+        except OSError as exc:
+            raise LogSinkError(f"cannot write the run log: {exc}") from exc
         return True
 
     def put_batch(self, records: list[Record]) -> bool:
-        for record in records:
-            self._writer.write(record)
+        try:
+            for record in records:
+                self._writer.write(record)
+        except OSError as exc:
+            raise LogSinkError(f"cannot write the run log: {exc}") from exc
         return True
 
     def close(self, summary: Mapping[str, str] | None = None) -> None:
-        self._writer.close(summary)
+        try:
+            self._writer.close(summary)
+        except OSError as exc:
+            raise LogSinkError(f"cannot finish the run log: {exc}") from exc
 
 
 class ProcessLogSink:
@@ -113,6 +124,7 @@ class ProcessLogSink:
             "options": asdict(options or LogOptions()),
         }
         self.drops = 0
+        self._path = path
         # The channel layout is checked here, before the writer process starts: a controller
         # internal the log cannot carry is an error now, not a writer that dies unseen.
         controller_message(internal_names)
@@ -222,8 +234,23 @@ class ProcessLogSink:
         finally:
             if self._proc.stdout is not None:
                 self._proc.stdout.close()
+        if code < 0:
+            raise LogSinkError(
+                f"the log writer was killed by {_signal_name(-code)}; {self._path} holds "
+                "what it had written"
+            )
         if code != 0:
-            raise LogSinkError(f"the log writer exited with code {code}")
+            raise LogSinkError(
+                f"the log writer failed (exit code {code}, its error is above); {self._path} "
+                "holds what it had written"
+            )
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 def read_frames(stream: Any) -> Any:

@@ -4,10 +4,15 @@ It ignores SIGINT, SIGTERM and SIGHUP: the daemon owns the shutdown and closes t
 it is done, and a signal aimed at the whole process group (Ctrl-C, a terminal that went away)
 must not cut the file short. End of file
 without a close record means the daemon died; the file is still finished, marked as such.
+
+A file that can no longer be written (the log disk full) is one line on stderr, the journal's,
+at the moment it happens, and exit code 1: the file keeps its chunks written until then, and the
+daemon, whose records now go nowhere, counts them as dropped and goes on with the run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import pickle
 import signal
@@ -53,12 +58,22 @@ def main() -> int:
                     writer.write(record)
             else:
                 writer.write(item)
+        writer.close(summary)
+    except OSError as exc:
+        print(
+            f"afsmc-hil log writer: cannot write {header['path']}: {exc}; the file keeps "
+            "what was written before",
+            file=sys.stderr,
+            flush=True,
+        )
+        with contextlib.suppress(OSError):  # the same disk: the index and footer may not fit
+            writer.close({"ended": f"the log writer could not write: {exc}"})
+        return 1
     except Exception as exc:
         # Whatever was written stays readable: the file still gets its index and footer.
         summary = {"ended": f"the log writer failed: {type(exc).__name__}: {exc}"}
         writer.close(summary)
         raise
-    writer.close(summary)
     return 0
 
 

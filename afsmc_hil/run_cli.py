@@ -4,8 +4,10 @@ The configuration is read and checked completely before the bus is opened, and s
 directory (created if need be): a bad file or an unusable directory exits 2 having touched
 nothing. SIGTERM, SIGINT and SIGHUP (a terminal that went away) start the safe stop (zero
 torque, drivers disabled, log closed) and the exit code is 0; a FAULT exits 1 so that systemd's
-Restart=on-failure acts. Under `nohup`, which starts the daemon with SIGHUP ignored, the run
-outlives the terminal.
+Restart=on-failure acts. A run log that could not be finished (the log disk full, its writer
+killed) is an error line, and the run still ends with its own summary line, `--json` record and
+exit code: a run that stopped in order is not restarted for its log. Under `nohup`, which starts
+the daemon with SIGHUP ignored, the run outlives the terminal.
 State changes go to stderr, one line each (the journal), and to the run log.
 """
 
@@ -25,7 +27,7 @@ from afsmc_hil.config import DaemonConfig, load_config
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
 from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
-from afsmc_hil.log_sink import LogSink
+from afsmc_hil.log_sink import LogSink, LogSinkError
 from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import open_transport
 
@@ -135,8 +137,13 @@ def run(args: argparse.Namespace) -> int:
                 metrics_from_trace(result.trace, config) if len(result.trace.t_s) >= 2 else None
             )
             if log is not None:
-                log.close(summary_metadata(result, metrics))
-                log = None
+                # A log that failed (a full disk, its writer killed) costs the log, not the
+                # run's outcome: its summary line, `--json` record and exit code follow.
+                closing, log = log, None
+                try:
+                    closing.close(summary_metadata(result, metrics))
+                except LogSinkError as exc:
+                    _report(f"error: the run log is incomplete: {exc}")
     finally:
         if log is not None:
             log.close({"state": "FAULT", "message": "the daemon failed before the run ended"})

@@ -1,0 +1,123 @@
+"""The run log's writer fails under a running daemon: the log disk fills up, the writer process is
+killed. The run goes on and ends in order with its own outcome; the log keeps what was written,
+and one line says what happened to it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
+from afsmc_hil.runlog import CanRecord, LogOptions, Record, RunLogWriter
+from tests.daemon.test_run_cli import (  # noqa: F401 - `emulator` is a fixture
+    BIN,
+    emulator,
+    only_log,
+    wait_for_running,
+    write_config,
+)
+
+
+def _sink(path: Path) -> ProcessLogSink:
+    # Chunks a few records long: the first flush to the disk comes with the first records.
+    options = LogOptions(chunk_size_bytes=1024, flush_interval_s=0.001)
+    return ProcessLogSink(
+        path, epoch_offset_ns=0, run_info={}, config={}, internal_names=(), options=options
+    )
+
+
+def test_a_full_log_disk_is_one_line_from_the_writer_naming_the_file(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    sink = _sink(Path("/dev/full"))  # every write to it fails as on a full disk
+    sink.put_batch([CanRecord(k * 1_000_000, False, 0x701, bytes(8)) for k in range(50)])
+    with pytest.raises(LogSinkError) as failure:
+        sink.close({"state": "DONE"})
+    err = capfd.readouterr().err
+    assert "Traceback" not in err
+    assert err.splitlines() == [
+        "afsmc-hil log writer: cannot write /dev/full: [Errno 28] No space left on device; "
+        "the file keeps what was written before"
+    ]
+    assert "/dev/full" in str(failure.value)
+
+
+def test_a_killed_writer_is_named_as_killed_with_the_file_it_leaves(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    sink = _sink(path)
+    os.kill(sink._proc.pid, signal.SIGKILL)
+    with pytest.raises(LogSinkError, match="the log writer was killed by SIGKILL") as failure:
+        sink.close({"state": "DONE"})
+    assert str(path) in str(failure.value)
+
+
+def test_a_full_log_disk_under_the_lockstep_loop_is_a_log_error_not_an_os_error() -> None:
+    """The inline writer of a lockstep run: the daemon and the CLI report a LogSinkError as
+    one line; a bare OSError from the disk was a traceback at the log's close."""
+    sink = InlineLogSink(
+        RunLogWriter(
+            "/dev/full",
+            epoch_offset_ns=0,
+            run_info={},
+            config={},
+            internal_names=(),
+            options=LogOptions(chunk_size_bytes=1024, flush_interval_s=0.001),
+        )
+    )
+    records: list[Record] = [CanRecord(k * 1_000_000, False, 0x701, bytes(8)) for k in range(50)]
+    with pytest.raises(LogSinkError, match=r"cannot write the run log: .*No space left"):
+        sink.put_batch(records)
+    with pytest.raises(LogSinkError, match=r"cannot finish the run log: .*No space left"):
+        sink.close({"state": "FAULT"})
+
+
+def _children(pid: int) -> list[int]:
+    text = Path(f"/proc/{pid}/task/{pid}/children").read_text(encoding="ascii")
+    return [int(child) for child in text.split()]
+
+
+def test_a_log_writer_killed_mid_run_leaves_the_run_its_safe_stop_record_and_exit_code(
+    tmp_path: Path,
+    emulator: tuple[subprocess.Popen[str], str],  # noqa: F811
+) -> None:
+    _sim, device = emulator
+    daemon = subprocess.Popen(
+        [
+            str(BIN / "afsmc-hil"),
+            "run",
+            "--json",
+            "--config",
+            str(write_config(tmp_path, device)),
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        wait_for_running(daemon)
+        (writer,) = _children(daemon.pid)
+        time.sleep(1.0)
+        os.kill(writer, signal.SIGKILL)
+        time.sleep(0.5)
+        daemon.send_signal(signal.SIGTERM)
+        out, err = daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+            daemon.communicate(timeout=10)
+    assert daemon.returncode == 0, err
+    assert "STOPPING: stop requested" in err and "DONE: safe stop complete" in err
+    assert "error: the run log is incomplete: the log writer was killed by SIGKILL" in err
+    record = json.loads(out)
+    assert record["state"] == "DONE"
+    assert record["log"] == str(only_log(tmp_path))
+    assert record["timing"]["log_drops"] > 0
