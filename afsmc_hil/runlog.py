@@ -23,7 +23,8 @@ whole configuration as JSON) and, when the run ends in order, `afsmc.summary`.
 Log times are nanoseconds since the Unix epoch: the loop's clock plus an offset fixed at start.
 Messages are gathered for `flush_interval_s` of log time (or a chunk's worth of bytes) and then
 written as two runs of chunks: the three pose topics, then everything else. So a process killed
-outright loses at most that much, a run that ends in order leaves a complete, indexed file, and
+outright loses at most that much, a run that ends in order leaves a complete, indexed file (also
+when the file or its folder was deleted during the run: it is written again at the end), and
 a reader that needs no poses (the analyser) skips their chunks without decompressing them.
 """
 
@@ -31,6 +32,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -283,8 +286,10 @@ class RunLogWriter:
     ) -> None:
         opts = options or LogOptions()
         self._own_stream = isinstance(output, str | Path)
+        self._path = Path(output) if isinstance(output, str | Path) else None
+        # Readable too: a file deleted under the writer is written again from it at the end.
         self._stream: IO[bytes] = (
-            open(output, "wb")  # noqa: SIM115 - closed in close()
+            open(output, "w+b")  # noqa: SIM115 - closed in close()
             if isinstance(output, str | Path)
             else output
         )
@@ -423,6 +428,18 @@ class RunLogWriter:
             self._writer.add_metadata("afsmc.summary", dict(summary))
         self._writer.finish()  # type: ignore[no-untyped-call]
         if self._own_stream:
+            self._stream.flush()
+            if os.fstat(self._stream.fileno()).st_nlink == 0:
+                self._write_again_under_its_name()
             self._stream.close()
         else:
             self._stream.flush()
+
+    def _write_again_under_its_name(self) -> None:
+        """The file lost its name while it was written (its folder removed, the file deleted):
+        the finished log is copied from the open file to where the run said it would be."""
+        assert self._path is not None
+        self._path.parent.mkdir(parents=True, exist_ok=True)
+        self._stream.seek(0)
+        with open(self._path, "xb") as copy:  # a new file of that name is left alone
+            shutil.copyfileobj(self._stream, copy)

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import CanRecord, LogOptions, Record, RunLogWriter
@@ -75,6 +77,27 @@ def test_a_full_log_disk_under_the_lockstep_loop_is_a_log_error_not_an_os_error(
         sink.put_batch(records)
     with pytest.raises(LogSinkError, match=r"cannot finish the run log: .*No space left"):
         sink.close({"state": "FAULT"})
+
+
+def test_a_log_whose_folder_is_deleted_mid_run_is_there_complete_after_the_run(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "logs" / "run.mcap"
+    path.parent.mkdir()
+    sink = _sink(path)
+    records: list[Record] = [CanRecord(k * 1_000_000, False, 0x701, bytes(8)) for k in range(50)]
+    sink.put_batch(records[:25])
+    shutil.rmtree(path.parent)  # a clean-up of the log folder while the daemon runs
+    sink.put_batch(records[25:])
+    sink.close({"state": "DONE"})
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None  # indexed, complete
+        assert summary.statistics.message_count == 50
+        assert {m.name: m.metadata for m in reader.iter_metadata()}["afsmc.summary"] == {
+            "state": "DONE"
+        }
 
 
 def _children(pid: int) -> list[int]:
