@@ -62,8 +62,8 @@ def test_candump_export_decodes_with_cantools_and_passes_the_e2e_check(
     lines = dump.read_text().splitlines()
     assert len(lines) > 1000
     for line in lines:
-        stamp, interface, frame = line.split()
-        assert stamp.startswith("(") and interface == "can0"
+        stamp, interface, frame, direction = line.split()
+        assert stamp.startswith("(") and interface == "can0" and direction in ("R", "T")
         ident_hex, data_hex = frame.split("#")
         ident, data = int(ident_hex, 16), bytes.fromhex(data_hex)
         assert ident in known, line
@@ -107,3 +107,19 @@ def test_candump_export_reads_back_with_python_can_frame_for_frame_in_bus_order(
     ]
     assert [round(m.timestamp * 1e6) for m in read] == [t // 1000 for t, *_ in logged]
     assert {m.channel for m in read} == {"can0"}
+
+
+def test_candump_export_says_which_frames_the_daemon_sent_and_which_it_received(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    dump = tmp_path / "run.log"
+    code, _, _ = analyze("export", short_afsmc["log"], "--candump", str(dump))
+    assert code == 0
+    logged = _logged_frames(Path(short_afsmc["log"]))
+    read = list(can.LogReader(dump))
+    assert [(m.is_rx, m.arbitration_id) for m in read] == [
+        (received, ident) for _, received, ident, _ in logged
+    ]
+    sent = {m.arbitration_id for m in read if not m.is_rx}
+    assert {0x001, 0x002} <= sent  # SYNC and TORQUE
+    assert {0x041, 0x042} <= {m.arbitration_id for m in read if m.is_rx}  # ENCODER

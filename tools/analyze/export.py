@@ -1,8 +1,9 @@
 """`afsmc-analyze export`: one CSV per channel, or the raw CAN frames as a candump log.
 
 CSV values are read with Python's own float parser, so they are exactly the logged numbers
-(written with `repr`). The candump log uses `candump -L` lines, `(sec.usec) can0 ID#DATA`,
-which `cantools decode` reads.
+(written with `repr`). The candump log has the lines of `candump -l -x`, `(sec.usec) can0
+ID#DATA R` for a frame the daemon received and `... T` for one it sent, which canplayer,
+python-can's `can.LogReader` and `cantools decode` read.
 """
 
 from __future__ import annotations
@@ -80,10 +81,10 @@ _INTEGER = {
 
 
 def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
-    """Every logged CAN frame, received and sent, in log time order; frames of the same log
-    time (a lockstep cycle's) in the order they were written, which is the bus's."""
-    rows: list[tuple[int, int, int, bytes]] = []
-    for topic in (TOPIC_CAN_RX, TOPIC_CAN_TX):
+    """Every logged CAN frame, received (R) and sent (T), in log time order; frames of the
+    same log time (a lockstep cycle's) in the order they were written, which is the bus's."""
+    rows: list[tuple[int, int, int, bytes, str]] = []
+    for topic, direction in ((TOPIC_CAN_RX, "R"), (TOPIC_CAN_TX, "T")):
         cols = run.columns(topic)
         if not cols.get("log_time_ns", np.zeros(0)).size:
             continue
@@ -102,12 +103,12 @@ def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
             data,
             strict=True,
         ):
-            rows.append((t, place, ident, payload[:dlc].tobytes()))
+            rows.append((t, place, ident, payload[:dlc].tobytes(), direction))
     rows.sort(key=lambda r: (r[0], r[1]))
     return [
         f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
-        f"{ident:03X}#{payload.hex().upper()}"
-        for t, _, ident, payload in rows
+        f"{ident:03X}#{payload.hex().upper()} {direction}"
+        for t, _, ident, payload, direction in rows
     ]
 
 
