@@ -270,9 +270,17 @@ class Torque(NamedTuple):
             raise UnknownIdError(frame[0], "TORQUE")
         return _decode_torque(frame[0], frame[1])
 
-    def for_side(self, side: WheelSide) -> float:
-        """The torque the driver of wheel ``side`` applies."""
-        return self.left_nm if side is WheelSide.LEFT else self.right_nm
+    def for_side(self, side: int) -> float:
+        """The torque the driver of wheel ``side`` applies.
+
+        ``side`` is a WheelSide or its number, as the ``wheel_side`` parameter reads (0 left,
+        1 right); anything else raises RangeError.
+        """
+        if side == WheelSide.LEFT:
+            return self.left_nm
+        if side == WheelSide.RIGHT:
+            return self.right_nm
+        raise RangeError("TORQUE", "wheel_side", side, reason="is not a WheelSide (0 or 1)")
 
     def signals(self) -> dict[str, int | float]:
         """DBC signal name -> value (the CRC is computed by ``encode``)."""

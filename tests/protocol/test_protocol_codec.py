@@ -577,6 +577,15 @@ def test_torque_for_side_picks_the_wheel() -> None:
     assert torque.for_side(WheelSide.RIGHT) == -2.0
 
 
+def test_torque_for_side_takes_the_wheel_side_parameter_as_read() -> None:
+    # A READ of wheel_side answers a plain integer: 0 is the left wheel, not the right one.
+    torque = Torque(0, 1.0, -2.0)
+    assert torque.for_side(0) == 1.0
+    assert torque.for_side(1) == -2.0
+    with pytest.raises(RangeError, match="wheel_side"):
+        torque.for_side(2)
+
+
 def test_command_addresses_its_node_or_everyone() -> None:
     assert Command(0, CommandCode.ENABLE).addresses(7)
     assert Command(7, CommandCode.ENABLE).addresses(7)
