@@ -509,6 +509,8 @@ class ControlDaemon:
         k_running = 0  # the deadline index at which RUNNING began: t = 0 on the reference
         last_sample_ns: int | None = None
         last_watchdog_s = -math.inf
+        ready_pending = False  # READY=1 not yet taken by the service manager
+        notify_warned = False
         spin_ns = int(settings.loop.realtime.spin * period) if realtime else 0
 
         t0 = self.clock.now_ns()
@@ -558,7 +560,9 @@ class ControlDaemon:
                     enable_again = wake + _COMMAND_RETRY_NS
                 elif all(d.state is DriverState.ENABLED for d in self.drivers):
                     self._set_state(DaemonState.ARMED, "both drivers enabled, zero torque")
-                    self.notifier.ready(self._status_line())
+                    ready_pending = self.notifier.enabled and not self.notifier.ready(
+                        self._status_line()
+                    )
                 elif wake > arm_deadline:
                     raise DaemonFault(
                         FaultCause.ARM_TIMEOUT,
@@ -660,7 +664,19 @@ class ControlDaemon:
                     self.notifier.watchdog()
                     last_watchdog_s = now_s
                 if k % status_every == 0:
-                    self.notifier.status(self._status_line())
+                    if ready_pending and healthy:
+                        # READY=1 goes once; one the manager's socket refused (full, at a busy
+                        # boot) would leave systemd waiting for it until the start timed out.
+                        ready_pending = not self.notifier.ready(self._status_line())
+                    else:
+                        self.notifier.status(self._status_line())
+                if self.notifier.last_error is not None and not notify_warned:
+                    notify_warned = True
+                    self._warn(
+                        "cannot notify the service manager at NOTIFY_SOCKET="
+                        f"{self.notifier.socket_name}: {self.notifier.last_error}; it does not "
+                        "see READY, WATCHDOG or STATUS from this daemon while that lasts"
+                    )
 
             # Next deadline; after an overrun skip ahead instead of bursting to catch up.
             k += 1

@@ -23,7 +23,8 @@ class Notifier:
 
     def __init__(self, environ: Mapping[str, str] | None = None) -> None:
         env = os.environ if environ is None else environ
-        self._address = _socket_address(env.get("NOTIFY_SOCKET", ""))
+        self.socket_name = env.get("NOTIFY_SOCKET", "")
+        self._address = _socket_address(self.socket_name)
         self._socket: socket.socket | None = None
         if self._address is not None:
             self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
@@ -31,6 +32,8 @@ class Notifier:
             self._socket.setblocking(False)
         self.watchdog_interval_s = _watchdog_interval_s(env)
         self.send_errors = 0
+        self.last_error: OSError | None = None
+        """Why the last notification that failed was not sent."""
 
     @property
     def enabled(self) -> bool:
@@ -50,8 +53,9 @@ class Notifier:
         ).encode()
         try:
             self._socket.sendto(payload, self._address)
-        except OSError:
+        except OSError as exc:
             self.send_errors += 1
+            self.last_error = exc
             return False
         return True
 

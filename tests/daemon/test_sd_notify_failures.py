@@ -1,0 +1,68 @@
+"""sd_notify when the service manager's socket does not take the notifications: a NOTIFY_SOCKET
+that names nothing, or a socket that is full (a busy boot)."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.sd_notify import Notifier
+from sim_device.emulator import RobotEmulator
+from tests.daemon.test_daemon_on_emulator import config
+
+
+def test_a_notify_socket_that_names_nothing_is_a_warning_naming_it(tmp_path: Path) -> None:
+    path = tmp_path / "no-such.sock"
+
+    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.notifier = Notifier({"NOTIFY_SOCKET": str(path)})
+
+    lines: list[str] = []
+    run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=attach, report=lines.append)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    warnings = [w for w in run.result.warnings if "service manager" in w]
+    assert len(warnings) == 1
+    assert f"NOTIFY_SOCKET={path}" in warnings[0] and "No such file" in warnings[0]
+    assert f"warning: {warnings[0]}" in lines
+
+
+def test_a_ready_the_full_manager_socket_refused_is_sent_again(tmp_path: Path) -> None:
+    path = str(tmp_path / "notify.sock")
+    manager = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    manager.bind(path)
+    manager.setblocking(False)
+    filler = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    filler.setblocking(False)
+    try:
+        while True:  # nobody has read yet: the manager's queue is full
+            filler.sendto(b"STATUS=filler", path)
+    except BlockingIOError:
+        pass
+    received: list[bytes] = []
+
+    def drain() -> None:
+        while True:
+            try:
+                received.append(manager.recv(4096))
+            except BlockingIOError:
+                return
+
+    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.notifier = Notifier({"NOTIFY_SOCKET": path})
+
+    def on_state(line: str) -> None:
+        if line.startswith("RUNNING"):  # the READY=1 of ARMED has been refused by now
+            drain()
+
+    try:
+        run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach, report=on_state)
+        drain()
+    finally:
+        manager.close()
+        filler.close()
+    assert run.result.state is DaemonState.DONE, run.result.message
+    ready = [m for m in received if m.startswith(b"READY=1")]
+    assert len(ready) == 1
+    assert b"state=RUNNING" in ready[0]
