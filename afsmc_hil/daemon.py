@@ -660,8 +660,14 @@ class ControlDaemon:
                 healthy = self.state in (DaemonState.ARMED, DaemonState.RUNNING) and (
                     self.clock.now_ns() <= deadline + period
                 )
-                if interval is not None and healthy and now_s - last_watchdog_s >= interval:
-                    self.notifier.watchdog()
+                # A ping the socket refused goes again next cycle: the next one due would come
+                # a whole WatchdogSec after the last that arrived, as systemd kills.
+                if (
+                    interval is not None
+                    and healthy
+                    and now_s - last_watchdog_s >= interval
+                    and self.notifier.watchdog()
+                ):
                     last_watchdog_s = now_s
                 if k % status_every == 0:
                     if ready_pending and healthy:

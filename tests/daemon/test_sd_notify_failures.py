@@ -66,3 +66,42 @@ def test_a_ready_the_full_manager_socket_refused_is_sent_again(tmp_path: Path) -
     ready = [m for m in received if m.startswith(b"READY=1")]
     assert len(ready) == 1
     assert b"state=RUNNING" in ready[0]
+
+
+class _FirstPingRefused(Notifier):
+    """A manager whose socket refuses the first WATCHDOG=1; notes the cycle of each attempt."""
+
+    def __init__(self, path: str) -> None:
+        # The watchdog interval is half an hour: only the first ping is ever due.
+        super().__init__({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(3600 * 10**6)})
+        self.daemon: ControlDaemon | None = None
+        self.ping_cycles: list[int] = []
+
+    def watchdog(self) -> bool:
+        assert self.daemon is not None
+        self.ping_cycles.append(self.daemon._cycle)
+        if len(self.ping_cycles) == 1:
+            self.send_errors += 1
+            return False
+        return super().watchdog()
+
+
+def test_a_watchdog_ping_the_manager_socket_refused_is_sent_again_next_cycle(
+    tmp_path: Path,
+) -> None:
+    path = str(tmp_path / "notify.sock")
+    manager = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    manager.bind(path)
+    notifier = _FirstPingRefused(path)
+
+    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        notifier.daemon = daemon
+        daemon.notifier = notifier
+
+    try:
+        run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=attach)
+    finally:
+        manager.close()
+    assert run.result.state is DaemonState.DONE, run.result.message
+    first, *again = notifier.ping_cycles
+    assert again == [first + 1]
