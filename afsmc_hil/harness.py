@@ -78,8 +78,10 @@ def open_run_log(
     controller: str,
     internal_names: tuple[str, ...],
     on_emulator: bool,
+    report: Callable[[str], None] | None = None,
 ) -> LogSink:
-    """The log sink of a run: a writer process on the wall clock, inline in lockstep."""
+    """The log sink of a run: a writer process on the wall clock, inline in lockstep.
+    `report` gets a line if the writer process is found gone during the run."""
     log = config.settings.log
     options = LogOptions(
         chunk_size_bytes=log.chunk_size_bytes, flush_interval_s=log.flush_interval_s
@@ -105,7 +107,7 @@ def open_run_log(
         "options": options,
     }
     if clock.realtime:
-        return ProcessLogSink(path, **what)
+        return ProcessLogSink(path, **what, report=report)
     return InlineLogSink(RunLogWriter(path, **what))
 
 

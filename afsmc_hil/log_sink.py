@@ -12,7 +12,9 @@ not pass while the disk is busy, so waiting costs nothing there and nothing is e
 The sink waits for the child to report its file open before the loop starts: the child's
 start-up (imports, the file's header) then takes no CPU from the first cycles, and a file that
 cannot be written is an error before anything is sent. If the daemon dies, the child sees
-end-of-file on the pipe and still finishes the MCAP file.
+end-of-file on the pipe and still finishes the MCAP file. A writer that dies first (killed, its
+disk full) is said once, when the loop finds its pipe closed, and the run goes on: its records
+are dropped and counted from then on.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import signal
 import struct
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
@@ -114,7 +116,9 @@ class ProcessLogSink:
         config: Mapping[str, Any],
         internal_names: Sequence[str],
         options: LogOptions | None = None,
+        report: Callable[[str], None] | None = None,
     ) -> None:
+        """`report` gets one line when the writer is found gone during the run."""
         header = {
             "path": str(path),
             "epoch_offset_ns": epoch_offset_ns,
@@ -125,6 +129,8 @@ class ProcessLogSink:
         }
         self.drops = 0
         self._path = path
+        self._report = report or (lambda _line: None)
+        self._gone = False
         # The channel layout is checked here, before the writer process starts: a controller
         # internal the log cannot carry is an error now, not a writer that dies unseen.
         controller_message(internal_names)
@@ -209,8 +215,19 @@ class ProcessLogSink:
             return False
         try:
             os.write(self._fd, frame)
-        except (BlockingIOError, BrokenPipeError):
+        except BlockingIOError:
             self.drops += count
+            return False
+        except BrokenPipeError:
+            self.drops += count
+            if not self._gone:
+                # Said now, not only at the end: a run until stopped may go on for hours.
+                self._gone = True
+                self._report(
+                    f"error: the log writer has gone ({_how_it_ended(self._proc.poll())}); the "
+                    f"run goes on and its records are dropped; {self._path} holds what was "
+                    "written before"
+                )
             return False
         return True
 
@@ -234,23 +251,22 @@ class ProcessLogSink:
         finally:
             if self._proc.stdout is not None:
                 self._proc.stdout.close()
-        if code < 0:
-            raise LogSinkError(
-                f"the log writer was killed by {_signal_name(-code)}; {self._path} holds "
-                "what it had written"
-            )
         if code != 0:
             raise LogSinkError(
-                f"the log writer failed (exit code {code}, its error is above); {self._path} "
-                "holds what it had written"
+                f"the log writer {_how_it_ended(code)}; {self._path} holds what it had written"
             )
 
 
-def _signal_name(number: int) -> str:
-    try:
-        return signal.Signals(number).name
-    except ValueError:
-        return f"signal {number}"
+def _how_it_ended(code: int | None) -> str:
+    """How the writer process ended, from its exit code (None: it has not been reaped yet)."""
+    if code is None:
+        return "closed its end of the pipe"
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"failed (exit code {code}, its error is above)"
 
 
 def read_frames(stream: Any) -> Any:

@@ -123,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
                 controller=controller.name,
                 internal_names=controller.internal_names,
                 on_emulator=False,
+                report=_report,
             )
             _report(f"logging to {path}")
         daemon = ControlDaemon(

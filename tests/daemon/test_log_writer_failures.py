@@ -100,6 +100,25 @@ def test_a_log_whose_folder_is_deleted_mid_run_is_there_complete_after_the_run(
         }
 
 
+def test_a_writer_found_gone_during_the_run_is_said_at_once_and_once(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    lines: list[str] = []
+    sink = ProcessLogSink(
+        path, epoch_offset_ns=0, run_info={}, config={}, internal_names=(), report=lines.append
+    )
+    os.kill(sink._proc.pid, signal.SIGKILL)  # the out-of-memory killer, say
+    sink._proc.wait()
+    assert not sink.put(CanRecord(0, False, 0x701, bytes(8)))
+    assert not sink.put(CanRecord(1, False, 0x701, bytes(8)))
+    assert sink.drops == 2
+    assert lines == [
+        "error: the log writer has gone (was killed by SIGKILL); the run goes on and its "
+        f"records are dropped; {path} holds what was written before"
+    ]
+    with pytest.raises(LogSinkError):
+        sink.close({"state": "DONE"})
+
+
 def _children(pid: int) -> list[int]:
     text = Path(f"/proc/{pid}/task/{pid}/children").read_text(encoding="ascii")
     return [int(child) for child in text.split()]
@@ -139,6 +158,7 @@ def test_a_log_writer_killed_mid_run_leaves_the_run_its_safe_stop_record_and_exi
             daemon.communicate(timeout=10)
     assert daemon.returncode == 0, err
     assert "STOPPING: stop requested" in err and "DONE: safe stop complete" in err
+    assert "error: the log writer has gone (" in err  # said during the run
     assert "error: the run log is incomplete: the log writer was killed by SIGKILL" in err
     record = json.loads(out)
     assert record["state"] == "DONE"
