@@ -224,9 +224,9 @@ class ProcessLogSink:
                 # Said now, not only at the end: a run until stopped may go on for hours.
                 self._gone = True
                 self._report(
-                    f"error: the log writer has gone ({_how_it_ended(self._proc.poll())}); the "
-                    f"run goes on and its records are dropped; {self._path} holds what was "
-                    "written before"
+                    f"error: the log writer {_how_it_ended(self._proc.poll())}; the run goes "
+                    f"on and its records are dropped; {self._path} holds what was written "
+                    "before"
                 )
             return False
         return True

@@ -112,8 +112,8 @@ def test_a_writer_found_gone_during_the_run_is_said_at_once_and_once(tmp_path: P
     assert not sink.put(CanRecord(1, False, 0x701, bytes(8)))
     assert sink.drops == 2
     assert lines == [
-        "error: the log writer has gone (was killed by SIGKILL); the run goes on and its "
-        f"records are dropped; {path} holds what was written before"
+        "error: the log writer was killed by SIGKILL; the run goes on and its records are "
+        f"dropped; {path} holds what was written before"
     ]
     with pytest.raises(LogSinkError):
         sink.close({"state": "DONE"})
@@ -158,7 +158,7 @@ def test_a_log_writer_killed_mid_run_leaves_the_run_its_safe_stop_record_and_exi
             daemon.communicate(timeout=10)
     assert daemon.returncode == 0, err
     assert "STOPPING: stop requested" in err and "DONE: safe stop complete" in err
-    assert "error: the log writer has gone (" in err  # said during the run
+    assert "the run goes on and its records are dropped" in err  # said during the run
     assert "error: the run log is incomplete: the log writer was killed by SIGKILL" in err
     record = json.loads(out)
     assert record["state"] == "DONE"
