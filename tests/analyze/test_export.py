@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import csv
 import math
+import tracemalloc
 from pathlib import Path
 from typing import Any
 
@@ -10,8 +11,10 @@ import cantools
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from afsmc_hil.runlog import CanRecord
 from firmware_protocol import DBC_PATH, Frame, encoder_checker
 from tests.analyze.conftest import analyze
+from tests.analyze.synthetic import PERIOD_NS, write_log
 from tests.mcap_messages import messages_by_topic
 
 
@@ -123,3 +126,26 @@ def test_candump_export_says_which_frames_the_daemon_sent_and_which_it_received(
     sent = {m.arbitration_id for m in read if not m.is_rx}
     assert {0x001, 0x002} <= sent  # SYNC and TORQUE
     assert {0x041, 0x042} <= {m.arbitration_id for m in read if m.is_rx}  # ENCODER
+
+
+def test_candump_export_does_not_hold_the_whole_dump_in_memory(tmp_path: Path) -> None:
+    # An hour at 1 kHz is 18 million frames: as one Python string per line, gathered before
+    # the first was written, that took about 7 GB. Reading the log takes about 100 bytes a frame.
+    frames = 20_000
+    log = write_log(
+        tmp_path / "frames.mcap",
+        range(10),
+        frames=(
+            CanRecord(k // 5 * PERIOD_NS, k % 5 < 2, 0x41 + k % 5, bytes([k % 256]) * 8)
+            for k in range(frames)
+        ),
+    )
+    tracemalloc.start()
+    try:
+        code, _, _ = analyze("export", str(log), "--candump", str(tmp_path / "run.log"))
+        _, peak_bytes = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert code == 0
+    assert len((tmp_path / "run.log").read_text().splitlines()) == frames
+    assert peak_bytes < 250 * frames

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
+from collections.abc import Collection, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -80,11 +81,16 @@ _INTEGER = {
 }
 
 
-def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
+# Lines are formatted and written this many at a time: an hour at 1 kHz is 18 million frames,
+# which as Python strings would take gigabytes.
+_CANDUMP_BATCH = 65536
+
+
+def candump_lines(run: RunLog, interface: str = "can0") -> Iterator[str]:
     """Every logged CAN frame, received (R) and sent (T), in log time order; frames of the
     same log time (a lockstep cycle's) in the order they were written, which is the bus's."""
-    rows: list[tuple[int, int, int, bytes, str]] = []
-    for topic, direction in ((TOPIC_CAN_RX, "R"), (TOPIC_CAN_TX, "T")):
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]] = []
+    for topic, sent in ((TOPIC_CAN_RX, False), (TOPIC_CAN_TX, True)):
         cols = run.columns(topic)
         if not cols.get("log_time_ns", np.zeros(0)).size:
             continue
@@ -93,35 +99,54 @@ def candump_lines(run: RunLog, interface: str = "can0") -> list[str]:
                 f"{run.path}: {topic} has no id, dlc and data fields: not the CAN frames "
                 "afsmc-hil writes"
             )
-        data = run.can_data[topic]
-        order = run.file_order.get(topic, np.zeros(data.shape[0], dtype=np.int64))
-        for t, place, ident, dlc, payload in zip(
-            cols["log_time_ns"].tolist(),
-            order.tolist(),
-            cols["id"].astype(np.int64).tolist(),
-            cols["dlc"].astype(np.int64).tolist(),
-            data,
-            strict=True,
+        times = cols["log_time_ns"]
+        order = run.file_order.get(topic, np.zeros(times.size, dtype=np.int64))
+        parts.append((times, order, cols["id"], cols["dlc"], run.can_data[topic], sent))
+    if not parts:
+        return
+    times = np.concatenate([p[0] for p in parts])
+    order = np.concatenate([p[1] for p in parts])
+    idents = np.concatenate([p[2] for p in parts]).astype(np.int64)
+    # Each payload is 8 bytes, zero-padded: a length past 8 is read as 8, not into the next.
+    dlcs = np.minimum(np.concatenate([p[3] for p in parts]).astype(np.int64), 8)
+    data = np.concatenate([p[4] for p in parts])
+    directions = np.concatenate([np.full(p[0].size, "T" if p[5] else "R") for p in parts])
+    del parts
+    sequence = np.lexsort((order, times))
+    for first in range(0, sequence.size, _CANDUMP_BATCH):
+        rows = sequence[first : first + _CANDUMP_BATCH]
+        payloads = data[rows].tobytes()
+        for i, (t, ident, dlc, direction) in enumerate(
+            zip(
+                times[rows].tolist(),
+                idents[rows].tolist(),
+                dlcs[rows].tolist(),
+                directions[rows].tolist(),
+                strict=True,
+            )
         ):
-            rows.append((t, place, ident, payload[:dlc].tobytes(), direction))
-    rows.sort(key=lambda r: (r[0], r[1]))
-    return [
-        f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
-        f"{ident:03X}#{payload.hex().upper()} {direction}"
-        for t, _, ident, payload, direction in rows
-    ]
+            payload = payloads[8 * i : 8 * i + dlc]
+            yield (
+                f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
+                f"{ident:03X}#{payload.hex().upper()} {direction}"
+            )
 
 
 def run_command(args: argparse.Namespace) -> int:
     if args.csv is None and args.candump is None:
         print("afsmc-analyze export: give --csv DIR or --candump FILE (or both)", file=sys.stderr)
         return EXIT_USAGE
+    # The dump alone needs no more of each frame than its id, length and payload.
     topics = ALL_TOPICS if args.csv is not None else (TOPIC_CAN_RX, TOPIC_CAN_TX)
-    run = open_run(args.run, topics=topics, exact=True, verify=True, file_order=True)
+    wanted: dict[str, Collection[str]] | None = (
+        None if args.csv is not None else {topic: ("id", "dlc") for topic in topics}
+    )
+    run = open_run(args.run, topics=topics, wanted=wanted, exact=True, verify=True, file_order=True)
     if args.csv is not None:
         for path in write_csv(run, args.csv):
             print(f"wrote {path}")
     if args.candump is not None:
-        args.candump.write_text("\n".join(candump_lines(run, args.interface)) + "\n")
+        with args.candump.open("w") as f:
+            f.writelines(line + "\n" for line in candump_lines(run, args.interface))
         print(f"wrote {args.candump}")
     return 0
