@@ -1,7 +1,7 @@
-"""Bad input to the non-moving subcommands is one line naming what is wrong, never a traceback:
-a dump file that is not UTF-8, a value out of range (named as the user typed it), a SYNC rate
-below zero; and a node id is refused when a driver answers to it, even one whose HEARTBEATs are a
-second apart."""
+"""Bad input is one line naming what is wrong, never a traceback: a dump file that is not UTF-8,
+a value out of range (named as the user typed it), a SYNC rate below zero, an infinite time or
+torque (refused before anything is sent); and a node id is refused when a driver answers to it,
+even one whose HEARTBEATs are a second apart."""
 
 from __future__ import annotations
 
@@ -102,4 +102,26 @@ def test_bus_options_that_name_two_buses_are_a_usage_error(
     assert result.code == 2
     assert result.err.startswith(f"afsmc-bringup: error: {named}")
     assert len(result.err.strip().splitlines()) == 1
+    assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "option"),
+    [
+        (("scan", "--listen", "inf"), "--listen"),
+        (("params", "get", "1", "node_id", "--timeout", "inf"), "--timeout"),
+        (
+            ("spin", "1", "--torque", "0.01", "--seconds", "inf", "--max-seconds", "inf", "--yes"),
+            "--seconds",
+        ),
+        (("check-direction", "--yes", "--max-torque", "inf"), "--max-torque"),
+    ],
+)
+def test_an_infinite_time_or_torque_is_a_usage_error(
+    bench: Rig, argv: tuple[str, ...], option: str
+) -> None:
+    rig, emulator = bench
+    result = rig.run(*argv)
+    assert result.code == 2
+    assert f"argument {option}: inf is not a finite number" in result.err
     assert emulator.counters.frames_received == 0

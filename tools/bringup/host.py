@@ -13,6 +13,7 @@ every driver it has heard. Whatever waits for a driver waits at most `timeout_s`
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -70,11 +71,14 @@ def node_id_arg(text: str) -> int:
 
 
 def positive_float(text: str) -> float:
-    """An argparse type: a number > 0."""
+    """An argparse type: a finite number > 0 (an infinite time or torque is no cap, and no
+    clock waits that long)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if math.isinf(value):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{text} is not > 0")
     return value
