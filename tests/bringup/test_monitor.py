@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
+import pytest
 
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
+from sim_device.faults import Faults
+from tests.bringup.conftest import Bench, bench_on, emulator_config
 
 Rig = tuple[Bench, RobotEmulator]
 
@@ -40,3 +44,21 @@ def test_monitor_can_only_listen(bench: Rig) -> None:
     assert result.code == 0, result.err
     assert emulator.counters.syncs == 0
     assert json.loads(result.out.splitlines()[-1])["drivers"][0]["state"] == "IDLE"
+
+
+def test_a_driver_whose_heartbeats_stop_shows_no_heartbeat_rate_a_second_later(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    config = emulator_config(
+        tmp_path, faults=Faults(heartbeat_stop_node_id=1, heartbeat_stop_at_s=1.0)
+    )
+    with bench_on(capsys, tmp_path, config) as (rig, _):
+        result = rig.run("monitor", "--duration", "3", "--refresh-hz", "2", "--json")
+    assert result.code == 0, result.err
+    snapshots = [json.loads(line)["drivers"] for line in result.out.splitlines()]
+    first_left, _ = snapshots[0]
+    last_left, last_right = snapshots[-1]
+    assert first_left["heartbeat_hz"] > 0
+    assert last_left["heartbeat_hz"] == 0  # silent for two seconds by now
+    assert last_left["encoder_hz"] > 0  # it still answers SYNC
+    assert last_right["heartbeat_hz"] > 0

@@ -1,10 +1,11 @@
 """`monitor [NODE...]`: a live table of the drivers, refreshed at 10 Hz until Ctrl-C.
 
-Per driver: state, fault, position counts, wheel speed, HEARTBEAT and ENCODER frame rates, E2E
-rejections of its ENCODER frames (CRC and others) and the TORQUE rejections it reports. Drivers
-answer SYNC with ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and no TORQUE: it
-is the bus's host while it runs. With `--sync-hz 0` it only listens (next to a running daemon,
-which then is the host): it sends nothing at all, so it finds drivers by their HEARTBEAT only.
+Per driver: state, fault, position counts, wheel speed, HEARTBEAT and ENCODER frame rates (over
+the last second, so a driver that stops sending shows 0 within a second), E2E rejections of its
+ENCODER frames (CRC and others) and the TORQUE rejections it reports. Drivers answer SYNC with
+ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and no TORQUE: it is the bus's host
+while it runs. With `--sync-hz 0` it only listens (next to a running daemon, which then is the
+host): it sends nothing at all, so it finds drivers by their HEARTBEAT only.
 `--duration S` stops after S seconds, `--once` prints one table after one refresh period;
 `--json` prints one JSON object per refresh, one per line. A NODE named on the command line that
 sends neither HEARTBEAT nor ENCODER within 0.3 s, nor answers a READ (not sent with
@@ -18,7 +19,8 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
@@ -33,6 +35,8 @@ from .scan import PROBE_S, discover
 DEFAULT_REFRESH_HZ = 10.0
 DEFAULT_SYNC_HZ = 50.0
 DISCOVER_S = 0.3
+RATE_WINDOW_S = 1.0
+"""The frame rates count the frames of the last second (all of them before a second has passed)."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
@@ -85,6 +89,18 @@ class Row:
     last_encoder: Encoder | None = None
     e2e_crc: int = 0
     e2e_other: int = 0
+    heartbeat_times_s: deque[float] = field(default_factory=deque)
+    encoder_times_s: deque[float] = field(default_factory=deque)
+    """When the frames of the last `RATE_WINDOW_S` arrived (monotonic clock)."""
+
+
+def rate_hz(times_s: deque[float], now_s: float, elapsed_s: float) -> float:
+    """Frames per second over the last `RATE_WINDOW_S` (over `elapsed_s` if shorter); the
+    times older than the window are dropped from `times_s`."""
+    while times_s and times_s[0] <= now_s - RATE_WINDOW_S:
+        times_s.popleft()
+    window_s = min(RATE_WINDOW_S, elapsed_s)
+    return len(times_s) / window_s if window_s > 0 else 0.0
 
 
 class Monitor:
@@ -122,6 +138,7 @@ class Monitor:
                 try:
                     row.last_encoder = self.checkers[node_id].accept(frame, expected)
                     row.encoders += 1
+                    row.encoder_times_s.append(time.monotonic())
                 except ProtocolError:
                     counts = self.checkers[node_id].counts
                     row.e2e_crc = counts.crc
@@ -129,7 +146,9 @@ class Monitor:
                 continue
             message = host.decode(frame)
             if isinstance(message, Heartbeat) and message.node_id in self.rows:
-                self.rows[message.node_id].heartbeats += 1
+                row = self.rows[message.node_id]
+                row.heartbeats += 1
+                row.heartbeat_times_s.append(time.monotonic())
 
     def silent(self) -> list[int]:
         """The nodes heard from neither by HEARTBEAT nor by ENCODER yet."""
@@ -144,6 +163,7 @@ class Monitor:
         return silent
 
     def snapshot(self, elapsed_s: float) -> list[dict[str, Any]]:
+        now_s = time.monotonic()
         out = []
         for node_id, row in sorted(self.rows.items()):
             heartbeat = self.host.heartbeats.get(node_id)
@@ -155,8 +175,8 @@ class Monitor:
                     "fault": None if heartbeat is None else heartbeat.fault_code.name,
                     "position_counts": None if encoder is None else encoder.position_counts,
                     "speed_rad_s": None if encoder is None else encoder.speed_rad_s,
-                    "heartbeat_hz": row.heartbeats / elapsed_s if elapsed_s > 0 else 0.0,
-                    "encoder_hz": row.encoders / elapsed_s if elapsed_s > 0 else 0.0,
+                    "heartbeat_hz": rate_hz(row.heartbeat_times_s, now_s, elapsed_s),
+                    "encoder_hz": rate_hz(row.encoder_times_s, now_s, elapsed_s),
                     "e2e_crc_rejects": row.e2e_crc,
                     "e2e_other_rejects": row.e2e_other,
                     "torque_rejects": None if heartbeat is None else heartbeat.torque_rejects,
