@@ -104,3 +104,30 @@ def test_compare_keeps_apart_runs_whose_files_have_the_same_name(
         [short_afsmc["timing"]["cycles"], full_afsmc["timing"]["cycles"]]
     )
     assert all(str(before) in label or str(after) in label for label in record)
+
+
+def test_report_and_compare_say_a_run_ended_in_fault(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    # Heartbeats of the right driver stop mid-run: the daemon ends in FAULT after 1.5 s of
+    # tracking. Its figures cover only that part, and the report must not pass them off as a
+    # whole run's.
+    run = run_on_emulator(
+        config_for_scenario("paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 3.0}),
+        faults=Faults(heartbeat_stop_node_id=2, heartbeat_stop_at_s=1.5),
+        log_dir=tmp_path / "logs",
+    )
+    assert run.log_path is not None and run.result.state.value == "FAULT"
+    log = str(run.log_path)
+    code, out, _ = analyze("report", log, "--out", str(tmp_path / "report"))
+    assert code == 0
+    assert "ended: FAULT (fault cause: heartbeat stale)" in out
+    page = (tmp_path / "report" / "report.md").read_text()
+    assert "**Ended: FAULT (fault cause: heartbeat stale).**" in page
+    _, out, _ = analyze("report", log, "--out", str(tmp_path / "report"), "--json")
+    assert json.loads(out)["ended"] == "FAULT"
+    _, out, _ = analyze("report", short_afsmc["log"], "--out", str(tmp_path / "done"), "--json")
+    assert json.loads(out)["ended"] == "DONE"
+    code, out, _ = analyze("compare", short_afsmc["log"], log, "--out", str(tmp_path / "cmp"))
+    assert code == 0
+    assert "| ended | DONE | FAULT |" in out.splitlines()

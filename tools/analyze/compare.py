@@ -29,6 +29,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
 def table(labels: list[str], records: list[dict[str, Any]]) -> list[str]:
     """A Markdown table: one row per figure, one column per run."""
     lines = ["| figure | " + " | ".join(labels) + " |", "| --- |" + " --- |" * len(labels)]
+    # A run that did not end DONE is not like the others: say so before its figures.
+    lines.append("| ended | " + " | ".join(str(r["ended"] or "unknown") for r in records) + " |")
     for section in ("metrics", "timing"):
         for key in records[0][section]:
             cells = []

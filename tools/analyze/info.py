@@ -37,18 +37,22 @@ def describe(run: RunLog) -> list[str]:
         "channels:",
     ]
     lines += _channels_and_lines(run, "state changes and faults:")
-    if run.summary is not None and "state" in run.summary:
-        cause = run.summary.get("cause") or "none"
-        lines.append(f"ended:       {run.summary['state']} (fault cause: {cause})")
-    elif run.summary is not None:
-        # The writer process closed the file for a daemon that was killed: its reason.
-        lines.append(f"ended:       unknown ({_writer_note(run.summary)})")
-    else:
-        lines.append("ended:       no summary record (the run did not end in order)")
+    lines.append(f"ended:       {ending_text(run)}")
     loss = loss_line(run)
     if loss is not None:
         lines.append(loss)
     return lines
+
+
+def ending_text(run: RunLog) -> str:
+    """How the run ended, from its summary record: e.g. "DONE (fault cause: none)"."""
+    if run.summary is not None and "state" in run.summary:
+        cause = run.summary.get("cause") or "none"
+        return f"{run.summary['state']} (fault cause: {cause})"
+    if run.summary is not None:
+        # The writer process closed the file for a daemon that was killed: its reason.
+        return f"unknown ({_writer_note(run.summary)})"
+    return "no summary record (the run did not end in order)"
 
 
 def _writer_note(summary: dict[str, str]) -> str:

@@ -16,6 +16,7 @@ from afsmc_hil.runlog import (
 
 from . import figures, plots
 from .errors import AnalysisError
+from .info import ending_text
 from .loading import loss_line, open_run
 from .run_log import RunLog
 
@@ -51,6 +52,7 @@ def figures_of(run: RunLog) -> dict[str, Any]:
             "crc_rejections": int(health.crc_rejections.sum()),
         },
         "complete": run.complete,
+        "ended": run.summary.get("state") if run.summary is not None else None,
         "log": str(run.path),
     }
 
@@ -63,6 +65,8 @@ def _page(run: RunLog, record: dict[str, Any], images: list[Path]) -> str:
         f"pose for the metrics: {'true pose' if figures.samples(run).has_true else 'estimate'}.",
         "",
     ]
+    ended = ending_text(run)
+    lines += [f"Ended: {ended}." if record["ended"] == "DONE" else f"**Ended: {ended}.**", ""]
     loss = loss_line(run)
     if loss:
         lines += [f"**{loss}**", ""]
@@ -109,6 +113,7 @@ def run_command(args: argparse.Namespace) -> int:
         print(json.dumps(record))
     else:
         print(f"report written to {args.out / 'report.md'}")
+        print(f"  ended: {ending_text(run)}")
         for key, value in record["metrics"].items():
             print(f"  {key:<30} {value}")
     return 0
