@@ -1,10 +1,13 @@
 """Every motion (spin, check-direction, identify) is refused before anything is sent unless it
-has --yes, a torque within --max-torque and a duration within --max-seconds; a torque beyond a
-driver's own limit is refused before the driver is enabled, naming that limit."""
+has --yes, a torque within --max-torque and a duration within --max-seconds (and, for those that
+measure the wheel, of two control periods or more); a torque beyond a driver's own limit is
+refused before the driver is enabled, naming that limit."""
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import pytest
 
 from firmware_protocol import DriverState
 from sim_device.emulator import RobotEmulator
@@ -18,6 +21,26 @@ def test_check_direction_refuses_a_motion_above_max_seconds(bench: Rig) -> None:
     result = rig.run("check-direction", "--seconds", "6", "--yes")
     assert result.code == 2
     assert "--seconds 6" in result.err and "--max-seconds 5" in result.err
+    assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ("spin", "1", "--torque", "0.01", "--seconds", "0.004"),
+        ("check-direction", "--seconds", "0.004"),
+    ],
+)
+def test_a_motion_too_short_to_measure_is_refused_before_sending(
+    bench: Rig, argv: tuple[str, ...]
+) -> None:
+    rig, emulator = bench
+    result = rig.run(*argv, "--yes")
+    assert result.code == 2
+    assert result.err.strip() == (
+        "afsmc-bringup: error: --seconds 0.004 is less than 2 control periods at --rate-hz 200 "
+        "(0.01 s): too short to measure the wheel"
+    )
     assert emulator.counters.frames_received == 0
 
 

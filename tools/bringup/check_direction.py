@@ -24,6 +24,7 @@ from .motion_options import (
     add_motion_arguments,
     add_torque_argument,
     add_wheel_pair_arguments,
+    check_measurable,
     check_motion,
     check_wheel_pair,
 )
@@ -74,6 +75,7 @@ def check(args: argparse.Namespace) -> None:
         seconds=args.seconds,
         duration=f"--seconds {args.seconds:g} (one motion per wheel)",
     )
+    check_measurable(args, args.seconds, "--seconds")
 
 
 def response(host: Host, node_id: int, args: argparse.Namespace) -> tuple[int, float]:

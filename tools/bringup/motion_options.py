@@ -19,6 +19,8 @@ DEFAULT_MAX_TORQUE_NM = 0.5
 """control.md's tau_max: the tool never asks more of a wheel unless told to."""
 RATE_MAX_HZ = 1000.0
 """The highest control rate the protocol holds (1 kHz on 1 Mbit/s)."""
+MEASURED_PERIODS = 2
+"""The fewest control periods a measured motion may last: two ENCODER frames."""
 DEFAULT_MAX_SECONDS = 5.0
 """The longest motion, enable to disable, unless told otherwise: a few seconds of torque
 already takes a free robot a long way."""
@@ -107,6 +109,17 @@ def require_yes(args: argparse.Namespace, what: str) -> None:
     """UsageError unless `--yes`."""
     if not args.yes:
         raise UsageError(f"{what} moves the motors: make sure the wheels are free and add --yes")
+
+
+def check_measurable(args: argparse.Namespace, seconds: float, option: str) -> None:
+    """UsageError unless `seconds` of motion (from `option`) is at least two control periods
+    of `--rate-hz`: the wheel's motion is the change between two ENCODER frames."""
+    if round(seconds * args.rate_hz) < MEASURED_PERIODS:
+        raise UsageError(
+            f"{option} {seconds:g} is less than {MEASURED_PERIODS} control periods at --rate-hz "
+            f"{args.rate_hz:g} ({MEASURED_PERIODS / args.rate_hz:g} s): too short to measure "
+            "the wheel"
+        )
 
 
 def check_motion(

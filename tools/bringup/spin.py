@@ -18,7 +18,7 @@ from firmware_protocol import WheelSide, position_delta_counts
 from .cycle import Sample, powered
 from .errors import BringupError
 from .host import Host, node_id_arg, positive_float
-from .motion_options import add_motion_arguments, check_motion
+from .motion_options import add_motion_arguments, check_measurable, check_motion
 from .output import mapping_lines, print_json
 
 
@@ -46,6 +46,7 @@ def check(args: argparse.Namespace) -> None:
         seconds=args.seconds,
         duration=f"--seconds {args.seconds:g}",
     )
+    check_measurable(args, args.seconds, "--seconds")
 
 
 def spin(
