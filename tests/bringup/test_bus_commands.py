@@ -163,3 +163,12 @@ def test_set_node_id_refuses_an_id_in_use(bench: Rig) -> None:
     result = rig.run("set-node-id", "2", "1")
     assert result.code == 1
     assert "node id 1 is taken" in result.err
+
+
+def test_numbers_with_a_leading_zero_are_decimal(bench: Rig) -> None:
+    rig, emulator = bench
+    result = rig.run("params", "set", "02", "watchdog_timeout_ms", "050")
+    assert result.code == 0, result.err
+    assert result.out.strip() == "node 2: watchdog_timeout_ms = 50 ms"
+    assert emulator.drivers[2].params["watchdog_timeout_ms"] == 50
+    assert rig.run("params", "get", "0x2", "watchdog_timeout_ms").out.strip() == "50"

@@ -57,10 +57,18 @@ BOOT_TIMEOUT_S = 1.5
 M = TypeVar("M", bound=Message)
 
 
+def integer(text: str) -> int:
+    """`text` as an integer: decimal (leading zeros allowed, as in `08`), or 0x, 0o, 0b."""
+    try:
+        return int(text, 0)
+    except ValueError:
+        return int(text, 10)  # int(_, 0) refuses a decimal with a leading zero
+
+
 def node_id_arg(text: str) -> int:
     """An argparse type: a driver node id, 1..31."""
     try:
-        value = int(text, 0)
+        value = integer(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"node id {text!r} is not an integer") from None
     if not NODE_ID_MIN <= value <= NODE_ID_MAX:

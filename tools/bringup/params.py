@@ -30,7 +30,7 @@ from firmware_protocol import (
 )
 
 from .errors import BringupError, UsageError
-from .host import Host, node_id_arg
+from .host import Host, integer, node_id_arg
 from .output import format_value, print_json, table
 from .set_node_id import require_free
 
@@ -81,7 +81,7 @@ def parse_value(spec: ParamSpec, text: str) -> int | float:
     if spec.read_only:
         raise UsageError(f"parameter {spec.name} is read-only")
     try:
-        value: int | float = float(text) if spec.value_type is ValueType.FLOAT32 else int(text, 0)
+        value: int | float = float(text) if spec.value_type is ValueType.FLOAT32 else integer(text)
     except ValueError:
         kind = "a number" if spec.value_type is ValueType.FLOAT32 else "an integer"
         raise UsageError(f"parameter {spec.name}: {text!r} is not {kind}") from None
