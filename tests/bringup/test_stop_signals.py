@@ -1,18 +1,22 @@
 """Whatever signal stops a motion (Ctrl-C, `kill`, a dropped SSH session), the wheel ends at
-zero torque and DISABLE, the watchdog parameter is back, and the command ends there."""
+zero torque and DISABLE, the watchdog parameter is back, and the command ends there. A monitor
+ended by `kill` or a hang-up leaves its log complete."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
+import subprocess
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
 from tests.bringup.test_serial_link import (
+    _script,
     assert_spin_ended_safely,
     emulator_on_pty,
     signal_a_spin,
@@ -62,3 +66,35 @@ def test_a_signal_during_the_stop_sequence_ends_check_direction_before_the_next_
     assert enabled == [1], "check-direction went on to the next wheel"
     assert emulator.drivers[1].state.name == "IDLE"
     assert emulator.drivers[1].params["watchdog_timeout_ms"] == 25
+
+
+@pytest.mark.parametrize(
+    ("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)], ids=["SIGTERM", "SIGHUP"]
+)
+def test_monitor_as_a_process_ended_by_sigterm_or_sighup_leaves_a_complete_log(
+    signum: signal.Signals, code: int, tmp_path: Path
+) -> None:
+    log = tmp_path / "monitor.mcap"
+    with emulator_on_pty(tmp_path) as port:
+        monitor = subprocess.Popen(
+            [_script("afsmc-bringup"), "monitor", "--json", "--serial", port, "--log", str(log)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert monitor.stdout is not None
+            first = monitor.stdout.readline()  # its first table: it is monitoring
+            assert first.startswith('{"t_s"'), first
+            monitor.send_signal(signum)
+            _, err = monitor.communicate(timeout=10)
+        finally:
+            if monitor.poll() is None:
+                monitor.kill()
+                monitor.communicate()
+    assert monitor.returncode == code, err
+    assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
+    with log.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None  # closed, indexed
+    assert summary.statistics.message_count > 0

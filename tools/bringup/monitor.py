@@ -10,22 +10,29 @@ host): it sends nothing at all, so it finds drivers by their HEARTBEAT only.
 `--json` prints one JSON object per refresh, one per line. A NODE named on the command line that
 sends neither HEARTBEAT nor ENCODER within 0.3 s, nor answers a READ (not sent with
 `--sync-hz 0`), is an error naming it (exit 1), as is a bus where no driver is found (as `scan`
-finds them, or by HEARTBEAT with `--sync-hz 0`).
+finds them, or by HEARTBEAT with `--sync-hz 0`). Ctrl-C ends it (exit 0); SIGTERM and SIGHUP
+(`kill`, a dropped SSH session) end it too, its `--log` closed complete, exit 143 and 129.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from types import FrameType
 from typing import Any
 
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
 from firmware_protocol.ids import ENCODER_BASE
 
+from .cycle import Interrupted
 from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg, positive_float
 from .motion_options import RATE_MAX_HZ
@@ -209,7 +216,37 @@ def render(rows: list[dict[str, Any]]) -> str:
     )
 
 
+@contextmanager
+def ended_by_signals(signals: tuple[signal.Signals, ...]) -> Iterator[None]:
+    """While inside, each of `signals` raises `Interrupted` (as Ctrl-C raises KeyboardInterrupt),
+    so that the way out closes the `--log` file instead of the process dying with it open
+    (main thread only; an ignored signal stays ignored); the previous handlers are back on the
+    way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted(signum)
+
+    previous: dict[signal.Signals, signal.Handlers | Callable[..., object] | int] = {}
+    try:
+        for signum in signals:
+            if signal.getsignal(signum) is signal.SIG_IGN:
+                continue  # under nohup a hang-up is meant to leave the monitor running
+            previous[signum] = signal.signal(signum, handler) or signal.SIG_DFL
+        yield
+    finally:
+        for signum, handler_before in previous.items():
+            signal.signal(signum, handler_before)
+
+
 def run(args: argparse.Namespace, host: Host) -> int:
+    with ended_by_signals((signal.SIGTERM, signal.SIGHUP)):
+        return watch(args, host)
+
+
+def watch(args: argparse.Namespace, host: Host) -> int:
     node_ids: list[int] = list(dict.fromkeys(args.nodes))
     # Next to a daemon, the bus's one host (PROTOCOL.md): not even a READ may go out.
     only_listen = args.sync_hz == 0
@@ -255,5 +292,7 @@ def run(args: argparse.Namespace, host: Host) -> int:
             next_s += period_s
             if end is not None and time.monotonic() >= end - 1e-3:
                 return 0
+    except Interrupted:
+        raise  # SIGTERM or SIGHUP: exit 143 or 129
     except KeyboardInterrupt:
         return 0
