@@ -53,6 +53,15 @@ def test_check_direction_reports_a_reversed_motor_and_the_fix(
     assert "BACKWARD" in result.out
 
 
+def test_the_hint_for_a_reversed_wheel_ends_with_the_save_that_keeps_the_fix(
+    reversed_left: tuple[Bench, RobotEmulator],
+) -> None:
+    rig, _ = reversed_left
+    result = rig.run("check-direction", "--yes", *SLACK)
+    assert result.code == 1
+    assert "'params set 1 encoder_direction -1', then 'save 1'" in result.err
+
+
 def test_check_direction_fix_writes_and_saves_the_motor_direction(
     reversed_left: tuple[Bench, RobotEmulator],
 ) -> None:

@@ -179,11 +179,12 @@ def _undo(
 
 
 def hint(host: Host, node_id: int, wheel: str) -> str:
-    """The commands that would fix a reversed wheel: each flips the parameter's present value."""
+    """The commands that would fix a reversed wheel for good: each flips the parameter's present
+    value, and the save keeps it past the next boot."""
     motor, encoder = (-int(host.read(node_id, name)) for name in PARAMETER_OF.values())
     return (
         f"node {node_id}: if the {wheel} wheel turned backward, "
         f"'params set {node_id} motor_direction {motor}', "
-        f"else 'params set {node_id} encoder_direction {encoder}'; "
-        f"or rerun with --fix motor|encoder"
+        f"else 'params set {node_id} encoder_direction {encoder}', then 'save {node_id}' "
+        f"(a parameter set is in RAM until saved); or rerun with --fix motor|encoder"
     )
