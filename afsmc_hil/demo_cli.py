@@ -8,25 +8,34 @@ The scenario is a shipped name (`paper-circle`, the default) or the path of a TO
 only CAN frames on python-can's virtual bus, lockstep unless `--realtime`, and each run writes
 one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario", "controller",
 "metrics", "timing", "log"}`; with `--compare`, every controller runs and the text output is one
-table with a column per controller (with `--json`, one object per line).
+table with a column per controller (with `--json`, one object per line, each as its run ends).
+
+A run that ends in FAULT stops the demo, exit 1, with one line on stderr. SIGINT, SIGTERM or
+SIGHUP brings the run in progress to its safe stop and ends the demo there, exit 128 + the
+signal's number, with no figures for the run cut short.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from afsmc_hil.cli_support import add_debug_flag, usable_log_directory
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
+from afsmc_hil.daemon import ControlDaemon
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.scenario import Scenario, read_scenario_table
+from sim_device.emulator import RobotEmulator
 
 DEFAULT_SCENARIO = "paper-circle"
 
@@ -112,30 +121,38 @@ def run(args: argparse.Namespace) -> int:
     scenario = base.scenario
     names = list(CONTROLLERS) if args.compare else [args.controller or scenario.controller.type]
     runs: dict[str, EmulatorRun] = {}
-    for name in names:
-        config = config_for_scenario(
-            args.scenario, bus={"interface": "virtual"}, loop=loop, controller={"type": name}
-        )
-        run = run_on_emulator(
-            config,
-            realtime=args.realtime,
-            log_dir=log_dir,
-            stop_on_signals=True,
-        )
-        if run.result.exit_code != 0 or run.metrics is None:
-            why = run.result.message or "too short for the metrics"
-            # The log of a run that failed is where its cause is: say where it went.
-            log = f" (log {run.log_path})" if run.log_path else ""
-            print(
-                f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
-                file=sys.stderr,
+    with _stop_signals() as stop:
+        for name in names:
+            signum = stop.received()
+            if signum is not None:
+                return _stopped(signum, f"before the {name} run")
+            config = config_for_scenario(
+                args.scenario, bus={"interface": "virtual"}, loop=loop, controller={"type": name}
             )
-            return 1
-        runs[name] = run
-    if args.json:
-        for name, run in runs.items():
-            print(json.dumps(json_record(scenario, name, run)))
-    else:
+            run = run_on_emulator(
+                config, realtime=args.realtime, log_dir=log_dir, before_run=stop.attach
+            )
+            # The log of a run that failed or was cut short is where it ended: say where it went.
+            log = f" (log {run.log_path})" if run.log_path else ""
+            signum = stop.received()
+            if signum is not None:
+                trace = run.result.trace.t_s
+                at = f" at t = {trace[-1]:g} s" if trace else ""
+                return _stopped(
+                    signum,
+                    f"the {name} run was cut short{at} of {base.duration_s:g} s{log}",
+                )
+            if run.result.exit_code != 0 or run.metrics is None:
+                why = run.result.message or "too short for the metrics"
+                print(
+                    f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
+                    file=sys.stderr,
+                )
+                return 1
+            if args.json:
+                print(json.dumps(json_record(scenario, name, run)), flush=True)
+            runs[name] = run
+    if not args.json:
         results = {name: run.metrics for name, run in runs.items() if run.metrics}
         print(format_table(scenario, results, duration_s=base.duration_s))
         for name, run in runs.items():
@@ -146,6 +163,50 @@ def run(args: argparse.Namespace) -> int:
                 f"log {run.log_path or 'off'}"
             )
     return 0
+
+
+class _SignalStop:
+    """The signal that asked the demo to stop, if one did, and the run it stops."""
+
+    def __init__(self) -> None:
+        self._signum: int | None = None
+        self._daemon: ControlDaemon | None = None
+
+    def received(self) -> int | None:
+        """The signal received so far, if any."""
+        return self._signum
+
+    def attach(self, daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        """The run about to start (`run_on_emulator`'s `before_run`)."""
+        self._daemon = daemon
+        if self._signum is not None:
+            daemon.request_stop()
+
+    def handle(self, signum: int, _frame: object) -> None:
+        self._signum = signum
+        if self._daemon is not None:
+            self._daemon.request_stop()
+
+
+@contextlib.contextmanager
+def _stop_signals() -> Iterator[_SignalStop]:
+    """SIGINT, SIGTERM and SIGHUP start the safe stop of the run in progress, and no run comes
+    after it. A SIGHUP the process was started ignoring (`nohup`) stays ignored."""
+    stop = _SignalStop()
+    signals = [signal.SIGINT, signal.SIGTERM]
+    if signal.getsignal(signal.SIGHUP) != signal.SIG_IGN:
+        signals.append(signal.SIGHUP)
+    previous = {s: signal.signal(s, stop.handle) for s in signals}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _stopped(signum: int, where: str) -> int:
+    print(f"afsmc-hil demo: stopped by {signal.Signals(signum).name}: {where}", file=sys.stderr)
+    return 128 + signum
 
 
 def json_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[str, Any]:

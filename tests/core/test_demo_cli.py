@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from afsmc_hil import demo_cli
 from afsmc_hil.cli import main
+from afsmc_hil.harness import run_on_emulator
 
 METRIC_KEYS = {
     "settle_time_s",
@@ -164,3 +169,52 @@ def test_a_run_that_ends_in_fault_exits_1_saying_where_its_log_is(
     assert err.count("\n") == 1 and "afsmc run ended in FAULT" in err
     (log,) = logs.iterdir()
     assert f"(log {log})" in err
+
+
+class _SignalAfterSends:
+    """A transport that sends this process `signum` after `sends` frames, as Ctrl-C would."""
+
+    def __init__(self, inner: Any, signum: int, sends: int) -> None:
+        self.inner = inner
+        self.signum = signum
+        self.left = sends
+
+    def send(self, frame: Any) -> None:
+        self.inner.send(frame)
+        self.left -= 1
+        if self.left == 0:
+            os.kill(os.getpid(), self.signum)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_stops_the_compare_in_the_run_it_cuts_short(
+    signum: int, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    started: list[str] = []
+
+    def run_cut_in_the_second(config: Any, **options: Any) -> Any:
+        theirs = options.pop("before_run", None)
+        started.append(config.scenario.controller.type)
+
+        def install(daemon: Any, emulator: Any) -> None:
+            if theirs is not None:
+                theirs(daemon, emulator)
+            if len(started) == 2:
+                daemon.transport = _SignalAfterSends(daemon.transport, signum, sends=300)
+
+        return run_on_emulator(config, before_run=install, **options)
+
+    monkeypatch.setattr(demo_cli, "run_on_emulator", run_cut_in_the_second)
+    logs = tmp_path / "logs"
+    argv = ["demo", "--compare", "--json", "--duration", "2", "--log-dir", str(logs)]
+    assert main(argv) == 128 + signum
+    out, err = capsys.readouterr()
+    assert started == ["afsmc", "smc"]  # kanayama did not start
+    assert [json.loads(line)["controller"] for line in out.splitlines()] == ["afsmc"]
+    (smc_log,) = (p for p in logs.iterdir() if p.name.endswith("-smc.mcap"))
+    assert err.count("\n") == 1
+    assert err.startswith(f"afsmc-hil demo: stopped by {signal.Signals(signum).name}: the smc run")
+    assert f"(log {smc_log})" in err
