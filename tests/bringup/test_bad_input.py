@@ -125,3 +125,22 @@ def test_an_infinite_time_or_torque_is_a_usage_error(
     assert result.code == 2
     assert f"argument {option}: inf is not a finite number" in result.err
     assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (("--serial", "/dev/ttyACM0", "--baud", "-5"), "argument --baud: -5 is not > 0"),
+        (("--serial", "/dev/ttyACM0", "--baud", "0"), "argument --baud: 0 is not > 0"),
+        (("--bitrate", "-500000"), "argument --bitrate: -500000 is not > 0"),
+    ],
+)
+def test_a_baud_or_bit_rate_that_is_not_positive_is_a_usage_error(
+    bench: Rig, argv: tuple[str, ...], message: str
+) -> None:
+    rig, emulator = bench
+    bus = () if "--serial" in argv else tuple(rig.bus)
+    result = rig.run_raw("scan", *argv, *bus)
+    assert result.code == 2
+    assert result.err.strip().splitlines()[-1].endswith(message)
+    assert emulator.counters.frames_received == 0

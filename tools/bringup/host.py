@@ -92,6 +92,17 @@ def positive_float(text: str) -> float:
     return value
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: an integer > 0 (a baud or bit rate)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text} is not > 0")
+    return value
+
+
 def bus_options() -> argparse.ArgumentParser:
     """A parent parser with the options every subcommand shares."""
     parent = argparse.ArgumentParser(add_help=False)
@@ -106,7 +117,9 @@ def bus_options() -> argparse.ArgumentParser:
         metavar="CHANNEL",
         help=f"CAN channel (default: {DEFAULT_CHANNEL})",
     )
-    bus.add_argument("--bitrate", type=int, metavar="BIT_S", help="CAN bit rate, where it is set")
+    bus.add_argument(
+        "--bitrate", type=positive_int, metavar="BIT_S", help="CAN bit rate, where it is set"
+    )
     bus.add_argument(
         "--serial",
         metavar="PORT",
@@ -114,7 +127,7 @@ def bus_options() -> argparse.ArgumentParser:
     )
     bus.add_argument(
         "--baud",
-        type=int,
+        type=positive_int,
         metavar="N",
         help=f"baud rate of --serial (default: {DEFAULT_BAUD})",
     )
