@@ -10,9 +10,10 @@ one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario", "cont
 "metrics", "timing", "log"}`; with `--compare`, every controller runs and the text output is one
 table with a column per controller (with `--json`, one object per line, each as its run ends).
 
-A run that ends in FAULT stops the demo, exit 1, with one line on stderr. SIGINT, SIGTERM or
-SIGHUP brings the run in progress to its safe stop and ends the demo there, exit 128 + the
-signal's number, with no figures for the run cut short.
+A run that ends in FAULT stops the demo, exit 1, with one line on stderr; with `--json` it is a
+record too, with `"state"`, `"cause"` and `"message"` and `"metrics": null`, after the records
+of the runs before it. SIGINT, SIGTERM or SIGHUP brings the run in progress to its safe stop and
+ends the demo there, exit 128 + the signal's number, with no figures for the run cut short.
 """
 
 from __future__ import annotations
@@ -148,6 +149,8 @@ def run(args: argparse.Namespace) -> int:
                     f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
                     file=sys.stderr,
                 )
+                if args.json:
+                    print(json.dumps(failed_record(scenario, name, run)), flush=True)
                 return 1
             if args.json:
                 print(json.dumps(json_record(scenario, name, run)), flush=True)
@@ -217,6 +220,22 @@ def json_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[s
         "controller": controller,
         "metrics": run.metrics.as_dict(),
         "timing": run.result.timing,
+        "log": str(run.log_path) if run.log_path else None,
+    }
+
+
+def failed_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[str, Any]:
+    """The JSON object the demo prints for a run that ended in FAULT: how it ended, and no
+    figures of merit (they would be those of a part of the scenario)."""
+    result = run.result
+    return {
+        "scenario": scenario.name,
+        "controller": controller,
+        "state": result.state.value,
+        "cause": result.cause.value if result.cause else None,
+        "message": result.message,
+        "metrics": None,
+        "timing": result.timing,
         "log": str(run.log_path) if run.log_path else None,
     }
 

@@ -171,6 +171,32 @@ def test_a_run_that_ends_in_fault_exits_1_saying_where_its_log_is(
     assert f"(log {log})" in err
 
 
+def test_a_run_that_ends_in_fault_is_a_json_record_saying_how_it_ended(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "mute.toml"
+    path.write_text("duration_s = 1.0\n[faults]\nmute_node_id = 1\n", encoding="utf-8")
+    logs = tmp_path / "logs"
+    assert main(["demo", "--scenario", str(path), "--log-dir", str(logs), "--json"]) == 1
+    out, err = capsys.readouterr()
+    record = json.loads(out)
+    assert set(record) == {
+        "scenario",
+        "controller",
+        "state",
+        "cause",
+        "message",
+        "metrics",
+        "timing",
+        "log",
+    }
+    assert (record["controller"], record["state"], record["metrics"]) == ("afsmc", "FAULT", None)
+    assert record["cause"] == "parameter not accepted" and record["message"] in err
+    assert set(record["timing"]) == TIMING_KEYS
+    (log,) = logs.iterdir()
+    assert record["log"] == str(log)
+
+
 class _SignalAfterSends:
     """A transport that sends this process `signum` after `sends` frames, as Ctrl-C would."""
 
