@@ -48,6 +48,15 @@ def test_scan_of_an_empty_bus_fails_in_one_line(bench: Rig) -> None:
     )
 
 
+def test_info_shows_the_firmware_version_as_scan_does(bench: Rig) -> None:
+    rig, _ = bench
+    scanned = rig.run("scan").out.splitlines()[1].split()
+    assert scanned[:2] == ["1", "left"]
+    result = rig.run("info", "1")
+    assert result.code == 0, result.err
+    assert ["firmware", scanned[4]] in [line.split() for line in result.out.splitlines()]
+
+
 def test_info_reads_every_parameter(bench: Rig) -> None:
     rig, _ = bench
     result = rig.run("info", "2", "--json")

@@ -10,6 +10,7 @@ from firmware_protocol.errors import VersionError
 
 from .host import Host, node_id_arg
 from .output import (
+    firmware_text,
     format_value,
     heartbeat_fields,
     mapping_lines,
@@ -43,7 +44,9 @@ def run(args: argparse.Namespace, host: Host) -> int:
     if args.json:
         print_json({**status, "parameters": values})
         return 0
-    print(mapping_lines({k: v for k, v in status.items() if k != "node_id"} | {"node": node_id}))
+    lines = {k: v for k, v in status.items() if k != "node_id"}
+    lines["firmware"] = firmware_text(int(values["firmware_version"]))  # as scan shows it
+    print(mapping_lines(lines | {"node": node_id}))
     print()
     rows = []
     for spec in PARAMETERS.values():
