@@ -39,7 +39,7 @@ import math
 import os
 import signal
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +164,18 @@ def _strict_json(value: Any) -> Any:
     return value
 
 
+def _remove_old_plots(out: Path, keep: Iterable[Path] = ()) -> None:
+    """Remove the plots in `out/plots` that an earlier sweep into `out` drew and this one did
+    not (`keep`): next to this sweep's table they would pass for its own."""
+    kept = set(keep)
+    try:
+        for path in (out / "plots").glob("*.png"):
+            if path not in kept and (path.name.startswith("dist_") or "_vs_" in path.name):
+                path.unlink(missing_ok=True)
+    except OSError as exc:
+        raise _write_failed(exc) from exc
+
+
 def _write_tables(out: Path, rows: list[dict[str, Any]], spec: SweepSpec) -> list[dict[str, Any]]:
     summary = summarise(rows, spec.controllers)
     try:
@@ -189,6 +201,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         except SweepInterrupted as stop:
             progress.end()
             _write_tables(args.out, stop.rows, spec)
+            _remove_old_plots(args.out)
             print(
                 f"afsmc-hil: sweep {stop}; the finished ones are in {args.out / 'runs.csv'}, "
                 "summary.csv and summary.json (no plots)",
@@ -198,6 +211,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         except SweepBroken as broken:
             progress.end()
             _write_tables(args.out, broken.rows, spec)
+            _remove_old_plots(args.out)
             raise AfsmcHilError(
                 f"{broken}; the finished ones are in {args.out / 'runs.csv'}, summary.csv and "
                 "summary.json (no plots)"
@@ -212,6 +226,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         plots = write_plots(args.out, rows, spec)
     except OSError as exc:
         raise _write_failed(exc) from exc
+    _remove_old_plots(args.out, keep=plots)
     failed = sum(bool(r["failed"]) for r in rows)
     print(f"{len(rows)} runs, {failed} failed; table {args.out / 'runs.csv'}, {len(plots)} plots")
     for line in summary_lines(summary):

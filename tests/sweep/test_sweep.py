@@ -37,6 +37,7 @@ from afsmc_hil.sweep import (
     tasks,
 )
 from afsmc_hil.sweep_cli import _tune_settings, _write_tables
+from afsmc_hil.sweep_plots import PLOTTED
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
 SPEC = """
@@ -763,3 +764,50 @@ def test_the_summary_json_is_strict_json_with_an_unsettled_run_as_the_string_inf
         s for s in summary if s["controller"] == "afsmc" and s["metric"] == "settle_time_s"
     )
     assert settle["worst"] == "inf" and settle["median"] == "inf"
+
+
+def _plots_of_an_earlier_sweep(out: Path) -> list[Path]:
+    folder = out / "plots"
+    folder.mkdir(parents=True)
+    earlier = [
+        folder / "dist_settle_time_s.png",
+        folder / "settle_time_s_vs_plant_com_offset_m.png",
+    ]
+    for path in earlier:
+        path.write_bytes(b"\x89PNG\r\n\x1a\n")
+    return earlier
+
+
+ONE_RUN = """
+controllers = ["afsmc"]
+duration_s = 0.5
+
+[[vary]]
+key = "plant.chassis_mass_kg"
+distribution = "grid"
+values = [1.1]
+"""
+
+
+def test_a_sweep_into_a_folder_of_an_earlier_one_leaves_only_its_own_plots(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "out"
+    _plots_of_an_earlier_sweep(out)
+    assert main(["sweep", str(spec_file(tmp_path, ONE_RUN)), "--out", str(out), "--jobs", "1"]) == 0
+    assert sorted(p.name for p in (out / "plots").iterdir()) == sorted(
+        [f"dist_{m}.png" for m in PLOTTED] + [f"{m}_vs_plant_chassis_mass_kg.png" for m in PLOTTED]
+    )
+    assert (out / "plots" / "dist_settle_time_s.png").stat().st_size > 8  # drawn again
+
+
+def test_an_interrupted_sweep_leaves_no_plots_of_an_earlier_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    _plots_of_an_earlier_sweep(out)
+    (out / "plots" / "notes.txt").write_text("mine", encoding="utf-8")
+    interrupt_at_run(monkeypatch, 2, ctrl_c)
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--jobs", "1"]) == 130
+    assert "(no plots)" in capsys.readouterr().err
+    assert [p.name for p in (out / "plots").iterdir()] == ["notes.txt"]
