@@ -183,6 +183,10 @@ class SerialExecutor:
 def _worker_signals() -> None:
     # A forked worker inherits the sweep command's SIGTERM handler; it ends on SIGTERM instead.
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    # Ctrl-C goes to the terminal's whole process group: the sweep's own process stops the
+    # pool, and a worker ends after its run. Left to a worker, it was a KeyboardInterrupt
+    # traceback from each one that was waiting for a run.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class PoolExecutor:

@@ -811,3 +811,22 @@ def test_an_interrupted_sweep_leaves_no_plots_of_an_earlier_one(
     assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--jobs", "1"]) == 130
     assert "(no plots)" in capsys.readouterr().err
     assert [p.name for p in (out / "plots").iterdir()] == ["notes.txt"]
+
+
+def test_ctrl_c_in_the_pool_workers_is_left_to_the_sweep_process(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Ctrl-C reaches every process of the terminal's group; the sweep's own process stops
+    the pool (a KeyboardInterrupt there, as the interrupt tests show). A worker goes on with
+    its run, with no traceback."""
+    spec = load_sweep_spec(
+        spec_file(tmp_path, ONE_RUN.replace("values = [1.1]", "values = [1.1, 1.2, 1.3]"))
+    )
+
+    def ctrl_c_to_the_workers(_row: dict[str, Any]) -> None:
+        for worker in multiprocessing.active_children():
+            os.kill(worker.pid or 0, signal.SIGINT)
+
+    rows = run_sweep(spec, PoolExecutor(2), progress=ctrl_c_to_the_workers)
+    assert [r["failed"] for r in rows] == [False, False, False]
+    assert "Traceback" not in capfd.readouterr().err
