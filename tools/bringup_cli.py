@@ -64,10 +64,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def misplaced_option(arguments: Sequence[str]) -> str | None:
+    """The first of the commands' shared options (`--serial`, `--json`, ...) given before the
+    command, or before the verb of `params`, where argparse would take its value for the
+    command's name (`afsmc-bringup --serial /dev/ttyACM0 scan`: "invalid choice: '/dev/...'")."""
+    shared = {s for action in bus_options()._actions for s in action.option_strings}
+    shared.discard("--debug")  # the top-level parser takes it too
+    for token in arguments:
+        name = token.split("=", 1)[0]
+        if name in shared:
+            return name
+        if not token.startswith("-") and token != "params":
+            return None  # the command (or the verb of params): what follows is its own
+    return None
+
+
 @quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
     arguments = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
+    misplaced = misplaced_option(arguments)
+    if misplaced is not None:
+        parser.error(
+            f"{misplaced} goes after the command (and after the verb of params), "
+            f"as in '{PROG} scan {misplaced} ...'"
+        )
     args = parser.parse_args(arguments)
     try:
         check_bus_options(args)

@@ -144,3 +144,26 @@ def test_a_baud_or_bit_rate_that_is_not_positive_is_a_usage_error(
     assert result.code == 2
     assert result.err.strip().splitlines()[-1].endswith(message)
     assert emulator.counters.frames_received == 0
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ("--serial", "/dev/ttyACM0", "scan"),
+        ("--interface=virtual", "scan"),
+        ("--debug", "--json", "scan"),
+        ("params", "--timeout", "1", "get", "1", "node_id"),
+    ],
+)
+def test_a_shared_option_before_the_command_is_named_with_where_it_goes(
+    bench: Rig, argv: tuple[str, ...]
+) -> None:
+    rig, emulator = bench
+    result = rig.run_raw(*argv)
+    option = next(a.split("=")[0] for a in argv if a not in ("params", "--debug"))
+    assert result.code == 2
+    assert result.err.strip().splitlines()[-1] == (
+        f"afsmc-bringup: error: {option} goes after the command (and after the verb of "
+        f"params), as in 'afsmc-bringup scan {option} ...'"
+    )
+    assert emulator.counters.frames_received == 0
