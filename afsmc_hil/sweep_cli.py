@@ -27,6 +27,7 @@ A run that raises, faults, diverges or is too short, or has no value of the metr
 settled), counts as worse than any value; one that only breaks a bound counts by its value.
 Ctrl-C or SIGTERM (exit 130 or 143), or a worker process that dies (exit 1), stops a sweep with
 the finished runs written (`runs.csv` and the summary of them, no plots); it cannot be resumed.
+Either signal stops a tune too, with the same exit codes and no gains printed or written.
 """
 
 from __future__ import annotations
@@ -380,21 +381,26 @@ def run_tune_command(args: argparse.Namespace) -> int:
     base_score: float | None = None
     best_score, best = math.inf, given
     with contextlib.ExitStack() as stack:
-        stack.enter_context(_sigterm_as_interrupt())
+        signals = stack.enter_context(_sigterm_as_interrupt())
         if isinstance(executor, DaskExecutor):
             stack.callback(executor.close)
-        for cand in _candidates(given, settings, spec.seed):
-            # the gains join the sweep's own parameters as fixed values
-            fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
-            sub = dataclasses.replace(
-                spec, controllers=(settings.controller,), vary=spec.vary + fixed
-            )
-            rows = run_sweep(sub, executor, progress=progress.update)
-            score = _score(rows, settings.metric, settings.objective)
-            if base_score is None:
-                base_score = score
-            if cand is given or score < best_score:  # a tie keeps the earlier: the given gains
-                best_score, best = score, cand
+        try:
+            for cand in _candidates(given, settings, spec.seed):
+                # the gains join the sweep's own parameters as fixed values
+                fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
+                sub = dataclasses.replace(
+                    spec, controllers=(settings.controller,), vary=spec.vary + fixed
+                )
+                rows = run_sweep(sub, executor, progress=progress.update)
+                score = _score(rows, settings.metric, settings.objective)
+                if base_score is None:
+                    base_score = score
+                if cand is given or score < best_score:  # a tie keeps the earlier: the given
+                    best_score, best = score, cand
+        except SweepInterrupted:
+            progress.end()
+            print("afsmc-hil: interrupted", file=sys.stderr)
+            return 128 + (signals[-1] if signals else signal.SIGINT)
     print(
         f"random search, {settings.candidates} candidates x {runs_each} runs of "
         f"{spec.base_scenario} "

@@ -666,16 +666,22 @@ def test_the_settling_time_plots_show_the_runs_that_never_settled(
     ]
 
 
+@pytest.mark.parametrize(("interrupt", "code"), [(ctrl_c, 130), (sigterm, 143)])
 def test_tune_with_a_billion_candidates_starts_at_once_and_can_be_stopped(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    interrupt: Callable[[], None],
+    code: int,
 ) -> None:
-    interrupt_at_run(monkeypatch, 3, ctrl_c)
+    interrupt_at_run(monkeypatch, 3, interrupt)
     text = SPEC.replace("runs = 3", "runs = 1") + (
         "\n[tune]\ncandidates = 1000000000\n"
         '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
     )
-    assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == 130
+    assert main(["tune", str(spec_file(tmp_path, text)), "--jobs", "1"]) == code
     assert capsys.readouterr().err == "afsmc-hil: interrupted\n"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
 def test_a_spec_that_is_not_utf8_is_one_error_naming_the_file(tmp_path: Path) -> None:
