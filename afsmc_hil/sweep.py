@@ -17,7 +17,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +40,10 @@ from afsmc_hil.sweep_spec import (
 
 @dataclass(frozen=True)
 class RunTask:
-    """One run of a sweep: everything a worker needs, picklable."""
+    """One run of a sweep: everything a worker needs, picklable. The base scenario is its
+    document as the sweep read it when it started: a worker need not see the file (a Dask
+    worker on another machine, or in another folder), and an edit during the sweep is not
+    half of it."""
 
     draw: int
     controller: str
@@ -48,6 +51,8 @@ class RunTask:
     base_scenario: str
     duration_s: float
     bounds: tuple[tuple[str, float], ...]
+    base_doc: Mapping[str, Any]
+    base_source: str
 
 
 def tasks(spec: SweepSpec) -> Iterator[RunTask]:
@@ -78,11 +83,16 @@ def tasks(spec: SweepSpec) -> Iterator[RunTask]:
             integers.add(v.key)
         base_values[v.key] = float(value)
     relative = {v.key for v in spec.vary if v.relative}
-    return _runs(spec, base_values, integers, relative)
+    return _runs(spec, base_values, integers, relative, base_doc, base_source)
 
 
 def _runs(
-    spec: SweepSpec, base_values: dict[str, float], integers: set[str], relative: set[str]
+    spec: SweepSpec,
+    base_values: dict[str, float],
+    integers: set[str],
+    relative: set[str],
+    base_doc: Mapping[str, Any],
+    base_source: str,
 ) -> Iterator[RunTask]:
     for draw, values in spec.parameter_sets():
         resolved = tuple(
@@ -101,6 +111,8 @@ def _runs(
                 spec.base_scenario,
                 spec.duration_s,
                 tuple(spec.bounds.items()),
+                base_doc,
+                base_source,
             )
 
 
@@ -110,8 +122,8 @@ def run_task(task: RunTask) -> dict[str, Any]:
     row.update(dict(task.params))
     start = time.perf_counter()
     try:
-        table, source, _name = read_scenario_table(task.base_scenario)
-        doc: dict[str, Any] = copy.deepcopy(table)
+        source = task.base_source
+        doc: dict[str, Any] = copy.deepcopy(dict(task.base_doc))
         for key, value in task.params:
             set_dotted(doc, key, value, source="sweep")
         doc.setdefault("controller", {})["type"] = task.controller

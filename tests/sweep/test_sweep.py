@@ -836,3 +836,18 @@ def test_ctrl_c_in_the_pool_workers_is_left_to_the_sweep_process(
     rows = run_sweep(spec, PoolExecutor(2), progress=ctrl_c_to_the_workers)
     assert [r["failed"] for r in rows] == [False, False, False]
     assert "Traceback" not in capfd.readouterr().err
+
+
+def test_the_runs_take_the_base_scenario_as_the_sweep_read_it_at_its_start(
+    tmp_path: Path,
+) -> None:
+    """A worker need not see the scenario file: a Dask worker on another machine, or started
+    in another folder, has none there."""
+    scenario = tmp_path / "slow-circle.toml"
+    scenario.write_text("duration_s = 0.5\n[reference]\nangular_speed_rad_s = 0.4\n", "utf-8")
+    spec = load_sweep_spec(spec_file(tmp_path, f'base_scenario = "{scenario}"\n' + ONE_RUN))
+    (task,) = tasks(spec)
+    scenario.unlink()
+    row = run_task(task)
+    assert row["failed"] is False, row["reason"]
+    assert math.isfinite(row["rmse_m"])
