@@ -66,7 +66,7 @@ def test_check_direction_fix_writes_and_saves_the_motor_direction(
     reversed_left: tuple[Bench, RobotEmulator],
 ) -> None:
     rig, emulator = reversed_left
-    result = rig.run("check-direction", "--yes", "--fix", "--json", *SLACK)
+    result = rig.run("check-direction", "--yes", "--fix", "motor", "--json", *SLACK)
     assert result.code == 0, result.err
     left, right = json.loads(result.out)
     assert left["fixed"] == "motor_direction = -1" and left["speed_change_after_rad_s"] > 0
@@ -101,7 +101,7 @@ def test_a_fix_whose_second_check_fails_puts_the_parameter_back_and_saves_nothin
         return real(host, node_id, args)
 
     monkeypatch.setattr(check_direction, "response", fails_after_the_flip)
-    result = rig.run("check-direction", "--yes", "--fix", *SLACK)
+    result = rig.run("check-direction", "--yes", "--fix", "motor", *SLACK)
     assert result.code == 1
     assert result.err.strip().splitlines()[-1] == (
         "afsmc-bringup: error: node 1 left ENABLED: FAULT (OVERCURRENT); "
@@ -109,3 +109,17 @@ def test_a_fix_whose_second_check_fails_puts_the_parameter_back_and_saves_nothin
     )
     assert emulator.drivers[1].params["motor_direction"] == 1
     assert not (rig.flash_dir / "left-driver.json").exists()
+
+
+def test_a_fix_must_say_which_direction_to_flip(
+    reversed_left: tuple[Bench, RobotEmulator],
+) -> None:
+    # Flipping the wrong parameter also gives forward counts (with a wheel that now turns
+    # backward), so the second check cannot catch a guess: the user says which, having watched
+    # the wheel. Nothing moves before that.
+    rig, emulator = reversed_left
+    result = rig.run("check-direction", "--yes", "--fix", *SLACK)
+    assert result.code == 2
+    assert "--fix" in result.err and "expected one argument" in result.err
+    assert emulator.drivers[1].params["motor_direction"] == 1
+    assert emulator.drivers[1].params["encoder_direction"] == 1

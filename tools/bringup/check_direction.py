@@ -6,9 +6,11 @@ does not mislead) and so must its counts. A wheel that speeds up backward has on
 directions wrong: either the motor turns backward (fix `motor_direction`)
 or the encoder counts backward while the wheel goes forward (fix `encoder_direction`). The
 encoder alone cannot tell which: watch the wheel. Without `--fix` the tool says which commands
-would fix it; `--fix motor` (the default of `--fix`) or `--fix encoder` flips that parameter,
-checks again and saves. If that second check does not end forward (an error, a stop signal, or
-still backward), the parameter is written back as it was and nothing is saved.
+would fix it; `--fix motor` (the wheel turned backward) or `--fix encoder` (it turned forward)
+flips that parameter, checks again and saves. There is no default: flipping the wrong one also
+gives forward counts, with a wheel that now turns backward, so the check cannot catch it. If
+that second check does not end forward (an error, a stop signal, or still backward), the
+parameter is written back as it was and nothing is saved.
 """
 
 from __future__ import annotations
@@ -57,10 +59,9 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--fix",
-        nargs="?",
-        const="motor",
         choices=sorted(PARAMETER_OF),
-        help="flip motor_direction (default) or encoder_direction of a reversed wheel, and save",
+        help="flip the motor_direction of a reversed wheel that turned backward, or the "
+        "encoder_direction of one that turned forward (watch the wheel), check again and save",
     )
     add_motion_arguments(parser)
     parser.set_defaults(run=run, check=check)
