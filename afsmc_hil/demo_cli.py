@@ -85,7 +85,10 @@ def add_parser(commands: Any) -> None:
         help="run on the wall clock, the emulator in its own thread (default: lockstep)",
     )
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="cut the scenario short after S seconds"
+        "--duration",
+        type=float,
+        metavar="S",
+        help="run S seconds instead of the scenario's duration_s (shorter or longer)",
     )
     parser.add_argument(
         "--log-dir",

@@ -244,3 +244,13 @@ def test_a_signal_stops_the_compare_in_the_run_it_cuts_short(
     assert err.count("\n") == 1
     assert err.startswith(f"afsmc-hil demo: stopped by {signal.Signals(signum).name}: the smc run")
     assert f"(log {smc_log})" in err
+
+
+def test_duration_runs_that_long_even_past_the_scenarios_own(
+    short_scenario: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    assert "instead of the scenario's duration_s" in " ".join(capsys.readouterr().out.split())
+    assert main(["demo", "--scenario", str(short_scenario), "--duration", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["timing"]["cycles"] == 601  # 2 s in the file
