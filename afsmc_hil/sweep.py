@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from afsmc_hil.config import parse_config
-from afsmc_hil.errors import AfsmcHilError
+from afsmc_hil.errors import AfsmcHilError, ScenarioError
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
 from afsmc_hil.sweep_spec import (
@@ -60,7 +60,7 @@ def tasks(spec: SweepSpec) -> Iterator[RunTask]:
     scenario's `seed` (noise, random faults) drawn for each draw unless the spec varies it.
     The spec is checked against its scenario here; the runs are made as they are taken, so
     a sweep of millions starts at once and holds only the runs in flight."""
-    base_doc, base_source, name = read_scenario_table(spec.base_scenario)
+    base_doc, base_source, name = read_base_scenario(spec)
     base = parse_scenario(base_doc, source=base_source, name=name)
     # a key the scenario does not have, or an integer key given fractions, would fail every
     # run: one error before any
@@ -84,6 +84,15 @@ def tasks(spec: SweepSpec) -> Iterator[RunTask]:
         base_values[v.key] = float(value)
     relative = {v.key for v in spec.vary if v.relative}
     return _runs(spec, base_values, integers, relative, base_doc, base_source)
+
+
+def read_base_scenario(spec: SweepSpec) -> tuple[dict[str, Any], str, str]:
+    """The base scenario's document, source and name; a `SweepSpecError` naming the spec and
+    its `base_scenario` key when there is no such scenario or its file cannot be read."""
+    try:
+        return read_scenario_table(spec.base_scenario)
+    except ScenarioError as exc:
+        raise SweepSpecError(f"{spec.source}: key 'base_scenario': {exc}") from None
 
 
 def _runs(

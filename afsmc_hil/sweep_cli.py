@@ -49,7 +49,7 @@ import numpy as np
 from afsmc_hil.cli_support import add_debug_flag
 from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.errors import AfsmcHilError, ConfigError
-from afsmc_hil.scenario import parse_scenario, read_scenario_table
+from afsmc_hil.scenario import parse_scenario
 from afsmc_hil.sweep import (
     DaskExecutor,
     Executor,
@@ -59,6 +59,7 @@ from afsmc_hil.sweep import (
     SweepBroken,
     SweepInterrupted,
     percentile,
+    read_base_scenario,
     run_sweep,
     summarise,
     write_csv,
@@ -367,7 +368,7 @@ def run_tune_command(args: argparse.Namespace) -> int:
     settings = _tune_settings(spec)
     if args.out is not None:
         _usable_file(args.out)
-    doc, source, name = read_scenario_table(spec.base_scenario)
+    doc, source, name = read_base_scenario(spec)
     base = parse_scenario(doc, source=source, name=name)
     given = {
         g.key: effective_value(base, g.key, where=f"{spec.source}: key 'tune.gain[{i}].key'")

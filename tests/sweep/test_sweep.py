@@ -851,3 +851,20 @@ def test_the_runs_take_the_base_scenario_as_the_sweep_read_it_at_its_start(
     row = run_task(task)
     assert row["failed"] is False, row["reason"]
     assert math.isfinite(row["rmse_m"])
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune"])
+def test_a_base_scenario_that_is_not_there_is_one_error_naming_the_spec_and_key(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = 'base_scenario = "no-such-scenario"\n' + (
+        '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    )
+    spec = spec_file(tmp_path, text)
+    out = tmp_path / ("out" if command == "sweep" else "gains.toml")
+    assert main([command, str(spec), "--out", str(out), "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(
+        f"afsmc-hil: error: {spec}: key 'base_scenario': unknown scenario 'no-such-scenario'"
+    )
+    assert err.count("\n") == 1
