@@ -11,9 +11,10 @@ one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario", "cont
 table with a column per controller (with `--json`, one object per line, each as its run ends).
 
 A run that ends in FAULT stops the demo, exit 1, with one line on stderr; with `--json` it is a
-record too, with `"state"`, `"cause"` and `"message"` and `"metrics": null`, after the records
-of the runs before it. SIGINT, SIGTERM or SIGHUP brings the run in progress to its safe stop and
-ends the demo there, exit 128 + the signal's number, with no figures for the run cut short.
+record too, after the records of the runs before it, with `"state"`, `"cause"` and `"message"`
+and the metrics of the part that ran (null before two cycles). SIGINT, SIGTERM or SIGHUP
+brings the run in progress to its safe stop and ends the demo there, exit 128 + the signal's
+number, with no figures for the run cut short.
 """
 
 from __future__ import annotations
@@ -228,8 +229,9 @@ def json_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[s
 
 
 def failed_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[str, Any]:
-    """The JSON object the demo prints for a run that ended in FAULT: how it ended, and no
-    figures of merit (they would be those of a part of the scenario)."""
+    """The JSON object the demo prints for a run that ended in FAULT: how it ended, with the
+    figures of merit of the part that ran (null before two cycles), as `afsmc-hil run --json`
+    and a sweep's row have them."""
     result = run.result
     return {
         "scenario": scenario.name,
@@ -237,7 +239,7 @@ def failed_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict
         "state": result.state.value,
         "cause": result.cause.value if result.cause else None,
         "message": result.message,
-        "metrics": None,
+        "metrics": run.metrics.as_dict() if run.metrics is not None else None,
         "timing": result.timing,
         "log": str(run.log_path) if run.log_path else None,
     }

@@ -254,3 +254,20 @@ def test_duration_runs_that_long_even_past_the_scenarios_own(
     assert "instead of the scenario's duration_s" in " ".join(capsys.readouterr().out.split())
     assert main(["demo", "--scenario", str(short_scenario), "--duration", "3", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["timing"]["cycles"] == 601  # 2 s in the file
+
+
+def test_a_fault_record_has_the_figures_of_the_part_that_ran(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    shipped = Path(__file__).resolve().parents[2] / "scenarios" / "paper-circle.toml"
+    weak = shipped.read_text(encoding="utf-8").replace(
+        "torque_limit_nm = 0.5", "torque_limit_nm = 0.01"
+    )
+    path = tmp_path / "weak.toml"
+    path.write_text(weak.replace("duration_s = 20.0", "duration_s = 12.0"), encoding="utf-8")
+    assert main(["demo", "--scenario", str(path), "--no-log", "--json"]) == 1
+    record = json.loads(capsys.readouterr().out)
+    assert (record["state"], record["cause"]) == ("FAULT", "tracking error beyond the safety limit")
+    assert set(record["metrics"]) == METRIC_KEYS
+    assert record["metrics"]["settle_time_s"] is None and record["metrics"]["rmse_m"] > 0.1
+    assert record["timing"]["cycles"] < 12 * 200
