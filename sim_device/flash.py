@@ -1,8 +1,9 @@
 """The drivers' non-volatile memory: their writable parameters, one JSON file per driver.
 
 A driver reads its flash at boot and writes it on SAVE_PARAMETERS. `FileFlash` keeps the
-parameters in `<flash_dir>/<name>.json`, written to a temporary file and renamed over the old
-one, so a save cut short leaves the previous parameters intact; `MemoryFlash` keeps them for the
+parameters in `<flash_dir>/<name>.json`, written to a temporary file of its own and renamed over
+the old one, so a save cut short leaves the previous parameters intact, and two emulators saving
+to one flash at once leave one whole file (the last renamed); `MemoryFlash` keeps them for the
 life of the emulator only (no flash directory given). The file holds parameter names and values:
 
     {"format": "afsmc-sim driver flash 1", "parameters": {"node_id": 1, "torque_limit_nm": 0.5}}
@@ -16,8 +17,10 @@ boots with its defaults and reports FAULT PARAMETERS.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Protocol
@@ -79,10 +82,19 @@ class FileFlash:
 
     def save(self, values: Mapping[ParamId, int | float]) -> None:
         document = {"format": FLASH_FORMAT, "parameters": encode_parameters(values)}
+        text = json.dumps(document, indent=2) + "\n"
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        partial = self.path.with_name(self.path.name + ".partial")
-        partial.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-        os.replace(partial, self.path)
+        # A temporary file of this save's own: two emulators saving to one flash at once
+        # would otherwise write into the same one and rename each other's half-written file.
+        partial = self.path.with_name(f"{self.path.name}.{uuid.uuid4().hex}.partial")
+        try:
+            with partial.open("x", encoding="utf-8") as file:
+                file.write(text)
+            os.replace(partial, self.path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                partial.unlink()
+            raise
 
 
 def encode_parameters(values: Mapping[ParamId, int | float]) -> dict[str, int | float]:

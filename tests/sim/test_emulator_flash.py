@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from firmware_protocol import (
     CommandCode,
     DriverState,
     FaultCode,
+    ParamId,
     ParamSpec,
     ValueType,
     WheelSide,
@@ -139,6 +141,27 @@ def test_a_flash_file_of_some_parameters_keeps_the_defaults_of_the_others(tmp_pa
     status = _booted(path)
     assert (status.state, status.fault_code) == (DriverState.IDLE, FaultCode.NONE)
     assert status.params == {**_factory(), "watchdog_timeout_ms": 40, "torque_limit_nm": 0.5}
+
+
+def test_two_emulators_saving_to_one_flash_file_at_once_both_succeed_and_leave_a_whole_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "left-driver.json"
+    first, second = FileFlash(path), FileFlash(path)
+    rename = os.replace
+    others = [lambda: second.save({ParamId.TORQUE_LIMIT_NM: 0.5})]
+
+    def rename_after_the_other_save(source: str | os.PathLike[str], target: Path) -> None:
+        # The other emulator's whole save falls between this one's write and its rename.
+        while others:
+            others.pop()()
+        rename(source, target)
+
+    monkeypatch.setattr(os, "replace", rename_after_the_other_save)
+    first.save({ParamId.TORQUE_LIMIT_NM: 0.25})
+    monkeypatch.undo()
+    assert FileFlash(path).load() == {ParamId.TORQUE_LIMIT_NM: 0.25}
+    assert [p.name for p in tmp_path.iterdir()] == ["left-driver.json"]
 
 
 # --------------------------------------------------------------------------- property tests

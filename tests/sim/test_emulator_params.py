@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -159,10 +161,16 @@ def test_invalid_stored_parameters_boot_into_fault_with_the_defaults(tmp_path: P
         assert heartbeats(boot, node_id)[-1].state is DriverState.FAULT
 
 
-def test_a_failed_save_raises_fault_parameters(tmp_path: Path) -> None:
-    (tmp_path / "right-driver.json.partial").mkdir()  # where the save writes first
+def test_a_failed_save_raises_fault_parameters(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def disk_full(source: object, target: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
     with lockstep_host(config(flash_dir=tmp_path)) as host:
+        monkeypatch.setattr(os, "replace", disk_full)
         received = host.command(RIGHT, CommandCode.SAVE_PARAMETERS)
+        monkeypatch.undo()
     [fault] = faults_of(received, RIGHT)
     assert (fault.fault_code, fault.detail) == (FaultCode.PARAMETERS, 1)
 

@@ -3,7 +3,11 @@ the flash holds, so they count as unsaved until SAVE_PARAMETERS succeeds (PROTOC
 
 from __future__ import annotations
 
+import errno
+import os
 from pathlib import Path
+
+import pytest
 
 from firmware_protocol import CommandCode, DriverState, FaultCode
 from tests.sim.rig import LEFT, RIGHT, config, heartbeats, lockstep_host
@@ -47,9 +51,15 @@ def test_clearing_the_fault_of_an_invalid_flash_leaves_params_unsaved(tmp_path: 
     assert (rebooted[-1].state, rebooted[-1].params_unsaved) == (DriverState.FAULT, True)
 
 
-def test_a_failed_save_over_an_invalid_flash_leaves_params_unsaved(tmp_path: Path) -> None:
+def test_a_failed_save_over_an_invalid_flash_leaves_params_unsaved(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def disk_full(source: object, target: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
     _invalid_left_flash(tmp_path)
-    (tmp_path / "left-driver.json.partial").mkdir()  # where the save writes first
     with lockstep_host(config(flash_dir=tmp_path)) as host:
+        monkeypatch.setattr(os, "replace", disk_full)
         [after] = heartbeats(host.command(LEFT, CommandCode.SAVE_PARAMETERS), LEFT)
+        monkeypatch.undo()
     assert (after.fault_code, after.params_unsaved) == (FaultCode.PARAMETERS, True)
