@@ -10,9 +10,11 @@ interface (`socketcan` on `vcan0` by default, `virtual`, ...), on a serial port
 whose device path is the one line printed on stdout). `--rate-hz` is the host's control rate
 (default: the scenario's): in lockstep the robot advances one period of it per SYNC; in real
 time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
-`[faults]` table, override it. SIGINT and SIGTERM stop it cleanly (exit 0); an error is one line
-on stderr and exit 1, bad usage or a bad configuration (scenario, fault, rate) exit 2. The rate,
-from the flag or the scenario, is at most the daemon's 2000 Hz and at least 1/3600 Hz.
+`[faults]` table, override it; a fault's time flag (`--reset-at-s`, ...) needs the driver of
+that fault, from its node-id flag or the scenario, else it is bad usage. SIGINT and SIGTERM
+stop it cleanly (exit 0); an error is one line on stderr and exit 1, bad usage or a bad
+configuration (scenario, fault, rate) exit 2. The rate, from the flag or the scenario, is at
+most the daemon's 2000 Hz and at least 1/3600 Hz.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from firmware_protocol import (
     NODE_ID_MIN,
 )
 from sim_device.emulator import CONTROL_PERIOD_MAX_S, EmulatorConfig, RobotEmulator
-from sim_device.faults import Faults
+from sim_device.faults import NO_NODE, Faults
 from sim_device.pty_link import open_pty_link
 
 PROG = "afsmc-sim"
@@ -184,8 +186,9 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
                 f"{scenario.source}: key 'control_rate_hz': {problem}; give --rate-hz or set "
                 "another control_rate_hz"
             )
+    faults = dataclasses.replace(scenario.faults, **fault_overrides)
+    _check_fault_times(faults, fault_overrides, scenario.source)
     try:
-        faults = dataclasses.replace(scenario.faults, **fault_overrides)
         config = EmulatorConfig.from_scenario(
             scenario,
             control_period_s=None if args.rate_hz is None else 1.0 / args.rate_hz,
@@ -253,6 +256,20 @@ def _fault_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) 
                 )
         overrides[f.name] = value
     return overrides
+
+
+def _check_fault_times(faults: Faults, given: dict[str, Any], source: str) -> None:
+    """A fault time flag needs a driver for its fault, from a flag or the scenario: alone it
+    would do nothing."""
+    for name in given:
+        if not name.endswith("_at_s"):
+            continue
+        node_knob = name.removesuffix("_at_s") + "_node_id"
+        if getattr(faults, node_knob) == NO_NODE:
+            raise ConfigError(
+                f"{_flag(name)}: no driver is selected for this fault; give {_flag(node_knob)} "
+                f"(or faults.{node_knob} in {source})"
+            )
 
 
 def _metavar(name: str) -> str:

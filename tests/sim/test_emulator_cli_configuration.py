@@ -97,3 +97,33 @@ def test_a_scenario_control_rate_the_rate_flag_refuses_exits_2_naming_the_key(
         f"rate.toml: key 'control_rate_hz': {why}",
         capsys,
     )
+
+
+@pytest.mark.parametrize(
+    ("flag", "node_flag"),
+    [
+        ("--stuck-encoder-at-s", "--stuck-encoder-node-id"),
+        ("--reset-at-s", "--reset-node-id"),
+        ("--heartbeat-stop-at-s", "--heartbeat-stop-node-id"),
+    ],
+)
+def test_a_fault_time_for_no_driver_exits_2_naming_the_flag_that_selects_one(
+    flag: str, node_flag: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Refused before the link is opened: this serial port does not exist.
+    no_link = ["--interface", "serial", "--channel", str(tmp_path / "no-tty")]
+    _one_line_exit_2(
+        [*no_link, flag, "2"],
+        f"{flag}: no driver is selected for this fault; give {node_flag}",
+        capsys,
+    )
+
+
+def test_a_fault_time_flag_times_the_fault_of_the_driver_the_scenario_selects(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "stuck.toml"
+    path.write_text("[faults]\nstuck_encoder_node_id = 2\n", encoding="utf-8")
+    no_link = ["--interface", "serial", "--channel", str(tmp_path / "no-tty")]
+    assert main([*no_link, "--scenario", str(path), "--stuck-encoder-at-s", "2"]) == 1
+    assert "cannot open serial port" in capsys.readouterr().err
