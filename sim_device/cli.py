@@ -14,7 +14,9 @@ time it only sets how often TRUE_POSE goes. The fault flags, one per key of the 
 that fault, from its node-id flag or the scenario, else it is bad usage. SIGINT and SIGTERM
 stop it cleanly (exit 0); an error is one line on stderr and exit 1, bad usage or a bad
 configuration (scenario, fault, rate) exit 2. The rate, from the flag or the scenario, is at
-most the daemon's 2000 Hz and at least 1/3600 Hz.
+most the daemon's 2000 Hz and at least 1/3600 Hz. A flash file under `--flash-dir` that does
+not pass is one warning line naming the file and what is wrong; that driver boots with its
+defaults in FAULT PARAMETERS.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from firmware_protocol import (
 )
 from sim_device.emulator import CONTROL_PERIOD_MAX_S, EmulatorConfig, RobotEmulator
 from sim_device.faults import NO_NODE, Faults
+from sim_device.flash import FileFlash, FlashError
 from sim_device.pty_link import open_pty_link
 
 PROG = "afsmc-sim"
@@ -199,6 +202,8 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
         )
     except ConfigError as exc:
         raise ConfigError(f"{scenario.source}: {exc}") from None
+    if config.flash_dir is not None:
+        _warn_of_invalid_flash(config.flash_dir)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -256,6 +261,22 @@ def _fault_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) 
                 )
         overrides[f.name] = value
     return overrides
+
+
+def _warn_of_invalid_flash(flash_dir: Path) -> None:
+    """One line per driver whose flash file does not pass, naming the file and what is wrong:
+    the driver boots with its defaults in FAULT PARAMETERS (PROTOCOL.md section 13), and the
+    host sees only the fault code."""
+    for side in ("left", "right"):
+        try:
+            FileFlash(flash_dir / f"{side}-driver.json").load()
+        except FlashError as exc:
+            print(
+                f"{PROG}: warning: {exc}; the {side} driver boots with its defaults in FAULT "
+                "PARAMETERS",
+                file=sys.stderr,
+                flush=True,
+            )
 
 
 def _check_fault_times(faults: Faults, given: dict[str, Any], source: str) -> None:

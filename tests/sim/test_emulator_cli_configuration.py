@@ -127,3 +127,18 @@ def test_a_fault_time_flag_times_the_fault_of_the_driver_the_scenario_selects(
     no_link = ["--interface", "serial", "--channel", str(tmp_path / "no-tty")]
     assert main([*no_link, "--scenario", str(path), "--stuck-encoder-at-s", "2"]) == 1
     assert "cannot open serial port" in capsys.readouterr().err
+
+
+def test_a_hand_edited_flash_file_that_does_not_pass_is_a_warning_naming_the_file_and_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    flash = tmp_path / "left-driver.json"
+    flash.write_text(
+        '{"format": "afsmc-sim driver flash 1", "parameters": {"torque_limit_nm": "0.3"}}',
+        encoding="utf-8",
+    )
+    no_link = ["--interface", "serial", "--channel", str(tmp_path / "no-tty")]
+    assert main([*no_link, "--flash-dir", str(tmp_path)]) == 1
+    warning, _ = capsys.readouterr().err.splitlines()
+    assert warning.startswith(f"afsmc-sim: warning: {flash}: PARAM.torque_limit_nm: ")
+    assert warning.endswith("the left driver boots with its defaults in FAULT PARAMETERS")
