@@ -38,7 +38,8 @@ class Faults:
         0.0,
         "",
         "chance that one data bit of each frame sent or received is flipped, as if past the "
-        "CAN CRC: E2E and serial CRCs must catch it (TRUE_POSE is never corrupted)",
+        "bus's own check (the CAN CRC; on a serial link the flip comes before the CRC-16): only "
+        "the E2E check of ENCODER and TORQUE can catch it (TRUE_POSE is never corrupted)",
         ge=0,
         le=1,
     )

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import uuid
 from collections.abc import Mapping
@@ -26,6 +27,8 @@ from pathlib import Path
 from typing import Protocol
 
 from firmware_protocol import PARAMETERS, ParamId, RangeError
+
+logger = logging.getLogger(__name__)
 
 FLASH_FORMAT = "afsmc-sim driver flash 1"
 
@@ -91,9 +94,17 @@ class FileFlash:
             with partial.open("x", encoding="utf-8") as file:
                 file.write(text)
             os.replace(partial, self.path)
-        except BaseException:
+        except BaseException as exc:
             with contextlib.suppress(OSError):
                 partial.unlink()
+            if isinstance(exc, OSError):
+                # The driver answers with FAULT PARAMETERS only: say here which file and why.
+                logger.warning(
+                    "afsmc-sim: warning: %s: cannot save the parameters (%s); the driver goes to "
+                    "FAULT PARAMETERS and keeps them in RAM",
+                    self.path,
+                    exc.strerror or exc,
+                )
             raise
 
 

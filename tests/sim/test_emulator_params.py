@@ -161,8 +161,8 @@ def test_invalid_stored_parameters_boot_into_fault_with_the_defaults(tmp_path: P
         assert heartbeats(boot, node_id)[-1].state is DriverState.FAULT
 
 
-def test_a_failed_save_raises_fault_parameters(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+def test_a_failed_save_raises_fault_parameters_and_says_which_file_and_why(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     def disk_full(source: object, target: object) -> None:
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -173,6 +173,10 @@ def test_a_failed_save_raises_fault_parameters(
         monkeypatch.undo()
     [fault] = faults_of(received, RIGHT)
     assert (fault.fault_code, fault.detail) == (FaultCode.PARAMETERS, 1)
+    # The fault code alone does not say why: the emulator's log does.
+    [warning] = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert f"{tmp_path / 'right-driver.json'}: cannot save the parameters" in warning
+    assert "No space left on device" in warning
 
 
 def test_a_request_that_cannot_be_decoded_is_not_answered() -> None:
