@@ -94,16 +94,23 @@ def _logged_frames(path: Path) -> list[tuple[int, bool, int, bytes]]:
     return frames
 
 
+def _dumped_and_logged(
+    log: str, tmp_path: Path
+) -> tuple[list[tuple[int, bool, int, bytes]], list[can.Message]]:
+    """The log's frames as the mcap library reads them, and its candump export read back by
+    python-can."""
+    dump = tmp_path / "run.log"
+    code, _, _ = analyze("export", log, "--candump", str(dump))
+    assert code == 0
+    return _logged_frames(Path(log)), list(can.LogReader(dump))
+
+
 def test_candump_export_reads_back_with_python_can_frame_for_frame_in_bus_order(
     short_afsmc: dict[str, Any], tmp_path: Path
 ) -> None:
     # In lockstep a cycle's SYNC, the ENCODER replies and the TORQUE share one log time: the
     # dump keeps them in the order they went over the bus.
-    dump = tmp_path / "run.log"
-    code, _, _ = analyze("export", short_afsmc["log"], "--candump", str(dump))
-    assert code == 0
-    logged = _logged_frames(Path(short_afsmc["log"]))
-    read = list(can.LogReader(dump))
+    logged, read = _dumped_and_logged(short_afsmc["log"], tmp_path)
     assert len(read) == len(logged)
     assert [(m.arbitration_id, bytes(m.data)) for m in read] == [
         (ident, data) for _, _, ident, data in logged
@@ -115,11 +122,7 @@ def test_candump_export_reads_back_with_python_can_frame_for_frame_in_bus_order(
 def test_candump_export_says_which_frames_the_daemon_sent_and_which_it_received(
     short_afsmc: dict[str, Any], tmp_path: Path
 ) -> None:
-    dump = tmp_path / "run.log"
-    code, _, _ = analyze("export", short_afsmc["log"], "--candump", str(dump))
-    assert code == 0
-    logged = _logged_frames(Path(short_afsmc["log"]))
-    read = list(can.LogReader(dump))
+    logged, read = _dumped_and_logged(short_afsmc["log"], tmp_path)
     assert [(m.is_rx, m.arbitration_id) for m in read] == [
         (received, ident) for _, received, ident, _ in logged
     ]
