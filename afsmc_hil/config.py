@@ -389,6 +389,13 @@ def load_config(path: str | Path) -> DaemonConfig:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    if not document:
+        # Every key has a default, but the defaults are no robot: an empty file (or one of
+        # comments only, a config created and never filled in) would drive the default robot.
+        raise ConfigError(
+            f"{source}: the configuration is empty; expected at least the 'scenario' key or "
+            "the robot, controller and reference tables (see config/example.toml)"
+        )
     return parse_config(document, source=source, directory=Path(path).parent)
 
 

@@ -82,6 +82,14 @@ def test_a_config_file_that_is_not_utf8_is_named(tmp_path: Path) -> None:
         load_config(path)
 
 
+@pytest.mark.parametrize("text", ["", "# [bus]\n# channel = 'can0'\n"])
+def test_an_empty_config_file_is_an_error_not_a_run_on_the_defaults(
+    tmp_path: Path, text: str
+) -> None:
+    with pytest.raises(ConfigError, match=r"robot\.toml: the configuration is empty"):
+        load_config(write(tmp_path, text))
+
+
 def test_the_schema_documents_every_daemon_key_with_unit_and_default() -> None:
     table = config_schema_markdown()
     assert "| `loop.rate_hz` | number | Hz | 0.0 |" in table
