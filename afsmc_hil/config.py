@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,15 @@ from typing import Any
 from can.interfaces import VALID_INTERFACES
 
 from afsmc_hil.errors import ConfigError, ScenarioError
-from afsmc_hil.params import check_params, from_table, param, schema_rows, section, spec_of
+from afsmc_hil.params import (
+    check_params,
+    from_table,
+    param,
+    schema_rows,
+    section,
+    spec_of,
+    unknown_key_message,
+)
 from afsmc_hil.scenario import Scenario, parse_scenario, read_scenario_table
 from firmware_protocol.params import parameter
 
@@ -299,10 +308,9 @@ def parse_config(
     """
     for key in document:
         if key not in TOP_LEVEL_KEYS:
-            raise ConfigError(
-                f"{source}: unknown key '{key}'; expected one of: {', '.join(TOP_LEVEL_KEYS)}"
-            )
+            raise ConfigError(_misplaced(source, "", key) or _unknown(source, "", key))
     own = {k: v for k, v in document.items() if k in DAEMON_KEYS}
+    _check_placement(own, DaemonSettings, "", source=source)
     rest = {k: v for k, v in document.items() if k not in DAEMON_KEYS}
     settings = from_table(DaemonSettings, own, source=source, keypath="")
     name = Path(source).stem
@@ -326,6 +334,62 @@ def parse_config(
     _check_interface(settings.bus.interface, source=source)
     cross_check(settings, scenario, source=source, rate_source=rate_source)
     return DaemonConfig(settings, scenario, source, {**rest, **own})
+
+
+def _every_key() -> tuple[str, ...]:
+    leaves = [
+        *(row.key for row in schema_rows(Scenario) if "[]" not in row.key),
+        *(row.key for row in schema_rows(DaemonSettings)),
+    ]
+    tables = [leaf[:i] for leaf in leaves for i, c in enumerate(leaf) if c == "."]
+    return tuple(dict.fromkeys([*TOP_LEVEL_KEYS, *tables, *leaves]))
+
+
+EVERY_KEY = _every_key()
+"""Every key of a config file by its full name (`loop.miss_limit`), tables included."""
+
+
+def _unknown(source: str, keypath: str, key: str) -> str:
+    return unknown_key_message(source, keypath, key, TOP_LEVEL_KEYS)
+
+
+def _misplaced(source: str, keypath: str, key: str) -> str | None:
+    """The error of a key written in a table it is not a key of, naming the table it goes in;
+    None when it is a key of no table (a misspelling, say)."""
+    tables = dict.fromkeys(
+        full.rpartition(".")[0]
+        for full in EVERY_KEY
+        if full.rpartition(".")[2] == key and full != _join(keypath, key)
+    )
+    if not tables:
+        return None
+    where = " or ".join(
+        f"in [{table}]" if table else "at the top level (before the first [table])"
+        for table in tables
+    )
+    here = f"in [{keypath}]" if keypath else "at the top level"
+    return f"{source}: unknown key '{_join(keypath, key)}': {key} goes {where}, not {here}"
+
+
+def _check_placement(
+    table: Mapping[str, Any], cls: type[object], keypath: str, *, source: str
+) -> None:
+    """A key of the daemon's tables that belongs in another table is an error naming where."""
+    fields = {f.name for f in dataclasses.fields(cls) if f.init and spec_of(f)}  # type: ignore[arg-type]
+    hints = typing.get_type_hints(cls)
+    for key, value in table.items():
+        if key not in fields:
+            message = _misplaced(source, keypath, key)
+            if message is not None:
+                raise ConfigError(message)
+            continue  # from_table names it, with the keys it could be
+        hint = hints[key]
+        if isinstance(value, Mapping) and isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            _check_placement(value, hint, _join(keypath, key), source=source)
+
+
+def _join(keypath: str, key: str) -> str:
+    return f"{keypath}.{key}" if keypath else key
 
 
 def _check_interface(interface: str, *, source: str) -> None:

@@ -11,6 +11,7 @@ each key's type, unit, default, range and meaning are written down exactly once.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import types
 import typing
@@ -139,10 +140,7 @@ def from_table(
     known = {f.name: f for f in dataclasses.fields(cls) if f.init and spec_of(f)}  # type: ignore[arg-type]
     for key in table:
         if key not in known:
-            raise error(
-                f"{source}: unknown key '{_join(keypath, key)}'; "
-                f"expected one of: {', '.join(known)}"
-            )
+            raise error(unknown_key_message(source, keypath, key, tuple(known)))
     hints = typing.get_type_hints(cls)
     kwargs: dict[str, object] = dict(defaults or {})
     for name, f in known.items():
@@ -169,6 +167,16 @@ def from_table(
     except ConfigError as exc:
         # Cross-field checks in __post_init__ know the field but not the file.
         raise error(f"{source}: table '{keypath or '(top level)'}': {exc}") from None
+
+
+def unknown_key_message(source: str, keypath: str, key: str, known: tuple[str, ...]) -> str:
+    """The error of a key not among `known` in table `keypath`: the file, the key, the known
+    key it is most likely a misspelling of, if any, and all of them."""
+    near = difflib.get_close_matches(key, known, n=1)
+    hint = f" (did you mean '{_join(keypath, near[0])}'?)" if near else ""
+    return (
+        f"{source}: unknown key '{_join(keypath, key)}'{hint}; expected one of: {', '.join(known)}"
+    )
 
 
 @dataclass(frozen=True)

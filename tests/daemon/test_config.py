@@ -70,6 +70,43 @@ def test_a_bad_config_is_an_error_naming_file_and_key(
     assert message in str(info.value)
 
 
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[bus]\nchanel = 'can0'\n", "unknown key 'bus.chanel' (did you mean 'bus.channel'?)"),
+        ("[loop.realtime]\nfifo_prio = 80\n", "(did you mean 'loop.realtime.fifo_priority'?)"),
+        ("[logg]\nenabled = false\n", "unknown key 'logg' (did you mean 'log'?)"),
+    ],
+)
+def test_a_misspelt_key_is_named_with_the_key_it_is_most_likely_meant_to_be(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, text))
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[safety]\nmiss_limit = 3\n", "key 'safety.miss_limit': miss_limit goes in [loop],"),
+        ("[loop]\nlock_memory = true\n", "lock_memory goes in [loop.realtime], not in [loop]"),
+        ("miss_limit = 3\n", "key 'miss_limit': miss_limit goes in [loop], not at the top level"),
+        (
+            "[loop]\ncontrol_rate_hz = 1000.0\n",
+            "key 'loop.control_rate_hz': control_rate_hz goes at the top level",
+        ),
+    ],
+)
+def test_a_key_in_the_wrong_table_is_named_with_the_table_it_goes_in(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, text))
+    assert str(info.value).startswith(f"{tmp_path / 'robot.toml'}: unknown key ")
+    assert message in str(info.value)
+
+
 def test_a_missing_config_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"nope\.toml: cannot read"):
         load_config(tmp_path / "nope.toml")

@@ -51,7 +51,8 @@ def test_an_unknown_top_level_table_lists_every_valid_top_level_key(tmp_path: Pa
     with pytest.raises(ConfigError) as info:
         load_config(path)
     message = str(info.value)
-    assert message.startswith(f"{path}: unknown key 'logg'; expected one of: ")
+    assert message.startswith(f"{path}: unknown key 'logg' (did you mean 'log'?); ")
+    assert "; expected one of: " in message
     expected = message.split("expected one of: ", 1)[1].split(", ")
     for key in ("description", "control_rate_hz", "robot", "controller", "reference", "plant"):
         assert key in expected
