@@ -42,14 +42,7 @@ def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
     """Apply the settings to the calling thread/process; never raises for a refused setting."""
     result = AppliedRealtime(gc_was_enabled=gc.isenabled())
     if settings.cpu_affinity:
-        try:
-            os.sched_setaffinity(0, set(settings.cpu_affinity))
-            result.applied.append(f"cpu_affinity={sorted(settings.cpu_affinity)}")
-        except (OSError, ValueError) as exc:
-            result.warnings.append(
-                f"cannot set CPU affinity to {sorted(settings.cpu_affinity)}: {exc}; "
-                "running on any CPU"
-            )
+        _set_affinity(set(settings.cpu_affinity), result)
     if settings.fifo_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.fifo_priority))
@@ -78,6 +71,34 @@ def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
         gc.disable()
         result.applied.append("gc disabled")
     return result
+
+
+def _set_affinity(wanted: set[int], result: AppliedRealtime) -> None:
+    """Pin the process to `wanted`; a CPU this machine does not have (or that the daemon may not
+    use) is a warning naming it, whether none of the CPUs is there (the kernel refuses) or only
+    some (the kernel takes the others without a word)."""
+    allowed = sorted(os.sched_getaffinity(0))
+    missing = sorted(cpu for cpu in wanted if cpu not in allowed)
+    if len(missing) == len(wanted):
+        result.warnings.append(
+            f"cannot set CPU affinity to {sorted(wanted)}: no such CPU here (the daemon may "
+            f"run on CPUs {allowed}); running on any of those"
+        )
+        return
+    try:
+        os.sched_setaffinity(0, wanted.difference(missing))
+    except OSError as exc:
+        result.warnings.append(
+            f"cannot set CPU affinity to {sorted(wanted)}: {exc}; running on any CPU"
+        )
+        return
+    running = sorted(os.sched_getaffinity(0))
+    if missing:
+        result.warnings.append(
+            f"CPU affinity {sorted(wanted)}: no CPU {', '.join(map(str, missing))} here (the "
+            f"daemon may run on CPUs {allowed}); running on {running}"
+        )
+    result.applied.append(f"cpu_affinity={running}")
 
 
 def restore_gc(applied: AppliedRealtime) -> None:

@@ -120,6 +120,35 @@ def test_a_setting_that_cannot_be_applied_warns_and_goes_on() -> None:
     assert os.sched_getaffinity(0)  # still runnable
 
 
+@pytest.mark.parametrize("cpu", [4095, 2**40])
+def test_a_cpu_affinity_to_cpus_the_machine_does_not_have_warns_naming_them(cpu: int) -> None:
+    before = os.sched_getaffinity(0)
+    try:
+        applied = apply_realtime(RealtimeSettings(cpu_affinity=(cpu,)))
+        assert os.sched_getaffinity(0) == before
+    finally:
+        os.sched_setaffinity(0, before)
+    assert applied.applied == []
+    assert applied.warnings == [
+        f"cannot set CPU affinity to [{cpu}]: no such CPU here (the daemon may run on CPUs "
+        f"{sorted(before)}); running on any of those"
+    ]
+
+
+def test_a_cpu_affinity_with_one_cpu_the_machine_does_not_have_warns_and_pins_the_others() -> None:
+    before = os.sched_getaffinity(0)
+    cpu = min(before)
+    try:
+        applied = apply_realtime(RealtimeSettings(cpu_affinity=(cpu, 4095)))
+        assert os.sched_getaffinity(0) == {cpu}
+    finally:
+        os.sched_setaffinity(0, before)
+    assert applied.applied == [f"cpu_affinity=[{cpu}]"]
+    assert len(applied.warnings) == 1
+    assert applied.warnings[0].startswith(f"CPU affinity [{cpu}, 4095]: no CPU 4095 here")
+    assert applied.warnings[0].endswith(f"; running on [{cpu}]")
+
+
 def test_gc_freeze_and_disable_are_undone_by_restore() -> None:
     assert gc.isenabled()
     applied = apply_realtime(RealtimeSettings(gc_mode="disable"))
