@@ -7,6 +7,8 @@ import configparser
 import re
 import shutil
 import subprocess
+import sysconfig
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -37,6 +39,16 @@ def test_the_service_is_notify_with_a_watchdog_and_restarts_only_what_a_restart_
     unit = _unit()["Unit"]
     assert int(unit["StartLimitBurst"]) <= 5
     assert int(unit["StartLimitIntervalSec"]) >= 60
+
+
+def test_the_service_starts_the_program_where_pip_installs_it_for_the_whole_machine() -> None:
+    program = _unit()["Service"]["ExecStart"].split()[0]
+    pyproject = tomllib.loads((UNIT.parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
+    assert Path(program).name in pyproject["project"]["scripts"]
+    # `pip install` as root writes its scripts under /usr/local (Debian's and Fedora's pip do,
+    # and a plain CPython's prefix is /usr/local); /usr/bin is the distribution's own packages.
+    scripts = sysconfig.get_path("scripts", "posix_prefix", vars={"base": "/usr/local"})
+    assert str(Path(program).parent) == scripts
 
 
 def test_the_service_runs_unprivileged_with_only_can_and_unix_sockets() -> None:
@@ -70,6 +82,6 @@ def test_systemd_finds_nothing_wrong_with_the_unit_but_the_missing_program(tmp_p
     complaints = [
         line
         for line in (result.stdout + result.stderr).splitlines()
-        if line.strip() and "/usr/bin/afsmc-hil" not in line  # not installed here
+        if line.strip() and "/usr/local/bin/afsmc-hil" not in line  # not installed here
     ]
     assert complaints == []
