@@ -60,6 +60,13 @@ class BusConfig:
 
     def __post_init__(self) -> None:
         check_params(self)
+        if not self.channel.strip():
+            # Refused here, as a configuration error, rather than as a bus that does not open
+            # (exit 1, which systemd would restart).
+            raise ConfigError(
+                "channel: expected a CAN channel (can0, vcan0, ...) or a serial device path, "
+                f'got "{self.channel}"'
+            )
         if self.left_node_id == self.right_node_id:
             raise ConfigError(
                 f"left_node_id and right_node_id must differ, both are {self.left_node_id}"
@@ -205,6 +212,10 @@ class LogConfig:
 
     def __post_init__(self) -> None:
         check_params(self)
+        if not self.directory.strip():
+            raise ConfigError(
+                f'directory: expected the folder of the run logs, got "{self.directory}"'
+            )
 
 
 @dataclass(frozen=True)
