@@ -251,13 +251,41 @@ class WaypointReference(Reference):
     def _check_speed(self) -> None:
         knots = self._knots_s
         for k in range(len(knots) - 1):
-            for t in np.linspace(knots[k], knots[k + 1], 25):
-                speed = self.sample(float(t)).v_m_s
-                if speed < 0.1 * self.speed_m_s:
-                    raise ConfigError(
-                        "WaypointReference.waypoints_m: the path nearly stops at "
-                        f"t = {t:.2f} s (speed {speed:.3g} m/s); space the points more evenly"
-                    )
+            u, speed = _slowest(self._coeffs[k], knots[k + 1] - knots[k])
+            t = knots[k] + u
+            if speed < 0.1 * self.speed_m_s:
+                raise ConfigError(
+                    "WaypointReference.waypoints_m: the path nearly stops at "
+                    f"t = {t:.2f} s (speed {speed:.3g} m/s); space the points more evenly"
+                )
+
+
+def _slowest(coeffs: tuple[float, ...], length: float) -> tuple[float, float]:
+    """Where in [0, length] one spline segment is slowest (u from its start), and that speed.
+
+    The squared speed is a quartic in u; its stationary points are the real roots of the cubic
+    r' . r'' = 0, so the minimum is at one of them or at an end of the segment. Complex roots
+    are tried at their real part as well: rounding may split a double root into a complex pair,
+    and one more point of the segment cannot raise the minimum.
+    """
+    _, bx, cx, dx, _, by, cy, dy = coeffs
+    cubic = [
+        18.0 * (dx * dx + dy * dy),
+        18.0 * (cx * dx + cy * dy),
+        6.0 * (bx * dx + by * dy) + 4.0 * (cx * cx + cy * cy),
+        2.0 * (bx * cx + by * cy),
+    ]
+    candidates = [0.0, length]
+    if any(cubic):
+        candidates += [float(root.real) for root in np.roots(cubic) if 0.0 < root.real < length]
+
+    def speed_sq(u: float) -> float:
+        vx = bx + u * (2.0 * cx + 3.0 * u * dx)
+        vy = by + u * (2.0 * cy + 3.0 * u * dy)
+        return vx * vx + vy * vy
+
+    slowest = min(candidates, key=speed_sq)
+    return slowest, math.sqrt(speed_sq(slowest))
 
 
 def curve_sample(

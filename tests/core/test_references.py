@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.references import (
@@ -98,6 +101,32 @@ def test_closed_waypoint_path_repeats() -> None:
 def test_waypoints_that_make_the_path_stop_are_rejected() -> None:
     with pytest.raises(ConfigError, match="nearly stops"):
         WaypointReference(waypoints_m=((0, 0), (1, 0), (1.001, 0.0), (0, 0.02)))
+
+
+def test_a_path_that_nearly_stops_between_its_waypoints_is_rejected() -> None:
+    # This spline slows to 0.5 mm/s (and turns at 235 rad/s) near t = 6.70 s, between two of
+    # the instants a coarse scan of each segment would look at.
+    points = ((0.58, 0.53), (0.38, 0.53), (0.48, 1.0), (0.4, 0.57), (0.6, 0.61), (0.08, 0.57))
+    with pytest.raises(ConfigError, match=r"nearly stops at t = 6\.70 s \(speed 0\.00049"):
+        WaypointReference(waypoints_m=points)
+
+
+def test_a_path_that_turns_back_on_itself_is_rejected_not_a_crash() -> None:
+    # Out to (1, 1) and straight back: the spline stops dead at the turning point.
+    with pytest.raises(ConfigError, match=r"nearly stops at t = 14\.14 s \(speed 0 m/s\)"):
+        WaypointReference(waypoints_m=((0, 0), (1, 1), (0, 0)))
+
+
+@given(points=st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=2, max_size=6))
+def test_an_accepted_waypoint_path_never_slows_below_a_tenth_of_its_speed(
+    points: list[tuple[float, float]],
+) -> None:
+    try:
+        reference = WaypointReference(waypoints_m=tuple(points), speed_m_s=0.1)
+    except ConfigError:
+        return
+    for t in np.linspace(0.0, reference.duration_s, 2001):
+        assert reference.sample(float(t)).v_m_s >= 0.1 * 0.1 * (1 - 1e-9)
 
 
 @pytest.mark.parametrize("closed", [False, True])
