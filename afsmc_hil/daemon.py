@@ -48,6 +48,7 @@ from firmware_protocol import (
     CommandCode,
     DriverState,
     Encoder,
+    EncoderStatus,
     Fault,
     FaultCode,
     Frame,
@@ -107,6 +108,10 @@ _COMMAND_RETRY_NS = 100_000_000
 STOPPING, DISABLE until both report IDLE."""
 
 
+_DRIVER_STATE_BITS = EncoderStatus.ENABLED | EncoderStatus.FAULT
+"""The bits of an ENCODER's status that say what state its driver is in."""
+
+
 class _StopRequested(Exception):
     """A stop was requested before the cycles began."""
 
@@ -133,6 +138,7 @@ class DriverLink:
     misses: int = 0
     counts: int = 0
     speed_rad_s: float = 0.0
+    status: int = 0  # EncoderStatus bits of the last accepted ENCODER
     fresh: bool = False  # an accepted ENCODER this cycle
     fault_frame: Fault | None = None
 
@@ -719,6 +725,11 @@ class ControlDaemon:
             for d in self.drivers:
                 if d.state is not DriverState.ENABLED or d.fault_frame is not None:
                     raise DaemonFault(FaultCause.DRIVER_FAULT, self._driver_problem(d))
+                # This cycle's ENCODER says at once what the next HEARTBEAT (up to 0.1 s, and
+                # one more if that is lost) would: a driver that rebooted (its count restarted
+                # at 0) or dropped into FAULT by itself must not be steered as if enabled.
+                if d.fresh and d.status & _DRIVER_STATE_BITS != EncoderStatus.ENABLED:
+                    raise DaemonFault(FaultCause.DRIVER_FAULT, self._encoder_problem(d))
 
     def _enable(self, now_ns: int) -> None:
         """Clear a leftover watchdog fault, then ENABLE (zero TORQUE follows in this cycle)."""
@@ -783,6 +794,10 @@ class ControlDaemon:
             return f"{d.name} is in FAULT {hb.fault_code.name}"
         return f"{d.name} is {hb.state.name}"
 
+    def _encoder_problem(self, d: DriverLink) -> str:
+        said = "FAULT" if d.status & EncoderStatus.FAULT else "not ENABLED"
+        return f"{d.name} reports {said} in its ENCODER (status {d.status:#x}, count {d.counts})"
+
     def _status_line(self) -> str:
         late = self.timing.recent_lateness_ns(status_window(self.rate_hz))
         jitter_max = max(late) / 1e3 if late else 0.0
@@ -839,6 +854,7 @@ class ControlDaemon:
                     return  # counted by the checker; the cycle treats it as a miss
                 d.counts = enc.position_counts
                 d.speed_rad_s = enc.speed_rad_s
+                d.status = enc.status
                 d.fresh = True
                 return
         try:
