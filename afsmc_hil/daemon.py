@@ -695,6 +695,10 @@ class ControlDaemon:
             now = self.clock.now_ns()
             if now > t0 + k * period:
                 behind = (now - t0) // period + 1
+                if (behind - k + 1) % 16 == 0:
+                    # The E2E counters (SYNC's low 4 bits) would repeat the last cycle's, and a
+                    # repeated counter is rejected, here as by the drivers: one deadline more.
+                    behind += 1
                 self.timing.overruns += behind - k
                 k = behind
 
