@@ -141,6 +141,7 @@ class DriverLink:
     status: int = 0  # EncoderStatus bits of the last accepted ENCODER
     fresh: bool = False  # an accepted ENCODER this cycle
     fault_frame: Fault | None = None
+    rebooted: bool = False  # a HEARTBEAT in BOOT after the parameters were first written
 
     @property
     def state(self) -> DriverState | None:
@@ -320,6 +321,7 @@ class ControlDaemon:
         self._cycle = 0
         self._torque_cycle = -1  # the cycle whose TORQUE went out last
         self._solicited = False  # lockstep: DISABLE sent once to ask for the HEARTBEATs
+        self._params_written = False  # from then on a driver that restarts has lost them
         self._deadline = 0
 
     # ------------------------------------------------------------------ public
@@ -433,6 +435,7 @@ class ControlDaemon:
             # Left enabled by an earlier run that died: start from a known state.
             self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
         tag = 0
+        self._params_written = True
         for d in self.drivers:
             for name, value in (
                 ("torque_limit_nm", safety.torque_limit_nm),
@@ -707,6 +710,14 @@ class ControlDaemon:
         limit = self._miss_limit
         timeout_ns = self._heartbeat_timeout_ns
         for d in self.drivers:
+            if d.rebooted:
+                # Re-enabled now, it would run on the torque limit and watchdog timeout of
+                # its flash, not those of this configuration.
+                raise DaemonFault(
+                    FaultCause.DRIVER_FAULT,
+                    f"{d.name} restarted (a HEARTBEAT in BOOT) after its parameters were "
+                    "written, and lost them",
+                )
             if d.fresh:
                 d.misses_in_a_row = 0
             else:
@@ -871,6 +882,8 @@ class ControlDaemon:
             if sender is not None:
                 sender.heartbeat = message
                 sender.heartbeat_ns = now_ns
+                if message.state is DriverState.BOOT and self._params_written:
+                    sender.rebooted = True
         elif isinstance(message, Fault):
             sender = self._by_node.get(message.node_id)
             if sender is not None:
