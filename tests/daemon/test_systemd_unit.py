@@ -41,14 +41,19 @@ def test_the_service_is_notify_with_a_watchdog_and_restarts_only_what_a_restart_
     assert int(unit["StartLimitIntervalSec"]) >= 60
 
 
-def test_the_service_starts_the_program_where_pip_installs_it_for_the_whole_machine() -> None:
-    program = _unit()["Service"]["ExecStart"].split()[0]
+def test_the_service_starts_the_program_where_the_documented_install_puts_it() -> None:
+    program = Path(_unit()["Service"]["ExecStart"].split()[0])
     pyproject = tomllib.loads((UNIT.parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
-    assert Path(program).name in pyproject["project"]["scripts"]
-    # `pip install` as root writes its scripts under /usr/local (Debian's and Fedora's pip do,
-    # and a plain CPython's prefix is /usr/local); /usr/bin is the distribution's own packages.
-    scripts = sysconfig.get_path("scripts", "posix_prefix", vars={"base": "/usr/local"})
-    assert str(Path(program).parent) == scripts
+    assert program.name in pyproject["project"]["scripts"]
+    # A venv of its own (a distribution's Python refuses a system-wide pip install, PEP 668):
+    # the unit's header and the README give the commands that put the program there.
+    venv = program.parents[1]
+    scripts = sysconfig.get_path("scripts", "venv", vars={"base": str(venv)})
+    assert program.parent == Path(scripts)
+    install = f"python3 -m venv {venv} && {venv}/bin/pip install ."
+    readme = (UNIT.parents[1] / "README.md").read_text(encoding="utf-8")
+    assert install in " ".join(readme.split())
+    assert install in " ".join(UNIT.read_text(encoding="utf-8").replace("#", " ").split())
 
 
 def test_the_service_runs_unprivileged_with_only_can_and_unix_sockets() -> None:
@@ -79,9 +84,10 @@ def test_systemd_finds_nothing_wrong_with_the_unit_but_the_missing_program(tmp_p
     result = subprocess.run(
         ["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60
     )
+    program = _unit()["Service"]["ExecStart"].split()[0]
     complaints = [
         line
         for line in (result.stdout + result.stderr).splitlines()
-        if line.strip() and "/usr/local/bin/afsmc-hil" not in line  # not installed here
+        if line.strip() and program not in line  # not installed here
     ]
     assert complaints == []
