@@ -18,6 +18,13 @@ def write(tmp_path: Path, text: str) -> Path:
     return path
 
 
+def _config_error(tmp_path: Path, text: str) -> str:
+    """The message of the ConfigError that loading `text` as a config file raises."""
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, text))
+    return str(info.value)
+
+
 def test_the_shipped_example_config_loads() -> None:
     config = load_config(REPO / "config" / "example.toml")
     assert config.settings.bus.channel == "can0"
@@ -67,9 +74,7 @@ def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:
 def test_a_bad_config_is_an_error_naming_file_and_key(
     tmp_path: Path, text: str, message: str
 ) -> None:
-    with pytest.raises(ConfigError) as info:
-        load_config(write(tmp_path, text))
-    assert message in str(info.value)
+    assert message in _config_error(tmp_path, text)
 
 
 @pytest.mark.parametrize(
@@ -83,9 +88,7 @@ def test_a_bad_config_is_an_error_naming_file_and_key(
 def test_a_misspelt_key_is_named_with_the_key_it_is_most_likely_meant_to_be(
     tmp_path: Path, text: str, message: str
 ) -> None:
-    with pytest.raises(ConfigError) as info:
-        load_config(write(tmp_path, text))
-    assert message in str(info.value)
+    assert message in _config_error(tmp_path, text)
 
 
 @pytest.mark.parametrize(
