@@ -167,6 +167,21 @@ def test_set_node_id_moves_a_driver_to_its_new_id(bench: Rig) -> None:
     assert [d["node_id"] for d in json.loads(rig.run("scan", "--json").out)] == [1, 5]
 
 
+def test_reboot_after_set_node_id_without_reboot_finds_the_driver_under_its_new_id(
+    bench: Rig,
+) -> None:
+    rig, _ = bench
+    assert rig.run("set-node-id", "2", "5", "--no-reboot").code == 0
+    result = rig.run("reboot", "2")
+    assert result.code == 0, result.err
+    assert result.out.splitlines()[1].split() == ["5", "IDLE", "-"]
+    assert "node 2 came back as node 5" in result.out
+    assert [d["node_id"] for d in json.loads(rig.run("scan", "--json").out)] == [1, 5]
+    rebooted = rig.run("reboot", "5", "--json")
+    assert rebooted.code == 0, rebooted.err
+    assert [(d["node_id"], d.get("old_node_id")) for d in json.loads(rebooted.out)] == [(5, None)]
+
+
 def test_set_node_id_refuses_an_id_in_use(bench: Rig) -> None:
     rig, _ = bench
     result = rig.run("set-node-id", "2", "1")

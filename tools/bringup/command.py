@@ -5,6 +5,9 @@ HEARTBEAT that shows the outcome: a driver answers every command with a HEARTBEA
 when it ignores it (PROTOCOL.md section 5), so a refused command is reported with the state the
 driver stayed in. `enable` without TORQUE frames lets the watchdog fault the driver after
 `watchdog_timeout_ms`: it is for checking the state machine; `spin` and `identify` feed it.
+`reboot NODE` reads the node's `node_id` first: one written (`set-node-id --no-reboot`,
+`params set NODE node_id`) takes effect at the boot, and the driver is looked for under that id
+too, and reported under it.
 """
 
 from __future__ import annotations
@@ -80,6 +83,9 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
     For one node: that node's, or BringupError naming the state it stayed in. For every driver:
     whichever drivers reached it within `timeout_s`; any that answered otherwise is an error.
     """
+    answers_to = {node_id}
+    if verb.command is CommandCode.REBOOT and node_id != BROADCAST_NODE_ID:
+        answers_to.add(next_boot_id(host, node_id))
     started = time.monotonic()
     host.command(node_id, verb.command)
     if verb.command is CommandCode.REBOOT:
@@ -90,7 +96,9 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
     booted: set[int] = set()
     while (remaining := deadline - time.monotonic()) > 0:
         message = host.receive(remaining)
-        if not isinstance(message, Heartbeat) or node_id not in (0, message.node_id):
+        if not isinstance(message, Heartbeat):
+            continue
+        if node_id != BROADCAST_NODE_ID and message.node_id not in answers_to:
             continue
         last[message.node_id] = message
         if verb.command is CommandCode.REBOOT and message.state is S.BOOT:
@@ -106,6 +114,8 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
                 return reached
     if node_id != 0:
         seen = last.get(node_id)
+        if seen is None and last:
+            seen = last[min(last)]  # heard only under the id it boots with
         if seen is None:
             raise BringupError(
                 f"node {node_id} did not answer {verb.command.name} within {timeout_s:g} s"
@@ -117,6 +127,16 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
     if not reached:
         raise BringupError(f"no driver answered {verb.command.name} within {timeout_s:g} s")
     return reached
+
+
+def next_boot_id(host: Host, node_id: int) -> int:
+    """The node id `node_id` holds for its next boot: its `node_id` parameter, which a write
+    changes at once in RAM and the driver takes on only when it boots (PROTOCOL.md section 8).
+    `node_id` itself if it does not answer the READ (a driver in BOOT does not)."""
+    try:
+        return int(host.read(node_id, "node_id"))
+    except BringupError:
+        return node_id
 
 
 def _refused(verb: Verb, heartbeat: Heartbeat) -> str:
@@ -136,11 +156,18 @@ def _refused(verb: Verb, heartbeat: Heartbeat) -> str:
 def run(args: argparse.Namespace, host: Host) -> int:
     verb: Verb = args.verb
     reached = outcome(host, args.node, verb, args.timeout)
+    moved = [n for n in reached if args.node not in (BROADCAST_NODE_ID, n)]
     if args.json:
-        print_json([heartbeat_fields(h) for _, h in sorted(reached.items())])
+        fields = [heartbeat_fields(h) for _, h in sorted(reached.items())]
+        for entry in fields:
+            if entry["node_id"] in moved:
+                entry["old_node_id"] = args.node
+        print_json(fields)
         return 0
     rows = [(n, h.state.name, fault_text(h.fault_code)) for n, h in sorted(reached.items())]
     print(table(("node", "state", "fault"), rows))
+    for new in moved:
+        print(f"node {args.node} came back as node {new}: the node_id it was given")
     if verb.command is CommandCode.ENABLE:
         print("without TORQUE frames the watchdog faults the driver after watchdog_timeout_ms")
     return 0
