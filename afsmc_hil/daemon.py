@@ -726,8 +726,8 @@ class ControlDaemon:
                 if d.misses_in_a_row >= limit:
                     raise DaemonFault(
                         FaultCause.ENCODER_MISSES,
-                        f"{d.name}: {d.misses_in_a_row} consecutive cycles without a good "
-                        f"ENCODER (limit {limit}); E2E counts {d.checker.counts}",
+                        f"{d.name}: no good ENCODER in {d.misses_in_a_row} consecutive cycles "
+                        f"(limit {limit}); {_encoder_history(d)}",
                     )
             age_ns = now_ns - d.heartbeat_ns
             if age_ns > timeout_ns:
@@ -1012,6 +1012,37 @@ class ControlDaemon:
         self.warnings.append(message)
         self._log(LogLevel.WARNING, "daemon", message)
         self._report(f"warning: {message}")
+
+
+_REJECTION_REASONS = (
+    ("crc", "a bad CRC"),
+    ("unexpected", "another cycle's counter (late)"),
+    ("repeated", "a repeated counter"),
+    ("out_of_sequence", "a counter out of sequence"),
+    ("length", "a wrong length"),
+    ("wrong_id", "a wrong identifier"),
+)
+"""The E2E rejections of an ENCODER, as the FAULT message of encoder misses names them."""
+
+
+def _encoder_history(d: DriverLink) -> str:
+    """What became of a driver's ENCODERs in this run, in words: whether the missed ones did
+    not come or came and were rejected, and why."""
+    counts = d.checker.counts
+    if not counts.rejected:
+        return (
+            "the missed ENCODERs did not arrive within the receive window (none was rejected; "
+            f"{counts.accepted} accepted in this run)"
+        )
+    reasons = ", ".join(
+        f"{getattr(counts, key)} with {why}"
+        for key, why in _REJECTION_REASONS
+        if getattr(counts, key)
+    )
+    return (
+        f"in this run {counts.accepted} of its ENCODERs were accepted and {counts.rejected} "
+        f"rejected: {reasons}"
+    )
 
 
 def status_window(rate_hz: float) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import socket
 import threading
 import time
@@ -28,6 +29,7 @@ from firmware_protocol import (
     Frame,
     Torque,
     decode,
+    encoder_id,
 )
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
@@ -156,6 +158,50 @@ def test_an_emulator_that_stops_answering_is_a_fault_within_the_miss_limit() -> 
     assert spy.syncs == 303
     assert_stopped_safely(spy)
     assert run.result.exit_code == 1
+
+
+def test_the_encoder_miss_fault_says_in_words_that_the_frames_did_not_come() -> None:
+    run, _spy = run_with_spy(config(loop={"miss_limit": 3}), silent_after_syncs=300)
+    assert run.result.cause is FaultCause.ENCODER_MISSES
+    assert re.fullmatch(
+        r"left driver \(node 1\): no good ENCODER in 3 consecutive cycles \(limit 3\); the "
+        r"missed ENCODERs did not arrive within the receive window \(none was rejected; \d+ "
+        r"accepted in this run\)",
+        run.result.message,
+    ), run.result.message
+
+
+class _CorruptEncodersAfterSyncs(BusSpy):
+    """A BusSpy that flips one data bit of every ENCODER of `node_id` once `syncs` SYNCs went
+    out, as a damaged cable past the bus's own check would."""
+
+    def __init__(self, inner: Any, node_id: int, syncs: int) -> None:
+        super().__init__(inner)
+        self.encoder_id = encoder_id(node_id)
+        self.corrupt_after = syncs
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        frame = super().recv(timeout_s)
+        if (
+            frame is not None
+            and frame.arbitration_id == self.encoder_id
+            and self.syncs > self.corrupt_after
+        ):
+            frame = Frame(frame.arbitration_id, frame.data[:-1] + bytes([frame.data[-1] ^ 1]))
+        return frame
+
+
+def test_the_encoder_miss_fault_says_how_many_frames_were_rejected_and_why() -> None:
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.transport = _CorruptEncodersAfterSyncs(daemon.transport, node_id=2, syncs=300)
+
+    run = run_on_emulator(config(loop={"miss_limit": 3}), before_run=install)
+    assert run.result.cause is FaultCause.ENCODER_MISSES
+    assert re.fullmatch(
+        r"right driver \(node 2\): no good ENCODER in 3 consecutive cycles \(limit 3\); in "
+        r"this run \d+ of its ENCODERs were accepted and 3 rejected: 3 with a bad CRC",
+        run.result.message,
+    ), run.result.message
 
 
 class _LinkLostAfterSyncs(BusSpy):
