@@ -113,12 +113,23 @@ class CanTransport:
         # write to (gs_usb pads it, ixxat maps it into a ctypes buffer).
         virtual = isinstance(bus, VirtualBus)
         self._message = _FrameMessage.of if virtual else _plain_message
-        # The virtual bus answers an empty non-waiting receive by raising and catching
-        # queue.Empty inside; asking its queue first costs a fraction of that.
-        inbox = getattr(bus, "queue", None) if virtual else None
-        self._virtual_inbox: queue.Queue[can.Message] | None = (
-            inbox if isinstance(inbox, queue.Queue) else None
-        )
+        # On the virtual bus a frame is handed to each receiver's queue and taken from this
+        # bus's own, as VirtualBus.send and recv do, without their per-frame generic work (a
+        # deep copy through copy.deepcopy, BusABC.recv's filter and logging steps), which
+        # costs more than the rest of what a frame goes through. Taken only where that work
+        # has nothing to do: no receive filters, receive time stamps of the send.
+        self._virtual: VirtualBus | None = None
+        if (
+            isinstance(bus, VirtualBus)
+            and isinstance(getattr(bus, "queue", None), queue.Queue)
+            and isinstance(getattr(bus, "channel", None), list)
+            and isinstance(getattr(bus, "_open", None), bool)
+            and not getattr(bus, "preserve_timestamps", True)
+            and not bus.filters
+        ):
+            self._virtual = bus
+            self.send = self._send_virtual  # type: ignore[method-assign]
+            self.recv = self._recv_virtual  # type: ignore[method-assign]
         # python-can's virtual bus stamps a frame with time.time() when it is sent, SocketCAN
         # with the kernel's clock when it arrives; other interfaces may count from anywhere.
         self._host_stamps = type(bus).__name__ in _HOST_CLOCK_STAMPS
@@ -136,8 +147,6 @@ class CanTransport:
     def recv(self, timeout_s: float | None) -> Frame | None:
         if self._closed:
             raise TransportError(f"receive on {self.bus.channel_info}: the bus is closed")
-        if timeout_s == 0 and self._virtual_inbox is not None and self._virtual_inbox.empty():
-            return None
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             try:
@@ -146,19 +155,69 @@ class CanTransport:
                 raise TransportError(f"receive failed on {self.bus.channel_info}: {exc}") from exc
             if message is None:
                 return None
-            if (
-                message.is_extended_id
-                or message.is_remote_frame
-                or message.is_error_frame
-                or message.is_fd
-            ):
-                self.rejected += 1
-                if deadline is not None:
-                    timeout_s = max(0.0, deadline - time.monotonic())
+            frame = self._carried(message)
+            if frame is not None:
+                return frame
+            if deadline is not None:
+                timeout_s = max(0.0, deadline - time.monotonic())
+
+    def _send_virtual(self, frame: Frame) -> None:
+        """`send` on python-can's virtual bus: what VirtualBus.send does, without the deep copy."""
+        bus = self._virtual
+        assert bus is not None
+        if not bus._open:
+            raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: the bus is closed")
+        arbitration_id, data = frame
+        timestamp = time.time()
+        own, channel, echo = bus.queue, bus.channel_id, bus.receive_own_messages
+        for receiver in tuple(bus.channel):  # a bus opened or shut meanwhile changes the list
+            if receiver is own and not echo:
                 continue
-            if self._host_stamps:
-                self.rx_timestamp_s = message.timestamp
-            return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
+            message = _FrameMessage.of(
+                arbitration_id, data, timestamp, channel, receiver is not own
+            )
+            try:
+                receiver.put(message)
+            except Exception as exc:  # a receiver's bounded queue that stays full
+                raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: {exc}") from exc
+
+    def _recv_virtual(self, timeout_s: float | None) -> Frame | None:
+        """`recv` on python-can's virtual bus: from this bus's queue, as VirtualBus does."""
+        bus = self._virtual
+        assert bus is not None
+        if self._closed or not bus._open:
+            raise TransportError(f"receive on {bus.channel_info}: the bus is closed")
+        inbox = bus.queue
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            try:
+                if timeout_s == 0:
+                    if not inbox.qsize():  # no exception raised and caught when it is empty
+                        return None
+                    message = inbox.get_nowait()
+                else:
+                    message = inbox.get(timeout=timeout_s)
+            except queue.Empty:
+                return None
+            frame = self._carried(message)
+            if frame is not None:
+                return frame
+            if deadline is not None:
+                timeout_s = max(0.0, deadline - time.monotonic())
+
+    def _carried(self, message: can.Message) -> Frame | None:
+        """The protocol frame of a received message; None, counted, for one it cannot carry."""
+        if (
+            message.is_extended_id
+            or message.is_remote_frame
+            or message.is_error_frame
+            or message.is_fd
+        ):
+            self.rejected += 1
+            return None
+        if self._host_stamps:
+            self.rx_timestamp_s = message.timestamp
+        return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
 
     def close(self) -> None:
         self._closed = True

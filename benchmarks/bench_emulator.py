@@ -13,7 +13,7 @@ serve is one over the wall time it spends per period in `service()`, which inclu
 side of the bus (receiving SYNC and TORQUE, sending ENCODERs and TRUE_POSE). The host's side
 (its sends and receives, the benchmark's loop) is the daemon's cost in a real run and is
 printed next to it as the pair's throughput ("with the host"). The breakdown says where a
-period's time goes: the bus (python-can's virtual interface copies each frame for each
+period's time goes: the bus (python-can's virtual interface: a message for each frame and each
 receiver), the plant, and the rest of the emulator and host. Each figure is the best of
 `--repeat` runs.
 """

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import select
+import time
 import uuid
 
 import can
@@ -65,6 +66,67 @@ def test_a_sent_frame_reaches_other_virtual_bus_receivers_as_a_message() -> None
         ours.close()
         first.shutdown()
         second.shutdown()
+
+
+def test_a_virtual_bus_keeps_its_receive_filters() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    raw = can.Bus(interface="virtual", channel=channel)
+    filtered = CanTransport(
+        can.Bus(
+            interface="virtual",
+            channel=channel,
+            can_filters=[{"can_id": 0x041, "can_mask": 0x7FF, "extended": False}],
+        )
+    )
+    try:
+        raw.send(can.Message(arbitration_id=0x042, data=b"\x01", is_extended_id=False))
+        raw.send(can.Message(arbitration_id=0x041, data=b"\x02", is_extended_id=False))
+        assert filtered.recv(1.0) == Frame(0x041, b"\x02")
+        assert filtered.recv(0.0) is None
+    finally:
+        raw.shutdown()
+        filtered.close()
+
+
+def test_a_virtual_bus_that_receives_its_own_frames_gets_each_once() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    echoing = CanTransport(can.Bus(interface="virtual", channel=channel, receive_own_messages=True))
+    other = open_transport("virtual", channel)
+    try:
+        echoing.send(Frame(0x003, b"\x05"))
+        assert echoing.recv(1.0) == Frame(0x003, b"\x05")
+        assert echoing.recv(0.0) is None
+        assert other.recv(1.0) == Frame(0x003, b"\x05")
+    finally:
+        echoing.close()
+        other.close()
+
+
+def test_a_virtual_bus_shut_down_under_the_transport_is_a_transport_error() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    transport = CanTransport(bus, owns_bus=False)
+    bus.shutdown()
+    with pytest.raises(TransportError, match="closed"):
+        transport.send(Frame(0x001, b"\x07"))
+    with pytest.raises(TransportError, match="closed"):
+        transport.recv(0.0)
+
+
+def test_a_virtual_receive_stamps_the_frame_with_its_send_time() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    a = open_transport("virtual", channel)
+    b = open_transport("virtual", channel)
+    try:
+        before = time.time()
+        a.send(Frame(0x001, b"\x07"))
+        after = time.time()
+        assert b.recv(1.0) == Frame(0x001, b"\x07")
+        assert isinstance(b, CanTransport) and b.rx_timestamp_s is not None
+        assert before <= b.rx_timestamp_s <= after
+    finally:
+        a.close()
+        b.close()
 
 
 class _PaddingBus(can.BusABC):
