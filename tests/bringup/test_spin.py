@@ -143,3 +143,30 @@ def test_spin_stops_when_the_driver_faults_mid_run(bench: Rig) -> None:
     assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
     assert Command(1, CommandCode.DISABLE) in commands(frames)
     assert emulator.drivers[1].state is DriverState.FAULT
+
+
+def test_spin_reports_a_wheel_speed_at_the_encoder_limit_as_saturated(bench: Rig) -> None:
+    rig, _ = bench
+    # 0.3 N m for a second takes the frictionless emulated wheel past 32.767 rad/s.
+    fast = ("spin", "1", "--torque", "0.3", "--seconds", "1", "--yes", *SLACK)
+    result = rig.run(*fast, "--json")
+    assert result.code == 0, result.err
+    report = json.loads(result.out)
+    assert report["peak_speed_rad_s"] == 32.767
+    assert report["peak_speed_at_limit"] and report["final_speed_at_limit"]
+    assert report["speed_at_limit_frames"] > 0
+    shown = rig.run(*fast)
+    assert shown.code == 0, shown.err
+    lines = {line.split()[0]: line.split(maxsplit=1)[1] for line in shown.out.splitlines()}
+    assert lines["peak_speed_rad_s"] == (
+        ">= 32.767 (at the ENCODER limit: the wheel may be faster)"
+    )
+
+
+def test_spin_reports_a_speed_below_the_encoder_limit_as_measured(bench: Rig) -> None:
+    rig, _ = bench
+    result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.3", "--yes", *SLACK)
+    assert result.code == 0, result.err
+    lines = {line.split()[0]: line.split(maxsplit=1)[1] for line in result.out.splitlines()}
+    assert 0 < float(lines["peak_speed_rad_s"]) < 32.767
+    assert "speed_at_limit_frames" not in lines

@@ -50,6 +50,7 @@ from firmware_protocol import (
     is_compatible,
 )
 from firmware_protocol.ids import ENCODER_BASE
+from firmware_protocol.messages import SPEED_MAX_RAD_S, SPEED_SCALE_RAD_S
 
 from .errors import BringupError, DriverTimeout
 from .host import Host
@@ -72,6 +73,14 @@ STOP_CYCLES = 3
 """Zero-torque cycles before and after DISABLE."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """Ctrl-C, `kill`, a lost terminal: each stops a motion the same way."""
+SATURATED_RAD_S = SPEED_MAX_RAD_S - SPEED_SCALE_RAD_S / 2
+"""An ENCODER speed this large is at the signal's limit (+32.767 or -32.768 rad/s, where it
+saturates: the ENCODER frame of PROTOCOL.md section 3): the true speed may be larger."""
+
+
+def at_speed_limit(speed_rad_s: float) -> bool:
+    """Whether an ENCODER `speed_rad_s` is at the signal's limit, so not a measured speed."""
+    return abs(speed_rad_s) >= SATURATED_RAD_S
 
 
 class Interrupted(KeyboardInterrupt):

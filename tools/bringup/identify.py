@@ -41,9 +41,8 @@ from afsmc_hil.config import load_config, parse_config
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.robot import RobotParams
 from firmware_protocol import SPEED_MAX_RAD_S, WheelSide
-from firmware_protocol.messages import SPEED_SCALE_RAD_S
 
-from .cycle import CycleLoop, Sample, powered
+from .cycle import SATURATED_RAD_S, CycleLoop, Sample, powered
 from .errors import BringupError, UsageError
 from .host import Host, positive_float
 from .identification import Identification, identify
@@ -64,8 +63,6 @@ REST_CHECK_S = 0.1
 """How long the wheel speeds are read before the motion."""
 REST_SPEED_RAD_S = 0.1
 """A wheel faster than this (3 mm/s on a 33 mm wheel) is not at rest."""
-SATURATED_RAD_S = SPEED_MAX_RAD_S - SPEED_SCALE_RAD_S / 2
-"""An ENCODER speed this large is at the signal's limit: the true speed may be larger."""
 
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:

@@ -5,6 +5,10 @@ capped by `--max-seconds` (5 s), as every motion is. The duration is on the cloc
 cannot hold `--rate-hz` runs fewer cycles, not a longer spin. The driver is fed TORQUE frames
 every cycle (E2E counter from the SYNC counter) and always ends at zero torque and DISABLE: on
 completion, on a stop signal and on any error. Without `--yes` nothing is sent.
+
+A wheel speed at the ENCODER signal's limit (+32.767 or -32.768 rad/s, where it saturates) is
+not a measurement: the report says so (`>= 32.767 (at the ENCODER limit ...)`; in `--json` the
+`final_speed_at_limit` and `peak_speed_at_limit` flags and `speed_at_limit_frames`).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from typing import Any
 
 from firmware_protocol import WheelSide, position_delta_counts
 
-from .cycle import Sample, powered
+from .cycle import Sample, at_speed_limit, powered
 from .errors import BringupError
 from .host import Host, node_id_arg, positive_float
 from .motion_options import add_motion_arguments, check_measurable, check_motion
@@ -90,15 +94,38 @@ def summary(samples: list[Sample], node_id: int, counts_per_rev: int) -> dict[st
     if len(measured) < 2:
         raise BringupError(f"node {node_id} sent fewer than 2 ENCODER frames while spinning")
     moved = position_delta_counts(measured[-1].position_counts, measured[0].position_counts)
+    final = measured[-1].speed_rad_s
+    peak = max((m.speed_rad_s for m in measured), key=abs)
     return {
         "node_id": node_id,
         "cycles": len(samples),
         "encoder_frames": len(measured),
         "moved_counts": moved,
         "moved_rev": moved / counts_per_rev,
-        "final_speed_rad_s": measured[-1].speed_rad_s,
-        "peak_speed_rad_s": max((m.speed_rad_s for m in measured), key=abs),
+        "final_speed_rad_s": final,
+        "final_speed_at_limit": at_speed_limit(final),
+        "peak_speed_rad_s": peak,
+        "peak_speed_at_limit": at_speed_limit(peak),
+        "speed_at_limit_frames": sum(1 for m in measured if at_speed_limit(m.speed_rad_s)),
     }
+
+
+def speed_text(speed_rad_s: float) -> str:
+    """A speed of the report; one at the ENCODER limit says that the wheel may be faster."""
+    if not at_speed_limit(speed_rad_s):
+        return f"{speed_rad_s:.7g}"
+    bound = ">=" if speed_rad_s > 0 else "<="
+    return f"{bound} {speed_rad_s:.7g} (at the ENCODER limit: the wheel may be faster)"
+
+
+def summary_lines(result: dict[str, Any]) -> str:
+    """The report of `summary` as aligned lines, speeds at the ENCODER limit marked."""
+    shown = {
+        key: speed_text(value) if key.endswith("speed_rad_s") else value
+        for key, value in result.items()
+        if not key.endswith("at_limit") and (key != "speed_at_limit_frames" or value)
+    }
+    return mapping_lines(shown)
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
@@ -117,6 +144,6 @@ def run(args: argparse.Namespace, host: Host) -> int:
     if args.json:
         print_json(result)
     else:
-        print(mapping_lines({k: v for k, v in result.items()}))
+        print(summary_lines(result))
         print(f"node {args.node}: zero torque, disabled")
     return 0
