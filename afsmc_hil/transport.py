@@ -122,6 +122,7 @@ class CanTransport:
         if (
             isinstance(bus, VirtualBus)
             and isinstance(getattr(bus, "queue", None), queue.Queue)
+            and isinstance(getattr(bus.queue, "queue", None), deque)
             and isinstance(getattr(bus, "channel", None), list)
             and isinstance(getattr(bus, "_open", None), bool)
             and not getattr(bus, "preserve_timestamps", True)
@@ -188,11 +189,12 @@ class CanTransport:
         if self._closed or not bus._open:
             raise TransportError(f"receive on {bus.channel_info}: the bus is closed")
         inbox = bus.queue
+        waiting = inbox.queue  # the Queue's deque: what a get would take from
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             try:
                 if timeout_s == 0:
-                    if not inbox.qsize():  # no exception raised and caught when it is empty
+                    if not waiting:  # no lock taken, no exception raised when it is empty
                         return None
                     message = inbox.get_nowait()
                 else:
