@@ -134,6 +134,7 @@ class DriverLink:
     checker: Any
     heartbeat: Heartbeat | None = None
     heartbeat_ns: int = 0
+    heartbeats: int = 0  # HEARTBEATs received in this run
     misses_in_a_row: int = 0
     misses: int = 0
     counts: int = 0
@@ -321,6 +322,7 @@ class ControlDaemon:
         self._cycle = 0
         self._torque_cycle = -1  # the cycle whose TORQUE went out last
         self._solicited = False  # lockstep: DISABLE sent once to ask for the HEARTBEATs
+        self._enable_sent = False  # from then on either driver may be ENABLED
         self._params_written = False  # from then on a driver that restarts has lost them
         self._deadline = 0
 
@@ -750,6 +752,7 @@ class ControlDaemon:
         """Clear a leftover watchdog fault, then ENABLE (zero TORQUE follows in this cycle)."""
         if any(d.state is DriverState.FAULT for d in self.drivers):
             self._clear_faults_or_refuse()
+        self._enable_sent = True
         self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode(), now_ns)
 
     def _begin_stop(self, why: str) -> None:
@@ -781,22 +784,99 @@ class ControlDaemon:
 
         DISABLE first: it stops the power stage at once. The zero TORQUE is for a driver that
         missed the DISABLE; a driver accepts it only with the counter of the last SYNC and not
-        twice, so if this cycle's TORQUE has gone already a new SYNC comes first.
+        twice, so if this cycle's TORQUE has gone already a new SYNC comes first. One lost
+        frame must not leave a driver enabled on its last torque: DISABLE, SYNC and zero TORQUE
+        go again every period until each driver that may be enabled answers with a HEARTBEAT
+        that is not ENABLED, for at most `safety.stop_timeout_s` (`_confirm_disabled`).
         """
-        frames = [Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode()]
+        # Before ENABLE only a driver an earlier run left enabled can be; after it, either.
+        at_risk = [d for d in self.drivers if self._enable_sent or d.state is DriverState.ENABLED]
+        heartbeats_before = [d.heartbeats for d in at_risk]
         counter = self._cycle
         if self._torque_cycle == counter:
             counter += 1
+        bus_ok = self._send_fault_stop(counter, with_sync=counter != self._cycle)
+        self._set_state(DaemonState.FAULT, str(fault))
+        self.notifier.stopping(f"state=FAULT {fault}")
+        if bus_ok and at_risk:
+            self._confirm_disabled(at_risk, heartbeats_before, counter)
+        self._flush_records_after_fault()
+
+    def _send_fault_stop(self, counter: int, *, with_sync: bool) -> bool:
+        """DISABLE, the SYNC of `counter` if asked, zero TORQUE; False if the bus refused any."""
+        frames = [Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode()]
+        if with_sync:
             frames.append(Sync(counter & 0xFF).encode())
         frames.append(Torque(counter & 0x0F, 0.0, 0.0).encode())
+        sent_all = True
         for frame in frames:
             try:
                 self._send(frame)
             except Exception:  # the bus is gone: the drivers' watchdogs stop the motors
-                continue
-        self._set_state(DaemonState.FAULT, str(fault))
-        self.notifier.stopping(f"state=FAULT {fault}")
-        self._flush_records_after_fault()
+                sent_all = False
+        return sent_all
+
+    def _confirm_disabled(
+        self, drivers: list[DriverLink], heartbeats_before: list[int], counter: int
+    ) -> None:
+        """Repeat the fault's stop each period until every one of `drivers` sent a HEARTBEAT
+        not ENABLED since it began; bounded by `safety.stop_timeout_s` and never raises. A bus
+        that refuses a frame or fails to receive ends it at once; so does, in lockstep, a peer
+        that answers nothing (nothing arrives there that has not arrived by now)."""
+        safety = self.config.settings.safety
+        period = self.period_ns
+        attempts = max(1, math.ceil(safety.stop_timeout_s * 1e9 / period))
+        wall_end = time.monotonic() + safety.stop_timeout_s
+
+        def confirmed() -> bool:
+            return all(
+                d.heartbeats > before and d.state is not DriverState.ENABLED
+                for d, before in zip(drivers, heartbeats_before, strict=True)
+            )
+
+        clock = self.clock
+        start_ns = clock.now_ns()
+        try:
+            for attempt in range(1, attempts + 1):
+                due_ns = start_ns + attempt * period
+                if clock.realtime:
+                    while not confirmed():
+                        remaining_s = (due_ns - clock.now_ns()) / 1e9
+                        if remaining_s <= 0:
+                            break
+                        frame = self.transport.recv(remaining_s)
+                        if frame is not None:
+                            self._handle(frame, clock.now_ns(), expected_counter=None)
+                else:
+                    frame = self.transport.recv(self.config.settings.loop.lockstep_reply_timeout_s)
+                    if frame is None:
+                        break
+                    while frame is not None:
+                        self._handle(frame, clock.now_ns(), expected_counter=None)
+                        if confirmed():
+                            break
+                        frame = self.transport.recv(0.0)
+                if confirmed():
+                    return
+                if attempt == attempts or time.monotonic() > wall_end:
+                    break
+                if not clock.realtime:
+                    clock.sleep_until(due_ns)
+                counter += 1
+                if not self._send_fault_stop(counter, with_sync=True):
+                    return
+        except Exception:  # a receive failed: the bus is gone, the drivers' watchdogs act
+            return
+        names = ", ".join(
+            d.name
+            for d, before in zip(drivers, heartbeats_before, strict=True)
+            if not (d.heartbeats > before and d.state is not DriverState.ENABLED)
+        )
+        self._warn(
+            f"no HEARTBEAT from {names} said it left ENABLED within {safety.stop_timeout_s} s "
+            "of the fault's DISABLE and zero TORQUE; a driver's own watchdog drops its torque "
+            f"{safety.driver_watchdog_ms} ms after the last TORQUE it accepted"
+        )
 
     def _driver_problem(self, d: DriverLink) -> str:
         if d.fault_frame is not None:
@@ -882,6 +962,7 @@ class ControlDaemon:
             if sender is not None:
                 sender.heartbeat = message
                 sender.heartbeat_ns = now_ns
+                sender.heartbeats += 1
                 if message.state is DriverState.BOOT and self._params_written:
                     sender.rebooted = True
         elif isinstance(message, Fault):

@@ -142,8 +142,9 @@ def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_a
     monkeypatch.setattr(ControlDaemon, "_record_cycle", failing)
     run, spy = _run(config(), swallow_disable=True)  # as if the drivers missed the DISABLE
     assert run.result.cause is FaultCause.INTERNAL
-    tail = [decode(f) for f in spy.sent if f.arbitration_id in (SYNC_ID, TORQUE_ID)][-4:]
-    sync, torque, new_sync, zero = tail
+    cycles = [decode(f) for f in spy.sent if f.arbitration_id in (SYNC_ID, TORQUE_ID)]
+    # From the SYNC of cycle 300 (the 301st) on: its TORQUE, then the fault's SYNC and TORQUE.
+    sync, torque, new_sync, zero = cycles[2 * 300 : 2 * 300 + 4]
     assert isinstance(sync, Sync) and isinstance(torque, Torque)
     assert isinstance(new_sync, Sync) and isinstance(zero, Torque)
     assert torque.counter == sync.counter & 0x0F and torque.left_nm != 0.0
@@ -151,6 +152,76 @@ def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_a
     assert zero.counter == new_sync.counter & 0x0F != torque.counter
     assert zero.left_nm == zero.right_nm == 0.0
     assert_stopped_safely(spy)
+
+
+def _fail_at_cycle(monkeypatch: pytest.MonkeyPatch, cycle: int) -> None:
+    """An internal error in the loop after the TORQUE of `cycle`."""
+    original = ControlDaemon._record_cycle
+
+    def failing(self: ControlDaemon, k: int, *args: Any) -> None:
+        if k == cycle:
+            raise RuntimeError(f"a bug after the TORQUE of cycle {cycle}")
+        original(self, k, *args)
+
+    monkeypatch.setattr(ControlDaemon, "_record_cycle", failing)
+
+
+def test_a_disable_lost_at_a_fault_is_sent_again_and_both_drivers_end_disabled(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    _fail_at_cycle(monkeypatch, 300)
+    spies: list[_Spy] = []
+    emulators: list[RobotEmulator] = []
+
+    def install(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+        spies.append(_Spy(daemon.transport, lose_first_disable=True))
+        daemon.transport = spies[-1]
+        emulators.append(emulator)
+
+    run = run_on_emulator(config(), before_run=install)
+    spy = spies[0]
+    _assert_fault(run, spy, FaultCause.INTERNAL, "a bug after the TORQUE of cycle 300")
+    assert not spy.lose_first_disable  # the fault's first DISABLE never reached the drivers
+    assert spy.commands().count(CommandCode.DISABLE) == 2
+    drivers = emulators[0].drivers
+    assert [d.state for d in drivers.values()] == [DriverState.IDLE, DriverState.IDLE]
+    assert [d.commanded_torque_nm for d in drivers.values()] == [0.0, 0.0]
+    assert run.result.warnings == []
+
+
+def test_a_fault_stop_no_driver_confirms_is_repeated_for_at_most_the_stop_timeout(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    _fail_at_cycle(monkeypatch, 300)
+    cfg = config(safety={"stop_timeout_s": 0.1})
+    run, spy = _run(cfg, swallow_disable=True)  # as if every DISABLE were lost
+    assert run.result.cause is FaultCause.INTERNAL
+    retries = [decode(f) for f in spy.sent if f.arbitration_id == SYNC_ID][302:]
+    # One more SYNC with its zero TORQUE each period of the stop timeout, then no more.
+    assert len(retries) == round(0.1 * cfg.rate_hz) - 1
+    assert_stopped_safely(spy)
+    [warning] = run.result.warnings
+    assert warning.startswith(
+        "no HEARTBEAT from left driver (node 1), right driver (node 2) said it left ENABLED "
+        "within 0.1 s"
+    )
+
+
+def test_a_fault_stop_on_a_silent_wall_clock_bus_is_repeated_for_at_most_the_stop_timeout() -> None:
+    spies: list[BusSpy] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(BusSpy(daemon.transport, silent_after_syncs=100))
+        daemon.transport = spies[-1]
+
+    cfg = config(loop={"miss_limit": 3}, safety={"stop_timeout_s": 0.1})
+    run = run_on_emulator(cfg, realtime=True, before_run=install)
+    assert run.result.state is DaemonState.FAULT, run.result.message
+    # The third silent cycle (SYNC 103) is the fault at the latest; then one SYNC with its
+    # zero TORQUE each period of the stop timeout but the last, then no more.
+    assert spies[0].syncs <= 103 + round(0.1 * cfg.rate_hz) - 1
+    assert_stopped_safely(spies[0])
+    assert any(w.startswith("no HEARTBEAT from") for w in run.result.warnings)
 
 
 def test_an_enable_lost_on_the_way_is_sent_again_and_the_run_arms() -> None:
