@@ -20,10 +20,10 @@ from afsmc_hil.params import schema_rows
 UNIT = Path(__file__).resolve().parents[2] / "systemd" / "afsmc-hil.service"
 
 
-def _unit() -> configparser.ConfigParser:
+def _unit(text: str | None = None) -> configparser.ConfigParser:
     parser = configparser.ConfigParser(strict=False, interpolation=None)
     parser.optionxform = str  # type: ignore[assignment,method-assign]  # keys are case-sensitive
-    parser.read_string(UNIT.read_text(encoding="utf-8"))
+    parser.read_string(UNIT.read_text(encoding="utf-8") if text is None else text)
     return parser
 
 
@@ -77,17 +77,50 @@ def test_the_config_keys_the_unit_names_are_the_daemons() -> None:
     assert [f"{table}.{key}" for table, key in named if f"{table}.{key}" not in keys] == []
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
-def test_systemd_finds_nothing_wrong_with_the_unit_but_the_missing_program(tmp_path: Path) -> None:
+def test_the_unit_points_at_no_documentation_the_install_does_not_create() -> None:
+    # The documented install (a venv under /opt, the unit and the config copied) puts no
+    # README or manual page on the robot; `systemctl help` would open nothing.
+    documentation = _unit()["Unit"].get("Documentation", "").split()
+    assert [uri for uri in documentation if uri.startswith(("file:", "man:", "info:"))] == []
+
+
+def _serial_link_unit() -> str:
+    """The unit as its header tells a robot with drivers on a serial link to change it."""
+    header = UNIT.read_text(encoding="utf-8").split("[Unit]")[0]
+    replacements = dict(re.findall(r"^#\s+(After|Wants)=(.+)$", header, flags=re.MULTILINE))
+    lines = []
+    for line in UNIT.read_text(encoding="utf-8").splitlines():
+        key = line.split("=")[0]
+        lines.append(f"{key}={replacements[key]}" if key in replacements else line)
+    return "\n".join(lines) + "\n"
+
+
+def test_the_header_says_how_a_serial_link_robot_waits_for_its_port_instead_of_can0() -> None:
+    unit = _unit(_serial_link_unit())["Unit"]
+    assert "can0" not in unit["After"] + unit["Wants"]  # no 90 s wait for a device never made
+    assert unit["Wants"].split() == ["dev-ttyACM0.device"]
+    assert "dev-ttyACM0.device" in unit["After"].split()
+
+
+def _systemd_complaints(unit_text: str, tmp_path: Path) -> list[str]:
     unit = tmp_path / UNIT.name
-    unit.write_text(UNIT.read_text(encoding="utf-8"), encoding="utf-8")
+    unit.write_text(unit_text, encoding="utf-8")
     result = subprocess.run(
         ["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60
     )
     program = _unit()["Service"]["ExecStart"].split()[0]
-    complaints = [
+    return [
         line
         for line in (result.stdout + result.stderr).splitlines()
         if line.strip() and program not in line  # not installed here
     ]
-    assert complaints == []
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+def test_systemd_finds_nothing_wrong_with_the_unit_but_the_missing_program(tmp_path: Path) -> None:
+    assert _systemd_complaints(UNIT.read_text(encoding="utf-8"), tmp_path) == []
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
+def test_systemd_finds_nothing_wrong_with_the_serial_link_unit_either(tmp_path: Path) -> None:
+    assert _systemd_complaints(_serial_link_unit(), tmp_path) == []
