@@ -514,6 +514,7 @@ class ControlDaemon:
         realtime = self.clock.realtime
         perf = time.perf_counter_ns
         status_every = status_window(self.rate_hz)
+        status_due = 0  # the deadline index of the next STATUS (k skips some after overruns)
 
         arm_deadline = enable_again = 0
         stop_deadline = disable_again = 0
@@ -680,7 +681,8 @@ class ControlDaemon:
                     and self.notifier.watchdog()
                 ):
                     last_watchdog_s = now_s
-                if k % status_every == 0:
+                if k >= status_due:
+                    status_due = k + status_every
                     if ready_pending and healthy:
                         # READY=1 goes once; one the manager's socket refused (full, at a busy
                         # boot) would leave systemd waiting for it until the start timed out.

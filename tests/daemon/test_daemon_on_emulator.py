@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import socket
@@ -314,6 +315,44 @@ def test_sd_notify_says_ready_when_armed_then_watchdog_status_and_stopping(
     assert kinds.count("READY") == 1 and kinds.count("STOPPING") == 1
     status = next(m for m in received if m.startswith("STATUS=state=RUNNING"))
     assert "rate=200Hz" in status and "left=ENABLED right=ENABLED" in status
+
+
+def test_sd_notify_status_goes_once_a_second_while_every_cycle_overruns(tmp_path: Path) -> None:
+    from afsmc_hil.clock import LockstepClock
+
+    period_ns = 5_000_000
+
+    class OverloadedClock(LockstepClock):
+        """From the 101st deadline on, every wake-up is 1.5 periods late: the loop skips every
+        other deadline, all of them odd from then on."""
+
+        def sleep_until(self, deadline_ns: int) -> None:
+            super().sleep_until(deadline_ns)
+            if deadline_ns >= 101 * period_ns:
+                self.advance_ns(period_ns * 3 // 2)
+
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.setblocking(False)
+
+    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.clock = OverloadedClock()
+        daemon.notifier = Notifier({"NOTIFY_SOCKET": path})
+
+    try:
+        run = run_on_emulator(config(loop={"duration_s": 3.0}), before_run=attach)
+        received: list[str] = []
+        with contextlib.suppress(BlockingIOError):
+            while True:
+                received.append(sock.recv(4096).decode())
+    finally:
+        sock.close()
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert run.result.timing["overruns"] > 200
+    overloaded = [m for m in received if m.startswith("STATUS=") and "overruns=0 " not in m]
+    # some three seconds of tracking with every cycle late: a status line each second
+    assert len(overloaded) >= 2, received
 
 
 class _NanController:
