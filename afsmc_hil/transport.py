@@ -129,8 +129,6 @@ class CanTransport:
             and not bus.filters
         ):
             self._virtual = bus
-            self.send = self._send_virtual  # type: ignore[method-assign]
-            self.recv = self._recv_virtual  # type: ignore[method-assign]
         # python-can's virtual bus stamps a frame with time.time() when it is sent, SocketCAN
         # with the kernel's clock when it arrives; other interfaces may count from anywhere.
         self._host_stamps = type(bus).__name__ in _HOST_CLOCK_STAMPS
@@ -138,6 +136,9 @@ class CanTransport:
         """When the last frame received arrived, on `time.time()`'s clock; None if unknown."""
 
     def send(self, frame: Frame) -> None:
+        if self._virtual is not None:
+            self._send_virtual(self._virtual, frame)
+            return
         try:
             self.bus.send(self._message(*frame))
         except Exception as exc:  # CanError, OSError, or an interface's own error
@@ -146,26 +147,46 @@ class CanTransport:
             ) from exc
 
     def recv(self, timeout_s: float | None) -> Frame | None:
-        if self._closed:
+        virtual = self._virtual
+        if self._closed or (virtual is not None and not virtual._open):
             raise TransportError(f"receive on {self.bus.channel_info}: the bus is closed")
+        if timeout_s == 0 and virtual is not None and not virtual.queue.queue:
+            return None  # no lock taken, no exception raised and caught, when it is empty
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
-            try:
-                message = self.bus.recv(timeout_s)
-            except (can.CanError, OSError) as exc:
-                raise TransportError(f"receive failed on {self.bus.channel_info}: {exc}") from exc
+            message = (
+                self._take(timeout_s) if virtual is None else _take_virtual(virtual, timeout_s)
+            )
             if message is None:
                 return None
-            frame = self._carried(message)
-            if frame is not None:
-                return frame
-            if deadline is not None:
-                timeout_s = max(0.0, deadline - time.monotonic())
+            if (
+                message.is_extended_id
+                or message.is_remote_frame
+                or message.is_error_frame
+                or message.is_fd
+            ):
+                self.rejected += 1
+                if deadline is not None:
+                    timeout_s = max(0.0, deadline - time.monotonic())
+                continue
+            if self._host_stamps:
+                self.rx_timestamp_s = message.timestamp
+            return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
 
-    def _send_virtual(self, frame: Frame) -> None:
-        """`send` on python-can's virtual bus: what VirtualBus.send does, without the deep copy."""
-        bus = self._virtual
-        assert bus is not None
+    def _take(self, timeout_s: float | None) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout_s)
+        except (can.CanError, OSError) as exc:
+            raise TransportError(f"receive failed on {self.bus.channel_info}: {exc}") from exc
+
+    def close(self) -> None:
+        self._closed = True
+        if self._owns_bus:
+            self.bus.shutdown()
+
+    @staticmethod
+    def _send_virtual(bus: VirtualBus, frame: Frame) -> None:
+        """VirtualBus.send without its deep copy: a message for each receiver, in its queue."""
         if not bus._open:
             raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: the bus is closed")
         arbitration_id, data = frame
@@ -182,49 +203,15 @@ class CanTransport:
             except Exception as exc:  # a receiver's bounded queue that stays full
                 raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: {exc}") from exc
 
-    def _recv_virtual(self, timeout_s: float | None) -> Frame | None:
-        """`recv` on python-can's virtual bus: from this bus's queue, as VirtualBus does."""
-        bus = self._virtual
-        assert bus is not None
-        if self._closed or not bus._open:
-            raise TransportError(f"receive on {bus.channel_info}: the bus is closed")
-        inbox = bus.queue
-        waiting = inbox.queue  # the Queue's deque: what a get would take from
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
-            try:
-                if timeout_s == 0:
-                    if not waiting:  # no lock taken, no exception raised when it is empty
-                        return None
-                    message = inbox.get_nowait()
-                else:
-                    message = inbox.get(timeout=timeout_s)
-            except queue.Empty:
-                return None
-            frame = self._carried(message)
-            if frame is not None:
-                return frame
-            if deadline is not None:
-                timeout_s = max(0.0, deadline - time.monotonic())
 
-    def _carried(self, message: can.Message) -> Frame | None:
-        """The protocol frame of a received message; None, counted, for one it cannot carry."""
-        if (
-            message.is_extended_id
-            or message.is_remote_frame
-            or message.is_error_frame
-            or message.is_fd
-        ):
-            self.rejected += 1
-            return None
-        if self._host_stamps:
-            self.rx_timestamp_s = message.timestamp
-        return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
-
-    def close(self) -> None:
-        self._closed = True
-        if self._owns_bus:
-            self.bus.shutdown()
+def _take_virtual(bus: VirtualBus, timeout_s: float | None) -> can.Message | None:
+    """VirtualBus.recv without BusABC.recv's generic steps: the next message of its queue."""
+    try:
+        if timeout_s == 0:
+            return bus.queue.get_nowait()
+        return bus.queue.get(timeout=timeout_s)
+    except queue.Empty:
+        return None
 
 
 _READ_SIZE = 4096
