@@ -7,8 +7,8 @@ options (`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--tim
 `--log FILE.mcap`, `--debug`) are the same for every one (`tools.bringup.host`). An error is
 one line on stderr: exit 1 for an operation that failed (a driver that does not answer names its
 node and what was asked), 2 for bad usage; `--debug` shows the traceback. Ctrl-C exits 130; a
-motion ended by SIGTERM or SIGHUP (after its stop sequence) exits 128 + the signal's number,
-143 and 129, as a shell reports a process killed by that signal.
+command ended by SIGTERM or SIGHUP (a motion after its stop sequence) exits 128 + the signal's
+number, 143 and 129, as a shell reports a process killed by that signal, its `--log` complete.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ from .bringup import (
     set_node_id,
     spin,
 )
-from .bringup.cycle import Interrupted
 from .bringup.errors import BringupError, UsageError
 from .bringup.host import bus_options, check_bus_options, open_host
+from .bringup.signals import Interrupted
 
 PROG = "afsmc-bringup"
 EXIT_INTERRUPTED = 130

@@ -1,6 +1,6 @@
 """Whatever signal stops a motion (Ctrl-C, `kill`, a dropped SSH session), the wheel ends at
-zero torque and DISABLE, the watchdog parameter is back, and the command ends there. A monitor
-ended by `kill` or a hang-up leaves its log complete."""
+zero torque and DISABLE, the watchdog parameter is back, and the command ends there. Any command
+ended by `kill` or a hang-up (a monitor, a scan, a parameter read) leaves its log complete."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import json
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,7 @@ from tests.bringup.test_serial_link import (
     emulator_on_pty,
     signal_a_spin,
 )
-from tools.bringup import cycle
+from tools.bringup import cycle, recording
 from tools.bringup_cli import main
 
 Rig = tuple[Bench, RobotEmulator]
@@ -97,4 +98,68 @@ def test_monitor_as_a_process_ended_by_sigterm_or_sighup_leaves_a_complete_log(
     with log.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None  # closed, indexed
+    assert summary.statistics.message_count > 0
+
+
+@pytest.mark.parametrize(
+    ("command", "signum"),
+    [
+        (("scan", "--listen", "20"), signal.SIGTERM),
+        (("scan", "--listen", "20"), signal.SIGHUP),
+        # Node 7 is not on the bus: the READ waits for its --timeout.
+        (("params", "get", "7", "torque_limit_nm", "--timeout", "20"), signal.SIGTERM),
+    ],
+    ids=["scan-SIGTERM", "scan-SIGHUP", "params-SIGTERM"],
+)
+def test_a_command_ended_by_sigterm_or_sighup_leaves_a_complete_log(
+    command: tuple[str, ...], signum: signal.Signals, tmp_path: Path
+) -> None:
+    log = tmp_path / "session.mcap"
+    with emulator_on_pty(tmp_path) as port:
+        process = subprocess.Popen(
+            [_script("afsmc-bringup"), *command, "--serial", port, "--log", str(log)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            # The log is opened once the command runs (a signal while it is opened is held).
+            while process.poll() is None and not log.exists():
+                time.sleep(0.01)
+            process.send_signal(signum)
+            _, err = process.communicate(timeout=10)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.communicate()
+    assert process.returncode == 128 + signum, err
+    assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
+    with log.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None  # closed, indexed
+
+
+def test_a_sigterm_while_the_log_is_closed_still_leaves_it_complete(
+    bench: Rig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, _ = bench
+    log = tmp_path / "scan.mcap"
+    close = recording.FrameRecorder.close
+
+    def close_while_signalled(self: recording.FrameRecorder) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)  # handled at once, in this thread
+        close(self)
+
+    monkeypatch.setattr(recording.FrameRecorder, "close", close_while_signalled)
+    # Outside the command a SIGTERM is noted, not the end of the test run.
+    before = signal.signal(signal.SIGTERM, lambda signum, frame: None)
+    try:
+        result = rig.run("scan", "--log", str(log))
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    assert result.code == 143, result.err
+    assert result.err.strip().splitlines()[-1] == "afsmc-bringup: stopped by SIGTERM"
+    with log.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
     assert summary.statistics.message_count > 0

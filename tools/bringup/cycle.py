@@ -54,6 +54,7 @@ from firmware_protocol.messages import SPEED_MAX_RAD_S, SPEED_SCALE_RAD_S
 
 from .errors import BringupError, DriverTimeout
 from .host import Host
+from .signals import Interrupted
 
 DEFAULT_RATE_HZ = 200.0
 RECEIVE_WINDOW = 0.6
@@ -81,19 +82,6 @@ saturates: the ENCODER frame of PROTOCOL.md section 3): the true speed may be la
 def at_speed_limit(speed_rad_s: float) -> bool:
     """Whether an ENCODER `speed_rad_s` is at the signal's limit, so not a measured speed."""
     return abs(speed_rad_s) >= SATURATED_RAD_S
-
-
-class Interrupted(KeyboardInterrupt):
-    """A stop signal ended a motion; raised once the drivers are at zero torque and disabled."""
-
-    def __init__(self, signum: int) -> None:
-        self.signum = signum
-        super().__init__(signal.Signals(signum).name)
-
-    @property
-    def exit_code(self) -> int:
-        """The shell's convention for a process ended by a signal: 128 + its number."""
-        return 128 + self.signum
 
 
 class StopRequest:

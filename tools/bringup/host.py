@@ -44,6 +44,7 @@ from firmware_protocol import (
 
 from .errors import BringupError, DriverTimeout, UsageError
 from .recording import FrameRecorder
+from .signals import EndingSignals
 
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "can0"
@@ -187,19 +188,30 @@ def open_bus(args: argparse.Namespace) -> Transport:
 
 @contextmanager
 def open_host(args: argparse.Namespace, argv: list[str]) -> Iterator[Host]:
-    """A host on the bus of `args`, recording to `--log` if given; closed on the way out."""
-    transport = open_bus(args)
-    recorder: FrameRecorder | None = None
-    try:
-        if args.log is not None:
-            recorder = FrameRecorder(args.log, argv)
-        yield Host(transport, timeout_s=args.timeout, recorder=recorder)
-    finally:
+    """A host on the bus of `args`, recording to `--log` if given; closed on the way out.
+    Inside, SIGTERM and SIGHUP raise `Interrupted` (`signals`), so that a command ended by
+    `kill` or a hang-up closes its log complete; one that arrives while the log is opened or
+    closed is raised once that is done."""
+    signals = EndingSignals()
+    with signals.installed():
+        with signals.deferred():
+            transport = open_bus(args)
+            recorder: FrameRecorder | None = None
+            try:
+                if args.log is not None:
+                    recorder = FrameRecorder(args.log, argv)
+            except BaseException:
+                transport.close()
+                raise
         try:
-            transport.close()
+            yield Host(transport, timeout_s=args.timeout, recorder=recorder)
         finally:
-            if recorder is not None:
-                recorder.close()
+            with signals.deferred():
+                try:
+                    transport.close()
+                finally:
+                    if recorder is not None:
+                        recorder.close()
 
 
 class Host:

@@ -18,26 +18,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any
 
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
 from firmware_protocol.ids import ENCODER_BASE
 
-from .cycle import Interrupted
 from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg, positive_float
 from .motion_options import RATE_MAX_HZ
 from .output import table
 from .scan import PROBE_S, discover
+from .signals import Interrupted
 
 DEFAULT_REFRESH_HZ = 10.0
 DEFAULT_SYNC_HZ = 50.0
@@ -216,37 +211,7 @@ def render(rows: list[dict[str, Any]]) -> str:
     )
 
 
-@contextmanager
-def ended_by_signals(signals: tuple[signal.Signals, ...]) -> Iterator[None]:
-    """While inside, each of `signals` raises `Interrupted` (as Ctrl-C raises KeyboardInterrupt),
-    so that the way out closes the `--log` file instead of the process dying with it open
-    (main thread only; an ignored signal stays ignored); the previous handlers are back on the
-    way out."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        raise Interrupted(signum)
-
-    previous: dict[signal.Signals, signal.Handlers | Callable[..., object] | int] = {}
-    try:
-        for signum in signals:
-            if signal.getsignal(signum) is signal.SIG_IGN:
-                continue  # under nohup a hang-up is meant to leave the monitor running
-            previous[signum] = signal.signal(signum, handler) or signal.SIG_DFL
-        yield
-    finally:
-        for signum, handler_before in previous.items():
-            signal.signal(signum, handler_before)
-
-
 def run(args: argparse.Namespace, host: Host) -> int:
-    with ended_by_signals((signal.SIGTERM, signal.SIGHUP)):
-        return watch(args, host)
-
-
-def watch(args: argparse.Namespace, host: Host) -> int:
     node_ids: list[int] = list(dict.fromkeys(args.nodes))
     # Next to a daemon, the bus's one host (PROTOCOL.md): not even a READ may go out.
     only_listen = args.sync_hz == 0
