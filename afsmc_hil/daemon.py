@@ -824,11 +824,13 @@ class ControlDaemon:
         """Repeat the fault's stop each period until every one of `drivers` sent a HEARTBEAT
         not ENABLED since it began; bounded by `safety.stop_timeout_s` and never raises. A bus
         that refuses a frame or fails to receive ends it at once; so does, in lockstep, a peer
-        that answers nothing (nothing arrives there that has not arrived by now)."""
+        that answers nothing within the bound (nothing arrives there that has not arrived by
+        now)."""
         safety = self.config.settings.safety
         period = self.period_ns
         attempts = max(1, math.ceil(safety.stop_timeout_s * 1e9 / period))
         wall_end = time.monotonic() + safety.stop_timeout_s
+        reply_timeout_s = self.config.settings.loop.lockstep_reply_timeout_s
 
         def confirmed() -> bool:
             return all(
@@ -850,7 +852,9 @@ class ControlDaemon:
                         if frame is not None:
                             self._handle(frame, clock.now_ns(), expected_counter=None)
                 else:
-                    frame = self.transport.recv(self.config.settings.loop.lockstep_reply_timeout_s)
+                    # A peer in another process takes wall time to answer, within the bound.
+                    wait_s = min(reply_timeout_s, max(0.0, wall_end - time.monotonic()))
+                    frame = self.transport.recv(wait_s)
                     if frame is None:
                         break
                     while frame is not None:

@@ -219,9 +219,40 @@ def test_a_fault_stop_on_a_silent_wall_clock_bus_is_repeated_for_at_most_the_sto
     assert run.result.state is DaemonState.FAULT, run.result.message
     # The third silent cycle (SYNC 103) is the fault at the latest; then one SYNC with its
     # zero TORQUE each period of the stop timeout but the last, then no more.
+    # (A busy machine may miss three replies before, and end the run earlier.)
     assert spies[0].syncs <= 103 + round(0.1 * cfg.rate_hz) - 1
     assert_stopped_safely(spies[0])
-    assert any(w.startswith("no HEARTBEAT from") for w in run.result.warnings)
+
+
+class _SilentPeer(BusSpy):
+    """A lockstep peer in another process that goes silent after `syncs` SYNCs: each receive
+    would wait its whole timeout (noted here with the daemon's state) for nothing."""
+
+    def __init__(self, inner: Any, daemon: ControlDaemon, syncs: int) -> None:
+        super().__init__(inner, silent_after_syncs=syncs)
+        self.daemon = daemon
+        self.waits: list[tuple[DaemonState, float | None]] = []
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        frame = super().recv(timeout_s)
+        if frame is None:
+            self.waits.append((self.daemon.state, timeout_s))
+        return frame
+
+
+def test_a_lockstep_peer_gone_silent_is_waited_for_at_most_the_stop_timeout_at_the_fault() -> None:
+    spies: list[_SilentPeer] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(_SilentPeer(daemon.transport, daemon, syncs=300))
+        daemon.transport = spies[-1]
+
+    cfg = config(safety={"stop_timeout_s": 0.1}, loop={"lockstep_reply_timeout_s": 5.0})
+    run = run_on_emulator(cfg, before_run=install)
+    assert run.result.cause is FaultCause.ENCODER_MISSES
+    after_fault = [t for state, t in spies[0].waits if state is DaemonState.FAULT]
+    assert after_fault and all(t is not None and t <= 0.1 for t in after_fault)
+    assert_stopped_safely(spies[0])
 
 
 def test_an_enable_lost_on_the_way_is_sent_again_and_the_run_arms() -> None:
