@@ -1,22 +1,25 @@
 """`afsmc-sim`: the motor-driver and robot emulator as a bus peer.
 
-    afsmc-sim [--interface NAME] [--channel CHANNEL] [--bitrate BIT_S] | [--serial-pty]
-              [--scenario NAME_OR_PATH] [--lockstep] [--rate-hz HZ] [--left-node-id N]
-              [--right-node-id N] [--flash-dir DIR] [fault flags]
+    afsmc-sim [--interface NAME] [--channel CHANNEL] [--bitrate BIT_S] [--serial-baud BAUD]
+              | [--serial-pty] [--scenario NAME_OR_PATH] [--lockstep] [--rate-hz HZ]
+              [--left-node-id N] [--right-node-id N] [--flash-dir DIR] [fault flags]
 
 Serves the two drivers of the scenario's robot (default `paper-circle`) on any python-can
-interface (`socketcan` on `vcan0` by default, `virtual`, ...), on a serial port
-(`--interface serial --channel /dev/ttyUSB0`), or on a new pseudo-terminal (`--serial-pty`,
-whose device path is the one line printed on stdout). `--rate-hz` is the host's control rate
-(default: the scenario's): in lockstep the robot advances one period of it per SYNC; in real
-time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
+interface (`socketcan` on `vcan0` by default, `virtual`, ...), on a serial port (`--interface
+serial --channel /dev/ttyUSB0`), or on a new pseudo-terminal (`--serial-pty`, whose device path
+is the one line printed on stdout). A rate option for the other kind of link is bad usage
+(`--bitrate` with `--interface serial`, `--serial-baud` on a CAN bus); one the link has no use
+for (`--bitrate` on socketcan, whose rate `ip link` sets, on virtual or with `--serial-pty`,
+`--serial-baud` with `--serial-pty`) is a warning naming it. `--rate-hz` is the host's control
+rate (default: the scenario's): in lockstep the robot advances one period of it per SYNC; in
+real time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
 `[faults]` table, override it; a fault's time flag (`--reset-at-s`, ...) needs the driver of
-that fault, from its node-id flag or the scenario, else it is bad usage. SIGINT and SIGTERM
-stop it cleanly (exit 0); an error is one line on stderr and exit 1, bad usage or a bad
-configuration (scenario, fault, rate) exit 2. The rate, from the flag or the scenario, is at
-most the daemon's 2000 Hz and at least 1/3600 Hz. A flash file under `--flash-dir` that does
-not pass is one warning line naming the file and what is wrong; that driver boots with its
-defaults in FAULT PARAMETERS.
+that fault, from its node-id flag or the scenario, else it is bad usage. SIGINT and SIGTERM stop
+it cleanly (exit 0); an error is one line on stderr and exit 1, bad usage or a bad configuration
+(scenario, fault, rate) exit 2. The rate, from the flag or the scenario, is at most the daemon's
+2000 Hz and at least 1/3600 Hz. A flash file under `--flash-dir` that does not pass is one
+warning line naming the file and what is wrong; that driver boots with its defaults in FAULT
+PARAMETERS.
 """
 
 from __future__ import annotations
@@ -54,6 +57,13 @@ PROG = "afsmc-sim"
 DEFAULT_SCENARIO = "paper-circle"
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
+DEFAULT_SERIAL_BAUD = 1_000_000
+BITRATE_NOT_SET = {
+    "socketcan": "the kernel sets a socketcan interface's bit rate "
+    "('ip link set CHANNEL type can bitrate N'; a vcan has none)",
+    "virtual": "an in-process bus has no bit rate",
+}
+"""The python-can interfaces on which --bitrate does nothing, and why."""
 
 
 def _daemon_rate_max_hz() -> float:
@@ -72,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.serial_pty and (args.interface is not None or args.channel is not None):
         parser.error("--serial-pty opens its own link: give it without --interface/--channel")
+    _check_link_rates(parser, args)
     if args.left_node_id == args.right_node_id:
         parser.error(f"--left-node-id and --right-node-id are both {args.left_node_id}")
     if args.flash_dir is not None and args.flash_dir.exists() and not args.flash_dir.is_dir():
@@ -107,13 +118,18 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CHANNEL",
         help=f"bus channel or serial port (default: {DEFAULT_CHANNEL})",
     )
-    link.add_argument("--bitrate", type=int, metavar="BIT_S", help="CAN bit rate in bit/s")
+    link.add_argument(
+        "--bitrate",
+        type=int,
+        metavar="BIT_S",
+        help="CAN bit rate in bit/s, for the interfaces that set it (not socketcan, whose rate "
+        "'ip link' sets, nor virtual)",
+    )
     link.add_argument(
         "--serial-baud",
         type=int,
-        default=1_000_000,
         metavar="BAUD",
-        help="baud rate of --interface serial (default: 1000000)",
+        help=f"baud rate of --interface serial (default: {DEFAULT_SERIAL_BAUD})",
     )
     link.add_argument(
         "--serial-pty",
@@ -219,7 +235,10 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
             interface = args.interface or DEFAULT_INTERFACE
             channel = args.channel or DEFAULT_CHANNEL
             transport = open_transport(
-                interface, channel, bitrate=args.bitrate, serial_baud=args.serial_baud
+                interface,
+                channel,
+                bitrate=args.bitrate,
+                serial_baud=args.serial_baud or DEFAULT_SERIAL_BAUD,
             )
             where = f"{interface} channel {channel}"
         try:
@@ -239,6 +258,43 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def _check_link_rates(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """A rate option that names the other kind of link is bad usage (the link would run at a
+    rate the user did not mean); one that the link has no use for is a warning naming it."""
+    interface = args.interface or DEFAULT_INTERFACE
+    if args.bitrate is not None:
+        if args.serial_pty:
+            _warn(
+                f"--bitrate {args.bitrate} does not apply to --serial-pty: a serial link has no "
+                "CAN bit rate; ignored"
+            )
+        elif interface == "serial":
+            parser.error(
+                "--bitrate is a CAN bus's bit rate: the speed of --interface serial is "
+                "--serial-baud"
+            )
+        elif interface in BITRATE_NOT_SET:
+            _warn(
+                f"--bitrate {args.bitrate} does not apply to --interface {interface}: "
+                f"{BITRATE_NOT_SET[interface]}; ignored"
+            )
+    if args.serial_baud is not None:
+        if args.serial_pty:
+            _warn(
+                f"--serial-baud {args.serial_baud} does not apply to --serial-pty: a "
+                "pseudo-terminal carries bytes at whatever baud rate its client sets; ignored"
+            )
+        elif interface != "serial":
+            parser.error(
+                f"--serial-baud is the baud rate of --interface serial, not of {interface}: a "
+                "CAN bus's rate is --bitrate"
+            )
+
+
+def _warn(message: str) -> None:
+    print(f"{PROG}: warning: {message}", file=sys.stderr, flush=True)
 
 
 def _fault_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from firmware_protocol import (
     decode,
 )
 from sim_device.cli import main
+from sim_device.emulator import RobotEmulator
 from tests.sim.rig import LEFT, RIGHT
 
 
@@ -199,3 +200,89 @@ def test_a_flash_dir_that_is_a_file_is_bad_usage_naming_it(
         main(["--flash-dir", str(saved)])
     assert exit_info.value.code == 2
     assert f"--flash-dir {saved}: not a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["--interface", "serial", "--channel", "/dev/ttyUSB0", "--bitrate", "500000"],
+            "--bitrate is a CAN bus's bit rate: the speed of --interface serial is --serial-baud",
+        ),
+        (
+            ["--interface", "virtual", "--serial-baud", "115200"],
+            "--serial-baud is the baud rate of --interface serial, not of virtual: a CAN bus's "
+            "rate is --bitrate",
+        ),
+        (["--serial-baud", "115200"], "--serial-baud is the baud rate of --interface serial"),
+    ],
+)
+def test_a_rate_option_of_the_other_kind_of_link_is_bad_usage(
+    argv: list[str],
+    message: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # the link would run at a rate nobody asked for: the emulator must not start
+    monkeypatch.setattr(RobotEmulator, "run", lambda self, stop: None)
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "warning"),
+    [
+        (
+            ["--interface", "virtual", "--bitrate", "500000"],
+            "--bitrate 500000 does not apply to --interface virtual: an in-process bus has no "
+            "bit rate; ignored",
+        ),
+        (
+            ["--interface", "virtual", "--channel", "sim", "--bitrate", "250000"],
+            "--bitrate 250000 does not apply to --interface virtual",
+        ),
+    ],
+)
+def test_a_bitrate_the_bus_has_no_use_for_is_a_warning_naming_it(
+    argv: list[str],
+    warning: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setattr(RobotEmulator, "run", lambda self, stop: None)
+    assert main(argv) == 0
+    first = capsys.readouterr().err.splitlines()[0]
+    assert first.startswith(f"afsmc-sim: warning: {warning}")
+
+
+def test_a_bitrate_on_socketcan_is_a_warning_that_ip_link_sets_it(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["--interface", "socketcan", "--channel", "no-such-can", "--bitrate", "500000"]
+    assert main(argv) == 1  # no such interface: the warning came before the bus was opened
+    warning, error = capsys.readouterr().err.splitlines()
+    assert warning == (
+        "afsmc-sim: warning: --bitrate 500000 does not apply to --interface socketcan: the "
+        "kernel sets a socketcan interface's bit rate ('ip link set CHANNEL type can bitrate N'; "
+        "a vcan has none); ignored"
+    )
+    assert error.startswith("afsmc-sim: error: cannot open CAN interface socketcan")
+
+
+def test_rates_given_to_the_pty_link_are_warnings_naming_them() -> None:
+    with emulator_process("--lockstep", "--bitrate", "500000", "--serial-baud", "115200") as (
+        process,
+        client,
+    ):
+        boot = _collect(client, 5.0, until=4)
+        code, stderr = _stop(process, signal.SIGTERM)
+    assert len(boot) == 4 and code == 0
+    warnings = [line for line in stderr.splitlines() if "warning" in line]
+    assert warnings == [
+        "afsmc-sim: warning: --bitrate 500000 does not apply to --serial-pty: a serial link has "
+        "no CAN bit rate; ignored",
+        "afsmc-sim: warning: --serial-baud 115200 does not apply to --serial-pty: a "
+        "pseudo-terminal carries bytes at whatever baud rate its client sets; ignored",
+    ]
