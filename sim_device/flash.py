@@ -1,8 +1,9 @@
 """The drivers' non-volatile memory: their writable parameters, one JSON file per driver.
 
 A driver reads its flash at boot and writes it on SAVE_PARAMETERS. `FileFlash` keeps the
-parameters in `<flash_dir>/<name>.json`, written to a temporary file of its own and renamed over
-the old one, so a save cut short leaves the previous parameters intact, and two emulators saving
+parameters in `<flash_dir>/<name>.json`, written to a temporary file of its own, synced to disk
+and renamed over the old one (the folder synced after), so a save cut short, by a crash or a
+power loss, leaves the previous parameters intact or the new ones whole, and two emulators saving
 to one flash at once leave one whole file (the last renamed); `MemoryFlash` keeps them for the
 life of the emulator only (no flash directory given). The file holds parameter names and values:
 
@@ -93,7 +94,12 @@ class FileFlash:
         try:
             with partial.open("x", encoding="utf-8") as file:
                 file.write(text)
+                # On disk before the rename: after a power loss the renamed file could be
+                # empty (ext4, XFS), the old parameters gone and the new ones never there.
+                file.flush()
+                os.fsync(file.fileno())
             os.replace(partial, self.path)
+            _sync_directory(self.path.parent)  # the rename itself, so the save is durable
         except BaseException as exc:
             with contextlib.suppress(OSError):
                 partial.unlink()
@@ -106,6 +112,14 @@ class FileFlash:
                     exc.strerror or exc,
                 )
             raise
+
+
+def _sync_directory(folder: Path) -> None:
+    descriptor = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
 
 
 def encode_parameters(values: Mapping[ParamId, int | float]) -> dict[str, int | float]:

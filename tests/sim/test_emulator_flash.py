@@ -164,6 +164,33 @@ def test_two_emulators_saving_to_one_flash_file_at_once_both_succeed_and_leave_a
     assert [p.name for p in tmp_path.iterdir()] == ["left-driver.json"]
 
 
+def test_a_save_is_on_disk_before_it_replaces_the_flash_and_the_rename_before_it_returns(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # After a power loss a renamed file whose data never reached the disk can be empty: the
+    # driver would boot in FAULT PARAMETERS with both the old and the new parameters lost.
+    path = tmp_path / "left-driver.json"
+    events: list[tuple[str, str]] = []
+    fsync, rename = os.fsync, os.replace
+
+    def synced(descriptor: int) -> None:
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{descriptor}")))
+        fsync(descriptor)
+
+    def renamed(source: str | os.PathLike[str], target: Path) -> None:
+        events.append(("rename", os.fspath(source)))
+        rename(source, target)
+
+    monkeypatch.setattr(os, "fsync", synced)
+    monkeypatch.setattr(os, "replace", renamed)
+    FileFlash(path).save({ParamId.TORQUE_LIMIT_NM: 0.25})
+    monkeypatch.undo()
+    (_, partial), *_ = (e for e in events if e[0] == "rename")
+    assert partial.endswith(".partial")
+    assert events == [("fsync", partial), ("rename", partial), ("fsync", str(tmp_path))]
+    assert FileFlash(path).load() == {ParamId.TORQUE_LIMIT_NM: 0.25}
+
+
 # --------------------------------------------------------------------------- property tests
 
 _SPECS = {spec.name: spec for spec in WRITABLE}
