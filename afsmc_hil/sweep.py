@@ -26,6 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from afsmc_hil.config import parse_config
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.errors import AfsmcHilError, ScenarioError
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
@@ -373,13 +374,16 @@ class SweepBroken(AfsmcHilError):
 
 def summarise(rows: Iterable[dict[str, Any]], controllers: Sequence[str]) -> list[dict[str, Any]]:
     """Per controller and metric: median, p95 (numpy's linear percentiles) and worst (max) over
-    the runs that have the metric, and the failure rate. A run that tracked but never settled
-    has an infinite settling time: it is the worst, and in the median and p95 as one."""
+    the runs that have the metric, the failure rate and the number of runs that ended in FAULT.
+    A run that tracked but never settled has an infinite settling time, and a run that ended in
+    FAULT is infinite in every metric (its figures are of the part that ran, often the few
+    quiet cycles before it): each is the worst, and in the median and p95 as one."""
     table = list(rows)
     out: list[dict[str, Any]] = []
     for controller in controllers:
         mine = [r for r in table if r["controller"] == controller]
         failures = sum(bool(r["failed"]) for r in mine)
+        faults = sum(ended_in_fault(r) for r in mine)
         for metric in METRIC_KEYS:
             values = sorted(_metric_values(mine, metric))
             out.append(
@@ -392,16 +396,24 @@ def summarise(rows: Iterable[dict[str, Any]], controllers: Sequence[str]) -> lis
                     "p95": percentile(values, 95) if values else None,
                     "worst": values[-1] if values else None,
                     "failure_rate": failures / len(mine) if mine else None,
+                    "faults": faults,
                 }
             )
     return out
+
+
+def ended_in_fault(row: Mapping[str, Any]) -> bool:
+    """Whether the run of `row` ended in FAULT, its figures of merit those of the part that ran."""
+    return str(row.get("reason") or "").startswith(f"{DaemonState.FAULT.value}:")
 
 
 def _metric_values(rows: Iterable[dict[str, Any]], metric: str) -> list[float]:
     values: list[float] = []
     for r in rows:
         value = r.get(metric)
-        if isinstance(value, int | float) and math.isfinite(value):
+        if ended_in_fault(r):
+            values.append(math.inf)  # cut short: worse than any whole run, whatever it shows
+        elif isinstance(value, int | float) and math.isfinite(value):
             values.append(float(value))
         elif metric == "settle_time_s" and value is None and _finite(r.get("rmse_m")):
             values.append(math.inf)  # it tracked, and never stayed in the band

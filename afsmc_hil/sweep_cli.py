@@ -4,12 +4,13 @@
     afsmc-hil tune robustness.toml [--out gains.toml] [--jobs N | --dask HOST:PORT]
 
 `sweep` writes `runs.csv` (every run: its parameters, metrics, whether it failed and why),
-`summary.csv` and `summary.json` (per controller and metric: median, p95, worst, failure rate)
-and PNG plots (metric distributions, metrics against each varied parameter). `tune` is a random
-search over the gains of the spec's `[tune]` table (the base gains are candidate 0, so it never
-returns worse gains than it was given), scoring each candidate by the worst case or the p95 of
-one metric over the spec's runs; it prints the best gains and writes them as a TOML fragment
-the daemon's config accepts. The spec's `[tune]` table, every key with its default:
+`summary.csv` and `summary.json` (per controller and metric: median, p95, worst, failure rate,
+and the runs that ended in FAULT, which count as infinite in every metric) and PNG plots (metric
+distributions, metrics against each varied parameter, the FAULT runs marked apart). `tune` is a
+random search over the gains of the spec's `[tune]` table (the base gains are candidate 0, so it
+never returns worse gains than it was given), scoring each candidate by the worst case or the
+p95 of one metric over the spec's runs; it prints the best gains and writes them as a TOML
+fragment the daemon's config accepts. The spec's `[tune]` table, every key with its default:
 
     [tune]
     controller = "afsmc"                  # default: the first of the spec's controllers
@@ -242,9 +243,10 @@ def summary_lines(summary: list[dict[str, Any]]) -> list[str]:
     for row in summary:
         if row["metric"] in shown:
             cells = [_cell(row[k]) for k in ("median", "p95", "worst")]
+            faults = f" ({row['faults']} FAULT)" if row["faults"] else ""
             lines.append(
                 f"{row['controller']:<10} {row['metric']:<20} {cells[0]:>10} {cells[1]:>10} "
-                f"{cells[2]:>10} {row['failure_rate']:.0%}"
+                f"{cells[2]:>10} {row['failure_rate']:.0%}{faults}"
             )
     return lines
 

@@ -1,7 +1,10 @@
 """Plots of a sweep: metric distributions per controller, and metrics against each parameter.
 
 A run that tracked but never settled has no settling time to draw: the settling-time plots
-count such runs in their legend and mark them with an x along the top of the scatter plots.
+count such runs in their legend and mark them with an x along the top of the scatter plots. A
+run that ended in FAULT has only the figures of the part that ran: it is not drawn with the
+whole runs but counted in every plot's legend and marked with a triangle along the top of the
+scatter plots, worse than any whole run as in the summary.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt
 
+from afsmc_hil.sweep import ended_in_fault
 from afsmc_hil.sweep_spec import SweepSpec
 
 PLOTTED = {
@@ -26,29 +30,40 @@ PLOTTED = {
 }
 
 
+def _whole(rows: Sequence[dict[str, Any]], controller: str) -> list[dict[str, Any]]:
+    """The runs of `controller` that did not end in FAULT."""
+    return [r for r in rows if r["controller"] == controller and not ended_in_fault(r)]
+
+
 def _values(rows: Sequence[dict[str, Any]], controller: str, key: str) -> list[float]:
     return [
         float(r[key])
-        for r in rows
-        if r["controller"] == controller
-        and isinstance(r.get(key), int | float)
-        and math.isfinite(r[key])
+        for r in _whole(rows, controller)
+        if isinstance(r.get(key), int | float) and math.isfinite(r[key])
     ]
 
 
 def _never_settled(rows: Sequence[dict[str, Any]], controller: str) -> list[dict[str, Any]]:
     return [
         r
-        for r in rows
-        if r["controller"] == controller
-        and r.get("settle_time_s") is None
+        for r in _whole(rows, controller)
+        if r.get("settle_time_s") is None
         and isinstance(r.get("rmse_m"), int | float)
         and math.isfinite(r["rmse_m"])
     ]
 
 
-def _label(controller: str, runs: int, unsettled: int) -> str:
-    return f"{controller} ({runs} runs" + (f", {unsettled} never settled)" if unsettled else ")")
+def _faulted(rows: Sequence[dict[str, Any]], controller: str) -> list[dict[str, Any]]:
+    return [r for r in rows if r["controller"] == controller and ended_in_fault(r)]
+
+
+def _label(controller: str, runs: int, unsettled: int, faults: int) -> str:
+    notes = [f"{runs} runs"]
+    if unsettled:
+        notes.append(f"{unsettled} never settled")
+    if faults:
+        notes.append(f"{faults} FAULT")
+    return f"{controller} ({', '.join(notes)})"
 
 
 def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> list[Path]:
@@ -61,8 +76,9 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
         for i, controller in enumerate(spec.controllers):
             values = _values(rows, controller, metric)
             unsettled = len(_never_settled(rows, controller)) if metric == "settle_time_s" else 0
-            if values or unsettled:
-                legend = _label(controller, len(values), unsettled)
+            faults = len(_faulted(rows, controller))
+            if values or unsettled or faults:
+                legend = _label(controller, len(values), unsettled, faults)
                 ax.hist(values, bins=20, alpha=0.5, color=f"C{i}", label=legend)
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
@@ -79,10 +95,8 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
             for i, controller in enumerate(spec.controllers):
                 pairs = [
                     (float(r[vary.key]), float(r[metric]))
-                    for r in rows
-                    if r["controller"] == controller
-                    and isinstance(r.get(metric), int | float)
-                    and math.isfinite(r[metric])
+                    for r in _whole(rows, controller)
+                    if isinstance(r.get(metric), int | float) and math.isfinite(r[metric])
                 ]
                 if pairs:
                     xs, ys = zip(*pairs, strict=True)
@@ -96,6 +110,16 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
                         color=f"C{i}",
                         transform=ax.get_xaxis_transform(),  # x in data, y along the top
                         label=f"{controller} never settled ({len(never)})",
+                    )
+                faulted = _faulted(rows, controller)
+                if faulted:
+                    ax.scatter(
+                        [float(r[vary.key]) for r in faulted],
+                        [0.97] * len(faulted),
+                        marker="^",
+                        color=f"C{i}",
+                        transform=ax.get_xaxis_transform(),
+                        label=f"{controller} FAULT ({len(faulted)})",
                     )
             ax.set_xlabel(vary.key)
             ax.set_ylabel(label)

@@ -36,7 +36,7 @@ from afsmc_hil.sweep import (
     summarise,
     tasks,
 )
-from afsmc_hil.sweep_cli import _tune_settings, _write_tables
+from afsmc_hil.sweep_cli import _tune_settings, _write_tables, summary_lines
 from afsmc_hil.sweep_plots import PLOTTED
 from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
@@ -868,3 +868,90 @@ def test_a_base_scenario_that_is_not_there_is_one_error_naming_the_spec_and_key(
         f"afsmc-hil: error: {spec}: key 'base_scenario': unknown scenario 'no-such-scenario'"
     )
     assert err.count("\n") == 1
+
+
+def faulted(controller: str, **partial: float) -> dict[str, Any]:
+    """A run that ended in FAULT after a few quiet cycles, with the figures of those."""
+    return {
+        "controller": controller,
+        "failed": True,
+        "reason": "FAULT: tracking error beyond the safety limit",
+        "rmse_m": 0.001,
+        **partial,
+    }
+
+
+def test_a_run_that_ended_in_fault_is_the_worst_of_every_figure_not_the_best() -> None:
+    rows = [tracked("smc", t, peak_torque_nm=t / 4) for t in (1.0, 1.2, 1.1)]
+    rows.append(faulted("smc", settle_time_s=0.01, peak_torque_nm=0.001))
+    summary = {s["metric"]: s for s in summarise(rows, ["smc"])}
+    for metric in ("settle_time_s", "rmse_m", "peak_torque_nm"):
+        assert (summary[metric]["faults"], summary[metric]["finite"]) == (1, 3)
+        assert summary[metric]["worst"] == math.inf, metric
+    # counted as worse than the whole runs, its short figures do not pull the median down
+    assert summary["settle_time_s"]["median"] == pytest.approx(1.15)
+    assert summary["peak_torque_nm"]["median"] == pytest.approx(1.15 / 4)
+    assert summary["rmse_m"]["median"] == 0.01
+    lines = summary_lines(list(summary.values()))
+    assert lines[1].split()[:5] == ["smc", "settle_time_s", "1.15", "inf", "inf"]
+    assert lines[1].endswith(" 25% (1 FAULT)")
+
+
+def test_a_real_run_that_ends_in_fault_is_counted_as_one_in_the_summary(tmp_path: Path) -> None:
+    scenario = tmp_path / "reset.toml"
+    scenario.write_text("[faults]\nreset_node_id = 1\nreset_at_s = 10.0\n", encoding="utf-8")
+    text = (
+        f'base_scenario = "{scenario}"\ncontrollers = ["afsmc"]\nduration_s = 2.0\n'
+        '[[vary]]\nkey = "faults.reset_at_s"\ndistribution = "grid"\nvalues = [1.0, 10.0]\n'
+    )
+    rows = run_sweep(load_sweep_spec(spec_file(tmp_path, text)), SerialExecutor())
+    # the driver restarts 1 s into the first run: the daemon stops in FAULT
+    assert rows[0]["reason"].startswith("FAULT: left driver (node 1) restarted")
+    assert not rows[1]["failed"]
+    assert rows[0]["peak_torque_nm"] is not None  # figures of the second that ran
+    summary = {s["metric"]: s for s in summarise(rows, ["afsmc"])}
+    peak = summary["peak_torque_nm"]
+    assert (peak["runs"], peak["faults"], peak["finite"], peak["worst"]) == (2, 1, 1, math.inf)
+
+
+def test_the_plots_mark_the_runs_that_ended_in_fault_apart_from_the_whole_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from afsmc_hil.sweep_plots import write_plots
+
+    legends: dict[str, list[str]] = {}
+    drawn: dict[str, list[float]] = {}
+    histogram_values: list[float] = []
+    hist = Axes.hist
+
+    def record(fig: Figure, path: Path, **_kwargs: Any) -> None:
+        legend = fig.axes[0].get_legend()
+        legends[Path(path).name] = [t.get_text() for t in legend.get_texts()] if legend else []
+        drawn[Path(path).name] = histogram_values[:]
+        histogram_values.clear()
+
+    def histogram(ax: Axes, values: list[float], *args: Any, **kwargs: Any) -> Any:
+        histogram_values.extend(values)
+        return hist(ax, values, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    monkeypatch.setattr(Axes, "hist", histogram)
+    spec = load_sweep_spec(spec_file(tmp_path))
+    others = {"disturbance.force_n.constant": 0.0, "initial_pose.x_m": 0.2}
+    rows = [
+        {**tracked("afsmc", 1.1, peak_torque_nm=0.4), "plant.chassis_mass_kg": 0.9, **others},
+        {
+            **faulted("afsmc", settle_time_s=0.02, peak_torque_nm=0.01),
+            "plant.chassis_mass_kg": 1.2,
+            **others,
+        },
+    ]
+    write_plots(tmp_path, rows, spec)
+    assert drawn["dist_peak_torque_nm.png"] == [0.4]
+    assert drawn["dist_settle_time_s.png"] == [1.1]
+    assert legends["dist_peak_torque_nm.png"] == ["afsmc (1 runs, 1 FAULT)"]
+    assert legends["peak_torque_nm_vs_plant_chassis_mass_kg.png"] == ["afsmc", "afsmc FAULT (1)"]
+    assert legends["settle_time_s_vs_plant_chassis_mass_kg.png"] == ["afsmc", "afsmc FAULT (1)"]
