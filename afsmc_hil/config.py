@@ -185,7 +185,11 @@ class SafetyConfig:
         0.5, "m", "a distance to the reference beyond this in RUNNING is a runaway", gt=0.0
     )
     stop_timeout_s: float = param(
-        0.5, "s", "time for the drivers to report IDLE after DISABLE in the safe stop", gt=0.0
+        0.5,
+        "s",
+        "time for the drivers to report IDLE after DISABLE in the safe stop; after a FAULT, "
+        "how long DISABLE is repeated until they answer not ENABLED",
+        gt=0.0,
     )
 
     def __post_init__(self) -> None:

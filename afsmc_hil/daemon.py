@@ -108,8 +108,10 @@ _COMMAND_RETRY_NS = 100_000_000
 STOPPING, DISABLE until both report IDLE."""
 
 
-_DRIVER_STATE_BITS = EncoderStatus.ENABLED | EncoderStatus.FAULT
-"""The bits of an ENCODER's status that say what state its driver is in."""
+_DRIVER_STATE_BITS = int(EncoderStatus.ENABLED | EncoderStatus.FAULT)
+"""The bits of an ENCODER's status that say what state its driver is in; plain ints, since an
+IntFlag's `&` runs enum code (about 1.4 us a driver, each cycle)."""
+_ENABLED_BITS = int(EncoderStatus.ENABLED)
 
 
 class _StopRequested(Exception):
@@ -747,7 +749,7 @@ class ControlDaemon:
                 # This cycle's ENCODER says at once what the next HEARTBEAT (up to 0.1 s, and
                 # one more if that is lost) would: a driver that rebooted (its count restarted
                 # at 0) or dropped into FAULT by itself must not be steered as if enabled.
-                if d.fresh and d.status & _DRIVER_STATE_BITS != EncoderStatus.ENABLED:
+                if d.fresh and int(d.status) & _DRIVER_STATE_BITS != _ENABLED_BITS:
                     raise DaemonFault(FaultCause.DRIVER_FAULT, self._encoder_problem(d))
 
     def _enable(self, now_ns: int) -> None:
