@@ -120,14 +120,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     link.add_argument(
         "--bitrate",
-        type=int,
+        type=_positive_int,
         metavar="BIT_S",
         help="CAN bit rate in bit/s, for the interfaces that set it (not socketcan, whose rate "
         "'ip link' sets, nor virtual)",
     )
     link.add_argument(
         "--serial-baud",
-        type=int,
+        type=_positive_int,
         metavar="BAUD",
         help=f"baud rate of --interface serial (default: {DEFAULT_SERIAL_BAUD})",
     )
@@ -380,6 +380,16 @@ def _rate_problem(value: float) -> str | None:
             "than the emulator takes"
         )
     return None
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{value} is not > 0")
+    return value
 
 
 def _node_id(text: str) -> int:

@@ -142,6 +142,16 @@ def test_sigint_stops_a_real_time_emulator_cleanly() -> None:
         (["--drop-probability", "1.5"], "--drop-probability: Faults.drop_probability"),
         (["--left-node-id", "40"], "--left-node-id: 40 is outside [1, 31]"),
         (["--left-node-id", "2"], "--left-node-id and --right-node-id are both 2"),
+        (["--interface", "pcan", "--bitrate", "-500000"], "argument --bitrate: -500000 is not > 0"),
+        (
+            # pyserial takes 0, which on a real tty is the hang-up rate (B0): DTR drops
+            ["--interface", "serial", "--channel", "/dev/ttyUSB0", "--serial-baud", "0"],
+            "argument --serial-baud: 0 is not > 0",
+        ),
+        (
+            ["--interface", "serial", "--channel", "/dev/ttyUSB0", "--serial-baud", "-9600"],
+            "argument --serial-baud: -9600 is not > 0",
+        ),
         (["--serial-pty", "--interface", "virtual"], "--serial-pty opens its own link"),
         (
             ["--mute-node-id", "9"],
