@@ -139,18 +139,19 @@ def test_a_command_ended_by_sigterm_or_sighup_leaves_a_complete_log(
     assert summary is not None and summary.statistics is not None  # closed, indexed
 
 
-def test_a_sigterm_while_the_log_is_closed_still_leaves_it_complete(
-    bench: Rig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("method", ["__init__", "close"], ids=["opened", "closed"])
+def test_a_sigterm_while_the_log_is_opened_or_closed_still_leaves_it_complete(
+    method: str, bench: Rig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     rig, _ = bench
     log = tmp_path / "scan.mcap"
-    close = recording.FrameRecorder.close
+    real = getattr(recording.FrameRecorder, method)
 
-    def close_while_signalled(self: recording.FrameRecorder) -> None:
+    def signalled(self: recording.FrameRecorder, *args: object) -> None:
         os.kill(os.getpid(), signal.SIGTERM)  # handled at once, in this thread
-        close(self)
+        real(self, *args)
 
-    monkeypatch.setattr(recording.FrameRecorder, "close", close_while_signalled)
+    monkeypatch.setattr(recording.FrameRecorder, method, signalled)
     # Outside the command a SIGTERM is noted, not the end of the test run.
     before = signal.signal(signal.SIGTERM, lambda signum, frame: None)
     try:
@@ -162,4 +163,3 @@ def test_a_sigterm_while_the_log_is_closed_still_leaves_it_complete(
     with log.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
-    assert summary.statistics.message_count > 0

@@ -194,21 +194,19 @@ def open_host(args: argparse.Namespace, argv: list[str]) -> Iterator[Host]:
     closed is raised once that is done."""
     signals = EndingSignals()
     with signals.installed():
-        with signals.deferred():
-            transport = open_bus(args)
-            recorder: FrameRecorder | None = None
-            try:
+        transport: Transport | None = None
+        recorder: FrameRecorder | None = None
+        try:
+            with signals.deferred():
+                transport = open_bus(args)
                 if args.log is not None:
                     recorder = FrameRecorder(args.log, argv)
-            except BaseException:
-                transport.close()
-                raise
-        try:
             yield Host(transport, timeout_s=args.timeout, recorder=recorder)
         finally:
             with signals.deferred():
                 try:
-                    transport.close()
+                    if transport is not None:
+                        transport.close()
                 finally:
                     if recorder is not None:
                         recorder.close()
