@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from unittest.mock import ANY
 
 import pytest
 
@@ -62,3 +63,26 @@ def test_a_driver_whose_heartbeats_stop_shows_no_heartbeat_rate_a_second_later(
     assert last_left["heartbeat_hz"] == 0  # silent for two seconds by now
     assert last_left["encoder_hz"] > 0  # it still answers SYNC
     assert last_right["heartbeat_hz"] > 0
+
+
+def test_monitor_shows_a_wheel_speed_at_the_encoder_limit_as_a_bound(bench: Rig) -> None:
+    rig, _ = bench
+    # The emulated robot has no friction: spun past 32.767 rad/s, the wheel stays that fast.
+    spun = rig.run(
+        "spin", "1", "--torque", "0.3", "--seconds", "1", "--yes", "--watchdog-ms", "100"
+    )
+    assert spun.code == 0, spun.err
+    result = rig.run("monitor", "--once")
+    assert result.code == 0, result.err
+    assert result.out.strip().splitlines()[1].split()[:5] == ["1", "IDLE", "-", ANY, ">=32.767"]
+    shown = rig.run("monitor", "--once", "--json")
+    left = json.loads(shown.out.splitlines()[-1])["drivers"][0]
+    assert (left["node_id"], left["speed_rad_s"], left["speed_at_limit"]) == (1, 32.767, True)
+
+
+def test_monitor_shows_a_wheel_at_rest_with_its_measured_speed(bench: Rig) -> None:
+    rig, _ = bench
+    result = rig.run("monitor", "--once", "--json")
+    assert result.code == 0, result.err
+    drivers = json.loads(result.out.splitlines()[-1])["drivers"]
+    assert [(d["speed_rad_s"], d["speed_at_limit"]) for d in drivers] == [(0.0, False)] * 2

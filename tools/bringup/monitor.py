@@ -2,10 +2,12 @@
 
 Per driver: state, fault, position counts, wheel speed, HEARTBEAT and ENCODER frame rates (over
 the last second, so a driver that stops sending shows 0 within a second), E2E rejections of its
-ENCODER frames (CRC and others) and the TORQUE rejections it reports. Drivers answer SYNC with
-ENCODER, so the monitor sends SYNC at `--sync-hz` (50 Hz) and no TORQUE: it is the bus's host
-while it runs. With `--sync-hz 0` it only listens (next to a running daemon, which then is the
-host): it sends nothing at all, so it finds drivers by their HEARTBEAT only.
+ENCODER frames (CRC and others) and the TORQUE rejections it reports. A wheel speed at the
+ENCODER signal's limit, where it saturates, shows as `>=32.767` or `<=-32.768` (`speed_at_limit`
+in `--json`): the wheel may be faster. Drivers answer SYNC with ENCODER, so the monitor sends
+SYNC at `--sync-hz` (50 Hz) and no TORQUE: it is the bus's host while it runs. With
+`--sync-hz 0` it only listens (next to a running daemon, which then is the host): it sends
+nothing at all, so it finds drivers by their HEARTBEAT only.
 `--duration S` stops after S seconds, `--once` prints one table after one refresh period;
 `--json` prints one JSON object per refresh, one per line. A NODE named on the command line that
 sends neither HEARTBEAT nor ENCODER within 0.3 s, nor answers a READ (not sent with
@@ -27,6 +29,7 @@ from typing import Any
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
 from firmware_protocol.ids import ENCODER_BASE
 
+from .cycle import at_speed_limit
 from .errors import BringupError, DriverTimeout
 from .host import Host, node_id_arg, positive_float
 from .motion_options import RATE_MAX_HZ
@@ -177,6 +180,9 @@ class Monitor:
                     "fault": None if heartbeat is None else heartbeat.fault_code.name,
                     "position_counts": None if encoder is None else encoder.position_counts,
                     "speed_rad_s": None if encoder is None else encoder.speed_rad_s,
+                    "speed_at_limit": None
+                    if encoder is None
+                    else at_speed_limit(encoder.speed_rad_s),
                     "heartbeat_hz": rate_hz(row.heartbeat_times_s, now_s, elapsed_s),
                     "encoder_hz": rate_hz(row.encoder_times_s, now_s, elapsed_s),
                     "e2e_crc_rejects": row.e2e_crc,
@@ -185,6 +191,16 @@ class Monitor:
                 }
             )
         return out
+
+
+def speed_text(speed_rad_s: float | None) -> str:
+    """A wheel speed of the table; one at the ENCODER limit as a bound (the wheel may be
+    faster)."""
+    if speed_rad_s is None:
+        return "-"
+    if at_speed_limit(speed_rad_s):
+        return f"{'>=' if speed_rad_s > 0 else '<='}{speed_rad_s:.3f}"
+    return f"{speed_rad_s:.3f}"
 
 
 def render(rows: list[dict[str, Any]]) -> str:
@@ -199,7 +215,7 @@ def render(rows: list[dict[str, Any]]) -> str:
                 opt(r["state"]),
                 "-" if r["fault"] in (None, "NONE") else r["fault"],
                 opt(r["position_counts"]),
-                opt(r["speed_rad_s"], "{:.3f}"),
+                speed_text(r["speed_rad_s"]),
                 f"{r['heartbeat_hz']:.1f}",
                 f"{r['encoder_hz']:.1f}",
                 r["e2e_crc_rejects"],
