@@ -27,7 +27,7 @@ import numpy as np
 
 from afsmc_hil.config import parse_config
 from afsmc_hil.daemon import DaemonState
-from afsmc_hil.errors import AfsmcHilError, ScenarioError
+from afsmc_hil.errors import AfsmcHilError, ConfigError, ScenarioError
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.scenario import parse_scenario, read_scenario_table
 from afsmc_hil.sweep_spec import (
@@ -260,10 +260,22 @@ class DaskExecutor:
     """Runs on an existing Dask distributed scheduler (`distributed.Client(address)`)."""
 
     def __init__(self, address: str) -> None:
-        from distributed import Client  # only a Dask sweep needs it
-
+        if not address.strip():
+            # an unset variable (--dask "$SCHEDULER"): not a local pool in its place
+            raise ConfigError("--dask: expected a scheduler address (tcp://HOST:PORT), got ''")
+        try:
+            from distributed import Client  # only a Dask sweep needs it
+        except ImportError:
+            raise AfsmcHilError(
+                "--dask needs the distributed package, which is not installed here: "
+                "pip install 'afsmc-hil[dask]'"
+            ) from None
         try:
             self.client = Client(address, timeout=CONNECT_TIMEOUT_S)  # type: ignore[no-untyped-call]
+        except ValueError as exc:  # no port, an unknown scheme, a malformed host
+            raise ConfigError(
+                f"--dask {address}: not a scheduler address (tcp://HOST:PORT): {exc}"
+            ) from None
         except (OSError, TimeoutError) as exc:
             raise AfsmcHilError(
                 f"--dask {address}: no Dask scheduler answers there ({exc})"

@@ -96,7 +96,7 @@ def add_parsers(commands: Any) -> None:
 
 
 def _executor(args: argparse.Namespace) -> Executor:
-    if args.dask:
+    if args.dask is not None:
         return DaskExecutor(args.dask)
     if args.jobs is not None:
         if args.jobs < 1:

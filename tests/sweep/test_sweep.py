@@ -11,6 +11,7 @@ import os
 import re
 import signal
 import socket
+import sys
 import textwrap
 import tomllib
 from collections.abc import Callable, Generator, Iterable
@@ -123,6 +124,52 @@ def test_a_dask_address_where_no_scheduler_answers_is_one_error_naming_it(
     monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 1)
     with pytest.raises(AfsmcHilError, match=f"--dask {address}: no Dask scheduler answers"):
         sweep_module.DaskExecutor(address)
+
+
+@pytest.mark.parametrize(
+    ("address", "why"),
+    [
+        ("scheduler-host", "missing port number in address 'scheduler-host'"),
+        ("http://127.0.0.1:8786", "unknown address scheme 'http'"),
+    ],
+)
+def test_a_dask_address_that_is_not_one_is_bad_usage_naming_it(
+    address: str, why: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--dask", address]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"afsmc-hil: error: --dask {address}: not a scheduler address")
+    assert why in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_an_empty_dask_address_is_bad_usage_not_a_local_sweep(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    tune = '[[tune.gain]]\nkey = "controller.sliding.surface_gain_per_s"\nlow = 3.0\nhigh = 12.0\n'
+    assert main(["tune", str(spec_file(tmp_path, SPEC + tune)), "--dask", ""]) == 2
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--dask", ""]) == 2
+    assert (
+        capsys.readouterr().err.splitlines()
+        == ["afsmc-hil: error: --dask: expected a scheduler address (tcp://HOST:PORT), got ''"] * 2
+    )
+    assert not out.exists()
+
+
+def test_a_dask_sweep_without_distributed_installed_says_which_extra_to_install(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    out = tmp_path / "out"
+    address = "tcp://127.0.0.1:8786"
+    assert main(["sweep", str(spec_file(tmp_path)), "--out", str(out), "--dask", address]) == 1
+    assert capsys.readouterr().err == (
+        "afsmc-hil: error: --dask needs the distributed package, which is not installed here: "
+        "pip install 'afsmc-hil[dask]'\n"
+    )
 
 
 def test_a_broken_bound_or_an_error_is_a_failed_row_with_its_reason(tmp_path: Path) -> None:
