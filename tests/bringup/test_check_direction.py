@@ -36,6 +36,22 @@ def test_check_direction_passes_on_a_robot_wired_right(bench: tuple[Bench, Robot
     assert all(e["forward"] and e["speed_change_rad_s"] > 0 for e in json.loads(result.out))
 
 
+def test_a_wheel_turning_at_the_encoder_speed_limit_is_named_as_such(
+    bench: tuple[Bench, RobotEmulator],
+) -> None:
+    rig, _ = bench
+    # The emulated robot has no friction: spun past 32.767 rad/s, the wheel stays that fast.
+    spun = rig.run("spin", "1", "--torque", "0.3", "--seconds", "1", "--yes", *SLACK)
+    assert spun.code == 0, spun.err
+    result = rig.run("check-direction", "--yes", *SLACK)
+    assert result.code == 1
+    assert result.err.strip().splitlines()[-1] == (
+        "afsmc-bringup: error: node 1: the wheel turns at the ENCODER speed limit "
+        "(32.767 rad/s), where a change of speed does not show: wait until it has slowed "
+        "down (or stop it), then check again"
+    )
+
+
 def test_check_direction_refuses_without_yes(bench: tuple[Bench, RobotEmulator]) -> None:
     rig, _ = bench
     assert rig.run("check-direction").code == 2

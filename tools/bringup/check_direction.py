@@ -10,7 +10,8 @@ would fix it; `--fix motor` (the wheel turned backward) or `--fix encoder` (it t
 flips that parameter, checks again and saves. There is no default: flipping the wrong one also
 gives forward counts, with a wheel that now turns backward, so the check cannot catch it. If
 that second check does not end forward (an error, a stop signal, or still backward), the
-parameter is written back as it was and nothing is saved.
+parameter is written back as it was and nothing is saved. A wheel already turning at the
+ENCODER speed limit (a change of speed does not show there) is an error saying so.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 
 from firmware_protocol import position_delta_counts
 
+from .cycle import at_speed_limit
 from .errors import BringupError
 from .host import Host, positive_float
 from .motion_options import (
@@ -97,6 +99,12 @@ def response(host: Host, node_id: int, args: argparse.Namespace) -> tuple[int, f
     moved = position_delta_counts(measured[-1].position_counts, measured[0].position_counts)
     speed_change = measured[-1].speed_rad_s - measured[0].speed_rad_s
     if abs(speed_change) < MIN_SPEED_CHANGE_RAD_S:
+        if any(at_speed_limit(m.speed_rad_s) for m in (measured[0], measured[-1])):
+            raise BringupError(
+                f"node {node_id}: the wheel turns at the ENCODER speed limit "
+                f"({measured[-1].speed_rad_s:g} rad/s), where a change of speed does not "
+                "show: wait until it has slowed down (or stop it), then check again"
+            )
         raise BringupError(
             f"node {node_id}: wheel speed changed by {speed_change:.3f} rad/s under "
             f"{args.torque:g} N m: too little to tell; is the wheel free? try a larger --torque"
