@@ -5,6 +5,7 @@ a wheel pair that is one driver, or drivers on the wrong wheels are refused befo
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections.abc import Iterator
@@ -14,12 +15,14 @@ import pytest
 
 from firmware_protocol import (
     COMMAND_ID,
+    SYNC_ID,
     TORQUE_ID,
     Command,
     CommandCode,
     DriverState,
     FaultCode,
     Frame,
+    Sync,
     Torque,
 )
 from sim_device.emulator import RobotEmulator
@@ -114,6 +117,37 @@ def test_a_host_that_stalls_near_the_end_of_a_spin_commands_no_torque_past_it(
         frames = heard(bus)
     assert result.code == 0, result.err
     assert max(driven) < 80  # the stall ends the spin: no cycle of torque after it
+    assert_stopped_safely(frames, emulator, 1)
+
+
+def test_after_a_stall_of_sixteen_periods_the_drivers_take_the_next_torque(
+    bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, emulator = bench
+    step = cycle.Motion.step
+    stalled: list[int] = []
+
+    def stall_once(self: cycle.Motion, left_nm: float, right_nm: float) -> cycle.Sample:
+        sample = step(self, left_nm, right_nm)
+        if sample.k - self.started_k >= 5 and not stalled:
+            assert sample.torque_sent_s is not None
+            stalled.append(sample.k)
+            # Into the 16th period after this cycle's deadline: the next deadline still ahead
+            # is then 16 periods on, where the E2E counter (k mod 16) is this cycle's again.
+            period_s = self.loop.period_s
+            time.sleep((sample.k + 15.5) * period_s - sample.torque_sent_s)
+        return sample
+
+    monkeypatch.setattr(cycle.Motion, "step", stall_once)
+    slow = ("--rate-hz", "50", "--watchdog-ms", "1000")  # a stall of 0.3 s, no watchdog FAULT
+    with listener(rig.channel) as bus:
+        result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "0.8", "--yes", *slow)
+        frames = heard(bus)
+    assert result.code == 0, result.err
+    counters = [Sync.decode(f).counter for f in frames if f.arbitration_id == SYNC_ID]
+    assert all((b - a) % 16 != 0 for a, b in itertools.pairwise(counters))
+    scanned = json.loads(rig.run("scan", "--json").out)
+    assert scanned[0]["node_id"] == 1 and scanned[0]["torque_rejects"] == 0
     assert_stopped_safely(frames, emulator, 1)
 
 

@@ -158,10 +158,15 @@ class CycleLoop:
 
     def _deadline_index(self, now_s: float) -> int:
         """The deadline the cycle that starts at `now_s` runs at: the next one in order, or,
-        when that one is a period gone already, the next one still ahead (the overrun skips)."""
+        when that one is a period gone already, the next one still ahead (the overrun skips),
+        but never one whose E2E counter (k mod 16) is the last cycle's: a repeated counter is
+        rejected, the ENCODERs by the host and the TORQUE by the drivers (PROTOCOL.md 7.2)."""
         if self._t0_s is None or now_s <= self._t0_s + (self._k + 1) * self.period_s:
             return self._k
-        return int((now_s - self._t0_s) / self.period_s) + 1
+        k = int((now_s - self._t0_s) / self.period_s) + 1
+        if (k - (self._k - 1)) % 16 == 0:
+            k += 1
+        return k
 
     def _wait_until(self, t_s: float) -> None:
         """Read (and note) whatever arrives until `t_s`; an ENCODER of a node of the loop is
