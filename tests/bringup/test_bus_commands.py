@@ -7,11 +7,15 @@ import json
 import time
 from pathlib import Path
 
-from firmware_protocol import DriverState, FaultCode
+import pytest
+
+from firmware_protocol import COMMAND_ID, Command, CommandCode, DriverState, FaultCode, Frame
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tools.bringup.host import Host
 
 Rig = tuple[Bench, RobotEmulator]
+REBOOT = CommandCode.REBOOT
 
 
 def test_scan_lists_both_drivers_with_state_and_versions(bench: Rig) -> None:
@@ -180,6 +184,42 @@ def test_reboot_after_set_node_id_without_reboot_finds_the_driver_under_its_new_
     rebooted = rig.run("reboot", "5", "--json")
     assert rebooted.code == 0, rebooted.err
     assert [(d["node_id"], d.get("old_node_id")) for d in json.loads(rebooted.out)] == [(5, None)]
+
+
+def test_a_reboot_that_does_not_happen_says_the_driver_did_not_restart(
+    bench: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig, _ = bench
+    send_frame = Host.send_frame
+
+    def reboot_lost(self: Host, frame: Frame) -> None:
+        if frame.arbitration_id != COMMAND_ID or Command.decode(frame).command != REBOOT:
+            send_frame(self, frame)
+
+    monkeypatch.setattr(Host, "send_frame", reboot_lost)  # the REBOOT lost on the bus
+    result = rig.run("reboot", "2")
+    assert result.code == 1
+    assert result.err.strip() == (
+        "afsmc-bringup: error: node 2 did not restart on REBOOT within 1.5 s: "
+        "its HEARTBEATs still say IDLE"
+    )
+
+
+def test_reboot_of_every_driver_names_the_one_enabled_and_reboots_the_others(
+    bench: Rig,
+) -> None:
+    rig, emulator = bench
+    assert rig.run("params", "set", "1", "watchdog_timeout_ms", "1000").code == 0
+    assert rig.run("enable", "1").code == 0  # ENABLED for a second without TORQUE
+    boots = emulator.drivers[2].counters.boots
+    result = rig.run("reboot", "all")
+    assert result.code == 1
+    assert result.err.strip() == (
+        "afsmc-bringup: error: node 1: REBOOT left it in ENABLED, not IDLE or FAULT; "
+        "REBOOT is ignored while ENABLED: disable it first"
+    )
+    assert emulator.drivers[2].counters.boots == boots + 1
+    assert emulator.drivers[2].state is DriverState.IDLE
 
 
 def test_set_node_id_refuses_an_id_in_use(bench: Rig) -> None:

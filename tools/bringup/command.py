@@ -100,14 +100,18 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
             continue
         if node_id != BROADCAST_NODE_ID and message.node_id not in answers_to:
             continue
-        last[message.node_id] = message
         if verb.command is CommandCode.REBOOT and message.state is S.BOOT:
             booted.add(message.node_id)
+        elif verb.command is CommandCode.REBOOT and message.node_id not in booted:
+            # Ignored while ENABLED: that answer is the outcome, whatever follows (a watchdog
+            # FAULT). Any other is a heartbeat sent before the reboot.
+            previous = last.get(message.node_id)
+            if previous is None or previous.state is not S.ENABLED:
+                last[message.node_id] = message
+            if message.state is S.ENABLED and node_id != BROADCAST_NODE_ID:
+                break
             continue
-        if verb.command is CommandCode.REBOOT and message.node_id not in booted:
-            if message.state is S.ENABLED:
-                break  # ignored while ENABLED
-            continue  # a heartbeat sent before the reboot
+        last[message.node_id] = message
         if message.state in verb.expected:
             reached[message.node_id] = message
             if node_id != 0:
@@ -120,10 +124,10 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
             raise BringupError(
                 f"node {node_id} did not answer {verb.command.name} within {timeout_s:g} s"
             )
-        raise BringupError(_refused(verb, seen))
+        raise BringupError(_refused(verb, seen, timeout_s))
     refused = [h for n, h in last.items() if n not in reached]
     if refused:
-        raise BringupError("; ".join(_refused(verb, h) for h in refused))
+        raise BringupError("; ".join(_refused(verb, h, timeout_s) for h in refused))
     if not reached:
         raise BringupError(f"no driver answered {verb.command.name} within {timeout_s:g} s")
     return reached
@@ -139,14 +143,22 @@ def next_boot_id(host: Host, node_id: int) -> int:
         return node_id
 
 
-def _refused(verb: Verb, heartbeat: Heartbeat) -> str:
+def _refused(verb: Verb, heartbeat: Heartbeat, timeout_s: float) -> str:
     wanted = " or ".join(s.name for s in verb.expected)
     fault = "" if heartbeat.fault_code.name == "NONE" else f" ({heartbeat.fault_code.name})"
+    if verb.command is CommandCode.REBOOT and heartbeat.state in verb.expected:
+        # Heard only in HEARTBEATs from before the reboot: no BOOT followed.
+        return (
+            f"node {heartbeat.node_id} did not restart on REBOOT within {timeout_s:g} s: "
+            f"its HEARTBEATs still say {heartbeat.state.name}{fault}"
+        )
     hint = ""
     if verb.command is CommandCode.ENABLE and heartbeat.state is S.FAULT:
         hint = "; run clear-faults first"
     elif verb.command is CommandCode.CLEAR_FAULTS:
         hint = "; the fault condition remains"
+    elif verb.command is CommandCode.REBOOT and heartbeat.state is S.ENABLED:
+        hint = "; REBOOT is ignored while ENABLED: disable it first"
     return (
         f"node {heartbeat.node_id}: {verb.command.name} left it in "
         f"{heartbeat.state.name}{fault}, not {wanted}{hint}"
