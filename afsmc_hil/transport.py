@@ -121,7 +121,7 @@ class CanTransport:
         self._virtual: VirtualBus | None = None
         if (
             isinstance(bus, VirtualBus)
-            and isinstance(getattr(bus, "queue", None), queue.Queue)
+            and type(getattr(bus, "queue", None)) is queue.Queue
             and isinstance(getattr(bus.queue, "queue", None), deque)
             and isinstance(getattr(bus, "channel", None), list)
             and isinstance(getattr(bus, "_open", None), bool)
@@ -198,18 +198,45 @@ class CanTransport:
             message = _FrameMessage.of(
                 arbitration_id, data, timestamp, channel, receiver is not own
             )
+            if receiver.maxsize <= 0:
+                _put_unbounded(receiver, message)
+                continue
             try:
                 receiver.put(message)
             except Exception as exc:  # a receiver's bounded queue that stays full
                 raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: {exc}") from exc
 
 
+# python-can's virtual bus keeps each receiver's messages in a queue.Queue, unbounded unless
+# made with rx_queue_size. For an unbounded one these two do what its put and get_nowait do
+# (the same lock, deque and wake-up of a waiting get) in a third of their time: those go
+# through Condition objects written in Python, and get wakes the senders a full queue holds
+# up, which an unbounded one never has.
+
+
+def _put_unbounded(inbox: queue.Queue[can.Message], message: can.Message) -> None:
+    with inbox.mutex:
+        inbox.queue.append(message)
+        inbox.unfinished_tasks += 1
+        inbox.not_empty.notify()
+
+
 def _take_virtual(bus: VirtualBus, timeout_s: float | None) -> can.Message | None:
     """VirtualBus.recv without BusABC.recv's generic steps: the next message of its queue."""
+    inbox = bus.queue
+    if inbox.maxsize <= 0:
+        waiting = inbox.queue
+        if waiting:
+            with inbox.mutex:
+                if waiting:
+                    message: can.Message = waiting.popleft()
+                    return message
+        if timeout_s == 0:
+            return None
     try:
         if timeout_s == 0:
-            return bus.queue.get_nowait()
-        return bus.queue.get(timeout=timeout_s)
+            return inbox.get_nowait()
+        return inbox.get(timeout=timeout_s)
     except queue.Empty:
         return None
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import select
+import threading
 import time
 import uuid
 
@@ -124,6 +125,44 @@ def test_a_virtual_receive_stamps_the_frame_with_its_send_time() -> None:
         assert b.recv(1.0) == Frame(0x001, b"\x07")
         assert isinstance(b, CanTransport) and b.rx_timestamp_s is not None
         assert before <= b.rx_timestamp_s <= after
+    finally:
+        a.close()
+        b.close()
+
+
+def test_a_waiting_virtual_receive_wakes_up_for_a_frame_sent_meanwhile() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    sender = open_transport("virtual", channel)
+    receiver = open_transport("virtual", channel)
+    got: list[Frame | None] = []
+    waiting = threading.Thread(target=lambda: got.append(receiver.recv(30.0)))
+    try:
+        waiting.start()
+        time.sleep(0.05)  # most likely blocked in the receive by now; either way it must get it
+        sender.send(Frame(0x041, b"\x09"))
+        waiting.join(timeout=20.0)
+        assert not waiting.is_alive(), "the receive did not wake up for the frame"
+        assert got == [Frame(0x041, b"\x09")]
+    finally:
+        sender.close()
+        receiver.close()
+
+
+def test_virtual_buses_with_bounded_receive_queues_exchange_frames() -> None:
+    channel = f"t-{uuid.uuid4()}"
+    a = CanTransport(can.Bus(interface="virtual", channel=channel, rx_queue_size=4))
+    b = CanTransport(can.Bus(interface="virtual", channel=channel, rx_queue_size=4))
+    try:
+        for i in range(3):
+            a.send(Frame(0x010 + i, bytes([i])))
+        assert [b.recv(0.0) for _ in range(4)] == [
+            Frame(0x010, b"\x00"),
+            Frame(0x011, b"\x01"),
+            Frame(0x012, b"\x02"),
+            None,
+        ]
+        b.send(Frame(0x020, b""))
+        assert a.recv(1.0) == Frame(0x020, b"")
     finally:
         a.close()
         b.close()
