@@ -139,27 +139,40 @@ def test_a_command_ended_by_sigterm_or_sighup_leaves_a_complete_log(
     assert summary is not None and summary.statistics is not None  # closed, indexed
 
 
-@pytest.mark.parametrize("method", ["__init__", "close"], ids=["opened", "closed"])
-def test_a_sigterm_while_the_log_is_opened_or_closed_still_leaves_it_complete(
-    method: str, bench: Rig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize(
+    ("method", "signum", "ending"),
+    [
+        ("__init__", signal.SIGTERM, "stopped by SIGTERM"),
+        ("close", signal.SIGTERM, "stopped by SIGTERM"),
+        ("close", signal.SIGINT, "interrupted"),  # a second Ctrl-C, say
+    ],
+    ids=["SIGTERM-opened", "SIGTERM-closed", "SIGINT-closed"],
+)
+def test_a_signal_while_the_log_is_opened_or_closed_still_leaves_it_complete(
+    method: str,
+    signum: signal.Signals,
+    ending: str,
+    bench: Rig,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     rig, _ = bench
     log = tmp_path / "scan.mcap"
     real = getattr(recording.FrameRecorder, method)
 
     def signalled(self: recording.FrameRecorder, *args: object) -> None:
-        os.kill(os.getpid(), signal.SIGTERM)  # handled at once, in this thread
+        os.kill(os.getpid(), signum)  # handled at once, in this thread
         real(self, *args)
 
     monkeypatch.setattr(recording.FrameRecorder, method, signalled)
-    # Outside the command a SIGTERM is noted, not the end of the test run.
-    before = signal.signal(signal.SIGTERM, lambda signum, frame: None)
+    # Outside the command the signal is noted, not the end of the test run.
+    before = signal.signal(signum, lambda signum, frame: None)
     try:
         result = rig.run("scan", "--log", str(log))
     finally:
-        signal.signal(signal.SIGTERM, before)
-    assert result.code == 143, result.err
-    assert result.err.strip().splitlines()[-1] == "afsmc-bringup: stopped by SIGTERM"
+        signal.signal(signum, before)
+    assert result.code == 128 + signum, result.err
+    assert result.err.strip().splitlines()[-1] == f"afsmc-bringup: {ending}"
     with log.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None

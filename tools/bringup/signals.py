@@ -4,8 +4,9 @@
 `--log` file without the index and footer that make it readable. `EndingSignals` makes them
 raise `Interrupted` instead, as Ctrl-C raises KeyboardInterrupt, for the whole of a command,
 so that the log is closed on the way out and the command exits 143 or 129. While the log is
-opened or closed (`deferred`), a signal is held and raised once that is done: a log is never
-left half written. A motion sets handlers of its own inside (`cycle.stop_signals_set`).
+opened or closed (`deferred`), a signal, Ctrl-C too (a second Ctrl-C while a monitor closes
+its log), is held and raised once that is done: a log is never left half written. A motion
+sets handlers of its own inside (`cycle.stop_signals_set`).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 
-ENDING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
-"""`kill` and a lost terminal; Ctrl-C (SIGINT) raises KeyboardInterrupt already."""
+ENDING_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""Ctrl-C (a KeyboardInterrupt, as Python's own handler raises), `kill` and a lost terminal
+(`Interrupted`)."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -35,7 +37,8 @@ class Interrupted(KeyboardInterrupt):
 
 
 class EndingSignals:
-    """SIGTERM and SIGHUP as `Interrupted` while `installed`, held while `deferred`."""
+    """SIGINT as KeyboardInterrupt, SIGTERM and SIGHUP as `Interrupted` while `installed`;
+    each held while `deferred`."""
 
     def __init__(self) -> None:
         self._deferring = 0
@@ -46,7 +49,7 @@ class EndingSignals:
             if self._pending is None:
                 self._pending = signum
             return
-        raise Interrupted(signum)
+        _raise(signum)
 
     @contextmanager
     def installed(self) -> Iterator[None]:
@@ -69,8 +72,8 @@ class EndingSignals:
 
     @contextmanager
     def deferred(self) -> Iterator[None]:
-        """A signal while inside is raised as `Interrupted` at the end, once what is inside
-        is done (unless it failed: its error goes on)."""
+        """A signal while inside is raised at the end, once what is inside is done (unless it
+        failed: its error goes on)."""
         self._deferring += 1
         try:
             yield
@@ -78,4 +81,10 @@ class EndingSignals:
             self._deferring -= 1
         if not self._deferring and self._pending is not None:
             signum, self._pending = self._pending, None
-            raise Interrupted(signum)
+            _raise(signum)
+
+
+def _raise(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Interrupted(signum)
