@@ -113,6 +113,9 @@ _DRIVER_STATE_BITS = int(EncoderStatus.ENABLED | EncoderStatus.FAULT)
 IntFlag's `&` runs enum code (about 1.4 us a driver, each cycle)."""
 _ENABLED_BITS = int(EncoderStatus.ENABLED)
 
+_SYNC_FRAMES = tuple(Sync(counter).encode() for counter in range(256))
+"""The SYNC frame of each counter value, made once: the first thing each cycle sends."""
+
 
 class _StopRequested(Exception):
     """A stop was requested before the cycles began."""
@@ -536,7 +539,7 @@ class ControlDaemon:
             self._cycle, self._deadline = k, deadline
             self._pending_true = None
             t_a = perf()
-            self._send(Sync(k & 0xFF).encode(), wake)
+            self._send(_SYNC_FRAMES[k & 0xFF], wake)
             t_b = perf()
             for d in self.drivers:
                 d.fresh = False
