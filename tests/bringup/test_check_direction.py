@@ -52,6 +52,22 @@ def test_a_wheel_turning_at_the_encoder_speed_limit_is_named_as_such(
     )
 
 
+def test_a_missing_or_faulted_driver_is_named_before_either_wheel_turns(
+    bench: tuple[Bench, RobotEmulator],
+) -> None:
+    rig, emulator = bench
+    missing = rig.run("check-direction", "--yes", "--right", "7", *SLACK)
+    assert missing.code == 1
+    assert missing.err.strip() == (
+        "afsmc-bringup: error: node 7 did not answer with a HEARTBEAT within 1.2 s"
+    )
+    assert rig.run("estop", "2").code == 0
+    faulted = rig.run("check-direction", "--yes", *SLACK)
+    assert faulted.code == 1
+    assert "node 2 is in FAULT (EMERGENCY_STOP): run clear-faults first" in faulted.err
+    assert emulator.drivers[1].counters.commands == 0  # never enabled
+
+
 def test_check_direction_refuses_without_yes(bench: tuple[Bench, RobotEmulator]) -> None:
     rig, _ = bench
     assert rig.run("check-direction").code == 2

@@ -11,7 +11,8 @@ flips that parameter, checks again and saves. There is no default: flipping the 
 gives forward counts, with a wheel that now turns backward, so the check cannot catch it. If
 that second check does not end forward (an error, a stop signal, or still backward), the
 parameter is written back as it was and nothing is saved. A wheel already turning at the
-ENCODER speed limit (a change of speed does not show there) is an error saying so.
+ENCODER speed limit (a change of speed does not show there) is an error saying so. Both
+drivers must be there, IDLE and compatible, before the first wheel turns.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any
 
 from firmware_protocol import position_delta_counts
 
-from .cycle import at_speed_limit
+from .cycle import at_speed_limit, ready_heartbeat
 from .errors import BringupError
 from .host import Host, positive_float
 from .motion_options import (
@@ -113,6 +114,10 @@ def response(host: Host, node_id: int, args: argparse.Namespace) -> tuple[int, f
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
+    for node_id in (args.left, args.right):
+        # Both drivers there and ready before either wheel turns: one that is missing or in
+        # FAULT would end the check after the other wheel had turned for nothing.
+        ready_heartbeat(host, node_id)
     results: list[dict[str, Any]] = []
     for side, node_id in (("left", args.left), ("right", args.right)):
         moved, speed_change = response(host, node_id, args)
