@@ -45,6 +45,8 @@ Pure computation, no I/O except `load_sweep_spec`.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import itertools
 import math
 import tomllib
@@ -259,16 +261,33 @@ def effective_value(scenario: Scenario, key: str, *, where: str) -> float:
 
 
 def scenario_number(scenario: Scenario, key: str, *, where: str) -> int | float:
-    """The number (an int for an integer key) at a dotted key of a parsed scenario."""
+    """The number (an int for an integer key) at a dotted key of a parsed scenario. Only the
+    keys a scenario file has count: a figure derived from them (`robot.mass_kg`) cannot be set,
+    and would fail every run."""
     node: Any = scenario
-    try:
-        for part in key.split("."):
-            node = node[int(part)] if part.isdigit() else getattr(node, part)
-    except (AttributeError, IndexError, KeyError, TypeError):
-        node = None
+    for part in key.split("."):
+        if part.isdigit() and isinstance(node, tuple | list) and int(part) < len(node):
+            node = node[int(part)]
+        elif dataclasses.is_dataclass(node) and part in _file_keys(node):
+            node = getattr(node, part)
+        else:
+            if dataclasses.is_dataclass(node) and isinstance(
+                getattr(type(node), part, None), property | functools.cached_property
+            ):
+                raise SweepSpecError(
+                    f"{where}: {key} is derived from other keys of the scenario "
+                    f"{scenario.name}, not one of them: vary those it is made of"
+                )
+            node = None
+            break
     if isinstance(node, bool) or not isinstance(node, int | float):
         raise SweepSpecError(f"{where}: {key} is not a number of the scenario {scenario.name}")
     return node
+
+
+def _file_keys(node: Any) -> set[str]:
+    """The fields of a parsed scenario's table that its file sets (not those computed)."""
+    return {f.name for f in dataclasses.fields(node) if f.init}
 
 
 def set_dotted(doc: dict[str, Any], key: str, value: float, *, source: str) -> None:

@@ -268,6 +268,21 @@ def test_the_shipped_robustness_spec_is_valid() -> None:
             "values = [0.1]\n",
             "key 'vary[3].key': disturbance.force_n.sines.0.amplitude is not a number",
         ),
+        (
+            # the robot's whole mass is the chassis' and the wheels': no file sets it
+            '[[vary]]\nkey = "robot.mass_kg"\ndistribution = "uniform"\nlow = 1.0\nhigh = 1.2\n',
+            "key 'vary[3].key': robot.mass_kg is derived from other keys of the scenario "
+            "paper-circle, not one of them",
+        ),
+        (
+            '[[vary]]\nkey = "plant.translational_inertia_kg"\ndistribution = "grid"\n'
+            "values = [1.2]\n",
+            "key 'vary[3].key': plant.translational_inertia_kg is derived from other keys",
+        ),
+        (
+            '[[vary]]\nkey = "reference._speed_m_s"\ndistribution = "grid"\nvalues = [0.2]\n',
+            "key 'vary[3].key': reference._speed_m_s is not a number of the scenario",
+        ),
     ],
 )
 def test_a_varied_key_the_scenario_does_not_have_is_one_error_before_any_run(
