@@ -7,7 +7,8 @@ and the child does the JSON, compression and file I/O on another core without ta
 loop's GIL. A record of at most PIPE_BUF bytes is written atomically or not at all.
 
 `InlineLogSink` writes in the caller's thread. The lockstep loop uses it: simulated time does
-not pass while the disk is busy, so waiting costs nothing there and nothing is ever dropped.
+not pass while the disk is busy, so waiting costs nothing there and nothing is dropped, unless
+the disk fails: then, as with a writer process that dies, the rest of the run's records are.
 
 The sink waits for the child to report its file open before the loop starts: the child's
 start-up (imports, the file's header) then takes no CPU from the first cycles, and a file that
@@ -75,29 +76,42 @@ def _clip(record: Record) -> Record:
 
 
 class InlineLogSink:
-    """Writes every record at once, in the caller's thread. Never drops: a record that cannot
-    be written (the log disk full) is a LogSinkError."""
+    """Writes every record at once, in the caller's thread. A record that cannot be written (the
+    log disk full) ends the writing, as a writer process that fails does: it and every record
+    after it are dropped and counted, the run goes on to its own end, and `close` is a
+    LogSinkError saying why."""
 
     def __init__(self, writer: RunLogWriter) -> None:
         self._writer = writer
+        self._failure: OSError | None = None
         self.drops = 0
 
     def put(self, record: Record) -> bool:
-        try:
-            self._writer.write(record)
-        except OSError as exc:
-            raise LogSinkError(f"cannot write the run log: {exc}") from exc
-        return True
+        return self.put_batch([record])
 
     def put_batch(self, records: list[Record]) -> bool:
+        if self._failure is not None:
+            self.drops += len(records)
+            return False
+        written = 0
         try:
             for record in records:
                 self._writer.write(record)
+                written += 1
         except OSError as exc:
-            raise LogSinkError(f"cannot write the run log: {exc}") from exc
+            self._failure = exc
+            self.drops += len(records) - written
+            return False
         return True
 
     def close(self, summary: Mapping[str, str] | None = None) -> None:
+        if self._failure is not None:
+            ended = {"ended": f"the run log could not be written: {self._failure}"}
+            with contextlib.suppress(OSError):  # the same disk: the index and footer may not fit
+                self._writer.close({**(summary or {}), **ended})
+            raise LogSinkError(
+                f"cannot write the run log: {self._failure}; the file keeps what was written before"
+            )
         try:
             self._writer.close(summary)
         except OSError as exc:

@@ -15,8 +15,12 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from afsmc_hil.config import config_for_scenario
+from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import CanRecord, LogOptions, Record, RunLogWriter
+from sim_device.emulator import RobotEmulator
 from tests.daemon.test_run_cli import (  # noqa: F401 - `emulator` is a fixture
     BIN,
     emulator,
@@ -59,10 +63,9 @@ def test_a_killed_writer_is_named_as_killed_with_the_file_it_leaves(tmp_path: Pa
     assert str(path) in str(failure.value)
 
 
-def test_a_full_log_disk_under_the_lockstep_loop_is_a_log_error_not_an_os_error() -> None:
-    """The inline writer of a lockstep run: the daemon and the CLI report a LogSinkError as
-    one line; a bare OSError from the disk was a traceback at the log's close."""
-    sink = InlineLogSink(
+def _full_disk_inline_sink() -> InlineLogSink:
+    """The inline writer of a lockstep run, on a disk where every write fails as when full."""
+    return InlineLogSink(
         RunLogWriter(
             "/dev/full",
             epoch_offset_ns=0,
@@ -72,11 +75,35 @@ def test_a_full_log_disk_under_the_lockstep_loop_is_a_log_error_not_an_os_error(
             options=LogOptions(chunk_size_bytes=1024, flush_interval_s=0.001),
         )
     )
+
+
+def test_an_inline_log_on_a_full_disk_counts_drops_then_is_a_log_error_at_close() -> None:
+    """The daemon and the CLI report a LogSinkError as one line; a bare OSError from the disk
+    was a traceback at the log's close."""
+    sink = _full_disk_inline_sink()
     records: list[Record] = [CanRecord(k * 1_000_000, False, 0x701, bytes(8)) for k in range(50)]
+    assert not sink.put_batch(records)
+    assert not sink.put(records[0])
+    assert sink.drops > 1
     with pytest.raises(LogSinkError, match=r"cannot write the run log: .*No space left"):
-        sink.put_batch(records)
-    with pytest.raises(LogSinkError, match=r"cannot finish the run log: .*No space left"):
-        sink.close({"state": "FAULT"})
+        sink.close({"state": "DONE"})
+
+
+def test_a_full_log_disk_under_the_lockstep_loop_costs_the_log_not_the_run() -> None:
+    sink = _full_disk_inline_sink()
+
+    def log_to_the_full_disk(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.log = sink
+
+    run = run_on_emulator(
+        config_for_scenario("paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 1}),
+        before_run=log_to_the_full_disk,
+    )
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert run.result.warnings == []
+    assert run.result.log_drops == sink.drops > 0
+    with pytest.raises(LogSinkError, match="No space left"):
+        sink.close({"state": "DONE"})
 
 
 def test_a_log_whose_folder_is_deleted_mid_run_is_there_complete_after_the_run(
