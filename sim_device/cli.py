@@ -82,6 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.serial_pty and (args.interface is not None or args.channel is not None):
         parser.error("--serial-pty opens its own link: give it without --interface/--channel")
+    if args.interface == "serial" and args.channel is None:
+        # the default channel is a CAN one: vcan0 as a serial port is no device at all
+        parser.error("--interface serial needs --channel PORT, the serial device (/dev/ttyUSB0)")
     _check_link_rates(parser, args)
     if args.left_node_id == args.right_node_id:
         parser.error(f"--left-node-id and --right-node-id are both {args.left_node_id}")
@@ -116,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     link.add_argument(
         "--channel",
         metavar="CHANNEL",
-        help=f"bus channel or serial port (default: {DEFAULT_CHANNEL})",
+        help=f"bus channel (default: {DEFAULT_CHANNEL}), or the serial port of --interface serial",
     )
     link.add_argument(
         "--bitrate",

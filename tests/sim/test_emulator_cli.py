@@ -153,6 +153,7 @@ def test_sigint_stops_a_real_time_emulator_cleanly() -> None:
             "argument --serial-baud: -9600 is not > 0",
         ),
         (["--serial-pty", "--interface", "virtual"], "--serial-pty opens its own link"),
+        (["--interface", "serial"], "--interface serial needs --channel PORT, the serial device"),
         (
             ["--mute-node-id", "9"],
             "--mute-node-id: node 9 is neither the left driver (1) nor the right driver (2)",
