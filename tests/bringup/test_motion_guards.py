@@ -28,7 +28,7 @@ from firmware_protocol import (
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
 from tests.bringup.conftest import Bench, bench_on, emulator_config
-from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener
+from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener, torques
 from tests.mcap_messages import messages_by_topic
 from tools.bringup import cycle
 from tools.bringup.host import Host
@@ -149,6 +149,21 @@ def test_after_a_stall_of_sixteen_periods_the_drivers_take_the_next_torque(
     scanned = json.loads(rig.run("scan", "--json").out)
     assert scanned[0]["node_id"] == 1 and scanned[0]["torque_rejects"] == 0
     assert_stopped_safely(frames, emulator, 1)
+
+
+def test_motions_one_after_another_have_none_of_their_torque_frames_rejected(bench: Rig) -> None:
+    rig, emulator = bench
+    # A driver checks TORQUE also while IDLE and rejects a counter equal to the last one it
+    # accepted: each motion ends on counter 15, the next one starts on 0.
+    for seconds in ("0.1", "0.125", "0.15", "0.175"):
+        with listener(rig.channel) as bus:
+            result = rig.run("spin", "1", "--torque", "0", "--seconds", seconds, "--yes", *SLACK)
+            frames = heard(bus)
+        assert result.code == 0, result.err
+        assert torques(frames)[-1].counter == 15
+    for node_id in (1, 2):
+        assert emulator.drivers[node_id].torque_e2e.repeated == 0
+        assert emulator.drivers[node_id].torque_e2e.rejected == 0
 
 
 def test_a_motion_that_runs_past_max_seconds_is_stopped(

@@ -14,11 +14,13 @@ torque, then DISABLE, then zero torque until each driver confirms it is no longe
 (ENCODER or HEARTBEAT), repeating DISABLE meanwhile: one lost frame must not leave a driver
 enabled. A driver that never confirms is an error naming it. A motion's length is measured on
 the clock, not in cycles, so a host that cannot hold the rate does not stretch it; and a motion
-that runs past `--max-seconds` is stopped whatever its caller does. While it runs, a stop signal
-(SIGINT, SIGTERM, SIGHUP: Ctrl-C, `kill`, a dropped SSH session) only sets a flag that the next
-cycle turns into `Interrupted` (a KeyboardInterrupt), so the stop sequence itself cannot be
-interrupted; a signal that arrives during the stop sequence is raised once the drivers are
-stopped and the handlers restored, so it still ends the command.
+that runs past `--max-seconds` is stopped whatever its caller does. The stop sequence ends on
+a TORQUE of E2E counter 15, so that the next motion's first (counter 0) is never taken for a
+repeated frame. While it runs, a stop signal (SIGINT, SIGTERM, SIGHUP: Ctrl-C, `kill`, a
+dropped SSH session) only sets a flag that the next cycle turns into `Interrupted` (a
+KeyboardInterrupt), so the stop sequence itself cannot be interrupted; a signal that arrives
+during the stop sequence is raised once the drivers are stopped and the handlers restored, so
+it still ends the command.
 """
 
 from __future__ import annotations
@@ -72,6 +74,11 @@ MISSED_LIMIT_S = 0.1
 """A driver whose ENCODER is missing this long is lost: stop."""
 STOP_CYCLES = 3
 """Zero-torque cycles before and after DISABLE."""
+LAST_COUNTER = 15
+"""The E2E counter of a motion's last TORQUE frame. Every loop starts at 0, and a driver
+rejects a TORQUE whose counter is that of the last one it accepted (PROTOCOL.md 7.2), also
+while IDLE: a motion that ended on counter 0 would have the next one's first TORQUE rejected
+and counted in `torque_rejects`, in this run of the tool or the next."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """Ctrl-C, `kill`, a lost terminal: each stops a motion the same way."""
 SATURATED_RAD_S = SPEED_MAX_RAD_S - SPEED_SCALE_RAD_S / 2
@@ -149,6 +156,8 @@ class CycleLoop:
         self._k = 0
         self._t0_s: float | None = None
         self.last_sent: tuple[float, float] | None = None
+        self.last_torque_counter: int | None = None
+        """The E2E counter of the last TORQUE frame sent, None before the first."""
 
     @property
     def next_k(self) -> int:
@@ -206,6 +215,7 @@ class CycleLoop:
             torque_sent_s = time.monotonic() - self._t0_s
             self.host.send(Torque(k & 0x0F, left, right))
             self.last_sent = (left, right)
+            self.last_torque_counter = k & 0x0F
         return Sample(
             k,
             sent_s - self._t0_s,
@@ -571,6 +581,10 @@ def _stop(
                 and heartbeat.state is not DriverState.ENABLED
             ):
                 waiting.discard(node_id)
+    for _ in range(2 * 16):  # bounded: a cycle that fails still counts
+        if loop.last_torque_counter in (None, LAST_COUNTER):
+            break
+        zero_cycle()
     host.note(f"zero torque, DISABLE sent to nodes {list(node_ids)}")
     problems: list[str] = []
     if failure is not None:
