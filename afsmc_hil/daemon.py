@@ -113,6 +113,11 @@ _DRIVER_STATE_BITS = int(EncoderStatus.ENABLED | EncoderStatus.FAULT)
 IntFlag's `&` runs enum code (about 1.4 us a driver, each cycle)."""
 _ENABLED_BITS = int(EncoderStatus.ENABLED)
 
+_LOG_HANDOFF_S = 0.01
+"""The loop hands its records to the run log once per this much loop time (every 10th cycle at
+1 kHz, every 2nd at 200 Hz): on the wall clock each hand-off wakes the writer process, which
+then takes the CPU time the drivers' side may need, and a batch costs less per record."""
+
 _SYNC_FRAMES = tuple(Sync(counter).encode() for counter in range(256))
 """The SYNC frame of each counter value, made once: the first thing each cycle sends."""
 
@@ -520,6 +525,8 @@ class ControlDaemon:
         perf = time.perf_counter_ns
         status_every = status_window(self.rate_hz)
         status_due = 0  # the deadline index of the next STATUS (k skips some after overruns)
+        handoff_every = max(1, round(_LOG_HANDOFF_S * self.rate_hz))
+        handoff_due = 0  # the deadline index of the next hand-off of records to the log
 
         arm_deadline = enable_again = 0
         stop_deadline = disable_again = 0
@@ -667,7 +674,9 @@ class ControlDaemon:
                         # driver answers with a HEARTBEAT and stays as it is).
                         self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode(), wake)
                         disable_again = wake + _COMMAND_RETRY_NS
-            self._flush_records()
+            if k >= handoff_due:
+                handoff_due = k + handoff_every
+                self._flush_records()
 
             if self.notifier.enabled:
                 now_s = time.monotonic()
