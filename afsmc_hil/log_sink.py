@@ -30,6 +30,7 @@ import signal
 import struct
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -246,29 +247,52 @@ class ProcessLogSink:
         return True
 
     def close(self, summary: Mapping[str, str] | None = None, timeout_s: float = 30.0) -> None:
-        """Tell the writer to finish the file, and wait for it."""
+        """Tell the writer to finish the file, and wait for it: `timeout_s` in all, the close
+        record's wait for room in a full pipe included (a writer stuck on a hung disk)."""
         if self._closed:
             return
         self._closed = True
-        os.set_blocking(self._fd, True)
+        deadline = time.monotonic() + timeout_s
         data = pickle.dumps((CLOSE_TAG, dict(summary or {})), protocol=pickle.HIGHEST_PROTOCOL)
         try:
-            os.write(self._fd, _LENGTH.pack(len(data)) + data)
-            self._pipe.close()
+            sent = self._send_by(_LENGTH.pack(len(data)) + data, deadline)
         except OSError:
-            pass  # the writer is gone: its exit code below says why
+            sent = True  # the writer is gone: its exit code below says why
+        with contextlib.suppress(OSError):
+            self._pipe.close()
+        code: int | None = None
         try:
-            code = self._proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired as exc:
-            self._proc.kill()
-            raise LogSinkError(f"the log writer did not finish within {timeout_s} s") from exc
+            if sent:
+                code = self._proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
         finally:
             if self._proc.stdout is not None:
                 self._proc.stdout.close()
+        if code is None:
+            self._proc.kill()
+            raise LogSinkError(
+                f"the log writer did not finish within {timeout_s:g} s; {self._path} holds what "
+                "it had written"
+            )
         if code != 0:
             raise LogSinkError(
                 f"the log writer {_how_it_ended(code)}; {self._path} holds what it had written"
             )
+
+    def _send_by(self, frame: bytes, deadline: float) -> bool:
+        """All of `frame` into the pipe, waiting for room until `deadline` (time.monotonic);
+        False if there was none by then."""
+        rest = memoryview(frame)
+        while rest:
+            try:
+                rest = rest[os.write(self._fd, rest) :]
+            except BlockingIOError:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                select.select([], [self._fd], [], remaining)
+        return True
 
 
 def _how_it_ended(code: int | None) -> str:

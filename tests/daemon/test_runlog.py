@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -205,6 +207,33 @@ def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None
     assert elapsed < 5.0  # nothing waited for the frozen writer
     cycles = [int(m["cycle"]) for m in _messages_by_topic(path)[TOPIC_TIMING]]
     assert cycles == sorted(cycles) and len(cycles) == 20_000 - sink.drops
+
+
+def test_closing_with_the_queue_full_and_the_writer_stuck_gives_up_after_its_timeout(
+    tmp_path: Path,
+) -> None:
+    """A writer stuck on a hung disk: the end of the run waits for it no longer than the close's
+    timeout, also when the close record finds no room in the pipe."""
+    path = tmp_path / "run.mcap"
+    sink = ProcessLogSink(
+        path, epoch_offset_ns=0, run_info=RUN_INFO, config=CONFIG, internal_names=("s_x", "s_y")
+    )
+    pid = sink._proc.pid
+    os.kill(pid, signal.SIGSTOP)
+    # Were the close to wait for room in the pipe, this lets it go on (and the test fail).
+    rescue = threading.Timer(60.0, os.kill, (pid, signal.SIGCONT))
+    rescue.start()
+    try:
+        k = 0
+        while sink.put(_cycle(k)):  # until the pipe is full
+            k += 1
+        with pytest.raises(LogSinkError, match=r"did not finish within 1 s; .*run\.mcap holds"):
+            sink.close({"state": "DONE"}, timeout_s=1.0)
+    finally:
+        rescue.cancel()
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+    assert sink._proc.wait(timeout=30) == -signal.SIGKILL
 
 
 def test_writer_finishes_the_file_when_the_daemon_vanishes(tmp_path: Path) -> None:
