@@ -13,6 +13,7 @@ import contextlib
 import os
 import queue
 import select
+import threading
 import time
 from collections import deque
 from typing import Any, Protocol
@@ -44,6 +45,18 @@ class Transport(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+_LONGEST_WAIT_S = threading.TIMEOUT_MAX
+"""The longest timeout a lock or select takes (about 292 years): longer is an OverflowError."""
+
+
+def _wait_limit(timeout_s: float) -> float | None:
+    """A receive timeout outside (0, _LONGEST_WAIT_S] as the waits take it: no time for one of
+    0 or less, no limit for a longer one (a NaN is no time: it would never be reached)."""
+    if timeout_s > _LONGEST_WAIT_S:
+        return None
+    return 0.0
 
 
 _new_message = object.__new__
@@ -150,6 +163,8 @@ class CanTransport:
         virtual = self._virtual
         if self._closed or (virtual is not None and not virtual._open):
             raise TransportError(f"receive on {self.bus.channel_info}: the bus is closed")
+        if timeout_s is not None and not 0 < timeout_s <= _LONGEST_WAIT_S:
+            timeout_s = _wait_limit(timeout_s)
         if timeout_s == 0 and virtual is not None and not virtual.queue.queue:
             return None  # no lock taken, no exception raised and caught, when it is empty
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -285,6 +300,8 @@ class SerialTransport:
     def recv(self, timeout_s: float | None) -> Frame | None:
         if self._pending:
             return self._pending.popleft()
+        if timeout_s is not None and not 0 < timeout_s <= _LONGEST_WAIT_S:
+            timeout_s = _wait_limit(timeout_s)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import threading
@@ -239,3 +240,41 @@ def test_opening_a_missing_interface_names_it() -> None:
         open_transport("serial", "/dev/does-not-exist")
     with pytest.raises(TransportError, match="CAN interface no-such-interface"):
         open_transport("no-such-interface", "can0")
+
+
+@pytest.mark.parametrize("timeout_s", [1e10, math.inf])
+def test_a_receive_timeout_beyond_what_a_wait_takes_waits_without_limit(timeout_s: float) -> None:
+    channel = f"t-{uuid.uuid4()}"
+    sender, receiver = open_transport("virtual", channel), open_transport("virtual", channel)
+    controller, device = os.openpty()
+    serial_end = SerialTransport(serial.Serial(os.ttyname(device), timeout=0))
+    try:
+        sender.send(Frame(0x041, b"\x01"))
+        assert receiver.recv(timeout_s) == Frame(0x041, b"\x01")
+        os.write(controller, encode_serial(Frame(0x042, b"\x02")))
+        assert serial_end.recv(timeout_s) == Frame(0x042, b"\x02")
+    finally:
+        sender.close()
+        receiver.close()
+        serial_end.close()
+        os.close(controller)
+        os.close(device)
+
+
+@pytest.mark.parametrize("timeout_s", [-1.0, math.nan])
+def test_a_negative_receive_timeout_does_not_wait(timeout_s: float) -> None:
+    channel = f"t-{uuid.uuid4()}"
+    sender, receiver = open_transport("virtual", channel), open_transport("virtual", channel)
+    controller, device = os.openpty()
+    serial_end = SerialTransport(serial.Serial(os.ttyname(device), timeout=0))
+    try:
+        assert receiver.recv(timeout_s) is None
+        assert serial_end.recv(timeout_s) is None
+        sender.send(Frame(0x041, b"\x01"))
+        assert receiver.recv(timeout_s) == Frame(0x041, b"\x01")
+    finally:
+        sender.close()
+        receiver.close()
+        serial_end.close()
+        os.close(controller)
+        os.close(device)
