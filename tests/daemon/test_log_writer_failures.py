@@ -1,6 +1,7 @@
 """The run log's writer fails under a running daemon: the log disk fills up, the writer process is
 killed. The run goes on and ends in order with its own outcome; the log keeps what was written,
-and one line says what happened to it."""
+and one line says what happened to it. And the daemon killed under its writer: the writer
+finishes the file."""
 
 from __future__ import annotations
 
@@ -19,12 +20,13 @@ from afsmc_hil.config import config_for_scenario
 from afsmc_hil.daemon import ControlDaemon, DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
-from afsmc_hil.runlog import CanRecord, LogOptions, Record, RunLogWriter
+from afsmc_hil.runlog import TOPIC_TIMING, CanRecord, LogOptions, Record, RunLogWriter
 from sim_device.emulator import RobotEmulator
 from tests.daemon.test_run_cli import (  # noqa: F401 - `emulator` is a fixture
     BIN,
     emulator,
     only_log,
+    running_daemon,
     wait_for_running,
     write_config,
 )
@@ -191,3 +193,39 @@ def test_a_log_writer_killed_mid_run_leaves_the_run_its_safe_stop_record_and_exi
     assert record["state"] == "DONE"
     assert record["log"] == str(only_log(tmp_path))
     assert record["timing"]["log_drops"] > 0
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process that is not our child still runs (a zombie has ended)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii")
+    except FileNotFoundError:
+        return False
+    return stat.rpartition(")")[2].split()[0] != "Z"
+
+
+def test_a_daemon_killed_outright_leaves_its_log_finished_by_the_writer(
+    tmp_path: Path,
+    emulator: tuple[subprocess.Popen[str], str],  # noqa: F811
+) -> None:
+    """SIGKILL of the daemon alone (the out-of-memory killer): the writer reads to the end of
+    the pipe, so all the daemon handed over is in a complete, indexed file."""
+    _sim, device = emulator
+    with running_daemon(write_config(tmp_path, device), tmp_path) as daemon:
+        wait_for_running(daemon)
+        (writer,) = _children(daemon.pid)
+        time.sleep(1.0)
+        daemon.kill()
+        daemon.wait(timeout=10)
+        deadline = time.monotonic() + 60
+        while _alive(writer) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(writer)
+    with only_log(tmp_path).open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        timing = sum(1 for _ in reader.iter_messages(topics=[TOPIC_TIMING]))
+    assert summary is not None and summary.statistics is not None
+    assert metadata["afsmc.summary"] == {"ended": "daemon vanished before closing the log"}
+    assert timing > 100  # a second of 200 Hz cycles

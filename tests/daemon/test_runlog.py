@@ -18,6 +18,9 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
+from afsmc_hil.config import config_for_scenario
+from afsmc_hil.daemon import DaemonState
+from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import (
     CONTROLLER_FIELDS,
@@ -39,6 +42,7 @@ from afsmc_hil.runlog import (
     RunLogWriter,
     TruePoseRecord,
 )
+from firmware_protocol import SYNC_ID, TORQUE_ID, TRUE_POSE_ID, encoder_id
 from tests.mcap_messages import messages_by_topic
 
 PERIOD_NS = 5_000_000
@@ -298,3 +302,195 @@ def test_poses_are_written_in_chunks_of_their_own(tmp_path: Path) -> None:
     assert {True} in kinds and {False} in kinds
     counts = {topic[ch]: n for ch, n in summary.statistics.channel_message_counts.items()}
     assert counts[TOPIC_POSE_TRUE] == counts[TOPIC_TIMING] == counts[TOPIC_CAN_TX] == 200
+
+
+def _shape(schema: dict[str, Any]) -> Any:
+    """A JSON Schema reduced to what a reader decodes by: titles, types, bounds, property names
+    and nesting, enum values (descriptions left out)."""
+    out: dict[str, Any] = {
+        key: schema[key] for key in ("title", "type", "minimum", "maximum") if key in schema
+    }
+    if "properties" in schema:
+        out["properties"] = {name: _shape(sub) for name, sub in schema["properties"].items()}
+    if "oneOf" in schema:
+        out["oneOf"] = [(option["title"], option["const"]) for option in schema["oneOf"]]
+    return out
+
+
+_TIME = {
+    "title": "time",
+    "type": "object",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+    },
+}
+# Foxglove's published JSON Schemas (foxglove/schemas, schemas/jsonschema/), in that shape.
+FOXGLOVE_POSE_IN_FRAME = {
+    "title": "foxglove.PoseInFrame",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "pose": {
+            "title": "foxglove.Pose",
+            "type": "object",
+            "properties": {
+                "position": {
+                    "title": "foxglove.Vector3",
+                    "type": "object",
+                    "properties": {k: {"type": "number"} for k in "xyz"},
+                },
+                "orientation": {
+                    "title": "foxglove.Quaternion",
+                    "type": "object",
+                    "properties": {k: {"type": "number"} for k in "xyzw"},
+                },
+            },
+        },
+    },
+}
+FOXGLOVE_LOG = {
+    "title": "foxglove.Log",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "level": {
+            "title": "foxglove.LogLevel",
+            "oneOf": [
+                ("UNKNOWN", 0),
+                ("DEBUG", 1),
+                ("INFO", 2),
+                ("WARNING", 3),
+                ("ERROR", 4),
+                ("FATAL", 5),
+            ],
+        },
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer", "minimum": 0},
+    },
+}
+
+
+def _conforms(value: Any, shape: dict[str, Any]) -> bool:
+    """Whether a decoded JSON message has exactly the fields of `shape`, of its types."""
+    if "oneOf" in shape:
+        return value in [const for _, const in shape["oneOf"]]
+    kind = shape.get("type")
+    if kind == "object":
+        props = shape["properties"]
+        return (
+            isinstance(value, dict)
+            and value.keys() == props.keys()
+            and all(_conforms(value[k], props[k]) for k in props)
+        )
+    if kind == "integer":
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        return ok and shape.get("minimum", value) <= value <= shape.get("maximum", value)
+    if kind == "number":
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    return kind == "string" and isinstance(value, str)
+
+
+def test_the_pose_and_log_schemas_are_foxgloves_field_for_field(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    writer = _writer(path)
+    for k in range(3):
+        writer.write_cycle(_cycle(k))
+    writer.write(TruePoseRecord(0, 0.2, 0.1, -3.0))
+    for level in LogLevel:
+        writer.write(LogRecord(0, level, "state", f"a line at {level.name}"))
+    writer.close()
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    schemas = {
+        s.name: json.loads(s.data) for s in summary.schemas.values() if s.encoding == "jsonschema"
+    }
+    assert _shape(schemas["foxglove.PoseInFrame"]) == FOXGLOVE_POSE_IN_FRAME
+    assert _shape(schemas["foxglove.Log"]) == FOXGLOVE_LOG
+
+    topics = messages_by_topic(path)
+    poses = [
+        m for t in (TOPIC_POSE_ESTIMATED, TOPIC_POSE_REFERENCE, TOPIC_POSE_TRUE) for m in topics[t]
+    ]
+    assert len(poses) == 7
+    for log_time, pose in poses:
+        assert _conforms(pose, FOXGLOVE_POSE_IN_FRAME), pose
+        stamp = pose["timestamp"]
+        assert stamp["sec"] * 1_000_000_000 + stamp["nsec"] == log_time
+    _, true_pose = topics[TOPIC_POSE_TRUE][0]
+    q = true_pose["pose"]["orientation"]
+    assert math.isclose(q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2, 1.0)
+    assert math.isclose(2 * math.atan2(q["z"], q["w"]), -3.0)
+    lines = topics[TOPIC_LOG]
+    assert [m["level"] for _, m in lines] == [1, 2, 3, 4, 5]  # DEBUG ... FATAL
+    assert all(_conforms(m, FOXGLOVE_LOG) for _, m in lines)
+
+
+README_TOPICS = {
+    TOPIC_POSE_ESTIMATED: ("foxglove.PoseInFrame", "jsonschema", "json"),
+    TOPIC_POSE_REFERENCE: ("foxglove.PoseInFrame", "jsonschema", "json"),
+    TOPIC_POSE_TRUE: ("foxglove.PoseInFrame", "jsonschema", "json"),
+    TOPIC_CONTROLLER: ("afsmc_msgs/msg/ControllerState", "ros2msg", "cdr"),
+    TOPIC_TIMING: ("afsmc_msgs/msg/CycleTiming", "ros2msg", "cdr"),
+    TOPIC_CAN_RX: ("afsmc_msgs/msg/CanFrame", "ros2msg", "cdr"),
+    TOPIC_CAN_TX: ("afsmc_msgs/msg/CanFrame", "ros2msg", "cdr"),
+    TOPIC_LOG: ("foxglove.Log", "jsonschema", "json"),
+}
+
+
+def test_a_run_on_the_emulator_logs_what_the_readme_says_in_a_file_readers_that_check_accept(
+    tmp_path: Path,
+) -> None:
+    config = config_for_scenario(
+        "paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 1}
+    )
+    run = run_on_emulator(config, log_dir=tmp_path)
+    assert run.result.state is DaemonState.DONE and run.log_path is not None
+
+    with run.log_path.open("rb") as f:  # every chunk's CRC checked, every record read
+        records = list(StreamReader(f, skip_magic=False, validate_crcs=True).records)
+    assert sum(isinstance(r, Message) for r in records) > 1000
+    with run.log_path.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        in_file_order = [
+            (channel.topic, message.log_time)
+            for _, channel, message in reader.iter_messages(log_time_order=False)
+        ]
+    topics = {
+        c.topic: (
+            summary.schemas[c.schema_id].name,
+            summary.schemas[c.schema_id].encoding,
+            c.message_encoding,
+        )
+        for c in summary.channels.values()
+    }
+    assert topics == README_TOPICS
+    last: dict[str, int] = {}
+    for topic, log_time in in_file_order:
+        assert log_time >= last.get(topic, 0), topic
+        last[topic] = log_time
+
+    decoded = messages_by_topic(run.log_path)
+    assert decoded.keys() == README_TOPICS.keys()  # none is empty
+    for topic in (TOPIC_CONTROLLER, TOPIC_TIMING, TOPIC_CAN_RX, TOPIC_CAN_TX):
+        for log_time, message in decoded[topic]:
+            stamp = message["timestamp"]
+            assert stamp["sec"] * 1_000_000_000 + stamp["nanosec"] == log_time
+    cycles = [m["cycle"] for _, m in decoded[TOPIC_TIMING]]
+    assert cycles == [m["cycle"] for _, m in decoded[TOPIC_CONTROLLER]]
+    assert cycles == list(range(cycles[0], cycles[0] + len(cycles)))
+    sent = {m["id"] for _, m in decoded[TOPIC_CAN_TX]}
+    received = {m["id"] for _, m in decoded[TOPIC_CAN_RX]}
+    assert {SYNC_ID, TORQUE_ID} <= sent
+    assert {encoder_id(1), encoder_id(2), TRUE_POSE_ID} <= received
+
+    assert json.loads(metadata["afsmc.config"]["json"]) == json.loads(json.dumps(config.document))
+    assert metadata["afsmc.run"]["clock"] == "lockstep"
+    assert metadata["afsmc.summary"]["state"] == "DONE"
