@@ -1,6 +1,7 @@
 """Real-time loop timing of the daemon at 200 Hz and 1 kHz, next to cyclictest on this machine.
 
-    python benchmarks/bench_daemon.py [--seconds 10] [--fifo 0]
+    python benchmarks/bench_daemon.py [--seconds 10] [--fifo 0] [--spin 0] [--rates 200,1000]
+        [--repeat 1]
 
 For each rate it runs the daemon on the wall clock against the emulator, in two set-ups:
 - `virtual`: python-can's in-process virtual bus, the emulator in a thread of the same process
@@ -9,7 +10,8 @@ For each rate it runs the daemon on the wall clock against the emulator, in two 
   framing (the same separation as a robot's drivers, without a CAN bus on this kernel);
 each with the run log on and off. cyclictest (Debian's rt-tests) measures the machine's own
 wake-up latency at the same interval and scheduling policy. Printed: wake-up lateness p99 and
-max of the daemon and of cyclictest, their ratio, and the daemon's compute p99.
+max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
+changes the p99 (log on against off, same set-up and rate).
 
 First it times the loop's own work for one cycle (SYNC and TORQUE encoded, odometry, AFSMC step,
 on a recorded run's inputs) right after a 1 ms sleep, after a 1 ms busy-wait, and right after
@@ -190,6 +192,10 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each run")
     parser.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
     parser.add_argument("--setups", default="virtual,pty", help="virtual, pty or both")
+    parser.add_argument("--rates", default="200,1000", help="loop rates in Hz, comma-separated")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="runs with the log on and off, taken in turn"
+    )
     parser.add_argument(
         "--spin", type=float, default=0.0, help="loop.realtime.spin, fraction of the period"
     )
@@ -213,12 +219,14 @@ def main() -> None:
         "setup    rate    log  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
         "  p99_ratio  compute_p99_us  fault"
     )
-    for rate in (200.0, 1000.0):
+    for rate in (float(r) for r in args.rates.split(",")):
         ref = cyclictest(int(1e6 / rate), args.seconds, args.fifo)
         for setup in args.setups.split(","):
             runner = run_virtual if setup == "virtual" else run_pty
-            for log in (True, False):
+            p99_us: dict[bool, list[float]] = {True: [], False: []}
+            for log in (True, False) * args.repeat:
                 t = runner(rate, args.seconds, log, args.fifo)
+                p99_us[log].append(t["jitter_p99_us"])
                 ratio = t["jitter_p99_us"] / ref["p99_us"] if ref["p99_us"] else float("inf")
                 print(
                     f"{setup:7} {rate:6.0f} {'on' if log else 'off':>4} {t['state']:>6} "
@@ -228,6 +236,13 @@ def main() -> None:
                     flush=True,
                 )
                 time.sleep(0.5)
+            on_us, off_us = float(np.median(p99_us[True])), float(np.median(p99_us[False]))
+            if off_us > 0:
+                print(
+                    f"{setup:7} {rate:6.0f} log on against off: p99 {on_us:.0f} against "
+                    f"{off_us:.0f} us (median of {args.repeat}), {(on_us - off_us) / off_us:+.0%}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
