@@ -9,6 +9,7 @@ is the same whether they ran in one process, a local pool or on a Dask cluster.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import itertools
@@ -256,6 +257,19 @@ CONNECT_TIMEOUT_S = 30
 """How long a Dask sweep waits for its scheduler to answer."""
 
 
+def _check_dask_address(address: str) -> None:
+    """ValueError for an address no Dask scheduler can have (no port, an unknown scheme),
+    before a Client is made of it: a Client that fails on its address is left half started,
+    the default client of the process, and its garbage collection can deadlock the next one."""
+    from distributed.comm.addressing import parse_address
+    from distributed.comm.registry import get_backend
+
+    scheme, location = parse_address(address, strict=False)
+    backend = get_backend(scheme)
+    with contextlib.suppress(NotImplementedError):  # inproc, ucx: no host and port to check
+        backend.get_address_host_port(location)  # type: ignore[no-untyped-call]
+
+
 class DaskExecutor:
     """Runs on an existing Dask distributed scheduler (`distributed.Client(address)`)."""
 
@@ -271,6 +285,7 @@ class DaskExecutor:
                 "pip install 'afsmc-hil[dask]'"
             ) from None
         try:
+            _check_dask_address(address)
             self.client = Client(address, timeout=CONNECT_TIMEOUT_S)  # type: ignore[no-untyped-call]
         except ValueError as exc:  # no port, an unknown scheme, a malformed host
             raise ConfigError(

@@ -145,6 +145,19 @@ def test_a_dask_address_that_is_not_one_is_bad_usage_naming_it(
     assert not out.exists()
 
 
+def test_a_dask_address_that_is_not_one_leaves_no_client_behind() -> None:
+    # a Client that failed on its address stayed the default client of the process, half
+    # started, and collecting it could deadlock the next one
+    distributed = pytest.importorskip("distributed")
+    from afsmc_hil.sweep import DaskExecutor
+
+    for address in ("scheduler-host", "http://127.0.0.1:8786"):
+        with pytest.raises(ConfigError, match="not a scheduler address"):
+            DaskExecutor(address)
+        with pytest.raises(ValueError, match="No clients found"):
+            distributed.default_client()
+
+
 def test_an_empty_dask_address_is_bad_usage_not_a_local_sweep(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
