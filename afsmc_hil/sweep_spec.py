@@ -233,6 +233,12 @@ def _parse_vary(source: str, index: int, doc: object) -> Vary:
             raise SweepSpecError(f"{source}: key '{where}.{k}': missing for {dist}")
     if dist == "uniform" and n["low"] > n["high"]:
         raise SweepSpecError(f"{source}: key '{where}': low {n['low']} is above high {n['high']}")
+    if dist == "uniform" and not math.isfinite(n["high"] - n["low"]):
+        # numpy cannot draw over a range wider than a float holds: every draw would fail
+        raise SweepSpecError(
+            f"{source}: key '{where}': low {n['low']:g} and high {n['high']:g} are too far "
+            "apart to draw between"
+        )
     if dist == "normal" and n["std"] < 0:
         raise SweepSpecError(f"{source}: key '{where}.std': expected >= 0, got {n['std']}")
     if dist in ("choice", "grid") and not vals:

@@ -214,6 +214,16 @@ def test_a_bad_spec_names_the_key(text: str, message: str) -> None:
         parse_sweep_spec(tomllib.loads(text), source="s.toml")
 
 
+def test_a_uniform_range_wider_than_a_float_holds_is_refused_naming_the_key() -> None:
+    text = '[[vary]]\nkey = "initial_pose.x_m"\ndistribution = "uniform"\nlow = -1e308\n'
+    text += "high = 1e308\n"
+    with pytest.raises(SweepSpecError) as error:
+        parse_sweep_spec(tomllib.loads(text), source="s.toml")
+    assert str(error.value) == (
+        "s.toml: key 'vary[0]': low -1e+308 and high 1e+308 are too far apart to draw between"
+    )
+
+
 def test_the_sweep_command_writes_table_summary_and_plots(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
