@@ -324,6 +324,7 @@ class ControlDaemon:
         self._records: list[Record] = []
         self._param_answers: dict[int, ParamResponse] = {}
         self._true_xy = (config.scenario.initial_pose.x_m, config.scenario.initial_pose.y_m)
+        self._true_pose_ns = -(2**63)  # when the last TRUE_POSE was logged
         self._pending_true: tuple[float, float, float] | None = None
         # The last cycle's record waits one cycle for a TRUE_POSE that comes late (see
         # `_take_true_pose`), with its trace row.
@@ -579,7 +580,7 @@ class ControlDaemon:
             state = self.state
             if state is DaemonState.CONNECTING:
                 if k == 0:
-                    self._enable(wake)
+                    self._enable()
                     arm_deadline = wake + int(settings.safety.arm_timeout_s * 1e9)
                     enable_again = wake + _COMMAND_RETRY_NS
                 elif all(d.state is DriverState.ENABLED for d in self.drivers):
@@ -600,7 +601,7 @@ class ControlDaemon:
                 elif wake >= enable_again:
                     # ENABLE, or the HEARTBEAT that answers it, was lost: ask again (an ENABLED
                     # driver answers with a HEARTBEAT and stays as it is).
-                    self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode(), wake)
+                    self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode())
                     enable_again = wake + _COMMAND_RETRY_NS
             elif state is DaemonState.ARMED:
                 self._set_state(DaemonState.RUNNING, f"tracking with {controller.name}")
@@ -632,7 +633,7 @@ class ControlDaemon:
                         f"estimated position {error_m:.3f} m from the reference "
                         f"(limit {max_error} m)",
                     )
-                self._send(Torque(k & 0x0F, tau_left, tau_right).encode(), wake)
+                self._send(Torque(k & 0x0F, tau_left, tau_right).encode())
                 self._torque_cycle = k
                 t_d = perf()
                 compute_ns = (t_b - t_a) + (t_d - t_c)
@@ -646,7 +647,7 @@ class ControlDaemon:
                     disable_again = wake + _COMMAND_RETRY_NS
             else:
                 # Zero torque outside RUNNING: it feeds the watchdog of an enabled driver.
-                self._send(Torque(k & 0x0F, 0.0, 0.0).encode(), wake)
+                self._send(Torque(k & 0x0F, 0.0, 0.0).encode())
                 self._torque_cycle = k
                 if self.state is DaemonState.STOPPING:
                     for d in self.drivers:
@@ -672,7 +673,7 @@ class ControlDaemon:
                     if wake >= disable_again:
                         # DISABLE, or the HEARTBEAT that answers it, was lost: ask again (an IDLE
                         # driver answers with a HEARTBEAT and stays as it is).
-                        self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode(), wake)
+                        self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
                         disable_again = wake + _COMMAND_RETRY_NS
             if k >= handoff_due:
                 handoff_due = k + handoff_every
@@ -764,12 +765,12 @@ class ControlDaemon:
                 if d.fresh and int(d.status) & _DRIVER_STATE_BITS != _ENABLED_BITS:
                     raise DaemonFault(FaultCause.DRIVER_FAULT, self._encoder_problem(d))
 
-    def _enable(self, now_ns: int) -> None:
+    def _enable(self) -> None:
         """Clear a leftover watchdog fault, then ENABLE (zero TORQUE follows in this cycle)."""
         if any(d.state is DriverState.FAULT for d in self.drivers):
             self._clear_faults_or_refuse()
         self._enable_sent = True
-        self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode(), now_ns)
+        self._send(Command(BROADCAST_NODE_ID, CommandCode.ENABLE).encode())
 
     def _begin_stop(self, why: str) -> None:
         self._set_state(DaemonState.STOPPING, why)
@@ -1000,24 +1001,26 @@ class ControlDaemon:
 
         It belongs to the current cycle, or to the previous one when it comes late, up to the
         end of this cycle's receive window; one that comes later still is logged on the true
-        pose topic at its arrival time, paired with no cycle.
+        pose topic alone, paired with no cycle. Each is logged at the deadline of the cycle it
+        was latched in (of the last 16, by its counter), but never before the previous one nor
+        after its arrival: the topic's times never go back (an arrival time did, before the
+        next, paired, pose's deadline; so would the counter of a SYNC of the fault's stop).
         """
         x = unwrap_true_position(self._true_xy[0], pose.x_m)
         y = unwrap_true_position(self._true_xy[1], pose.y_m)
         self._true_xy = (x, y)
         counter = pose.sync_counter & 0x0F
         true = (x, y, pose.theta_rad)
-        t_ns = now_ns
+        latched_ns = self._deadline - ((self._cycle - counter) & 0x0F) * self.period_ns
+        t_ns = self._true_pose_ns = max(self._true_pose_ns, min(latched_ns, now_ns))
         held = self._held
         if counter == self._cycle & 0x0F:
             self._pending_true = true  # this cycle's record is made after the controller
-            t_ns = self._deadline
         elif held is not None and counter == held[0].cycle & 0x0F and math.isnan(held[0].true_x_m):
             record, row = held
             self._held = (record._replace(true_x_m=x, true_y_m=y, true_theta_rad=true[2]), row)
             if row >= 0:
                 self.trace.true[row] = true
-            t_ns = record.deadline_ns
         self._records.append(TruePoseRecord(t_ns, *true))
 
     def _release_held_cycle(self) -> None:

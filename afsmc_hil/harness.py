@@ -29,7 +29,7 @@ from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
 from afsmc_hil.config import DaemonConfig
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, RunResult, metrics_from_trace
-from afsmc_hil.log_sink import InlineLogSink, LogSink, ProcessLogSink
+from afsmc_hil.log_sink import InlineLogSink, LogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.runlog import LogOptions, RunLogWriter
 from afsmc_hil.transport import CanTransport, Transport
@@ -179,6 +179,10 @@ def _switch_interval(seconds: float) -> Iterator[None]:
                 sys.setswitchinterval(_switch_before)
 
 
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def run_on_emulator(
     config: DaemonConfig,
     *,
@@ -234,6 +238,8 @@ def run_on_emulator(
     controller = make_controller(config.scenario.robot, config.scenario.controller)
     log: LogSink | None = None
     log_path: Path | None = None
+    log_error: str | None = None
+    say = report or _to_stderr
     result: RunResult | None = None
     metrics: TrackingMetrics | None = None
     try:
@@ -246,6 +252,7 @@ def run_on_emulator(
                 controller=controller.name,
                 internal_names=controller.internal_names,
                 on_emulator=True,
+                report=say,
             )
         daemon = ControlDaemon(config, transport, clock, log=log, report=report)
         if before_run is not None:
@@ -262,7 +269,17 @@ def run_on_emulator(
         daemon_side.close()
         emulator_side.close()
         if log is not None:
-            log.close(summary_metadata(result, metrics) if result is not None else None)
+            try:
+                log.close(summary_metadata(result, metrics) if result is not None else None)
+            except LogSinkError as exc:
+                if result is None:
+                    raise
+                # A log that failed (a full disk, its writer gone) costs the log, not the run's
+                # outcome: the caller still gets the result and the metrics.
+                log_error = f"the run log is incomplete: {exc}"
     if log is not None:
         result = dataclasses.replace(result, log_drops=log.drops)
+    if log_error is not None:
+        say(f"error: {log_error}")
+        result = dataclasses.replace(result, warnings=[*result.warnings, log_error])
     return EmulatorRun(result, metrics, log_path, controller.name)

@@ -74,7 +74,7 @@ class CycleRecord(NamedTuple):
     t_s: float  # time on the reference trajectory (0 at the first RUNNING cycle)
     deadline_ns: int
     lateness_ns: int  # wake-up time minus deadline
-    compute_ns: int  # wake-up to TORQUE sent
+    compute_ns: int  # the cycle's own work: SYNC sent, ENCODERs in to TORQUE sent
     overrun: bool  # the cycle ran past the next deadline
     encoder_missed: int  # drivers whose ENCODER was missing, late or rejected this cycle
     x_m: float
@@ -223,7 +223,11 @@ TIMING_MESSAGE = FixedMessage(
         Field("cycle", "uint64"),
         Field("deadline_ns", "int64", "deadline on the loop's clock"),
         Field("lateness_us", "float64", "wake-up time minus deadline"),
-        Field("compute_us", "float64", "wake-up to TORQUE sent"),
+        Field(
+            "compute_us",
+            "float64",
+            "the cycle's own work: sending SYNC, then from the ENCODERs in to TORQUE sent",
+        ),
         Field("overrun", "bool", "the cycle ran past the next deadline"),
         Field("encoder_missed", "uint8", "drivers whose ENCODER was missed this cycle"),
     ],

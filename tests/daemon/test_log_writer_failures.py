@@ -229,3 +229,36 @@ def test_a_daemon_killed_outright_leaves_its_log_finished_by_the_writer(
     assert summary is not None and summary.statistics is not None
     assert metadata["afsmc.summary"] == {"ended": "daemon vanished before closing the log"}
     assert timing > 100  # a second of 200 Hz cycles
+
+
+class _LogThatFailsAtClose:
+    drops = 3
+
+    def put(self, record: Record) -> bool:
+        return True
+
+    def put_batch(self, records: list[Record]) -> bool:
+        return True
+
+    def close(self, summary: object = None) -> None:
+        raise LogSinkError("cannot write the run log: [Errno 28] No space left on device")
+
+
+def test_a_demo_run_whose_log_fails_keeps_its_result_and_metrics(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(
+        "afsmc_hil.harness.open_run_log", lambda *args, **kwargs: _LogThatFailsAtClose()
+    )
+    lines: list[str] = []
+    config = config_for_scenario(
+        "paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 0.5}
+    )
+    run = run_on_emulator(config, log_dir=tmp_path, report=lines.append)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert run.metrics is not None and run.result.log_drops == 3
+    assert lines[-1] == (
+        "error: the run log is incomplete: cannot write the run log: [Errno 28] No space left "
+        "on device"
+    )
+    assert any("run log is incomplete" in warning for warning in run.result.warnings)

@@ -1,0 +1,96 @@
+"""The run log's times say when things happened: a frame sent is logged when it went, after the
+frames it was computed from, and the true pose's times never go back."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.runlog import CanRecord, TruePoseRecord
+from firmware_protocol import SYNC_ID, TORQUE_ID, TRUE_POSE_ID, Frame, encoder_id
+from sim_device.emulator import RobotEmulator
+from tests.daemon.test_daemon_on_emulator import config
+from tests.daemon.test_log_handoff import _RecordingSink
+
+
+def _records(sink: _RecordingSink) -> list[Any]:
+    return [record for batch in sink.batches for record in batch]
+
+
+def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> None:
+    sink = _RecordingSink()
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.log = sink
+
+    run = run_on_emulator(config(loop={"duration_s": 0.3}), realtime=True, before_run=install)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    frames = [r for r in _records(sink) if isinstance(r, CanRecord)]
+    encoders = {encoder_id(1), encoder_id(2)}
+    last_encoder_ns = None
+    checked = 0
+    for frame in frames:
+        if frame.arbitration_id == SYNC_ID:
+            last_encoder_ns = None
+        elif not frame.tx and frame.arbitration_id in encoders:
+            last_encoder_ns = frame.t_ns
+        elif frame.tx and frame.arbitration_id == TORQUE_ID and last_encoder_ns is not None:
+            assert frame.t_ns >= last_encoder_ns
+            checked += 1
+    assert checked >= 50
+    sent = [frame.t_ns for frame in frames if frame.tx]
+    assert sent == sorted(sent)
+
+
+class _TwoTruePosesLate:
+    """Every 10th cycle's TRUE_POSE and the next one's come after the SYNC of the cycle after:
+    two cycles and one cycle late, in order, as after a stall of the emulator."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.syncs = 0
+        self.held: list[Frame] = []
+        self.due: list[Frame] = []
+
+    def send(self, frame: Frame) -> None:
+        if frame.arbitration_id == SYNC_ID:
+            self.syncs += 1
+            if self.syncs % 10 == 3:
+                self.due, self.held = self.due + self.held, []
+        self.inner.send(frame)
+
+    def recv(self, timeout: float) -> Frame | None:
+        if self.due:
+            return self.due.pop(0)
+        while True:
+            frame: Frame | None = self.inner.recv(timeout)
+            if (
+                frame is None
+                or frame.arbitration_id != TRUE_POSE_ID
+                or self.syncs % 10 not in (1, 2)
+            ):
+                return frame
+            self.held.append(frame)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_true_poses_that_come_late_are_logged_at_their_cycles_never_back_in_time() -> None:
+    sink = _RecordingSink()
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.log = sink
+        daemon.transport = _TwoTruePosesLate(daemon.transport)  # type: ignore[assignment]
+
+    cfg = config(loop={"duration_s": 1.0})
+    run = run_on_emulator(cfg, before_run=install)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    times = [r.t_ns for r in _records(sink) if isinstance(r, TruePoseRecord)]
+    assert len(times) > 150
+    assert times == sorted(times)
+    period_ns = round(1e9 / cfg.rate_hz)
+    # In lockstep each is at the deadline of the cycle it was latched in: a whole period on.
+    assert {b - a for a, b in itertools.pairwise(times)} == {period_ns}
