@@ -34,7 +34,7 @@ from afsmc_hil.params import (
     spec_of,
     unknown_key_message,
 )
-from afsmc_hil.scenario import Scenario, parse_scenario, read_scenario_table
+from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, parse_scenario, read_scenario_table
 from firmware_protocol.params import parameter
 
 SERIAL_INTERFACE = "serial"
@@ -133,7 +133,12 @@ class LoopConfig:
         3, "cycles", "consecutive misses of one driver's ENCODER that are a fault", ge=1, le=1000
     )
     duration_s: float = param(
-        0.0, "s", "time in RUNNING before the safe stop; 0 takes the scenario's duration_s", ge=0.0
+        0.0,
+        "s",
+        "time in RUNNING before the safe stop, at most 1e9 s (`forever` runs until stopped); 0 "
+        "takes the scenario's duration_s",
+        ge=0.0,
+        le=LONGEST_DURATION_S,
     )
     forever: bool = param(
         False,

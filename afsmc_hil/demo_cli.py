@@ -36,7 +36,7 @@ from afsmc_hil.daemon import ControlDaemon
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
-from afsmc_hil.scenario import Scenario, read_scenario_table
+from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, read_scenario_table
 from sim_device.emulator import RobotEmulator
 
 DEFAULT_SCENARIO = "paper-circle"
@@ -107,9 +107,10 @@ def run(args: argparse.Namespace) -> int:
     """The `demo` command: 0 when every run ended in a safe stop; errors raise AfsmcHilError."""
     loop: dict[str, object] = {}
     if args.duration is not None:
-        if not (args.duration > 0 and math.isfinite(args.duration)):
+        if not 0 < args.duration <= LONGEST_DURATION_S:
             raise ConfigError(
-                f"--duration: expected a positive number of seconds, got {args.duration}"
+                "--duration: expected a positive number of seconds, at most "
+                f"{LONGEST_DURATION_S:g}, got {args.duration}"
             )
         loop["duration_s"] = args.duration
     try:

@@ -26,6 +26,10 @@ from sim_device.faults import Faults
 from sim_device.plant import PlantParams
 from sim_device.sensors import NoiseParams
 
+LONGEST_DURATION_S = 1e9
+"""The longest run a duration may ask for (32 years): a loop counts its cycles as integers; for a
+run until stopped there is `loop.forever`."""
+
 SHIPPED_PACKAGE = "afsmc_hil.scenarios"
 
 
@@ -58,7 +62,11 @@ class Scenario:
 
     description: str = param("", "", "one line saying what the scenario shows")
     duration_s: float = param(
-        20.0, "s", "simulated duration of the run; at least one control period", gt=0
+        20.0,
+        "s",
+        "simulated duration of the run; at least one control period, at most 1e9 s (32 years)",
+        gt=0,
+        le=LONGEST_DURATION_S,
     )
     control_rate_hz: float = param(200.0, "Hz", "control rate", gt=0, le=10000)
     seed: int = param(

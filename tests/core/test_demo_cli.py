@@ -143,7 +143,14 @@ def test_the_table_says_the_duration_the_runs_had(capsys: pytest.CaptureFixture[
     ("argv", "says"),
     [
         (["--scenario", "no-such-scenario"], "--scenario: unknown scenario 'no-such-scenario'"),
-        (["--duration", "inf"], "--duration: expected a positive number of seconds, got inf"),
+        (
+            ["--duration", "inf"],
+            "--duration: expected a positive number of seconds, at most 1e+09, got inf",
+        ),
+        (
+            ["--duration", "1e308"],
+            "--duration: expected a positive number of seconds, at most 1e+09, got 1e+308",
+        ),
         (
             ["--duration", "0.001"],
             "--duration: 0.001 s is shorter than one control period (5 ms at 200 Hz)",

@@ -147,3 +147,10 @@ def test_demo_configs_take_tables_as_dicts() -> None:
 def test_the_schema_document_is_current() -> None:
     text = (REPO / "config" / "SCHEMA.md").read_text(encoding="utf-8")
     assert config_schema_markdown() in text, "regenerate config/SCHEMA.md"
+
+
+def test_a_duration_longer_than_a_loop_can_count_is_refused_naming_the_key(tmp_path: Path) -> None:
+    path = tmp_path / "long.toml"
+    path.write_text('scenario = "paper-circle"\n[loop]\nduration_s = 1e308\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"loop\.duration_s.*1e\+308"):
+        load_config(path)
