@@ -36,15 +36,19 @@ def open_run(
     verify: bool = False,
     file_order: bool = False,
 ) -> RunLog:
-    run = read_run_log(
-        path,
-        topics=topics,
-        wanted=wanted,
-        exact=exact,
-        verify=verify,
-        file_order=file_order,
-        progress=ProgressBar(f"reading {path.name}"),
-    )
+    progress = ProgressBar(f"reading {path.name}")
+    try:
+        run = read_run_log(
+            path,
+            topics=topics,
+            wanted=wanted,
+            exact=exact,
+            verify=verify,
+            file_order=file_order,
+            progress=progress,
+        )
+    finally:
+        progress.end()  # an error then starts a line of its own, not after the bar
     line = loss_line(run)
     if line is not None:
         print(line, file=sys.stderr)

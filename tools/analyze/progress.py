@@ -8,7 +8,8 @@ from typing import TextIO
 
 
 class ProgressBar:
-    """Call with (done, total); redraws at most ten times a second."""
+    """Call with (done, total); redraws at most ten times a second. `end` finishes the line
+    of a bar left part-way (the reading failed), so that what follows starts a line."""
 
     def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
         self.stream = stream or sys.stderr
@@ -16,6 +17,7 @@ class ProgressBar:
         self.label = label
         self.width = width
         self._last_draw_s = 0.0
+        self._line_open = False
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled:
@@ -28,6 +30,13 @@ class ProgressBar:
         filled = int(fraction * self.width)
         bar = "#" * filled + "-" * (self.width - filled)
         self.stream.write(f"\r{self.label} [{bar}] {fraction * 100:5.1f}%")
-        if done >= total:
+        self._line_open = done < total
+        if not self._line_open:
             self.stream.write("\n")
         self.stream.flush()
+
+    def end(self) -> None:
+        if self._line_open:
+            self._line_open = False
+            self.stream.write("\n")
+            self.stream.flush()
