@@ -121,7 +121,13 @@ def torques(runs: Sequence[tuple[str, Samples]], path: Path) -> Path:
 
 
 def _unit(name: str) -> str:
-    for suffix, unit in (("_m_s2", "m/s²"), ("_m_s", "m/s"), ("_m", "m"), ("_rad", "rad")):
+    for suffix, unit in (
+        ("_m_s2", "m/s²"),
+        ("_m_s", "m/s"),
+        ("_m", "m"),
+        ("_rad_s", "rad/s"),
+        ("_rad", "rad"),
+    ):
         if name.endswith(suffix):
             return unit
     return "1"
