@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from afsmc_hil.runlog import TOPIC_CONTROLLER
+from afsmc_hil.runlog import TOPIC_CONTROLLER, RunLogWriter
 from tests.analyze.conftest import analyze
+from tests.analyze.synthetic import OFFSET_NS, RUN_INFO, cycle
 from tools.analyze.run_log import read_run_log
 
 OP_MESSAGE_INDEX = 0x07
@@ -166,3 +167,16 @@ def test_a_chunk_whose_records_do_not_match_its_crc_is_refused(
     code, _, err = analyze("check", str(bad), "--max-peak-torque-nm", "1")
     assert code == 2
     assert "CRC-32" in _one_line_error(err, bad)
+
+
+def test_cycle_times_that_go_back_are_refused_naming_the_two_times(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    writer = RunLogWriter(
+        bad, epoch_offset_ns=OFFSET_NS, run_info=RUN_INFO, config={}, internal_names=()
+    )
+    for k, t_s in enumerate((0.0, 0.005, 0.0025)):
+        writer.write_cycle(cycle(k)._replace(t_s=t_s))
+    writer.close(None)
+    code, _, err = analyze("report", str(bad), "--out", str(tmp_path / "r"))
+    assert code == 2
+    assert "(t_s 0.005 then 0.0025)" in _one_line_error(err, bad)

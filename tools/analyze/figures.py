@@ -73,7 +73,7 @@ def samples(run: RunLog) -> Samples:
         k = int(np.flatnonzero(~(step > 0.0))[0])
         raise UnreadableLog(
             f"{run.path}: {TOPIC_CONTROLLER}: the cycle times do not increase "
-            f"(t_s {t_s[k]!r} then {t_s[k + 1]!r}): a damaged message"
+            f"(t_s {float(t_s[k])!r} then {float(t_s[k + 1])!r}): a damaged message"
         )
 
     def stack(*names: str) -> np.ndarray:
