@@ -62,3 +62,19 @@ def test_check_of_a_whole_run_that_ended_done_prints_only_its_bounds(
     assert code == 0 and out.splitlines() == [
         line for line in out.splitlines() if "peak_torque_nm" in line
     ]
+
+
+def test_check_of_a_run_that_faulted_before_tracking_says_how_it_ended(tmp_path: Path) -> None:
+    # The right driver never answers: its parameters are not accepted, and the run ends in
+    # FAULT before its first control cycle.
+    config = config_for_scenario(
+        "paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 1.0}
+    )
+    run = run_on_emulator(config, log_dir=tmp_path, faults=Faults(mute_node_id=2))
+    assert run.result.state.value == "FAULT" and run.log_path is not None
+    code, out, err = analyze("check", str(run.log_path), *BOUNDS)
+    assert code == 1
+    assert out.splitlines() == [
+        f"FAIL ended = FAULT, not DONE (fault cause: parameter not accepted; {run.result.message})"
+    ]
+    assert err.endswith("fewer than two control cycles were logged\n")

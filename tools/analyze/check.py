@@ -16,6 +16,7 @@ from typing import Any
 
 from afsmc_hil.cli_support import EXIT_USAGE
 
+from .errors import AnalysisError, UnreadableLog
 from .report import figures_of, open_for_report
 from .run_log import RunLog
 
@@ -127,8 +128,16 @@ def run_command(args: argparse.Namespace) -> int:
         )
         return EXIT_USAGE
     run = open_for_report(args.run, verify=True)  # a gate reads only what was written
-    record = figures_of(run)
-    results = ending(run, args.allow_fault)
+    results = ending(run, args.allow_fault) if run.tool is None else []
+    try:
+        record = figures_of(run)
+    except UnreadableLog:
+        raise
+    except AnalysisError:
+        # No figures (a FAULT before tracking began): how the run ended, then the reason.
+        for _, line in results:
+            print(line)
+        raise
     results += evaluate(record, {k: v for k, v in limits.items() if v is not None})
     for _, line in results:
         print(line)
