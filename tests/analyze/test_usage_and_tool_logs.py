@@ -24,6 +24,26 @@ def test_compare_with_one_log_is_a_usage_error(short_afsmc: dict[str, Any], tmp_
     assert not (tmp_path / "c").exists()
 
 
+def test_compare_with_a_log_it_refuses_writes_no_directory(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    missing = tmp_path / "typo.mcap"
+    out = tmp_path / "c"
+    code, _, err = analyze("compare", short_afsmc["log"], str(missing), "--out", str(out))
+    assert code == 2 and str(missing) in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_compare_into_a_file_says_it_cannot_create_the_directory(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    taken = tmp_path / "cmp"
+    taken.write_text("")
+    code, _, err = analyze("compare", short_afsmc["log"], short_afsmc["log"], "--out", str(taken))
+    assert code == 1 and err.count("\n") == 1
+    assert err.startswith(f"afsmc-analyze: {taken}: cannot create the comparison directory")
+
+
 def test_check_has_a_bound_for_every_metric_and_timing_figure(
     short_afsmc: dict[str, Any],
 ) -> None:

@@ -15,6 +15,7 @@ from typing import Any
 from afsmc_hil.cli_support import EXIT_USAGE
 
 from . import figures, plots
+from .errors import AnalysisError
 from .report import figures_of, open_for_report
 
 
@@ -62,9 +63,12 @@ def run_command(args: argparse.Namespace) -> int:
         print("afsmc-analyze compare: give at least two run logs", file=sys.stderr)
         return EXIT_USAGE
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     runs = [open_for_report(p) for p in args.runs]
     records = [figures_of(r) for r in runs]
+    try:  # once every log is read: a refused one leaves no directory behind
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AnalysisError(f"{out}: cannot create the comparison directory ({exc})") from exc
     labels = _labels(records)
     samples = [(label, figures.samples(r)) for label, r in zip(labels, runs, strict=True)]
     scenarios = sorted({r.scenario for r in runs})
