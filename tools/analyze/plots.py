@@ -150,7 +150,7 @@ def internals(run: RunLog, path: Path) -> Path | None:
         ax.set_ylabel(f"[{unit}]")
         ax.legend(fontsize="small")
         ax.grid(True)
-    axes_list[0].set_title(f"{run.controller} internals (sliding variables, gains)")
+    axes_list[0].set_title(f"{run.controller} internals")
     axes_list[-1].set_xlabel("t [s]")
     return _save(fig, path)
 
