@@ -358,9 +358,17 @@ def _open_serial(channel: str, baud: int) -> SerialTransport:
     return SerialTransport(port)
 
 
+BITRATE_NOT_SET = {
+    "socketcan": "the kernel sets a socketcan interface's bit rate "
+    "('ip link set CHANNEL type can bitrate N'; a vcan has none)",
+    "virtual": "an in-process bus has no bit rate",
+}
+"""The python-can interfaces that take no bit rate (`open_transport` passes none), and why."""
+
+
 def _open_can(interface: str, channel: str, bitrate: int | None) -> CanTransport:
     kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
-    if bitrate is not None and interface not in ("virtual", "socketcan"):
+    if bitrate is not None and interface not in BITRATE_NOT_SET:
         kwargs["bitrate"] = bitrate
     if interface == "virtual":
         kwargs["receive_own_messages"] = False

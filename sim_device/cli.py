@@ -41,7 +41,7 @@ from afsmc_hil.config import LoopConfig
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.params import spec_of
 from afsmc_hil.scenario import load_scenario
-from afsmc_hil.transport import Transport, TransportError, open_transport
+from afsmc_hil.transport import BITRATE_NOT_SET, Transport, TransportError, open_transport
 from firmware_protocol import (
     DEFAULT_LEFT_NODE_ID,
     DEFAULT_RIGHT_NODE_ID,
@@ -58,12 +58,6 @@ DEFAULT_SCENARIO = "paper-circle"
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
 DEFAULT_SERIAL_BAUD = 1_000_000
-BITRATE_NOT_SET = {
-    "socketcan": "the kernel sets a socketcan interface's bit rate "
-    "('ip link set CHANNEL type can bitrate N'; a vcan has none)",
-    "virtual": "an in-process bus has no bit rate",
-}
-"""The python-can interfaces on which --bitrate does nothing, and why."""
 
 
 def _daemon_rate_max_hz() -> float:

@@ -146,6 +146,16 @@ def test_a_baud_or_bit_rate_that_is_not_positive_is_a_usage_error(
     assert emulator.counters.frames_received == 0
 
 
+def test_a_bit_rate_the_virtual_bus_has_no_use_for_is_a_warning_naming_it(bench: Rig) -> None:
+    rig, _emulator = bench
+    result = rig.run("scan", "--bitrate", "500000")
+    assert result.code == 0
+    assert result.err.splitlines()[0] == (
+        "afsmc-bringup: warning: --bitrate 500000 does not apply to --interface virtual: an "
+        "in-process bus has no bit rate; ignored"
+    )
+
+
 @pytest.mark.parametrize(
     "argv",
     [

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from afsmc_hil.runlog import LogLevel
-from afsmc_hil.transport import Transport, open_transport
+from afsmc_hil.transport import BITRATE_NOT_SET, Transport, open_transport
 from firmware_protocol import (
     NODE_ID_MAX,
     NODE_ID_MIN,
@@ -173,6 +174,13 @@ def check_bus_options(args: argparse.Namespace) -> None:
         raise UsageError("--baud is the baud rate of --serial: give --serial PORT too")
     if args.interface is None:
         args.interface = DEFAULT_INTERFACE
+    if args.bitrate is not None and args.interface in BITRATE_NOT_SET:
+        print(
+            f"afsmc-bringup: warning: --bitrate {args.bitrate} does not apply to --interface "
+            f"{args.interface}: {BITRATE_NOT_SET[args.interface]}; ignored",
+            file=sys.stderr,
+            flush=True,
+        )
     if args.channel is None:
         args.channel = DEFAULT_CHANNEL
     if args.baud is None:
