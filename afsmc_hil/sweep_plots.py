@@ -102,25 +102,19 @@ def write_plots(out: Path, rows: Sequence[dict[str, Any]], spec: SweepSpec) -> l
                     xs, ys = zip(*pairs, strict=True)
                     ax.scatter(xs, ys, s=10, alpha=0.7, color=f"C{i}", label=controller)
                 never = _never_settled(rows, controller) if metric == "settle_time_s" else []
-                if never:
-                    ax.scatter(
-                        [float(r[vary.key]) for r in never],
-                        [0.97] * len(never),
-                        marker="x",
-                        color=f"C{i}",
-                        transform=ax.get_xaxis_transform(),  # x in data, y along the top
-                        label=f"{controller} never settled ({len(never)})",
-                    )
-                faulted = _faulted(rows, controller)
-                if faulted:
-                    ax.scatter(
-                        [float(r[vary.key]) for r in faulted],
-                        [0.97] * len(faulted),
-                        marker="^",
-                        color=f"C{i}",
-                        transform=ax.get_xaxis_transform(),
-                        label=f"{controller} FAULT ({len(faulted)})",
-                    )
+                for marked, marker, what in (
+                    (never, "x", "never settled"),
+                    (_faulted(rows, controller), "^", "FAULT"),
+                ):
+                    if marked:
+                        ax.scatter(
+                            [float(r[vary.key]) for r in marked],
+                            [0.97] * len(marked),
+                            marker=marker,
+                            color=f"C{i}",
+                            transform=ax.get_xaxis_transform(),  # x in data, y along the top
+                            label=f"{controller} {what} ({len(marked)})",
+                        )
             ax.set_xlabel(vary.key)
             ax.set_ylabel(label)
             ax.set_title(f"{metric} against {vary.key}")

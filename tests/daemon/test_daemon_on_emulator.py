@@ -8,7 +8,7 @@ import re
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -491,17 +491,27 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
     assert timing["overruns"] == 0
 
 
-class _TruePoseOneCycleLate:
-    """The daemon's transport, with every TRUE_POSE held back until after the next SYNC."""
+class TruePosesHeld:
+    """The daemon's transport, with the TRUE_POSEs of the cycles `held(syncs)` says held back
+    until the SYNC after which `released(syncs)` says, in order (`syncs`: SYNCs sent so far)."""
 
-    def __init__(self, inner: Any) -> None:
+    def __init__(
+        self,
+        inner: Any,
+        held: Callable[[int], bool] = lambda syncs: True,
+        released: Callable[[int], bool] = lambda syncs: True,
+    ) -> None:
         self.inner = inner
+        self.held_in, self.released_at = held, released
+        self.syncs = 0
         self.held: list[Frame] = []
         self.due: list[Frame] = []
 
     def send(self, frame: Frame) -> None:
         if frame.arbitration_id == SYNC_ID:
-            self.due, self.held = self.due + self.held, []
+            self.syncs += 1
+            if self.released_at(self.syncs):
+                self.due, self.held = self.due + self.held, []
         self.inner.send(frame)
 
     def recv(self, timeout: float) -> Frame | None:
@@ -509,7 +519,11 @@ class _TruePoseOneCycleLate:
             return self.due.pop(0)
         while True:
             frame: Frame | None = self.inner.recv(timeout)
-            if frame is None or frame.arbitration_id != TRUE_POSE_ID:
+            if (
+                frame is None
+                or frame.arbitration_id != TRUE_POSE_ID
+                or not self.held_in(self.syncs)
+            ):
                 return frame
             self.held.append(frame)
 
@@ -521,7 +535,8 @@ def test_a_true_pose_one_cycle_late_is_paired_with_its_cycle_in_the_trace_and_lo
     tmp_path: Path,
 ) -> None:
     def delay(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.transport = _TruePoseOneCycleLate(daemon.transport)  # type: ignore[assignment]
+        # Every TRUE_POSE held until after the next SYNC: one cycle late.
+        daemon.transport = TruePosesHeld(daemon.transport)  # type: ignore[assignment]
 
     cfg = config(loop={"duration_s": 1.0})
     on_time = run_on_emulator(cfg)

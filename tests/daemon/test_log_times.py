@@ -9,9 +9,9 @@ from typing import Any
 from afsmc_hil.daemon import ControlDaemon, DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, TruePoseRecord
-from firmware_protocol import SYNC_ID, TORQUE_ID, TRUE_POSE_ID, Frame, encoder_id
+from firmware_protocol import SYNC_ID, TORQUE_ID, encoder_id
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import config
+from tests.daemon.test_daemon_on_emulator import TruePosesHeld, config
 from tests.daemon.test_log_handoff import _RecordingSink
 
 
@@ -44,46 +44,18 @@ def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> 
     assert sent == sorted(sent)
 
 
-class _TwoTruePosesLate:
-    """Every 10th cycle's TRUE_POSE and the next one's come after the SYNC of the cycle after:
-    two cycles and one cycle late, in order, as after a stall of the emulator."""
-
-    def __init__(self, inner: Any) -> None:
-        self.inner = inner
-        self.syncs = 0
-        self.held: list[Frame] = []
-        self.due: list[Frame] = []
-
-    def send(self, frame: Frame) -> None:
-        if frame.arbitration_id == SYNC_ID:
-            self.syncs += 1
-            if self.syncs % 10 == 3:
-                self.due, self.held = self.due + self.held, []
-        self.inner.send(frame)
-
-    def recv(self, timeout: float) -> Frame | None:
-        if self.due:
-            return self.due.pop(0)
-        while True:
-            frame: Frame | None = self.inner.recv(timeout)
-            if (
-                frame is None
-                or frame.arbitration_id != TRUE_POSE_ID
-                or self.syncs % 10 not in (1, 2)
-            ):
-                return frame
-            self.held.append(frame)
-
-    def close(self) -> None:
-        self.inner.close()
-
-
 def test_true_poses_that_come_late_are_logged_at_their_cycles_never_back_in_time() -> None:
     sink = _RecordingSink()
 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         daemon.log = sink
-        daemon.transport = _TwoTruePosesLate(daemon.transport)  # type: ignore[assignment]
+        # Every 10th cycle's TRUE_POSE and the next one's come after the SYNC of the cycle
+        # after: two cycles and one cycle late, in order, as after a stall of the emulator.
+        daemon.transport = TruePosesHeld(  # type: ignore[assignment]
+            daemon.transport,
+            held=lambda syncs: syncs % 10 in (1, 2),
+            released=lambda syncs: syncs % 10 == 3,
+        )
 
     cfg = config(loop={"duration_s": 1.0})
     run = run_on_emulator(cfg, before_run=install)

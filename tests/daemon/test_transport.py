@@ -8,28 +8,52 @@ import select
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 
 import can
 import pytest
 import serial
 
-from afsmc_hil.transport import CanTransport, SerialTransport, TransportError, open_transport
+from afsmc_hil.transport import (
+    CanTransport,
+    SerialTransport,
+    Transport,
+    TransportError,
+    open_transport,
+)
 from firmware_protocol import Frame, encode_serial
 
 
-def test_virtual_can_transports_exchange_frames_both_ways() -> None:
+@pytest.fixture
+def virtual_pair() -> Iterator[tuple[Transport, Transport]]:
+    """Two transports on one fresh virtual channel."""
     channel = f"t-{uuid.uuid4()}"
-    a = open_transport("virtual", channel)
-    b = open_transport("virtual", channel)
-    try:
-        a.send(Frame(0x001, b"\x07"))
-        assert b.recv(1.0) == Frame(0x001, b"\x07")
-        b.send(Frame(0x041, bytes(8)))
-        assert a.recv(1.0) == Frame(0x041, bytes(8))
-        assert a.recv(0.0) is None
-    finally:
-        a.close()
-        b.close()
+    a, b = open_transport("virtual", channel), open_transport("virtual", channel)
+    yield a, b
+    a.close()
+    b.close()
+
+
+@pytest.fixture
+def pty_link() -> Iterator[tuple[int, SerialTransport]]:
+    """The controlling side of a pty, and a SerialTransport on its terminal side."""
+    controller, device = os.openpty()
+    transport = SerialTransport(serial.Serial(os.ttyname(device), timeout=0))
+    yield controller, transport
+    transport.close()
+    os.close(controller)
+    os.close(device)
+
+
+def test_virtual_can_transports_exchange_frames_both_ways(
+    virtual_pair: tuple[Transport, Transport],
+) -> None:
+    a, b = virtual_pair
+    a.send(Frame(0x001, b"\x07"))
+    assert b.recv(1.0) == Frame(0x001, b"\x07")
+    b.send(Frame(0x041, bytes(8)))
+    assert a.recv(1.0) == Frame(0x041, bytes(8))
+    assert a.recv(0.0) is None
 
 
 def test_frames_the_protocol_cannot_carry_are_counted_and_skipped() -> None:
@@ -115,38 +139,30 @@ def test_a_virtual_bus_shut_down_under_the_transport_is_a_transport_error() -> N
         transport.recv(0.0)
 
 
-def test_a_virtual_receive_stamps_the_frame_with_its_send_time() -> None:
-    channel = f"t-{uuid.uuid4()}"
-    a = open_transport("virtual", channel)
-    b = open_transport("virtual", channel)
-    try:
-        before = time.time()
-        a.send(Frame(0x001, b"\x07"))
-        after = time.time()
-        assert b.recv(1.0) == Frame(0x001, b"\x07")
-        assert isinstance(b, CanTransport) and b.rx_timestamp_s is not None
-        assert before <= b.rx_timestamp_s <= after
-    finally:
-        a.close()
-        b.close()
+def test_a_virtual_receive_stamps_the_frame_with_its_send_time(
+    virtual_pair: tuple[Transport, Transport],
+) -> None:
+    a, b = virtual_pair
+    before = time.time()
+    a.send(Frame(0x001, b"\x07"))
+    after = time.time()
+    assert b.recv(1.0) == Frame(0x001, b"\x07")
+    assert isinstance(b, CanTransport) and b.rx_timestamp_s is not None
+    assert before <= b.rx_timestamp_s <= after
 
 
-def test_a_waiting_virtual_receive_wakes_up_for_a_frame_sent_meanwhile() -> None:
-    channel = f"t-{uuid.uuid4()}"
-    sender = open_transport("virtual", channel)
-    receiver = open_transport("virtual", channel)
+def test_a_waiting_virtual_receive_wakes_up_for_a_frame_sent_meanwhile(
+    virtual_pair: tuple[Transport, Transport],
+) -> None:
+    sender, receiver = virtual_pair
     got: list[Frame | None] = []
     waiting = threading.Thread(target=lambda: got.append(receiver.recv(30.0)))
-    try:
-        waiting.start()
-        time.sleep(0.05)  # most likely blocked in the receive by now; either way it must get it
-        sender.send(Frame(0x041, b"\x09"))
-        waiting.join(timeout=20.0)
-        assert not waiting.is_alive(), "the receive did not wake up for the frame"
-        assert got == [Frame(0x041, b"\x09")]
-    finally:
-        sender.close()
-        receiver.close()
+    waiting.start()
+    time.sleep(0.05)  # most likely blocked in the receive by now; either way it must get it
+    sender.send(Frame(0x041, b"\x09"))
+    waiting.join(timeout=20.0)
+    assert not waiting.is_alive(), "the receive did not wake up for the frame"
+    assert got == [Frame(0x041, b"\x09")]
 
 
 def test_virtual_buses_with_bounded_receive_queues_exchange_frames() -> None:
@@ -243,38 +259,28 @@ def test_opening_a_missing_interface_names_it() -> None:
 
 
 @pytest.mark.parametrize("timeout_s", [1e10, math.inf])
-def test_a_receive_timeout_beyond_what_a_wait_takes_waits_without_limit(timeout_s: float) -> None:
-    channel = f"t-{uuid.uuid4()}"
-    sender, receiver = open_transport("virtual", channel), open_transport("virtual", channel)
-    controller, device = os.openpty()
-    serial_end = SerialTransport(serial.Serial(os.ttyname(device), timeout=0))
-    try:
-        sender.send(Frame(0x041, b"\x01"))
-        assert receiver.recv(timeout_s) == Frame(0x041, b"\x01")
-        os.write(controller, encode_serial(Frame(0x042, b"\x02")))
-        assert serial_end.recv(timeout_s) == Frame(0x042, b"\x02")
-    finally:
-        sender.close()
-        receiver.close()
-        serial_end.close()
-        os.close(controller)
-        os.close(device)
+def test_a_receive_timeout_beyond_what_a_wait_takes_waits_without_limit(
+    timeout_s: float,
+    virtual_pair: tuple[Transport, Transport],
+    pty_link: tuple[int, SerialTransport],
+) -> None:
+    sender, receiver = virtual_pair
+    controller, serial_end = pty_link
+    sender.send(Frame(0x041, b"\x01"))
+    assert receiver.recv(timeout_s) == Frame(0x041, b"\x01")
+    os.write(controller, encode_serial(Frame(0x042, b"\x02")))
+    assert serial_end.recv(timeout_s) == Frame(0x042, b"\x02")
 
 
 @pytest.mark.parametrize("timeout_s", [-1.0, math.nan])
-def test_a_negative_receive_timeout_does_not_wait(timeout_s: float) -> None:
-    channel = f"t-{uuid.uuid4()}"
-    sender, receiver = open_transport("virtual", channel), open_transport("virtual", channel)
-    controller, device = os.openpty()
-    serial_end = SerialTransport(serial.Serial(os.ttyname(device), timeout=0))
-    try:
-        assert receiver.recv(timeout_s) is None
-        assert serial_end.recv(timeout_s) is None
-        sender.send(Frame(0x041, b"\x01"))
-        assert receiver.recv(timeout_s) == Frame(0x041, b"\x01")
-    finally:
-        sender.close()
-        receiver.close()
-        serial_end.close()
-        os.close(controller)
-        os.close(device)
+def test_a_negative_receive_timeout_does_not_wait(
+    timeout_s: float,
+    virtual_pair: tuple[Transport, Transport],
+    pty_link: tuple[int, SerialTransport],
+) -> None:
+    sender, receiver = virtual_pair
+    _controller, serial_end = pty_link
+    assert receiver.recv(timeout_s) is None
+    assert serial_end.recv(timeout_s) is None
+    sender.send(Frame(0x041, b"\x01"))
+    assert receiver.recv(timeout_s) == Frame(0x041, b"\x01")
