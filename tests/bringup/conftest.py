@@ -5,6 +5,8 @@ virtual bus or an open file descriptor behind (the emulator tests' check)."""
 from __future__ import annotations
 
 import dataclasses
+import signal
+import subprocess
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -94,3 +96,21 @@ def bench(
     made.flash_dir.mkdir()
     with running_emulator(made.channel, emulator_config(made.flash_dir)) as emulator:
         yield made, emulator
+
+
+@contextmanager
+def killed_if_left(process: subprocess.Popen[str]) -> Iterator[subprocess.Popen[str]]:
+    """`process`, killed on the way out if it has not ended (a failed test leaves none)."""
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+def stopped_by(process: subprocess.Popen[str], signum: signal.Signals) -> str:
+    """Send `signum` and wait for the process to end; its stderr."""
+    process.send_signal(signum)
+    _, err = process.communicate(timeout=10)
+    return err

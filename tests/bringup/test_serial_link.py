@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol import COMMAND_ID, TORQUE_ID, Command, CommandCode, Frame, Torque
-from tests.bringup.conftest import Result
+from tests.bringup.conftest import Result, killed_if_left, stopped_by
 from tests.mcap_messages import messages_by_topic
 from tools.bringup_cli import main
 
@@ -128,17 +128,12 @@ def signal_a_spin(port: str, log: Path, signum: signal.Signals) -> tuple[int, st
         stderr=subprocess.PIPE,
         text=True,
     )
-    try:
+    with killed_if_left(spin):
         assert spin.stderr is not None
         started = spin.stderr.readline()  # the wheel is powered: stop it mid-spin
         assert "N m for 4 s" in started, started
         time.sleep(0.5)
-        spin.send_signal(signum)
-        _, err = spin.communicate(timeout=10)
-    finally:
-        if spin.poll() is None:
-            spin.kill()
-            spin.communicate()
+        err = stopped_by(spin, signum)
     return spin.returncode, err
 
 

@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
+from tests.bringup.conftest import Bench, killed_if_left, stopped_by
 from tests.bringup.test_serial_link import (
     _script,
     assert_spin_ended_safely,
@@ -83,16 +83,11 @@ def test_monitor_as_a_process_ended_by_sigterm_or_sighup_leaves_a_complete_log(
             stderr=subprocess.PIPE,
             text=True,
         )
-        try:
+        with killed_if_left(monitor):
             assert monitor.stdout is not None
             first = monitor.stdout.readline()  # its first table: it is monitoring
             assert first.startswith('{"t_s"'), first
-            monitor.send_signal(signum)
-            _, err = monitor.communicate(timeout=10)
-        finally:
-            if monitor.poll() is None:
-                monitor.kill()
-                monitor.communicate()
+            err = stopped_by(monitor, signum)
     assert monitor.returncode == code, err
     assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
     with log.open("rb") as f:
@@ -122,16 +117,11 @@ def test_a_command_ended_by_sigterm_or_sighup_leaves_a_complete_log(
             stderr=subprocess.PIPE,
             text=True,
         )
-        try:
+        with killed_if_left(process):
             # The log is opened once the command runs (a signal while it is opened is held).
             while process.poll() is None and not log.exists():
                 time.sleep(0.01)
-            process.send_signal(signum)
-            _, err = process.communicate(timeout=10)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.communicate()
+            err = stopped_by(process, signum)
     assert process.returncode == 128 + signum, err
     assert err.strip().splitlines()[-1] == f"afsmc-bringup: stopped by {signum.name}"
     with log.open("rb") as f:
