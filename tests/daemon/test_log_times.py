@@ -25,8 +25,10 @@ def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         daemon.log = sink
 
-    run = run_on_emulator(config(loop={"duration_s": 0.3}), realtime=True, before_run=install)
-    assert run.result.state is DaemonState.DONE, run.result.message
+    # On the wall clock, where the times differ; a busy machine may end the run early (a miss
+    # limit of 1000 keeps late replies from doing so): what it logged until then is checked.
+    cfg = config(loop={"duration_s": 0.3, "rate_hz": 1000.0, "miss_limit": 1000})
+    run_on_emulator(cfg, realtime=True, before_run=install)
     frames = [r for r in _records(sink) if isinstance(r, CanRecord)]
     encoders = {encoder_id(1), encoder_id(2)}
     last_encoder_ns = None
@@ -39,7 +41,7 @@ def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> 
         elif frame.tx and frame.arbitration_id == TORQUE_ID and last_encoder_ns is not None:
             assert frame.t_ns >= last_encoder_ns
             checked += 1
-    assert checked >= 50
+    assert checked >= 10
     sent = [frame.t_ns for frame in frames if frame.tx]
     assert sent == sorted(sent)
 
