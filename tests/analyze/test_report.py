@@ -131,3 +131,34 @@ def test_report_and_compare_say_a_run_ended_in_fault(
     code, out, _ = analyze("compare", short_afsmc["log"], log, "--out", str(tmp_path / "cmp"))
     assert code == 0
     assert "| ended | DONE | FAULT |" in out.splitlines()
+
+
+def test_compare_of_runs_at_different_rates_says_their_chattering_does_not_compare(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    run = run_on_emulator(
+        config_for_scenario(
+            "paper-circle",
+            bus={"interface": "virtual"},
+            loop={"rate_hz": 1000.0, "duration_s": 1.0},
+        ),
+        log_dir=tmp_path / "logs",
+    )
+    assert run.log_path is not None
+    out_dir = tmp_path / "cmp"
+    code, _, err = analyze("compare", short_afsmc["log"], str(run.log_path), "--out", str(out_dir))
+    assert code == 0
+    note = (
+        "the runs are at different control rates (200, 1000 Hz): their chattering "
+        "(torque_tv_per_s) compares only at equal rates"
+    )
+    assert err == f"afsmc-analyze compare: warning: {note}\n"
+    assert f"Note: {note}." in (out_dir / "compare.md").read_text()
+
+
+def test_compare_of_runs_at_one_rate_gives_no_rate_note(
+    short_afsmc: dict[str, Any], short_smc: dict[str, Any], tmp_path: Path
+) -> None:
+    code, _, err = analyze("compare", short_smc["log"], short_afsmc["log"], "--out", str(tmp_path))
+    assert code == 0 and err == ""
+    assert "Note:" not in (tmp_path / "compare.md").read_text()

@@ -81,7 +81,18 @@ def run_command(args: argparse.Namespace) -> int:
         plots.torques(samples, out / "torques.png"),
     ]
     rows = table(labels, records)
-    page = [f"# Comparison: {title}", "", *rows, "", "## Plots", ""]
+    page = [f"# Comparison: {title}", ""]
+    rates = sorted({r.rate_hz for r in runs})
+    if len(rates) > 1:
+        # control.md: chattering, a torque variation per second, grows with the control rate.
+        note = (
+            "the runs are at different control rates ("
+            + ", ".join(f"{rate:g}" for rate in rates)
+            + " Hz): their chattering (torque_tv_per_s) compares only at equal rates"
+        )
+        print(f"afsmc-analyze compare: warning: {note}", file=sys.stderr)
+        page += [f"Note: {note}.", ""]
+    page += [*rows, "", "## Plots", ""]
     page += [f"![{p.stem}]({p.name})" for p in images]
     (out / "compare.md").write_text("\n".join(page) + "\n")
     if args.json:
