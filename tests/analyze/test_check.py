@@ -2,7 +2,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
 from tests.analyze.conftest import analyze
+from tools.analyze_cli import main
 
 
 def test_check_passes_when_every_bound_holds(short_afsmc: dict[str, Any]) -> None:
@@ -35,3 +38,20 @@ def test_check_fails_a_settling_bound_on_a_run_too_short_to_settle(
 def test_check_without_a_bound_is_a_usage_error(short_afsmc: dict[str, Any]) -> None:
     code, _, err = analyze("check", short_afsmc["log"])
     assert code == 2 and "bound" in err
+
+
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [
+        ("nan", "argument --max-rmse-m: nan is not a number: no figure is below it"),
+        ("-0.1", "argument --max-rmse-m: -0.1 is below 0, where no figure can be"),
+        ("abc", "argument --max-rmse-m: 'abc' is not a number"),
+    ],
+)
+def test_a_bound_no_figure_can_meet_is_a_usage_error(
+    short_afsmc: dict[str, Any], value: str, says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["check", short_afsmc["log"], "--max-rmse-m", value])
+    assert exit_.value.code == 2
+    assert says in capsys.readouterr().err

@@ -61,6 +61,21 @@ BOUNDS = (
 was run rather than how well."""
 
 
+def _bound_value(text: str) -> float:
+    """An argparse type: an upper bound, a number >= 0 (every figure is; inf bounds nothing)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if math.isnan(value):
+        raise argparse.ArgumentTypeError(f"{text} is not a number: no figure is below it")
+    if value < 0:
+        raise argparse.ArgumentTypeError(
+            f"{text} is below 0, where no figure can be: every one is a size, a time or a count"
+        )
+    return value
+
+
 def _dest(bound: Bound) -> str:
     return bound.option.lstrip("-").replace("-", "_")
 
@@ -69,7 +84,7 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p = subparsers.add_parser("check", help="exit 0 when every given bound holds, else 1")
     p.add_argument("run", type=Path, help="run log (.mcap)")
     for b in BOUNDS:
-        p.add_argument(b.option, type=float, metavar="X", help=f"upper bound on {b.help}")
+        p.add_argument(b.option, type=_bound_value, metavar="X", help=f"upper bound on {b.help}")
     p.add_argument(
         "--allow-fault",
         action="store_true",
