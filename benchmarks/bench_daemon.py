@@ -9,7 +9,10 @@ For each rate it runs the daemon on the wall clock against the emulator, in two 
 - `pty`: `afsmc-sim --serial-pty` in its own process, the daemon over the protocol's serial
   framing (the same separation as a robot's drivers, without a CAN bus on this kernel);
 each with the run log on and off. cyclictest (Debian's rt-tests) measures the machine's own
-wake-up latency at the same interval and scheduling policy. Printed: wake-up lateness p99 and
+wake-up latency at the same interval and scheduling policy. With two CPUs or more (`--pin`, the
+default) the pty's emulator runs on the last CPU and the daemon, its log writer and cyclictest
+on the others: a robot's drivers are hardware of their own, and an emulator that shares a CPU
+with the log writer answers late. Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
 changes the p99 (log on against off, same set-up and rate).
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shutil
 import signal
@@ -54,6 +58,8 @@ def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
         raise SystemExit("cyclictest not found: apt-get install rt-tests")
     loops = int(seconds * 1e6 / interval_us)
     cmd = [exe, "-q", "-m", "-t1", f"-i{interval_us}", f"-l{loops}", "-h20000"]
+    if DAEMON_CPUS:
+        cmd.append(f"-a{','.join(str(cpu) for cpu in sorted(DAEMON_CPUS))}")
     if fifo:
         cmd.append(f"-p{fifo}")
     out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
@@ -116,6 +122,19 @@ def cycle_after_pause_us(
     return float(np.median(after_pause)) / 1e3, float(np.median(after_cycle)) / 1e3
 
 
+DAEMON_CPUS: set[int] = set()
+"""With --pin: the CPUs of the daemon, its log writer and cyclictest (the emulator has the rest)."""
+EMULATOR_CPUS: set[int] = set()
+"""With --pin: the CPU of `afsmc-sim` over the pty."""
+
+
+def _on(cpus: set[int]) -> Callable[[], None] | None:
+    """A Popen preexec_fn that puts the child on `cpus`; None when not pinning."""
+    if not cpus:
+        return None
+    return lambda: os.sched_setaffinity(0, cpus)
+
+
 SPIN = 0.0
 """`loop.realtime.spin` of every run (set from --spin)."""
 MISS_LIMIT = 3
@@ -149,6 +168,7 @@ def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, A
         [str(BIN / "afsmc-sim"), "--serial-pty", "--rate-hz", f"{rate_hz:g}"],
         stdout=subprocess.PIPE,
         text=True,
+        preexec_fn=_on(EMULATOR_CPUS),
     )
     assert sim.stdout is not None
     device = sim.stdout.readline().strip()
@@ -165,6 +185,7 @@ def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, A
                 capture_output=True,
                 text=True,
                 timeout=seconds + 60,
+                preexec_fn=_on(DAEMON_CPUS),
             )
             if not daemon.stdout.strip():
                 raise SystemExit(f"the daemon printed no summary; its stderr:\n{daemon.stderr}")
@@ -191,6 +212,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each run")
     parser.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
+    parser.add_argument(
+        "--pin",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="over the pty, afsmc-sim on the last CPU and the daemon, its log writer and "
+        "cyclictest on the others, as a robot's drivers are hardware of their own (default on, "
+        "with two CPUs or more)",
+    )
     parser.add_argument("--setups", default="virtual,pty", help="virtual, pty or both")
     parser.add_argument("--rates", default="200,1000", help="loop rates in Hz, comma-separated")
     parser.add_argument(
@@ -205,6 +234,14 @@ def main() -> None:
     args = parser.parse_args()
     global SPIN, MISS_LIMIT
     SPIN, MISS_LIMIT = args.spin, args.miss_limit
+    cpus = sorted(os.sched_getaffinity(0))
+    if args.pin and len(cpus) >= 2:
+        DAEMON_CPUS.update(cpus[:-1])
+        EMULATOR_CPUS.add(cpus[-1])
+        print(
+            f"over the pty: afsmc-sim on CPU {cpus[-1]}; the daemon, its log writer and "
+            f"cyclictest on CPU {','.join(str(c) for c in cpus[:-1])}"
+        )
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
         f"spin {SPIN:g} of the period, miss limit {MISS_LIMIT}"
