@@ -49,6 +49,14 @@ def quiet_on_broken_pipe(main: Callable[_P, int]) -> Callable[_P, int]:
     return wrapped
 
 
+def number_arg(text: str) -> float:
+    """`text` as a float, for an argparse type; ArgumentTypeError naming it if it is not one."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """An argument parser with the project's `--version` and `--debug` flags."""
     parser = argparse.ArgumentParser(prog=prog, description=description)

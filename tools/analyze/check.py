@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.cli_support import EXIT_USAGE
+from afsmc_hil.cli_support import EXIT_USAGE, number_arg
 
 from .errors import AnalysisError, UnreadableLog
 from .report import figures_of, open_for_report
@@ -63,10 +63,7 @@ was run rather than how well."""
 
 def _bound_value(text: str) -> float:
     """An argparse type: an upper bound, a number >= 0 (every figure is; inf bounds nothing)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    value = number_arg(text)
     if math.isnan(value):
         raise argparse.ArgumentTypeError(f"{text} is not a number: no figure is below it")
     if value < 0:

@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
+from afsmc_hil.cli_support import number_arg
 from afsmc_hil.runlog import LogLevel
 from afsmc_hil.transport import BITRATE_NOT_SET, Transport, open_transport
 from firmware_protocol import (
@@ -83,10 +84,7 @@ def node_id_arg(text: str) -> int:
 def positive_float(text: str) -> float:
     """An argparse type: a finite number > 0 (an infinite time or torque is no cap, and no
     clock waits that long)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    value = number_arg(text)
     if math.isinf(value):
         raise argparse.ArgumentTypeError(f"{text} is not a finite number")
     if not value > 0:
