@@ -36,7 +36,13 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
+from afsmc_hil.cli_support import (
+    EXIT_FAILED,
+    EXIT_USAGE,
+    make_parser,
+    number_arg,
+    quiet_on_broken_pipe,
+)
 from afsmc_hil.config import LoopConfig
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.params import spec_of
@@ -357,10 +363,7 @@ def _flag(name: str) -> str:
 
 
 def _rate_hz(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    value = number_arg(text)
     problem = _rate_problem(value)
     if problem is not None:
         raise argparse.ArgumentTypeError(problem)

@@ -26,6 +26,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from afsmc_hil.cli_support import number_arg
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
 from firmware_protocol.ids import ENCODER_BASE
 
@@ -75,10 +76,7 @@ def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
 
 def sync_hz_arg(text: str) -> float:
     """An argparse type: a SYNC rate, 0 (only listen) up to `RATE_MAX_HZ`."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    value = number_arg(text)
     if not 0 <= value <= RATE_MAX_HZ:
         raise argparse.ArgumentTypeError(f"{text} is outside [0, {RATE_MAX_HZ:g}] Hz")
     return value
