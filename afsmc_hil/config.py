@@ -104,8 +104,9 @@ class RealtimeConfig:
 
 
 RECEIVE_WINDOW_MAX = 0.9
-"""The receive window never ends later than this fraction of the period after the deadline:
-a cycle that woke late keeps the rest for the controller and its TORQUE."""
+"""The longest receive window, as a fraction of the period after SYNC: a cycle that woke on
+time keeps the rest of its period for the controller and its TORQUE. The window always runs
+from the cycle's SYNC: a cycle that woke late is an overrun, never a miss of its drivers."""
 
 
 RUN_UNTIL_STOPPED_WINDOW_S = 120.0
@@ -124,8 +125,8 @@ class LoopConfig:
     receive_window: float = param(
         0.6,
         "of T",
-        "how long after SYNC to wait for both ENCODER replies, as a fraction of the period "
-        f"(never past {RECEIVE_WINDOW_MAX} of the period after the deadline)",
+        "how long after SYNC to wait for both ENCODER replies, as a fraction of the period; "
+        "it runs from the SYNC, also in a cycle that woke late",
         ge=0.05,
         le=RECEIVE_WINDOW_MAX,
     )
@@ -260,7 +261,7 @@ WATCHDOG_MIN_PERIODS = 3
 """The drivers' watchdog must last at least this many control periods. One TORQUE frame lost
 (or rejected, or its cycle skipped after an overrun) leaves two periods between accepted ones,
 and a TORQUE goes out anywhere from just after SYNC to the end of the receive window (up to
-RECEIVE_WINDOW_MAX of the period) plus the controller's time: nearly a third period."""
+RECEIVE_WINDOW_MAX of the period after it) plus the controller's time: nearly a third period."""
 
 
 def _rate_limit_hz() -> float:

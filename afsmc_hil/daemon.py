@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.clock import Clock, wait_until
-from afsmc_hil.config import RECEIVE_WINDOW_MAX, RUN_UNTIL_STOPPED_WINDOW_S, DaemonConfig
+from afsmc_hil.config import RUN_UNTIL_STOPPED_WINDOW_S, DaemonConfig
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
@@ -512,7 +512,6 @@ class ControlDaemon:
         settings = self.config.settings
         period = self.period_ns
         window_ns = int(settings.loop.receive_window * period)
-        latest_window_ns = int(RECEIVE_WINDOW_MAX * period)
         duration = self.config.duration_s
         run_cycles = None if duration is None else round(duration * self.rate_hz) + 1
         scenario = self.config.scenario
@@ -551,9 +550,10 @@ class ControlDaemon:
             t_b = perf()
             for d in self.drivers:
                 d.fresh = False
-            # The window runs from this cycle's SYNC, so a late wake-up is not taken for late
-            # drivers; it leaves the end of the period for the controller and TORQUE.
-            self._receive(k, wake, min(wake + window_ns, deadline + latest_window_ns))
+            # The window runs from this cycle's SYNC, whenever that went: a late wake-up is not
+            # taken for late drivers. A cycle that woke so late that its window runs past the
+            # next deadline overruns, and the loop skips that deadline (below).
+            self._receive(k, wake, wake + window_ns)
             if self._held is not None and self._held[0].cycle < k:
                 self._release_held_cycle()  # its grace (this cycle's receive window) is over
             t_c = perf()

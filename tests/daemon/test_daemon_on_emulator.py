@@ -424,12 +424,13 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
     from afsmc_hil.clock import LockstepClock
 
     period_ns = 5_000_000
-    reply_ns = 200_000
+    reply_ns = 750_000
     frame_ns = 20_000
 
     class LateWakingClock(LockstepClock):
         """A wall clock as the loop sees it (real time) that wakes 0.8 periods late from every
-        tenth sleep: later than the 0.6-period receive window is long."""
+        tenth sleep: later than the 0.6-period receive window is long, and so late that the
+        replies to its SYNC come after 0.9 of the period (a VM's CPU, woken late, at 1 kHz)."""
 
         realtime = True
         sleeps = 0
@@ -442,8 +443,8 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
 
     class RepliesAfterSync:
         """The daemon's transport, on a bus where each frame sent takes 20 us, the replies to a
-        SYNC arrive 0.2 ms after it (a receive waits for them on the clock if its timeout lets
-        it), and after every twentieth sleep, a late one, do not arrive at all."""
+        SYNC arrive 0.15 periods after it (a receive waits for them on the clock if its timeout
+        lets it), and after every twentieth sleep, a late one, do not arrive at all."""
 
         def __init__(self, inner: Any, clock: LateWakingClock) -> None:
             self.inner, self.clock, self.arrival_ns = inner, clock, 0
@@ -484,11 +485,12 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
     assert run.result.state is DaemonState.DONE, run.result.message
     timing = run.result.timing
     assert timing["jitter_max_us"] == pytest.approx(4000.0)  # the late wake-ups were there
-    # Late but answered: no miss. Late and silent: a miss of each driver, and the window
-    # closed in time for the controller and TORQUE, so no overrun either.
+    # Late but answered, even after the deadline's 0.9 period: no miss, and no overrun. Late
+    # and silent: a miss of each driver after a whole window from the SYNC, which ran past the
+    # next deadline: one overrun each.
     assert transports[0].silent_cycles >= 5
     assert timing["encoder_misses"] == 2 * transports[0].silent_cycles
-    assert timing["overruns"] == 0
+    assert timing["overruns"] == transports[0].silent_cycles
 
 
 class TruePosesHeld:
