@@ -80,7 +80,12 @@ class RealtimeConfig:
     fifo_priority: int = param(
         0, "", "SCHED_FIFO priority of the daemon; 0 keeps the default scheduler", ge=0, le=99
     )
-    cpu_affinity: tuple[int, ...] = param((), "", "CPUs the daemon may run on; empty: any")
+    cpu_affinity: tuple[int, ...] = param(
+        (),
+        "",
+        "CPUs the control loop may run on, and the run log's writer process on the others "
+        "(where there are others); empty: any",
+    )
     lock_memory: bool = param(False, "", "lock all memory (mlockall) against page faults")
     gc: str = param(
         "freeze",

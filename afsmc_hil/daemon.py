@@ -20,6 +20,7 @@ from __future__ import annotations
 import array
 import enum
 import math
+import os
 import sys
 import time
 import traceback
@@ -347,7 +348,12 @@ class ControlDaemon:
         """Run until DONE or FAULT. Never raises for anything that happens on the bus."""
         cause: FaultCause | None = None
         message = ""
-        applied = apply_realtime(self._realtime_settings())
+        settings = self._realtime_settings()
+        applied = apply_realtime(settings)
+        if settings.cpu_affinity and self.log is not None:
+            problem = self.log.keep_off_cpus(os.sched_getaffinity(0))
+            if problem is not None:
+                applied.warnings.append(problem)
         for warning in applied.warnings:
             self._warn(warning)
         try:

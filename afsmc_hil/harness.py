@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import os
 import signal
 import sys
 import threading
@@ -179,6 +180,27 @@ def _switch_interval(seconds: float) -> Iterator[None]:
                 sys.setswitchinterval(_switch_before)
 
 
+def _shared_cpu(config: DaemonConfig, allowed: set[int]) -> int | None:
+    """The one CPU of the loop and the emulator's thread in a real-time run in one process.
+
+    The two take turns (a SYNC, the ENCODERs that answer it, the TORQUE) and share one
+    interpreter lock, so two CPUs give them nothing but wake-ups across CPUs: on a virtual
+    machine waking a CPU that idles costs as much as a timer wake-up, twice per cycle. On one
+    CPU a reply is a switch between threads. The lowest of `loop.realtime.cpu_affinity` that
+    this process may use, else the lowest it may use; None when the configured CPUs are none
+    of those (the daemon warns)."""
+    wanted = config.settings.loop.realtime.cpu_affinity
+    usable = sorted(allowed.intersection(wanted) if wanted else allowed)
+    return usable[0] if usable else None
+
+
+def _with_cpu_affinity(config: DaemonConfig, cpus: tuple[int, ...]) -> DaemonConfig:
+    settings = config.settings
+    realtime = dataclasses.replace(settings.loop.realtime, cpu_affinity=cpus)
+    loop = dataclasses.replace(settings.loop, realtime=realtime)
+    return dataclasses.replace(config, settings=dataclasses.replace(settings, loop=loop))
+
+
 def _to_stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -228,10 +250,21 @@ def run_on_emulator(
         raise
     clock: Clock
     transport: Transport
+    caller_cpus = os.sched_getaffinity(0)
     if realtime:
         clock = MonotonicClock()
         transport = daemon_side
-        emulator.start()
+        cpu = _shared_cpu(config, caller_cpus)
+        try:
+            if cpu is not None:
+                config = _with_cpu_affinity(config, (cpu,))
+                emulator.start({cpu})
+            else:
+                emulator.start()
+        except BaseException:
+            daemon_side.close()
+            emulator_side.close()
+            raise
     else:
         clock = LockstepClock()
         transport = PumpedTransport(daemon_side, lambda: emulator.service(0.0))
@@ -268,6 +301,8 @@ def run_on_emulator(
         emulator.stop()
         daemon_side.close()
         emulator_side.close()
+        if realtime:
+            os.sched_setaffinity(0, caller_cpus)  # the loop pinned the caller's thread
         if log is not None:
             try:
                 log.close(summary_metadata(result, metrics) if result is not None else None)

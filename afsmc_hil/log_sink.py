@@ -31,7 +31,7 @@ import struct
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
@@ -69,6 +69,11 @@ class LogSink(Protocol):
 
     def close(self, summary: Mapping[str, str] | None = None) -> None: ...
 
+    def keep_off_cpus(self, cpus: Collection[int]) -> str | None:
+        """Do the writing on CPUs other than `cpus` (the loop's), where this process has any;
+        a line saying why not if the system refused."""
+        ...
+
 
 def _clip(record: Record) -> Record:
     if isinstance(record, LogRecord) and len(record.message) > MAX_LOG_MESSAGE_CHARS:
@@ -104,6 +109,9 @@ class InlineLogSink:
             self.drops += len(records) - written
             return False
         return True
+
+    def keep_off_cpus(self, cpus: Collection[int]) -> str | None:
+        return None  # the writing is the loop's own: lockstep, where no time passes meanwhile
 
     def close(self, summary: Mapping[str, str] | None = None) -> None:
         if self._failure is not None:
@@ -202,6 +210,21 @@ class ProcessLogSink:
         self._proc.wait()
         if self._proc.stdout is not None:
             self._proc.stdout.close()
+
+    def keep_off_cpus(self, cpus: Collection[int]) -> str | None:
+        """The writer process off the loop's CPUs: spawned before the loop pinned itself, it
+        may run on the loop's CPU and take it at a deadline."""
+        try:
+            rest = os.sched_getaffinity(self._proc.pid).difference(cpus)
+            if not rest:
+                return None  # no other CPU to go to: nothing to keep apart
+            os.sched_setaffinity(self._proc.pid, rest)
+        except OSError as exc:
+            return (
+                f"cannot keep the log writer off the loop's CPUs {sorted(cpus)}: {exc}; it may "
+                "run on them"
+            )
+        return None
 
     def put(self, record: Record) -> bool:
         return self._write(pickle.dumps(_clip(record), protocol=pickle.HIGHEST_PROTOCOL), 1)

@@ -37,10 +37,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -367,15 +368,32 @@ class RobotEmulator:
         while not stop.is_set():
             self.service(self._wait_s())
 
-    def start(self) -> None:
-        """Serve in a daemon thread until `stop()`."""
+    def start(self, cpus: Collection[int] = ()) -> None:
+        """Serve in a daemon thread until `stop()`; on the CPUs `cpus` if given (an OSError,
+        and no thread left running, if the system refuses them)."""
         if self._thread is not None:
             raise RuntimeError("RobotEmulator.start: already running")
-        self._stop_event = threading.Event()
-        self._thread = threading.Thread(
-            target=self.run, args=(self._stop_event,), name="afsmc-sim emulator", daemon=True
-        )
-        self._thread.start()
+        stop = threading.Event()
+        placed = threading.Event()
+        refused: list[OSError] = []
+
+        def serve() -> None:
+            if cpus:
+                try:
+                    os.sched_setaffinity(0, cpus)  # this thread's, before it does anything
+                except OSError as exc:
+                    refused.append(exc)
+            placed.set()
+            if not refused:
+                self.run(stop)
+
+        thread = threading.Thread(target=serve, name="afsmc-sim emulator", daemon=True)
+        thread.start()
+        placed.wait()
+        if refused:
+            thread.join()
+            raise refused[0]
+        self._stop_event, self._thread = stop, thread
 
     def stop(self) -> None:
         """Stop the thread `start()` started and wait for it; nothing if none runs."""

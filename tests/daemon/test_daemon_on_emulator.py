@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import re
 import socket
 import threading
@@ -595,3 +596,56 @@ def test_a_run_until_stopped_keeps_the_samples_of_a_bounded_window(
     timing = daemons[0].timing
     assert len(timing.lateness_ns) == len(timing.compute_ns) == 200  # 1 s at 200 Hz
     assert run.result.timing["cycles"] >= 690  # every RUNNING cycle is counted
+
+
+class PlacementSeen:
+    """The daemon's transport, noting where the loop, the emulator's thread and the log writer
+    may run when the first TORQUE goes out (the loop sends it, from its own thread)."""
+
+    def __init__(self, daemon: ControlDaemon) -> None:
+        self.inner, self.daemon = daemon.transport, daemon
+        self.seen: dict[str, set[int]] | None = None
+
+    def send(self, frame: Frame) -> None:
+        if frame.arbitration_id == TORQUE_ID and self.seen is None:
+            (emulator,) = [t for t in threading.enumerate() if t.name == "afsmc-sim emulator"]
+            assert emulator.native_id is not None and self.daemon.log is not None
+            writer = self.daemon.log._proc.pid  # type: ignore[attr-defined]
+            self.seen = {
+                "loop": os.sched_getaffinity(0),
+                "emulator": os.sched_getaffinity(emulator.native_id),
+                "writer": os.sched_getaffinity(writer),
+            }
+        self.inner.send(frame)
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        frame: Frame | None = self.inner.recv(timeout_s)
+        return frame
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+@pytest.mark.parametrize("configured", ["none", "highest"])
+def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_the_log_off_it(
+    configured: str, tmp_path: Path
+) -> None:
+    """The loop and the emulator's thread take turns under one interpreter lock: on two CPUs
+    each SYNC and each reply would wake a CPU that idles. The log writer keeps off that CPU."""
+    before = os.sched_getaffinity(0)
+    cpu = min(before) if configured == "none" else max(before)
+    affinity = [] if configured == "none" else [cpu]
+    watched: list[PlacementSeen] = []
+
+    def watch(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        watched.append(PlacementSeen(daemon))
+        daemon.transport = watched[0]
+
+    cfg = config(
+        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}}
+    )
+    run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert watched[0].seen == {"loop": {cpu}, "emulator": {cpu}, "writer": before - {cpu}}
+    assert os.sched_getaffinity(0) == before  # the caller's thread is as it was

@@ -23,6 +23,9 @@ class _RecordingSink:
         self.batches.append(list(records))
         return True
 
+    def keep_off_cpus(self, cpus: object) -> str | None:
+        return None
+
     def close(self, summary: Any = None) -> None:
         pass
 

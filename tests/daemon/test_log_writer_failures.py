@@ -240,6 +240,9 @@ class _LogThatFailsAtClose:
     def put_batch(self, records: list[Record]) -> bool:
         return True
 
+    def keep_off_cpus(self, cpus: object) -> str | None:
+        return None
+
     def close(self, summary: object = None) -> None:
         raise LogSinkError("cannot write the run log: [Errno 28] No space left on device")
 

@@ -184,6 +184,27 @@ def test_a_batch_longer_than_one_atomic_write_goes_in_parts_and_nothing_is_dropp
     assert len(messages_by_topic(path)[TOPIC_CAN_RX]) == 1000
 
 
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+def test_the_writer_process_keeps_off_the_loops_cpus_where_there_are_others(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "run.mcap"
+    sink = ProcessLogSink(
+        path, epoch_offset_ns=0, run_info=RUN_INFO, config=CONFIG, internal_names=("s_x", "s_y")
+    )
+    allowed = os.sched_getaffinity(0)
+    loop_cpu = min(allowed)
+    try:
+        assert sink.keep_off_cpus(allowed) is None  # no CPU left to go to: left as it is
+        assert os.sched_getaffinity(sink._proc.pid) == allowed
+        assert sink.keep_off_cpus({loop_cpu}) is None
+        assert os.sched_getaffinity(sink._proc.pid) == allowed - {loop_cpu}
+        assert sink.put(_cycle(0))
+    finally:
+        sink.close({"state": "DONE"})
+    assert len(messages_by_topic(path)[TOPIC_CONTROLLER]) == 1
+
+
 def test_a_writer_that_cannot_open_its_file_is_an_error_at_start(tmp_path: Path) -> None:
     path = tmp_path / "no-such-directory" / "run.mcap"
     with pytest.raises(LogSinkError, match=r"cannot start the log writer for .*exited with code"):

@@ -286,6 +286,9 @@ class _FullDisk:
             raise OSError(28, "No space left on device")
         return True
 
+    def keep_off_cpus(self, cpus: object) -> str | None:
+        return None
+
     def close(self, summary: Any = None) -> None:
         pass
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -103,6 +105,20 @@ def test_a_lockstep_emulator_serves_from_its_own_thread() -> None:
         assert emu.time_s == 0.0  # virtual time only moves with SYNC
         emu.stop()
         emu.stop()  # a second stop is harmless
+
+
+def test_an_emulator_thread_on_cpus_the_system_refuses_is_an_error_and_not_left_running() -> None:
+    with virtual_pair() as (host, device):
+        emulator = RobotEmulator(device, config(), lockstep=False)
+        with pytest.raises(OSError):
+            emulator.start({4095})
+        assert not [t for t in threading.enumerate() if t.name == "afsmc-sim emulator"]
+        assert received_for(host, 0.2) == []  # it sent nothing either
+        emulator.start({min(os.sched_getaffinity(0))})  # and it can start again
+        try:
+            assert heartbeats(received_for(host, 0.2))
+        finally:
+            emulator.stop()
 
 
 def test_a_real_time_emulator_follows_the_wall_clock() -> None:
