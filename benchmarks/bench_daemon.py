@@ -5,14 +5,16 @@
 
 For each rate it runs the daemon on the wall clock against the emulator, in two set-ups:
 - `virtual`: python-can's in-process virtual bus, the emulator in a thread of the same process
-  (what `afsmc-hil demo --realtime` does; the two share one interpreter lock);
+  (what `afsmc-hil demo --realtime` does: the two take turns under one interpreter lock, on
+  one CPU, and the log writer runs on the others);
 - `pty`: `afsmc-sim --serial-pty` in its own process, the daemon over the protocol's serial
   framing (the same separation as a robot's drivers, without a CAN bus on this kernel);
 each with the run log on and off. cyclictest (Debian's rt-tests) measures the machine's own
 wake-up latency at the same interval and scheduling policy. With two CPUs or more (`--pin`, the
 default) the pty's emulator runs on the last CPU and the daemon, its log writer and cyclictest
 on the others: a robot's drivers are hardware of their own, and an emulator that shares a CPU
-with the log writer answers late. Printed: wake-up lateness p99 and
+with the log writer, or with the loop, answers late (over the pty the two processes do not take
+turns as the threads of one process do). Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
 changes the p99 (log on against off, same set-up and rate).
 
