@@ -90,7 +90,8 @@ class RealtimeConfig:
     gc: str = param(
         "freeze",
         "",
-        "the garbage collector during the loop: normal, freeze (gc.freeze at start) or disable",
+        "the garbage collector during the loop: normal, freeze (gc.freeze at start, then it "
+        "collects only between cycles, after the TORQUE) or disable (never)",
         choices=("normal", "freeze", "disable"),
     )
     spin: float = param(

@@ -37,7 +37,7 @@ from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
 from afsmc_hil.metrics import TrackingMetrics, run_metrics
 from afsmc_hil.odometry import Odometry
-from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc
+from afsmc_hil.realtime import RealtimeSettings, apply_realtime, collect_if_due, restore_gc
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotState
 from afsmc_hil.runlog import CanRecord, CycleRecord, LogLevel, LogRecord, Record, TruePoseRecord
@@ -542,6 +542,8 @@ class ControlDaemon:
         ready_pending = False  # READY=1 not yet taken by the service manager
         notify_warned = False
         spin_ns = int(settings.loop.realtime.spin * period) if realtime else 0
+        # gc "freeze": the collector is off in the loop and runs here, after the TORQUE.
+        collect_between = realtime and settings.loop.realtime.gc == "freeze"
 
         t0 = self.clock.now_ns()
         k = 0
@@ -717,6 +719,9 @@ class ControlDaemon:
                         f"{self.notifier.socket_name}: {self.notifier.last_error}; it does not "
                         "see READY, WATCHDOG or STATUS from this daemon while that lasts"
                     )
+
+            if collect_between:
+                collect_if_due()
 
             # Next deadline; after an overrun skip ahead instead of bursting to catch up.
             k += 1

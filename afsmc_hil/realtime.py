@@ -26,7 +26,9 @@ class RealtimeSettings:
     fifo_priority: int | None = None  # 1..99, SCHED_FIFO
     cpu_affinity: tuple[int, ...] = ()  # CPUs the daemon may run on
     lock_memory: bool = False  # mlockall(MCL_CURRENT | MCL_FUTURE)
-    gc_mode: GcMode = "normal"  # "freeze": gc.freeze() then collect rarely; "disable": no GC
+    gc_mode: GcMode = "normal"
+    """"freeze": gc.freeze(), and the collector runs only where the loop calls collect_if_due
+    (between cycles); "disable": no collection at all."""
 
 
 @dataclass(slots=True)
@@ -64,7 +66,8 @@ def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
     if settings.gc_mode == "freeze":
         gc.collect()
         gc.freeze()
-        result.applied.append("gc frozen")
+        gc.disable()  # collect_if_due does what it would, at a point the loop chooses
+        result.applied.append("gc frozen, collected between cycles")
     elif settings.gc_mode == "disable":
         gc.collect()
         gc.freeze()
@@ -99,6 +102,26 @@ def _set_affinity(wanted: set[int], result: AppliedRealtime) -> None:
             f"daemon may run on CPUs {allowed}); running on {running}"
         )
     result.applied.append(f"cpu_affinity={running}")
+
+
+def collect_if_due() -> int:
+    """The collection the garbage collector would start at its next allocation, now.
+
+    With automatic collection off (gc mode "freeze") the loop calls this after its TORQUE
+    has gone: a collection of the young objects (tens of microseconds) then never lands
+    between a SYNC and its TORQUE. The generations and thresholds are the interpreter's own:
+    the youngest once its allocations pass the first threshold, an older one once the
+    collections of the one below it pass that one's (the interpreter also puts off the oldest
+    until enough long-lived objects are new; after gc.freeze there are few). Returns the
+    objects collected (0 when none was due)."""
+    young, middle, old = gc.get_count()
+    first, second, third = gc.get_threshold()
+    if first == 0 or young <= first:
+        return 0
+    generation = 0
+    if middle > second:
+        generation = 2 if old > third else 1
+    return gc.collect(generation)
 
 
 def restore_gc(applied: AppliedRealtime) -> None:

@@ -605,6 +605,7 @@ class PlacementSeen:
     def __init__(self, daemon: ControlDaemon) -> None:
         self.inner, self.daemon = daemon.transport, daemon
         self.seen: dict[str, set[int]] | None = None
+        self.rejected = 0
 
     def send(self, frame: Frame) -> None:
         if frame.arbitration_id == TORQUE_ID and self.seen is None:

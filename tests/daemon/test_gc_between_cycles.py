@@ -1,0 +1,101 @@
+"""With `loop.realtime.gc = "freeze"` the garbage collector runs between cycles, after the
+TORQUE: never between a SYNC and its TORQUE, where its tens of microseconds would be compute."""
+
+from __future__ import annotations
+
+import gc
+from typing import Any
+
+import pytest
+
+from afsmc_hil.clock import LockstepClock
+from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.realtime import collect_if_due
+from firmware_protocol import SYNC_ID, TORQUE_ID, Frame
+from sim_device.emulator import RobotEmulator
+from tests.daemon.test_daemon_on_emulator import config
+
+
+class _RealTimeLockstepClock(LockstepClock):
+    """Lockstep time that the loop takes for the wall clock: its real-time settings apply."""
+
+    realtime = True
+
+
+class _Garbage:
+    def __init__(self) -> None:
+        self.me = self  # a reference cycle: only the collector frees it
+
+
+class _MakesGarbageInEachCycle:
+    """The daemon's transport; after each SYNC it makes 300 objects in reference cycles, as a
+    careless controller might, and it notes whether each collection started inside a cycle
+    (between its SYNC and its TORQUE)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.in_cycle = False
+        self.rejected = 0
+        self.collections_in_cycle: list[bool] = []
+
+    def on_gc(self, phase: str, _info: dict[str, int]) -> None:
+        if phase == "start":
+            self.collections_in_cycle.append(self.in_cycle)
+
+    def send(self, frame: Frame) -> None:
+        self.inner.send(frame)
+        if frame.arbitration_id == SYNC_ID:
+            self.in_cycle = True
+            for _ in range(300):
+                _Garbage()
+        elif frame.arbitration_id == TORQUE_ID:
+            self.in_cycle = False
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        frame: Frame | None = self.inner.recv(timeout_s)
+        return frame
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+@pytest.mark.parametrize("mode", ["freeze", "normal"])
+def test_with_gc_freeze_the_collector_runs_only_between_cycles(mode: str) -> None:
+    watched: list[_MakesGarbageInEachCycle] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        daemon.clock = _RealTimeLockstepClock()
+        watched.append(_MakesGarbageInEachCycle(daemon.transport))
+        daemon.transport = watched[0]
+        gc.callbacks.append(watched[0].on_gc)
+
+    try:
+        run = run_on_emulator(
+            config(loop={"duration_s": 1.0, "realtime": {"gc": mode}}), before_run=install
+        )
+    finally:
+        gc.callbacks.remove(watched[0].on_gc)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    assert gc.isenabled()  # as it was before the run
+    seen = watched[0].collections_in_cycle
+    assert len(seen) >= 50  # the 60000 objects in cycles were collected as the run went
+    if mode == "freeze":
+        assert not any(seen)
+    else:  # the interpreter's own schedule: mostly where the objects are made
+        assert any(seen)
+
+
+def test_collect_if_due_collects_the_generation_the_interpreter_would() -> None:
+    gc.collect()
+    gc.disable()
+    try:
+        assert collect_if_due() == 0  # nothing allocated yet
+        first, _second, _third = gc.get_threshold()
+        for _ in range(first + 1):
+            _Garbage()
+        assert collect_if_due() == first + 1  # the youngest: every one was garbage
+        assert gc.get_count()[0] == 0
+        assert collect_if_due() == 0
+    finally:
+        gc.enable()
