@@ -1,6 +1,6 @@
 """Real-time loop timing of the daemon at 200 Hz and 1 kHz, next to cyclictest on this machine.
 
-    python benchmarks/bench_daemon.py [--seconds 10] [--fifo 0] [--spin 0] [--rates 200,1000]
+    python benchmarks/bench_daemon.py [--seconds 10] [--fifo 80] [--spin 0] [--rates 200,1000]
         [--repeat 1]
 
 For each rate it runs the daemon on the wall clock against the emulator, in two set-ups:
@@ -9,7 +9,8 @@ For each rate it runs the daemon on the wall clock against the emulator, in two 
   one CPU, and the log writer runs on the others);
 - `pty`: `afsmc-sim --serial-pty` in its own process, the daemon over the protocol's serial
   framing (the same separation as a robot's drivers, without a CAN bus on this kernel);
-each with the run log on and off. cyclictest (Debian's rt-tests) measures the machine's own
+each with the run log on and off, with config/example.toml's real-time settings (SCHED_FIFO
+priority, memory locked, GC frozen). cyclictest (Debian's rt-tests) measures the machine's own
 wake-up latency at the same interval and scheduling policy. With two CPUs or more (`--pin`, the
 default) the pty's emulator runs on the last CPU and the daemon, its log writer and cyclictest
 on the others: a robot's drivers are hardware of their own, and an emulator that shares a CPU
@@ -36,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -51,6 +53,10 @@ from afsmc_hil.scenario import load_scenario
 from firmware_protocol import Sync, Torque
 
 BIN = Path(sys.executable).parent
+SHIPPED = tomllib.loads(
+    (Path(__file__).resolve().parents[1] / "config" / "example.toml").read_text(encoding="utf-8")
+)["loop"]["realtime"]
+"""config/example.toml's real-time table: the runs use its priority, memory lock and GC mode."""
 
 
 def cyclictest(interval_us: int, seconds: float, fifo: int) -> dict[str, float]:
@@ -149,7 +155,12 @@ def _tables(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, A
             "rate_hz": rate_hz,
             "duration_s": seconds,
             "miss_limit": MISS_LIMIT,
-            "realtime": {"fifo_priority": fifo, "gc": "freeze", "spin": SPIN},
+            "realtime": {
+                "fifo_priority": fifo,
+                "lock_memory": SHIPPED["lock_memory"],
+                "gc": SHIPPED["gc"],
+                "spin": SPIN,
+            },
         },
         "log": {"enabled": log},
     }
@@ -213,7 +224,13 @@ def _toml(doc: dict[str, Any], prefix: str = "") -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each run")
-    parser.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
+    parser.add_argument(
+        "--fifo",
+        type=int,
+        default=SHIPPED["fifo_priority"],
+        help="SCHED_FIFO priority of the loop and of cyclictest (0: none; default "
+        f"{SHIPPED['fifo_priority']}, config/example.toml's)",
+    )
     parser.add_argument(
         "--pin",
         action=argparse.BooleanOptionalAction,
@@ -246,7 +263,7 @@ def main() -> None:
         )
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
-        f"spin {SPIN:g} of the period, miss limit {MISS_LIMIT}"
+        f"SCHED_FIFO {args.fifo or 'off'}, spin {SPIN:g} of the period, miss limit {MISS_LIMIT}"
     )
     slept_us, hot_us = cycle_after_pause_us(time.sleep)
     spun_us, _ = cycle_after_pause_us(_busy_wait)
