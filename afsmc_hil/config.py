@@ -137,7 +137,13 @@ class LoopConfig:
         le=RECEIVE_WINDOW_MAX,
     )
     miss_limit: int = param(
-        3, "cycles", "consecutive misses of one driver's ENCODER that are a fault", ge=1, le=1000
+        3,
+        "periods",
+        "consecutive control periods without a good ENCODER from one driver that are a fault "
+        "(periods the loop skipped after an overrun count for a driver that missed the cycle "
+        "before them)",
+        ge=1,
+        le=1000,
     )
     duration_s: float = param(
         0.0,
@@ -267,7 +273,8 @@ WATCHDOG_MIN_PERIODS = 3
 """The drivers' watchdog must last at least this many control periods. One TORQUE frame lost
 (or rejected, or its cycle skipped after an overrun) leaves two periods between accepted ones,
 and a TORQUE goes out anywhere from just after SYNC to the end of the receive window (up to
-RECEIVE_WINDOW_MAX of the period after it) plus the controller's time: nearly a third period."""
+RECEIVE_WINDOW_MAX of the period after it) plus the controller's time: nearly a third period.
+That is for a loop that wakes on time; one that wakes late adds its lateness."""
 
 
 def _rate_limit_hz() -> float:

@@ -350,13 +350,13 @@ class ControlDaemon:
         message = ""
         settings = self._realtime_settings()
         applied = apply_realtime(settings)
-        if settings.cpu_affinity and self.log is not None:
-            problem = self.log.keep_off_cpus(os.sched_getaffinity(0))
-            if problem is not None:
-                applied.warnings.append(problem)
-        for warning in applied.warnings:
-            self._warn(warning)
         try:
+            if settings.cpu_affinity and self.log is not None:
+                problem = self.log.keep_off_cpus(os.sched_getaffinity(0))
+                if problem is not None:
+                    applied.warnings.append(problem)
+            for warning in applied.warnings:
+                self._warn(warning)
             try:
                 self._connect()
             except _StopRequested:
@@ -733,6 +733,12 @@ class ControlDaemon:
                     # repeated counter is rejected, here as by the drivers: one deadline more.
                     behind += 1
                 self.timing.overruns += behind - k
+                for d in self.drivers:
+                    if not d.fresh:
+                        # The periods skipped count against a driver that missed this cycle:
+                        # loop.miss_limit is periods without its ENCODER, however late the
+                        # loop (a silent driver's window runs past the next deadline).
+                        d.misses_in_a_row += behind - k
                 k = behind
 
     def _check_drivers(self, now_ns: int) -> None:
@@ -756,7 +762,7 @@ class ControlDaemon:
                 if d.misses_in_a_row >= limit:
                     raise DaemonFault(
                         FaultCause.ENCODER_MISSES,
-                        f"{d.name}: no good ENCODER in {d.misses_in_a_row} consecutive cycles "
+                        f"{d.name}: no good ENCODER in {d.misses_in_a_row} consecutive periods "
                         f"(limit {limit}); {_encoder_history(d)}",
                     )
             age_ns = now_ns - d.heartbeat_ns

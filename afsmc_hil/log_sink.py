@@ -212,13 +212,16 @@ class ProcessLogSink:
             self._proc.stdout.close()
 
     def keep_off_cpus(self, cpus: Collection[int]) -> str | None:
-        """The writer process off the loop's CPUs: spawned before the loop pinned itself, it
-        may run on the loop's CPU and take it at a deadline."""
+        """The writer process off the loop's CPUs, each of its threads (a library's worker
+        threads too): spawned before the loop pinned itself, it may run on the loop's CPU and
+        take it at a deadline. Threads it starts later inherit the affinity."""
+        pid = self._proc.pid
         try:
-            rest = os.sched_getaffinity(self._proc.pid).difference(cpus)
+            rest = os.sched_getaffinity(pid).difference(cpus)
             if not rest:
                 return None  # no other CPU to go to: nothing to keep apart
-            os.sched_setaffinity(self._proc.pid, rest)
+            for thread in _threads_of(pid):
+                os.sched_setaffinity(thread, rest)
         except OSError as exc:
             return (
                 f"cannot keep the log writer off the loop's CPUs {sorted(cpus)}: {exc}; it may "
@@ -316,6 +319,14 @@ class ProcessLogSink:
                     return False
                 select.select([], [self._fd], [], remaining)
         return True
+
+
+def _threads_of(pid: int) -> list[int]:
+    """The thread ids of process `pid` (Linux's /proc), or just `pid` where /proc has none."""
+    try:
+        return sorted(int(name) for name in os.listdir(f"/proc/{pid}/task"))
+    except (OSError, ValueError):
+        return [pid]
 
 
 def _how_it_ended(code: int | None) -> str:

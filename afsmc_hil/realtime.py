@@ -109,18 +109,16 @@ def collect_if_due() -> int:
 
     With automatic collection off (gc mode "freeze") the loop calls this after its TORQUE
     has gone: a collection of the young objects (tens of microseconds) then never lands
-    between a SYNC and its TORQUE. The generations and thresholds are the interpreter's own:
-    the youngest once its allocations pass the first threshold, an older one once the
-    collections of the one below it pass that one's (the interpreter also puts off the oldest
-    until enough long-lived objects are new; after gc.freeze there are few). Returns the
-    objects collected (0 when none was due)."""
+    between a SYNC and its TORQUE. When and which generation are the interpreter's rule:
+    once the allocations pass the first threshold, the oldest generation whose count passes
+    its threshold, else the youngest. The interpreter also puts the oldest off until a
+    quarter of its objects are new, which Python cannot see: here a full collection may come
+    sooner, never later. Returns the objects collected (0 when none was due)."""
     young, middle, old = gc.get_count()
     first, second, third = gc.get_threshold()
     if first == 0 or young <= first:
         return 0
-    generation = 0
-    if middle > second:
-        generation = 2 if old > third else 1
+    generation = 2 if old > third else (1 if middle > second else 0)
     return gc.collect(generation)
 
 

@@ -369,21 +369,22 @@ class RobotEmulator:
             self.service(self._wait_s())
 
     def start(self, cpus: Collection[int] = ()) -> None:
-        """Serve in a daemon thread until `stop()`; on the CPUs `cpus` if given (an OSError,
-        and no thread left running, if the system refuses them)."""
+        """Serve in a daemon thread until `stop()`; on the CPUs `cpus` if given (the error of
+        os.sched_setaffinity, and no thread left running, if those cannot be had)."""
         if self._thread is not None:
             raise RuntimeError("RobotEmulator.start: already running")
         stop = threading.Event()
         placed = threading.Event()
-        refused: list[OSError] = []
+        refused: list[Exception] = []
 
         def serve() -> None:
-            if cpus:
-                try:
+            try:
+                if cpus:
                     os.sched_setaffinity(0, cpus)  # this thread's, before it does anything
-                except OSError as exc:
-                    refused.append(exc)
-            placed.set()
+            except Exception as exc:  # OSError, or a ValueError for a negative CPU number
+                refused.append(exc)
+            finally:
+                placed.set()
             if not refused:
                 self.run(stop)
 
@@ -403,6 +404,12 @@ class RobotEmulator:
         self._thread.join()
         self._thread = None
         self._stop_event = None
+
+    @property
+    def thread_id(self) -> int | None:
+        """The native id of the thread `start()` started (None when none runs): what
+        os.sched_setaffinity and the tools of the operating system take."""
+        return None if self._thread is None else self._thread.native_id
 
     def __enter__(self) -> RobotEmulator:
         self.start()

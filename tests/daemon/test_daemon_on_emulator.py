@@ -23,6 +23,7 @@ from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import TransportError
 from firmware_protocol import (
+    COMMAND_ID,
     SYNC_ID,
     TORQUE_ID,
     TRUE_POSE_ID,
@@ -155,7 +156,7 @@ def test_an_emulator_that_stops_answering_is_a_fault_within_the_miss_limit() -> 
     run, spy = run_with_spy(config(loop={"miss_limit": 3}), silent_after_syncs=300)
     assert run.result.state is DaemonState.FAULT
     assert run.result.cause is FaultCause.ENCODER_MISSES
-    assert "3 consecutive cycles" in run.result.message
+    assert "3 consecutive periods" in run.result.message
     # the third silent cycle is the fault: no more SYNCs after it
     assert spy.syncs == 303
     assert_stopped_safely(spy)
@@ -166,7 +167,7 @@ def test_the_encoder_miss_fault_says_in_words_that_the_frames_did_not_come() -> 
     run, _spy = run_with_spy(config(loop={"miss_limit": 3}), silent_after_syncs=300)
     assert run.result.cause is FaultCause.ENCODER_MISSES
     assert re.fullmatch(
-        r"left driver \(node 1\): no good ENCODER in 3 consecutive cycles \(limit 3\); the "
+        r"left driver \(node 1\): no good ENCODER in 3 consecutive periods \(limit 3\); the "
         r"missed ENCODERs did not arrive within the receive window \(none was rejected; \d+ "
         r"accepted in this run\)",
         run.result.message,
@@ -200,7 +201,7 @@ def test_the_encoder_miss_fault_says_how_many_frames_were_rejected_and_why() -> 
     run = run_on_emulator(config(loop={"miss_limit": 3}), before_run=install)
     assert run.result.cause is FaultCause.ENCODER_MISSES
     assert re.fullmatch(
-        r"right driver \(node 2\): no good ENCODER in 3 consecutive cycles \(limit 3\); in "
+        r"right driver \(node 2\): no good ENCODER in 3 consecutive periods \(limit 3\); in "
         r"this run \d+ of its ENCODERs were accepted and 3 rejected: 3 with a bad CRC",
         run.result.message,
     ), run.result.message
@@ -494,6 +495,79 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
     assert timing["overruns"] == transports[0].silent_cycles
 
 
+def test_a_driver_that_falls_silent_faults_within_the_miss_limit_in_periods_however_late() -> None:
+    """A loop that wakes half a period late every time: a silent driver's window runs past the
+    next deadline, which the loop skips. The skipped periods count as misses: the FAULT comes
+    within loop.miss_limit periods of the first SYNC it left unanswered."""
+    from afsmc_hil.clock import LockstepClock
+
+    period_ns = 5_000_000
+
+    class AlwaysLateClock(LockstepClock):
+        realtime = True
+
+        def sleep_until(self, deadline_ns: int) -> None:
+            super().sleep_until(deadline_ns)
+            self.advance_ns(period_ns // 2)
+
+    class LeftFallsSilent:
+        """The daemon's transport; from the 100th SYNC on the left driver's ENCODERs are lost.
+        A receive that finds nothing waits out its timeout on the clock."""
+
+        def __init__(self, inner: Any, clock: AlwaysLateClock) -> None:
+            self.inner, self.clock = inner, clock
+            self.rejected = 0
+            self.syncs = 0
+            self.silent_from_ns: int | None = None
+            self.disable_ns: int | None = None
+
+        def send(self, frame: Frame) -> None:
+            if frame.arbitration_id == SYNC_ID:
+                self.syncs += 1
+                if self.syncs == 100:
+                    self.silent_from_ns = self.clock.now_ns()
+            message = decode(frame) if frame.arbitration_id == COMMAND_ID else None
+            if (
+                isinstance(message, Command)
+                and message.command is CommandCode.DISABLE
+                and self.silent_from_ns is not None
+                and self.disable_ns is None
+            ):
+                self.disable_ns = self.clock.now_ns()
+            self.inner.send(frame)
+
+        def recv(self, timeout_s: float | None) -> Frame | None:
+            while True:
+                frame: Frame | None = self.inner.recv(timeout_s)
+                if frame is None:
+                    if timeout_s:
+                        self.clock.advance_ns(int(timeout_s * 1e9))
+                    return None
+                if self.syncs < 100 or frame.arbitration_id != encoder_id(1):
+                    return frame
+
+        def close(self) -> None:
+            self.inner.close()
+
+    transports: list[LeftFallsSilent] = []
+
+    def late(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        clock = AlwaysLateClock()
+        daemon.clock = clock
+        transports.append(LeftFallsSilent(daemon.transport, clock))
+        daemon.transport = transports[0]
+
+    run = run_on_emulator(
+        config(loop={"duration_s": 2.0, "miss_limit": 3}, safety={"heartbeat_timeout_s": 1.0}),
+        before_run=late,
+    )
+    assert run.result.cause is FaultCause.ENCODER_MISSES, run.result.message
+    assert "left driver (node 1): no good ENCODER in 3 consecutive periods" in run.result.message
+    seen = transports[0]
+    assert seen.silent_from_ns is not None and seen.disable_ns is not None
+    assert seen.disable_ns - seen.silent_from_ns <= 3 * period_ns
+
+
 class TruePosesHeld:
     """The daemon's transport, with the TRUE_POSEs of the cycles `held(syncs)` says held back
     until the SYNC after which `released(syncs)` says, in order (`syncs`: SYNCs sent so far)."""
@@ -602,20 +676,20 @@ class PlacementSeen:
     """The daemon's transport, noting where the loop, the emulator's thread and the log writer
     may run when the first TORQUE goes out (the loop sends it, from its own thread)."""
 
-    def __init__(self, daemon: ControlDaemon) -> None:
-        self.inner, self.daemon = daemon.transport, daemon
+    def __init__(self, daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+        self.inner, self.daemon, self.emulator = daemon.transport, daemon, emulator
         self.seen: dict[str, set[int]] | None = None
         self.rejected = 0
 
     def send(self, frame: Frame) -> None:
         if frame.arbitration_id == TORQUE_ID and self.seen is None:
-            (emulator,) = [t for t in threading.enumerate() if t.name == "afsmc-sim emulator"]
-            assert emulator.native_id is not None and self.daemon.log is not None
+            assert self.emulator.thread_id is not None and self.daemon.log is not None
             writer = self.daemon.log._proc.pid  # type: ignore[attr-defined]
+            writer_threads = [int(t) for t in os.listdir(f"/proc/{writer}/task")]
             self.seen = {
                 "loop": os.sched_getaffinity(0),
-                "emulator": os.sched_getaffinity(emulator.native_id),
-                "writer": os.sched_getaffinity(writer),
+                "emulator": os.sched_getaffinity(self.emulator.thread_id),
+                "writer": set().union(*(os.sched_getaffinity(t) for t in writer_threads)),
             }
         self.inner.send(frame)
 
@@ -639,8 +713,8 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_th
     affinity = [] if configured == "none" else [cpu]
     watched: list[PlacementSeen] = []
 
-    def watch(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        watched.append(PlacementSeen(daemon))
+    def watch(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+        watched.append(PlacementSeen(daemon, emulator))
         daemon.transport = watched[0]
 
     cfg = config(

@@ -86,7 +86,48 @@ def test_with_gc_freeze_the_collector_runs_only_between_cycles(mode: str) -> Non
         assert any(seen)
 
 
-def test_collect_if_due_collects_the_generation_the_interpreter_would() -> None:
+def _generations_collected(between_cycles: bool) -> list[int]:
+    """The generation of each collection over 200 cycles of 11 new objects in reference
+    cycles, thresholds (10, 2, 2): automatic, or with collect_if_due after each cycle."""
+    generations: list[int] = []
+
+    def note(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            generations.append(info["generation"])
+
+    before = gc.get_threshold()
+    gc.collect()
+    gc.set_threshold(10, 2, 2)
+    gc.callbacks.append(note)
+    if between_cycles:
+        gc.disable()
+    try:
+        for _ in range(200):
+            for _ in range(11):
+                _Garbage()
+            if between_cycles:
+                collect_if_due()
+    finally:
+        gc.enable()
+        gc.callbacks.remove(note)
+        gc.set_threshold(*before)
+    return generations
+
+
+def test_collect_if_due_collects_when_and_what_the_interpreter_would() -> None:
+    """The same collections at the same points, up to the first full one: that comes once
+    generation 1 was collected more often than its threshold (2), where the interpreter may
+    put it off further for its long-lived objects."""
+    automatic = _generations_collected(between_cycles=False)
+    between = _generations_collected(between_cycles=True)
+    first_full = between.index(2)
+    assert between[:first_full] == automatic[:first_full]
+    # The next collection due after generation 1's third, as the interpreter's rule has it.
+    assert between[:first_full].count(1) == 3 and between[first_full - 1] == 1
+    assert len(between) >= len(automatic)
+
+
+def test_collect_if_due_does_nothing_before_the_first_threshold() -> None:
     gc.collect()
     gc.disable()
     try:

@@ -198,7 +198,8 @@ def test_the_writer_process_keeps_off_the_loops_cpus_where_there_are_others(
         assert sink.keep_off_cpus(allowed) is None  # no CPU left to go to: left as it is
         assert os.sched_getaffinity(sink._proc.pid) == allowed
         assert sink.keep_off_cpus({loop_cpu}) is None
-        assert os.sched_getaffinity(sink._proc.pid) == allowed - {loop_cpu}
+        threads = [int(t) for t in os.listdir(f"/proc/{sink._proc.pid}/task")]
+        assert [os.sched_getaffinity(t) for t in threads] == [allowed - {loop_cpu}] * len(threads)
         assert sink.put(_cycle(0))
     finally:
         sink.close({"state": "DONE"})

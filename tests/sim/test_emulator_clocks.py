@@ -107,15 +107,26 @@ def test_a_lockstep_emulator_serves_from_its_own_thread() -> None:
         emu.stop()  # a second stop is harmless
 
 
+def _thread_of(emulator: RobotEmulator) -> int | None:
+    return emulator.thread_id
+
+
 def test_an_emulator_thread_on_cpus_the_system_refuses_is_an_error_and_not_left_running() -> None:
     with virtual_pair() as (host, device):
         emulator = RobotEmulator(device, config(), lockstep=False)
         with pytest.raises(OSError):
             emulator.start({4095})
+        with pytest.raises(ValueError):
+            emulator.start({-1})
+        assert _thread_of(emulator) is None
         assert not [t for t in threading.enumerate() if t.name == "afsmc-sim emulator"]
         assert received_for(host, 0.2) == []  # it sent nothing either
-        emulator.start({min(os.sched_getaffinity(0))})  # and it can start again
+        cpu = min(os.sched_getaffinity(0))
+        emulator.start({cpu})  # and it can start again
         try:
+            thread = _thread_of(emulator)
+            assert thread is not None
+            assert os.sched_getaffinity(thread) == {cpu}
             assert heartbeats(received_for(host, 0.2))
         finally:
             emulator.stop()
