@@ -73,6 +73,13 @@ class BusConfig:
             )
 
 
+SPIN_MAX = 0.8
+"""`loop.realtime.spin`'s limit. A loop that spins does not sleep, and under SCHED_FIFO the
+kernel stops real-time tasks for the rest of each second once they have run 95 % of it
+(sched_rt_runtime_us). At 0.8 a loop whose cycle takes less than a tenth of the period
+still sleeps a tenth of it, and waits for the ENCODERs besides."""
+
+
 @dataclass(frozen=True)
 class RealtimeConfig:
     """Optional real-time settings; each one that cannot be applied is a warning, not an error."""
@@ -98,9 +105,12 @@ class RealtimeConfig:
         0.0,
         "of T",
         "wake this long before each deadline and busy-wait to it, as a fraction of the period: "
-        "less wake-up lateness for that fraction of one CPU; 0 sleeps to the deadline",
+        "less wake-up lateness for that fraction of one CPU, and with 0.8 a CPU that hardly "
+        "idles keeps its caches (at 1 kHz on a virtual machine the cycle's compute time halves);"
+        " at most 0.8, which leaves the loop under the kernel's 95 % real-time limit; 0 sleeps "
+        "to the deadline",
         ge=0.0,
-        le=0.5,
+        le=SPIN_MAX,
     )
 
     def __post_init__(self) -> None:

@@ -63,7 +63,7 @@ def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:
         ),
         ("[robot]\ntorque_limit_nm = 0.8\n", "above safety.torque_limit_nm 0.5 N m"),
         ("[loop.realtime]\ngc = 'sometimes'\n", "key 'loop.realtime.gc'"),
-        ("[loop.realtime]\nspin = 0.8\n", "key 'loop.realtime.spin': expected a number [0.0, 0.5]"),
+        ("[loop.realtime]\nspin = 0.9\n", "key 'loop.realtime.spin': expected a number [0.0, 0.8]"),
         ("[wheels]\nx = 1\n", "robot.toml: unknown key 'wheels'"),
         ("[bus]\nchannel = ''\n", "robot.toml: table 'bus': channel: expected a CAN channel"),
         ("[log]\ndirectory = ' '\n", "robot.toml: table 'log': directory: expected the folder"),
