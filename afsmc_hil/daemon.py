@@ -37,7 +37,12 @@ from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
 from afsmc_hil.metrics import TrackingMetrics, run_metrics
 from afsmc_hil.odometry import Odometry
-from afsmc_hil.realtime import RealtimeSettings, apply_realtime, collect_if_due, restore_gc
+from afsmc_hil.realtime import (
+    RealtimeSettings,
+    apply_realtime,
+    collect_if_due,
+    restore_realtime,
+)
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotState
 from afsmc_hil.runlog import CanRecord, CycleRecord, LogLevel, LogRecord, Record, TruePoseRecord
@@ -376,7 +381,7 @@ class ControlDaemon:
             self._log(LogLevel.FATAL, "traceback", traceback.format_exc())
             self._enter_fault(DaemonFault(cause, message))
         finally:
-            restore_gc(applied)
+            restore_realtime(applied)
             self._release_held_cycle()
             self._flush_records_after_fault()
         return RunResult(

@@ -301,11 +301,6 @@ def run_on_emulator(
         emulator.stop()
         daemon_side.close()
         emulator_side.close()
-        if realtime:
-            # The loop pinned the caller's thread; a CPU set that shrank meanwhile (a cgroup's)
-            # may refuse the old one, which must not keep the log from being finished.
-            with contextlib.suppress(OSError):
-                os.sched_setaffinity(0, caller_cpus)
         if log is not None:
             try:
                 log.close(summary_metadata(result, metrics) if result is not None else None)

@@ -6,6 +6,7 @@ development machine without CAP_SYS_NICE must still run the loop, only with more
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -38,16 +39,26 @@ class AppliedRealtime:
     applied: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     gc_was_enabled: bool = True
+    scheduler_before: tuple[int, int] | None = None
+    """The calling thread's policy and priority before SCHED_FIFO, when that was applied."""
+    affinity_before: set[int] | None = None
+    """The calling thread's CPUs before the CPU affinity, when that was applied."""
 
 
 def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
     """Apply the settings to the calling thread/process; never raises for a refused setting."""
     result = AppliedRealtime(gc_was_enabled=gc.isenabled())
     if settings.cpu_affinity:
+        before = os.sched_getaffinity(0)
         _set_affinity(set(settings.cpu_affinity), result)
+        if os.sched_getaffinity(0) != before:
+            result.affinity_before = before
     if settings.fifo_priority is not None:
         try:
+            policy = os.sched_getscheduler(0)
+            priority = os.sched_getparam(0).sched_priority
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.fifo_priority))
+            result.scheduler_before = (policy, priority)
             result.applied.append(f"SCHED_FIFO priority {settings.fifo_priority}")
         except (OSError, AttributeError) as exc:
             result.warnings.append(
@@ -120,6 +131,23 @@ def collect_if_due() -> int:
         return 0
     generation = 2 if old > third else (1 if middle > second else 0)
     return gc.collect(generation)
+
+
+def restore_realtime(applied: AppliedRealtime) -> None:
+    """Undo what `apply_realtime` did to the calling thread once the loop is over, memory locks
+    aside: the GC settings, and the scheduling policy and CPUs. The thread may go on (a
+    process that runs the loop again, or the demo's next controller), and what it starts
+    inherits them: an emulator's thread or a log writer left at SCHED_FIFO on the loop's CPU
+    would take it from the next loop."""
+    restore_gc(applied)
+    if applied.scheduler_before is not None:
+        policy, priority = applied.scheduler_before
+        with contextlib.suppress(OSError):  # lowering one's own priority is always allowed
+            os.sched_setscheduler(0, policy, os.sched_param(priority))
+    if applied.affinity_before is not None:
+        # A CPU set that shrank meanwhile (a cgroup's) may refuse the old one.
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, applied.affinity_before)
 
 
 def restore_gc(applied: AppliedRealtime) -> None:

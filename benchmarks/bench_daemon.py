@@ -17,7 +17,7 @@ on the others: a robot's drivers are hardware of their own, and an emulator that
 with the log writer, or with the loop, answers late (over the pty the two processes do not take
 turns as the threads of one process do). Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
-changes the p99 (log on against off, same set-up and rate).
+changes the p99s of wake-up and compute (log on against off, same set-up and rate).
 
 First it times the loop's own work for one cycle (SYNC and TORQUE encoded, odometry, AFSMC step,
 on a recorded run's inputs) right after a 1 ms sleep, after a 1 ms busy-wait, and right after
@@ -280,9 +280,11 @@ def main() -> None:
         for setup in args.setups.split(","):
             runner = run_virtual if setup == "virtual" else run_pty
             p99_us: dict[bool, list[float]] = {True: [], False: []}
+            compute_us: dict[bool, list[float]] = {True: [], False: []}
             for log in (True, False) * args.repeat:
                 t = runner(rate, args.seconds, log, args.fifo)
                 p99_us[log].append(t["jitter_p99_us"])
+                compute_us[log].append(t["compute_p99_us"])
                 ratio = t["jitter_p99_us"] / ref["p99_us"] if ref["p99_us"] else float("inf")
                 print(
                     f"{setup:7} {rate:6.0f} {'on' if log else 'off':>4} {t['state']:>6} "
@@ -292,13 +294,18 @@ def main() -> None:
                     flush=True,
                 )
                 time.sleep(0.5)
-            on_us, off_us = float(np.median(p99_us[True])), float(np.median(p99_us[False]))
-            if off_us > 0:
-                print(
-                    f"{setup:7} {rate:6.0f} log on against off: p99 {on_us:.0f} against "
-                    f"{off_us:.0f} us (median of {args.repeat}), {(on_us - off_us) / off_us:+.0%}",
-                    flush=True,
-                )
+            print(
+                f"{setup:7} {rate:6.0f} log on against off (median of {args.repeat}): "
+                f"{_change('wake-up p99', p99_us)}; {_change('compute p99', compute_us)}",
+                flush=True,
+            )
+
+
+def _change(what: str, runs: dict[bool, list[float]]) -> str:
+    """`what` with the log on against off, and the change in per cent (of off)."""
+    on_us, off_us = float(np.median(runs[True])), float(np.median(runs[False]))
+    change = f", {(on_us - off_us) / off_us:+.0%}" if off_us > 0 else ""
+    return f"{what} {on_us:.1f} against {off_us:.1f} us ({on_us - off_us:+.1f} us{change})"
 
 
 if __name__ == "__main__":

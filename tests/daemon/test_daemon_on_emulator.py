@@ -679,6 +679,7 @@ class PlacementSeen:
     def __init__(self, daemon: ControlDaemon, emulator: RobotEmulator) -> None:
         self.inner, self.daemon, self.emulator = daemon.transport, daemon, emulator
         self.seen: dict[str, set[int]] | None = None
+        self.policies: dict[str, int] = {}
         self.rejected = 0
 
     def send(self, frame: Frame) -> None:
@@ -690,6 +691,11 @@ class PlacementSeen:
                 "loop": os.sched_getaffinity(0),
                 "emulator": os.sched_getaffinity(self.emulator.thread_id),
                 "writer": set().union(*(os.sched_getaffinity(t) for t in writer_threads)),
+            }
+            self.policies = {
+                "loop": os.sched_getscheduler(0),
+                "emulator": os.sched_getscheduler(self.emulator.thread_id),
+                "writer": os.sched_getscheduler(writer),
             }
         self.inner.send(frame)
 
@@ -724,3 +730,39 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_th
     assert run.result.state is DaemonState.DONE, run.result.message
     assert watched[0].seen == {"loop": {cpu}, "emulator": {cpu}, "writer": before - {cpu}}
     assert os.sched_getaffinity(0) == before  # the caller's thread is as it was
+
+
+def _may_use_fifo() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.skipif(not _may_use_fifo(), reason="needs CAP_SYS_NICE for SCHED_FIFO")
+def test_a_run_leaves_the_callers_thread_as_it_found_it_so_the_next_run_starts_clean(
+    tmp_path: Path,
+) -> None:
+    """The demo's --compare runs three controllers in one process: the loop's SCHED_FIFO and
+    CPU must not outlive its run, or the next run's emulator thread and log writer inherit
+    them and take the loop's CPU from it."""
+    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    watched: list[PlacementSeen] = []
+
+    def watch(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+        watched.append(PlacementSeen(daemon, emulator))
+        daemon.transport = watched[-1]
+
+    cfg = config(loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"fifo_priority": 10}})
+    for _ in range(2):
+        run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
+        assert run.result.state is DaemonState.DONE, run.result.message
+        assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
+    for seen in watched:
+        assert seen.policies == {
+            "loop": os.SCHED_FIFO,
+            "emulator": os.SCHED_OTHER,
+            "writer": os.SCHED_OTHER,
+        }
