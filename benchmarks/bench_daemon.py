@@ -19,6 +19,9 @@ turns as the threads of one process do). Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
 changes the p99s of wake-up and compute (log on against off, same set-up and rate).
 
+At 1 kHz run it with `--spin 0.8` as well (`loop.realtime.spin`): a loop CPU that hardly idles
+keeps its caches, where an idle CPU of a virtual machine loses them.
+
 First it times the loop's own work for one cycle (SYNC and TORQUE encoded, odometry, AFSMC step,
 on a recorded run's inputs) right after a 1 ms sleep, after a 1 ms busy-wait, and right after
 another cycle: where a CPU that sleeps loses its caches (a virtual machine whose idle CPU goes
