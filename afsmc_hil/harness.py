@@ -180,18 +180,19 @@ def _switch_interval(seconds: float) -> Iterator[None]:
                 sys.setswitchinterval(_switch_before)
 
 
-def _shared_cpu(config: DaemonConfig, allowed: set[int]) -> int | None:
-    """The one CPU of the loop and the emulator's thread in a real-time run in one process.
+def _loop_cpus(config: DaemonConfig, allowed: set[int]) -> set[int]:
+    """The CPUs of the loop and the emulator's thread in a real-time run in one process.
 
     The two take turns (a SYNC, the ENCODERs that answer it, the TORQUE) and share one
     interpreter lock, so two CPUs give them nothing but wake-ups across CPUs: on a virtual
     machine waking a CPU that idles costs as much as a timer wake-up, twice per cycle. On one
-    CPU a reply is a switch between threads. The lowest of `loop.realtime.cpu_affinity` that
-    this process may use, else the lowest it may use; None when the configured CPUs are none
-    of those (the daemon warns)."""
+    CPU a reply is a switch between threads. The CPUs of `loop.realtime.cpu_affinity` that this
+    process may use, for both; without one, the lowest CPU it may use. Empty when the
+    configured CPUs are none of those (the daemon warns)."""
     wanted = config.settings.loop.realtime.cpu_affinity
-    usable = sorted(allowed.intersection(wanted) if wanted else allowed)
-    return usable[0] if usable else None
+    if wanted:
+        return allowed.intersection(wanted)
+    return {min(allowed)}
 
 
 def _with_cpu_affinity(config: DaemonConfig, cpus: tuple[int, ...]) -> DaemonConfig:
@@ -254,13 +255,11 @@ def run_on_emulator(
     if realtime:
         clock = MonotonicClock()
         transport = daemon_side
-        cpu = _shared_cpu(config, caller_cpus)
+        cpus = _loop_cpus(config, caller_cpus)
         try:
-            if cpu is not None:
-                config = _with_cpu_affinity(config, (cpu,))
-                emulator.start({cpu})
-            else:
-                emulator.start()
+            if not config.settings.loop.realtime.cpu_affinity:
+                config = _with_cpu_affinity(config, tuple(cpus))
+            emulator.start(cpus)
         except BaseException:
             daemon_side.close()
             emulator_side.close()

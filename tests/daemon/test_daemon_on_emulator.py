@@ -708,15 +708,21 @@ class PlacementSeen:
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
-@pytest.mark.parametrize("configured", ["none", "highest"])
+@pytest.mark.parametrize("configured", ["none", "highest", "all"])
 def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_the_log_off_it(
     configured: str, tmp_path: Path
 ) -> None:
     """The loop and the emulator's thread take turns under one interpreter lock: on two CPUs
-    each SYNC and each reply would wake a CPU that idles. The log writer keeps off that CPU."""
+    each SYNC and each reply would wake a CPU that idles. Without a configured CPU affinity
+    both take the lowest CPU; with one, both take the configured CPUs, all of them. The log
+    writer keeps off those where there are others."""
     before = os.sched_getaffinity(0)
-    cpu = min(before) if configured == "none" else max(before)
-    affinity = [] if configured == "none" else [cpu]
+    loop_cpus = {
+        "none": {min(before)},
+        "highest": {max(before)},
+        "all": before,
+    }[configured]
+    affinity = [] if configured == "none" else sorted(loop_cpus)
     watched: list[PlacementSeen] = []
 
     def watch(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
@@ -728,7 +734,11 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_th
     )
     run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
     assert run.result.state is DaemonState.DONE, run.result.message
-    assert watched[0].seen == {"loop": {cpu}, "emulator": {cpu}, "writer": before - {cpu}}
+    assert watched[0].seen == {
+        "loop": loop_cpus,
+        "emulator": loop_cpus,
+        "writer": before - loop_cpus or before,
+    }
     assert os.sched_getaffinity(0) == before  # the caller's thread is as it was
 
 
