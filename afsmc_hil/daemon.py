@@ -356,7 +356,7 @@ class ControlDaemon:
         settings = self._realtime_settings()
         applied = apply_realtime(settings)
         try:
-            if settings.cpu_affinity and self.log is not None:
+            if settings.cpu_affinity and self.log is not None and hasattr(os, "sched_getaffinity"):
                 problem = self.log.keep_off_cpus(os.sched_getaffinity(0))
                 if problem is not None:
                     applied.warnings.append(problem)

@@ -180,6 +180,9 @@ def _switch_interval(seconds: float) -> Iterator[None]:
                 sys.setswitchinterval(_switch_before)
 
 
+_HAS_AFFINITY = hasattr(os, "sched_getaffinity")
+
+
 def _loop_cpus(config: DaemonConfig, allowed: set[int]) -> set[int]:
     """The CPUs of the loop and the emulator's thread in a real-time run in one process.
 
@@ -251,13 +254,13 @@ def run_on_emulator(
         raise
     clock: Clock
     transport: Transport
-    caller_cpus = os.sched_getaffinity(0)
     if realtime:
         clock = MonotonicClock()
         transport = daemon_side
-        cpus = _loop_cpus(config, caller_cpus)
+        # Where there is no CPU affinity (not Linux) the scheduler places the threads.
+        cpus = _loop_cpus(config, os.sched_getaffinity(0)) if _HAS_AFFINITY else set()
         try:
-            if not config.settings.loop.realtime.cpu_affinity:
+            if cpus and not config.settings.loop.realtime.cpu_affinity:
                 config = _with_cpu_affinity(config, tuple(cpus))
             emulator.start(cpus)
         except BaseException:

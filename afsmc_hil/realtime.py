@@ -48,7 +48,12 @@ class AppliedRealtime:
 def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
     """Apply the settings to the calling thread/process; never raises for a refused setting."""
     result = AppliedRealtime(gc_was_enabled=gc.isenabled())
-    if settings.cpu_affinity:
+    if settings.cpu_affinity and not hasattr(os, "sched_setaffinity"):
+        result.warnings.append(
+            f"cannot set CPU affinity to {list(settings.cpu_affinity)}: this system has no "
+            "sched_setaffinity; running on any CPU"
+        )
+    elif settings.cpu_affinity:
         before = os.sched_getaffinity(0)
         _set_affinity(set(settings.cpu_affinity), result)
         if os.sched_getaffinity(0) != before:

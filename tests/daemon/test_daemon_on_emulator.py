@@ -776,3 +776,24 @@ def test_a_run_leaves_the_callers_thread_as_it_found_it_so_the_next_run_starts_c
             "emulator": os.SCHED_OTHER,
             "writer": os.SCHED_OTHER,
         }
+
+
+@pytest.mark.parametrize("affinity", [[], [0]])
+def test_where_the_system_has_no_cpu_affinity_a_real_time_run_goes_on_without_it(
+    affinity: list[int], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As on macOS: no sched_getaffinity or sched_setaffinity. A configured affinity is a
+    warning, as every real-time setting that cannot be had."""
+    monkeypatch.delattr(os, "sched_getaffinity")
+    monkeypatch.delattr(os, "sched_setaffinity")
+    monkeypatch.setattr("afsmc_hil.harness._HAS_AFFINITY", False)
+    cfg = config(
+        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}}
+    )
+    run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path)
+    assert run.result.state is DaemonState.DONE, run.result.message
+    if affinity:
+        (warning,) = run.result.warnings
+        assert warning.startswith("cannot set CPU affinity to [0]: this system has no ")
+    else:
+        assert run.result.warnings == []
