@@ -88,19 +88,23 @@ class MonotonicClock:
             pass
 
 
-def wait_until(clock: Clock, deadline_ns: int, spin_ns: int = 0) -> None:
+def wait_until(clock: Clock, deadline_ns: int, spin_ns: int = 0, min_sleep_ns: int = 0) -> None:
     """Sleep on `clock` until `deadline_ns`; with `spin_ns` > 0, on a clock that can spin, sleep
-    until that much before it and busy-wait the rest.
+    until that much before it and busy-wait the rest, but sleep `min_sleep_ns` first in any case
+    (or to the deadline, if that is nearer).
 
     A timer wake-up is late by the machine's scheduling latency; a spin ends within one clock
-    read of the deadline, unless the sleep itself woke later than that. A clock whose time does
-    not pass by itself (no `spin_until`) just sleeps to the deadline.
+    read of the deadline, unless the sleep itself woke later than that. The sleep that always
+    comes first keeps a SCHED_FIFO loop that spins within the kernel's real-time limit, which
+    stops such a task for the rest of a second once it has run 95 % of it. A clock whose time
+    does not pass by itself (no `spin_until`) just sleeps to the deadline.
     """
     spin = getattr(clock, "spin_until", None) if spin_ns > 0 else None
     if spin is None:
         clock.sleep_until(deadline_ns)
         return
-    clock.sleep_until(deadline_ns - spin_ns)
+    earliest_ns = min(deadline_ns, clock.now_ns() + min_sleep_ns) if min_sleep_ns > 0 else 0
+    clock.sleep_until(max(deadline_ns - spin_ns, earliest_ns))
     spin(deadline_ns)
 
 

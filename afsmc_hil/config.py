@@ -74,10 +74,13 @@ class BusConfig:
 
 
 SPIN_MAX = 0.8
-"""`loop.realtime.spin`'s limit. A loop that spins does not sleep, and under SCHED_FIFO the
-kernel stops real-time tasks for the rest of each second once they have run 95 % of it
-(sched_rt_runtime_us). At 0.8 a loop whose cycle takes less than a tenth of the period
-still sleeps a tenth of it, and waits for the ENCODERs besides."""
+"""`loop.realtime.spin`'s limit."""
+
+SPIN_MIN_SLEEP = 0.1
+"""A loop that spins still sleeps this fraction of each period before it spins (or to the
+deadline, if that is nearer). Under SCHED_FIFO the kernel stops real-time tasks for the rest of
+each second once they have run 95 % of it (sched_rt_runtime_us): a loop that never slept
+would be stopped for 50 ms, twice the drivers' watchdog."""
 
 
 @dataclass(frozen=True)
@@ -107,8 +110,8 @@ class RealtimeConfig:
         "wake this long before each deadline and busy-wait to it, as a fraction of the period: "
         "less wake-up lateness for that fraction of one CPU, and with 0.8 a CPU that hardly "
         "idles keeps its caches (at 1 kHz on a virtual machine the cycle's compute time halves);"
-        " at most 0.8, which leaves the loop under the kernel's 95 % real-time limit; 0 sleeps "
-        "to the deadline",
+        f" the loop still sleeps {SPIN_MIN_SLEEP:g} of each period first, within the kernel's "
+        "95 % real-time limit; 0 sleeps to the deadline",
         ge=0.0,
         le=SPIN_MAX,
     )

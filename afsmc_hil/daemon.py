@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.clock import Clock, wait_until
-from afsmc_hil.config import RUN_UNTIL_STOPPED_WINDOW_S, DaemonConfig
+from afsmc_hil.config import RUN_UNTIL_STOPPED_WINDOW_S, SPIN_MIN_SLEEP, DaemonConfig
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
@@ -350,7 +350,8 @@ class ControlDaemon:
         self._stop_requested = True
 
     def run(self) -> RunResult:
-        """Run until DONE or FAULT. Never raises for anything that happens on the bus."""
+        """Run until DONE or FAULT. Never raises for anything that happens on the bus; a
+        KeyboardInterrupt or SystemExit goes on up after the drivers' safe stop."""
         cause: FaultCause | None = None
         message = ""
         settings = self._realtime_settings()
@@ -380,8 +381,16 @@ class ControlDaemon:
             cause, message = FaultCause.INTERNAL, f"{type(exc).__name__}: {exc}"
             self._log(LogLevel.FATAL, "traceback", traceback.format_exc())
             self._enter_fault(DaemonFault(cause, message))
+        except BaseException as exc:
+            # KeyboardInterrupt or SystemExit in a caller without the signal handlers of
+            # `afsmc-hil run` (a script, a notebook): the drivers stop, then it goes on up.
+            self._enter_fault(
+                DaemonFault(FaultCause.INTERNAL, f"interrupted by {type(exc).__name__}")
+            )
+            raise
         finally:
-            restore_realtime(applied)
+            for warning in restore_realtime(applied):
+                self._warn(warning)
             self._release_held_cycle()
             self._flush_records_after_fault()
         return RunResult(
@@ -547,6 +556,7 @@ class ControlDaemon:
         ready_pending = False  # READY=1 not yet taken by the service manager
         notify_warned = False
         spin_ns = int(settings.loop.realtime.spin * period) if realtime else 0
+        min_sleep_ns = int(SPIN_MIN_SLEEP * period)
         # gc "freeze": the collector is off in the loop and runs here, after the TORQUE.
         collect_between = realtime and settings.loop.realtime.gc == "freeze"
 
@@ -554,7 +564,7 @@ class ControlDaemon:
         k = 0
         while True:
             deadline = t0 + k * period
-            wait_until(self.clock, deadline, spin_ns)
+            wait_until(self.clock, deadline, spin_ns, min_sleep_ns)
             wake = self.clock.now_ns()
             self._cycle, self._deadline = k, deadline
             self._pending_true = None

@@ -189,9 +189,11 @@ def _loop_cpus(config: DaemonConfig, allowed: set[int]) -> set[int]:
     The two take turns (a SYNC, the ENCODERs that answer it, the TORQUE) and share one
     interpreter lock, so two CPUs give them nothing but wake-ups across CPUs: on a virtual
     machine waking a CPU that idles costs as much as a timer wake-up, twice per cycle. On one
-    CPU a reply is a switch between threads. The CPUs of `loop.realtime.cpu_affinity` that this
-    process may use, for both; without one, the lowest CPU it may use. Empty when the
-    configured CPUs are none of those (the daemon warns)."""
+    CPU a reply is a switch between threads. Without `loop.realtime.cpu_affinity`, the lowest
+    CPU this process may use. With one, its CPUs that this process may use, for both: the
+    configuration is kept as written, and one of several CPUs costs those wake-ups again
+    (configure one CPU for the best timing). Empty when the configured CPUs are none of those
+    (the daemon warns)."""
     wanted = config.settings.loop.realtime.cpu_affinity
     if wanted:
         return allowed.intersection(wanted)

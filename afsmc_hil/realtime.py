@@ -6,7 +6,6 @@ development machine without CAP_SYS_NICE must still run the loop, only with more
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -138,21 +137,34 @@ def collect_if_due() -> int:
     return gc.collect(generation)
 
 
-def restore_realtime(applied: AppliedRealtime) -> None:
+def restore_realtime(applied: AppliedRealtime) -> list[str]:
     """Undo what `apply_realtime` did to the calling thread once the loop is over, memory locks
     aside: the GC settings, and the scheduling policy and CPUs. The thread may go on (a
     process that runs the loop again, or the demo's next controller), and what it starts
     inherits them: an emulator's thread or a log writer left at SCHED_FIFO on the loop's CPU
-    would take it from the next loop."""
+    would take it from the next loop. Returns a warning for each that could not be undone
+    (a higher priority than the loop's, without the right to set it again; a CPU set that
+    shrank meanwhile)."""
     restore_gc(applied)
+    warnings = []
     if applied.scheduler_before is not None:
         policy, priority = applied.scheduler_before
-        with contextlib.suppress(OSError):  # lowering one's own priority is always allowed
+        try:
             os.sched_setscheduler(0, policy, os.sched_param(priority))
+        except OSError as exc:
+            warnings.append(
+                f"cannot give the loop's thread back its scheduling policy {policy} priority "
+                f"{priority}: {exc}; it stays at SCHED_FIFO"
+            )
     if applied.affinity_before is not None:
-        # A CPU set that shrank meanwhile (a cgroup's) may refuse the old one.
-        with contextlib.suppress(OSError):
+        try:
             os.sched_setaffinity(0, applied.affinity_before)
+        except OSError as exc:
+            warnings.append(
+                f"cannot give the loop's thread back its CPUs {sorted(applied.affinity_before)}: "
+                f"{exc}; it stays on {sorted(os.sched_getaffinity(0))}"
+            )
+    return warnings
 
 
 def restore_gc(applied: AppliedRealtime) -> None:

@@ -254,6 +254,8 @@ def main() -> None:
         "--miss-limit", type=int, default=3, help="loop.miss_limit (default 3, the daemon's)"
     )
     args = parser.parse_args()
+    if args.repeat < 1:
+        parser.error(f"--repeat: expected 1 or more runs, got {args.repeat}")
     global SPIN, MISS_LIMIT
     SPIN, MISS_LIMIT = args.spin, args.miss_limit
     cpus = sorted(os.sched_getaffinity(0))

@@ -11,7 +11,7 @@ import pytest
 
 from afsmc_hil.clock import LockstepClock, MonotonicClock, wait_until
 from afsmc_hil.harness import SHARED_SWITCH_INTERVAL_S, _switch_interval
-from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc
+from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc, restore_realtime
 
 
 def test_lockstep_clock_jumps_to_the_deadline_and_never_goes_back() -> None:
@@ -67,6 +67,17 @@ def test_spinning_wakes_early_and_busy_waits_to_the_deadline() -> None:
     assert clock.sleeps == [800_000]  # woke at 880 us, then read the clock up to 1 ms
     assert 1_000_000 <= clock.t_ns <= 1_001_000
     assert clock.reads == 120
+
+
+def test_a_spinning_wait_sleeps_its_minimum_first_within_the_real_time_limit() -> None:
+    clock = _ScriptedClock(late_ns=0)
+    wait_until(clock, 1_000_000, spin_ns=950_000, min_sleep_ns=100_000)
+    assert clock.sleeps == [101_000]  # read at 1 us: at least 100 us asleep, then the spin
+    assert 1_000_000 <= clock.t_ns <= 1_001_000
+    clock = _ScriptedClock(late_ns=0)
+    clock.t_ns = 949_000
+    wait_until(clock, 1_000_000, spin_ns=950_000, min_sleep_ns=100_000)
+    assert clock.sleeps == [1_000_000]  # the deadline is nearer: sleep to it, no spin
 
 
 def test_a_sleep_that_wakes_past_the_deadline_does_not_spin() -> None:
@@ -168,3 +179,34 @@ def test_overlapping_real_time_runs_leave_the_switch_interval_as_they_found_it()
             pass  # the inner run ends first: the outer one still has its interval
         assert sys.getswitchinterval() == pytest.approx(SHARED_SWITCH_INTERVAL_S, rel=0.05)
     assert sys.getswitchinterval() == before
+
+
+def _fifo_allowed() -> bool:
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, *before)
+    return True
+
+
+@pytest.mark.skipif(not _fifo_allowed(), reason="needs CAP_SYS_NICE for SCHED_FIFO")
+def test_a_scheduling_policy_that_cannot_be_given_back_is_a_warning(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
+    applied = apply_realtime(RealtimeSettings(fifo_priority=5))
+    setscheduler = os.sched_setscheduler
+
+    def refused(*_args: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    try:
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        monkeypatch.setattr(os, "sched_setscheduler", refused)
+        (warning,) = restore_realtime(applied)
+    finally:
+        setscheduler(0, *before)
+    assert warning.startswith("cannot give the loop's thread back its scheduling policy 0 ")
+    assert warning.endswith("it stays at SCHED_FIFO")

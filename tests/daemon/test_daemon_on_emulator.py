@@ -672,6 +672,11 @@ def test_a_run_until_stopped_keeps_the_samples_of_a_bounded_window(
     assert run.result.timing["cycles"] >= 690  # every RUNNING cycle is counted
 
 
+LENIENT_SAFETY = {"driver_watchdog_ms": 1000, "heartbeat_timeout_s": 2.0}
+"""For the real-time runs that check where threads run, not how well they keep time: a stall
+of a loaded machine must not end them."""
+
+
 class PlacementSeen:
     """The daemon's transport, noting where the loop, the emulator's thread and the log writer
     may run when the first TORQUE goes out (the loop sends it, from its own thread)."""
@@ -709,7 +714,7 @@ class PlacementSeen:
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
 @pytest.mark.parametrize("configured", ["none", "highest", "all"])
-def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_the_log_off_it(
+def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_the_same_cpus_log_off_them(
     configured: str, tmp_path: Path
 ) -> None:
     """The loop and the emulator's thread take turns under one interpreter lock: on two CPUs
@@ -730,7 +735,8 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_th
         daemon.transport = watched[0]
 
     cfg = config(
-        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}}
+        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}},
+        safety=LENIENT_SAFETY,
     )
     run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
     assert run.result.state is DaemonState.DONE, run.result.message
@@ -743,11 +749,12 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_one_cpu_and_th
 
 
 def _may_use_fifo() -> bool:
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
     except OSError:
         return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    os.sched_setscheduler(0, *before)
     return True
 
 
@@ -765,7 +772,10 @@ def test_a_run_leaves_the_callers_thread_as_it_found_it_so_the_next_run_starts_c
         watched.append(PlacementSeen(daemon, emulator))
         daemon.transport = watched[-1]
 
-    cfg = config(loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"fifo_priority": 10}})
+    cfg = config(
+        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"fifo_priority": 10}},
+        safety=LENIENT_SAFETY,
+    )
     for _ in range(2):
         run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
         assert run.result.state is DaemonState.DONE, run.result.message
@@ -788,7 +798,8 @@ def test_where_the_system_has_no_cpu_affinity_a_real_time_run_goes_on_without_it
     monkeypatch.delattr(os, "sched_setaffinity")
     monkeypatch.setattr("afsmc_hil.harness._HAS_AFFINITY", False)
     cfg = config(
-        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}}
+        loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}},
+        safety=LENIENT_SAFETY,
     )
     run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path)
     assert run.result.state is DaemonState.DONE, run.result.message

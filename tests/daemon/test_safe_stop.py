@@ -320,3 +320,34 @@ def test_lockstep_drivers_booted_before_the_daemon_listened_are_asked_for_heartb
     run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=start_first)
     assert run.result.state is DaemonState.DONE, run.result.message
     assert spies[0].commands()[:2] == [CommandCode.DISABLE, CommandCode.ENABLE]
+
+
+class _InterruptedSpy(BusSpy):
+    """The daemon's transport; its 300th receive is interrupted, as by Ctrl-C in a script that
+    runs the daemon without the signal handlers of `afsmc-hil run`."""
+
+    def __init__(self, inner: Any) -> None:
+        super().__init__(inner)
+        self.receives = 0
+
+    def recv(self, timeout_s: float | None) -> Frame | None:
+        self.receives += 1
+        if self.receives == 300:
+            raise KeyboardInterrupt
+        return super().recv(timeout_s)
+
+
+def test_a_keyboard_interrupt_stops_the_drivers_before_it_goes_on_up() -> None:
+    spies: list[_InterruptedSpy] = []
+    daemons: list[ControlDaemon] = []
+
+    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies.append(_InterruptedSpy(daemon.transport))
+        daemon.transport = spies[0]
+        daemons.append(daemon)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_on_emulator(config(), before_run=install)
+    assert daemons[0].state is DaemonState.FAULT
+    assert spies[0].receives > 300  # it waited for the drivers to say they are disabled
+    assert_stopped_safely(spies[0])
