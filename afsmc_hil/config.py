@@ -76,11 +76,15 @@ class BusConfig:
 SPIN_MAX = 0.8
 """`loop.realtime.spin`'s limit."""
 
-SPIN_MIN_SLEEP = 0.1
+SPIN_MIN_SLEEP = 0.05
 """A loop that spins still sleeps this fraction of each period before it spins (or to the
-deadline, if that is nearer). Under SCHED_FIFO the kernel stops real-time tasks for the rest of
-each second once they have run 95 % of it (sched_rt_runtime_us): a loop that never slept
-would be stopped for 50 ms, twice the drivers' watchdog."""
+deadline, if that is nearer), and it waits for the ENCODERs besides. Under SCHED_FIFO the
+kernel stops real-time tasks for the rest of each second once they have run 95 % of it
+(sched_rt_runtime_us): a loop that never slept would be stopped for 50 ms, twice the drivers'
+watchdog. Each microsecond more of sleep is one for the CPU to idle and lose its caches in: at
+1 kHz on the development machine the compute p99 was 116-128 us with a tenth of the period
+against 92-110 us with no such sleep, and 110-122 us with this against 107-116 (runs taken in
+turn)."""
 
 
 @dataclass(frozen=True)
