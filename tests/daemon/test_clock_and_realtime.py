@@ -181,7 +181,9 @@ def test_overlapping_real_time_runs_leave_the_switch_interval_as_they_found_it()
     assert sys.getswitchinterval() == before
 
 
-def _fifo_allowed() -> bool:
+def may_use_fifo() -> bool:
+    """Whether this process may switch to SCHED_FIFO (CAP_SYS_NICE or an RLIMIT_RTPRIO); it
+    is left with the policy it had."""
     before = (os.sched_getscheduler(0), os.sched_getparam(0))
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
@@ -191,7 +193,7 @@ def _fifo_allowed() -> bool:
     return True
 
 
-@pytest.mark.skipif(not _fifo_allowed(), reason="needs CAP_SYS_NICE for SCHED_FIFO")
+@pytest.mark.skipif(not may_use_fifo(), reason="needs CAP_SYS_NICE for SCHED_FIFO")
 def test_a_scheduling_policy_that_cannot_be_given_back_is_a_warning(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

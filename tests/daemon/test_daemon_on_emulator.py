@@ -36,6 +36,7 @@ from firmware_protocol import (
 )
 from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
+from tests.daemon.test_clock_and_realtime import may_use_fifo
 from tests.mcap_messages import messages
 
 
@@ -748,17 +749,7 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_the_same_cpus_
     assert os.sched_getaffinity(0) == before  # the caller's thread is as it was
 
 
-def _may_use_fifo() -> bool:
-    before = (os.sched_getscheduler(0), os.sched_getparam(0))
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, *before)
-    return True
-
-
-@pytest.mark.skipif(not _may_use_fifo(), reason="needs CAP_SYS_NICE for SCHED_FIFO")
+@pytest.mark.skipif(not may_use_fifo(), reason="needs CAP_SYS_NICE for SCHED_FIFO")
 def test_a_run_leaves_the_callers_thread_as_it_found_it_so_the_next_run_starts_clean(
     tmp_path: Path,
 ) -> None:
