@@ -41,6 +41,7 @@ from afsmc_hil.realtime import (
     RealtimeSettings,
     apply_realtime,
     collect_if_due,
+    has_cpu_affinity,
     restore_realtime,
 )
 from afsmc_hil.references import ReferenceSample
@@ -357,7 +358,7 @@ class ControlDaemon:
         settings = self._realtime_settings()
         applied = apply_realtime(settings)
         try:
-            if settings.cpu_affinity and self.log is not None and hasattr(os, "sched_getaffinity"):
+            if settings.cpu_affinity and self.log is not None and has_cpu_affinity():
                 problem = self.log.keep_off_cpus(os.sched_getaffinity(0))
                 if problem is not None:
                     applied.warnings.append(problem)

@@ -32,6 +32,7 @@ from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, RunResult, metrics_from_trace
 from afsmc_hil.log_sink import InlineLogSink, LogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.metrics import TrackingMetrics
+from afsmc_hil.realtime import has_cpu_affinity
 from afsmc_hil.runlog import LogOptions, RunLogWriter
 from afsmc_hil.transport import CanTransport, Transport
 from sim_device.emulator import EmulatorConfig, RobotEmulator
@@ -180,9 +181,6 @@ def _switch_interval(seconds: float) -> Iterator[None]:
                 sys.setswitchinterval(_switch_before)
 
 
-_HAS_AFFINITY = hasattr(os, "sched_getaffinity")
-
-
 def _loop_cpus(config: DaemonConfig, allowed: set[int]) -> set[int]:
     """The CPUs of the loop and the emulator's thread in a real-time run in one process.
 
@@ -260,7 +258,7 @@ def run_on_emulator(
         clock = MonotonicClock()
         transport = daemon_side
         # Where there is no CPU affinity (not Linux) the scheduler places the threads.
-        cpus = _loop_cpus(config, os.sched_getaffinity(0)) if _HAS_AFFINITY else set()
+        cpus = _loop_cpus(config, os.sched_getaffinity(0)) if has_cpu_affinity() else set()
         try:
             if cpus and not config.settings.loop.realtime.cpu_affinity:
                 config = _with_cpu_affinity(config, tuple(cpus))

@@ -44,10 +44,15 @@ class AppliedRealtime:
     """The calling thread's CPUs before the CPU affinity, when that was applied."""
 
 
+def has_cpu_affinity() -> bool:
+    """Whether this system can pin threads to CPUs (Linux can; macOS has no sched_setaffinity)."""
+    return hasattr(os, "sched_getaffinity") and hasattr(os, "sched_setaffinity")
+
+
 def apply_realtime(settings: RealtimeSettings) -> AppliedRealtime:
     """Apply the settings to the calling thread/process; never raises for a refused setting."""
     result = AppliedRealtime(gc_was_enabled=gc.isenabled())
-    if settings.cpu_affinity and not hasattr(os, "sched_setaffinity"):
+    if settings.cpu_affinity and not has_cpu_affinity():
         result.warnings.append(
             f"cannot set CPU affinity to {list(settings.cpu_affinity)}: this system has no "
             "sched_setaffinity; running on any CPU"

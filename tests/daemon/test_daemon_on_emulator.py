@@ -787,7 +787,6 @@ def test_where_the_system_has_no_cpu_affinity_a_real_time_run_goes_on_without_it
     warning, as every real-time setting that cannot be had."""
     monkeypatch.delattr(os, "sched_getaffinity")
     monkeypatch.delattr(os, "sched_setaffinity")
-    monkeypatch.setattr("afsmc_hil.harness._HAS_AFFINITY", False)
     cfg = config(
         loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}},
         safety=LENIENT_SAFETY,
