@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from afsmc_hil.controller import TorqueMap
@@ -153,6 +153,16 @@ def test_the_right_wheel_faster_turns_the_robot_left() -> None:
 
 @pytest.mark.parametrize("controller", [AfsmcController, SmcController])
 @given(state=states, reference=samples)
+# Draws that once made the oracle and the controller disagree on the sign of a surface that is
+# zero to working precision (a subnormal and a tiny theta_r).
+@example(
+    state=RobotState(0.0, 1.0, 0.0, 0.0, 0.0),
+    reference=ReferenceSample(0.0, 1.0, 2.2722057733983736e-80, 0.0, 0.0, 0.0, 0.0),
+)
+@example(
+    state=RobotState(0.0, 0.5, 0.0, 0.0, 0.0),
+    reference=ReferenceSample(0.0, 0.5, 2.225e-311, 0.0, 0.0, 0.0, 0.0),
+)
 def test_sliding_law_is_the_reaching_law_of_the_contract(
     controller: type[AfsmcController | SmcController], state: RobotState, reference: ReferenceSample
 ) -> None:
@@ -169,16 +179,21 @@ def test_sliding_law_is_the_reaching_law_of_the_contract(
     b, k = gains.look_ahead_m, gains.surface_gain_per_s
     x, y, theta, v, w = state
     x_r, y_r, theta_r, v_r, w_r, dv_r, dw_r = reference
-    e = (
-        x + b * math.cos(theta) - x_r - b * math.cos(theta_r),
-        y + b * math.sin(theta) - y_r - b * math.sin(theta_r),
+    # e = P - P_r and e' = P' - P_r' as the contract defines them: each point first, then the
+    # difference. Written as one sum, the rounding of a ~1e-80 difference may differ and with it
+    # the sign of a surface that is zero to working precision.
+    point = (x + b * math.cos(theta), y + b * math.sin(theta))
+    ref_point = (x_r + b * math.cos(theta_r), y_r + b * math.sin(theta_r))
+    velocity = (
+        v * math.cos(theta) - b * w * math.sin(theta),
+        v * math.sin(theta) + b * w * math.cos(theta),
     )
-    de = (
-        v * math.cos(theta) - b * w * math.sin(theta) - v_r * math.cos(theta_r)
-        + b * w_r * math.sin(theta_r),
-        v * math.sin(theta) + b * w * math.cos(theta) - v_r * math.sin(theta_r)
-        - b * w_r * math.cos(theta_r),
-    )  # fmt: skip
+    ref_velocity = (
+        v_r * math.cos(theta_r) - b * w_r * math.sin(theta_r),
+        v_r * math.sin(theta_r) + b * w_r * math.cos(theta_r),
+    )
+    e = (point[0] - ref_point[0], point[1] - ref_point[1])
+    de = (velocity[0] - ref_velocity[0], velocity[1] - ref_velocity[1])
     surface = [de[i] + k * e[i] for i in range(2)]
     ref_acceleration = point_acceleration(b, theta_r, v_r, w_r, dv_r, dw_r)
     desired = []
