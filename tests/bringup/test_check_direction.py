@@ -155,3 +155,16 @@ def test_a_fix_must_say_which_direction_to_flip(
     assert "--fix" in result.err and "expected one argument" in result.err
     assert emulator.drivers[1].params["motor_direction"] == 1
     assert emulator.drivers[1].params["encoder_direction"] == 1
+
+
+def test_check_direction_waits_for_drivers_still_in_boot(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # Run right after power-on: the drivers are in BOOT for 0.4 s, and their periodic
+    # HEARTBEATs say so until then.
+    rig = Bench(capsys, tmp_path)
+    config = dataclasses.replace(emulator_config(tmp_path), boot_duration_s=0.4)
+    with running_emulator(rig.channel, config):
+        result = rig.run("check-direction", "--yes", "--json", *SLACK)
+    assert result.code == 0, result.err
+    assert all(e["forward"] for e in json.loads(result.out))

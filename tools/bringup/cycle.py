@@ -351,8 +351,19 @@ def _fault_of(host: Host, node_id: int) -> str:
 
 
 def ready_heartbeat(host: Host, node_id: int) -> Heartbeat:
-    """The HEARTBEAT of a driver that may be enabled: IDLE and compatible; else BringupError."""
-    heartbeat = host.heartbeat(node_id, timeout_s=max(host.timeout_s, 1.2))
+    """The HEARTBEAT of a driver that may be enabled: IDLE and compatible; else BringupError.
+
+    A driver still in BOOT (just powered on or rebooted) is waited for until it reports
+    another state, within the same timeout."""
+    timeout_s = max(host.timeout_s, 1.2)
+    heartbeat = host.heartbeat(node_id, timeout_s=timeout_s)
+    if heartbeat.state is DriverState.BOOT:
+        heartbeat = host.heartbeat(
+            node_id,
+            tuple(state for state in DriverState if state is not DriverState.BOOT),
+            what="with a HEARTBEAT out of BOOT",
+            timeout_s=timeout_s,
+        )
     version = ProtocolVersion(heartbeat.protocol_major, heartbeat.protocol_minor)
     if not is_compatible(version):
         raise BringupError(f"node {node_id} speaks protocol {version}: not enabling it")

@@ -21,6 +21,10 @@ from .output import print_json
 SAVE_FAILED_DETAIL = 1
 """FAULT PARAMETERS detail 1: SAVE_PARAMETERS failed (detail 0: invalid at boot)."""
 
+SAVE_TIMEOUT_S = 3.0
+"""The least time a save is waited for, whatever `--timeout` says: erasing and writing a flash
+sector takes a drive's microcontroller up to a second or two, during which it may not send."""
+
 
 def add_parser(commands: Any, parent: argparse.ArgumentParser) -> None:
     parser = commands.add_parser(
@@ -36,7 +40,8 @@ def save(host: Host, node_id: int) -> Heartbeat:
     """Save the parameters of `node_id`; BringupError if it refuses or fails."""
     host.command(node_id, CommandCode.SAVE_PARAMETERS)
     what = "SAVE_PARAMETERS with a saved HEARTBEAT"
-    deadline = time.monotonic() + host.timeout_s
+    timeout_s = max(host.timeout_s, SAVE_TIMEOUT_S)
+    deadline = time.monotonic() + timeout_s
     while (remaining := deadline - time.monotonic()) > 0:
         message = host.receive(remaining)
         if (
@@ -58,7 +63,7 @@ def save(host: Host, node_id: int) -> Heartbeat:
     last = host.heartbeats.get(node_id)
     if last is not None and last.params_unsaved:
         what = "SAVE_PARAMETERS with a HEARTBEAT whose params_unsaved is clear"
-    raise DriverTimeout(node_id, what, host.timeout_s)
+    raise DriverTimeout(node_id, what, timeout_s)
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
