@@ -15,7 +15,6 @@ reads the file.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ from afsmc_hil.params import (
     unknown_key_message,
 )
 from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, parse_scenario, read_scenario_table
+from afsmc_hil.toml_file import read_toml
 from firmware_protocol.params import parameter
 
 SERIAL_INTERFACE = "serial"
@@ -492,18 +492,7 @@ def cross_check(
 def load_config(path: str | Path) -> DaemonConfig:
     """Read and check a config file."""
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{source}: cannot read the configuration: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{source}: not UTF-8 text, as TOML must be (byte {exc.start}: {exc.reason})"
-        ) from None
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    document = read_toml(Path(path), what="the configuration")
     if not document:
         # Every key has a default, but the defaults are no robot: an empty file (or one of
         # comments only, a config created and never filled in) would drive the default robot.

@@ -10,7 +10,6 @@ missing, unknown, mistyped or out-of-range key is a `ScenarioError` naming the f
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -21,6 +20,7 @@ from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.params import SchemaRow, check_params, from_table, param, schema_rows, section
 from afsmc_hil.references import REFERENCES, CircleReference, Reference
 from afsmc_hil.robot import RobotParams
+from afsmc_hil.toml_file import parse_toml, read_toml
 from sim_device.disturbance import Disturbance
 from sim_device.faults import Faults
 from sim_device.plant import PlantParams
@@ -167,19 +167,9 @@ def read_scenario_table(
     or an existing file. A relative path is taken from the folder `relative_to` (the file that
     names the scenario), or from the working directory when None.
     """
-    path = Path(name_or_path)
-    if relative_to is not None and not path.is_absolute():
-        path = relative_to / path
-    if path.suffix == ".toml" or "/" in name_or_path or path.is_file():
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ScenarioError(f"{path}: cannot read the scenario: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(
-                f"{path}: not UTF-8 text, as TOML must be (byte {exc.start}: {exc.reason})"
-            ) from None
-        return _parse_toml(text, source=str(path)), str(path), path.stem
+    path = scenario_file(name_or_path, relative_to=relative_to)
+    if path is not None:
+        return read_toml(path, what="the scenario", error=ScenarioError), str(path), path.stem
     resource = resources.files(SHIPPED_PACKAGE) / f"{name_or_path}.toml"
     if not resource.is_file():
         raise ScenarioError(
@@ -187,7 +177,19 @@ def read_scenario_table(
             f"{', '.join(shipped_scenarios())}; or give the path of a .toml file"
         )
     text = resource.read_text(encoding="utf-8")
-    return _parse_toml(text, source=str(resource)), str(resource), name_or_path
+    source = str(resource)
+    return parse_toml(text, source=source, error=ScenarioError), source, name_or_path
+
+
+def scenario_file(name_or_path: str, *, relative_to: Path | None = None) -> Path | None:
+    """The file `read_scenario_table` reads for `name_or_path`, or None for a shipped scenario's
+    name (a path ends in `.toml`, has a `/` or names an existing file)."""
+    path = Path(name_or_path)
+    if relative_to is not None and not path.is_absolute():
+        path = relative_to / path
+    if path.suffix == ".toml" or "/" in name_or_path or path.is_file():
+        return path
+    return None
 
 
 def shipped_scenarios() -> list[str]:
@@ -286,13 +288,6 @@ def _row_text(row: SchemaRow) -> str:
         row.description.replace("|", "\\|"),
     )
     return "| " + " | ".join(cells) + " |"
-
-
-def _parse_toml(text: str, *, source: str) -> dict[str, object]:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
 
 
 def _table(value: object, key: str, source: str) -> dict[str, object]:
