@@ -489,18 +489,44 @@ def cross_check(
         )
 
 
+ROBOT_TABLES = ("robot", "controller", "reference")
+"""The tables a config file that names no scenario must have to be run: every key has a
+default, but the defaults are no robot anyone measured, no controller anyone chose and no path
+anyone asked for."""
+
+
 def load_config(path: str | Path) -> DaemonConfig:
-    """Read and check a config file."""
+    """Read and check a config file (or a scenario file, whose [robot] afsmc-bringup reads)."""
     source = str(path)
     document = read_toml(Path(path), what="the configuration")
     if not document:
-        # Every key has a default, but the defaults are no robot: an empty file (or one of
-        # comments only, a config created and never filled in) would drive the default robot.
-        raise ConfigError(
-            f"{source}: the configuration is empty; expected at least the 'scenario' key or "
-            "the robot, controller and reference tables (see config/example.toml)"
-        )
+        # An empty file, or one of comments only (created and never filled in), would be the
+        # defaults: the default robot on the default bus.
+        raise ConfigError(_no_robot_message(source, document))
     return parse_config(document, source=source, directory=Path(path).parent)
+
+
+def check_describes_a_robot(config: DaemonConfig) -> None:
+    """A ConfigError naming the tables a config without a `scenario` lacks of the robot,
+    controller and reference tables, which `afsmc-hil run` needs: a file of `[bus]` alone
+    would otherwise drive the default robot."""
+    if config.settings.scenario:
+        return
+    if any(table not in config.document for table in ROBOT_TABLES):
+        raise ConfigError(_no_robot_message(config.source, config.document))
+
+
+def _no_robot_message(source: str, document: Mapping[str, Any]) -> str:
+    missing = [f"[{table}]" for table in ROBOT_TABLES if table not in document]
+    if document:
+        tables = missing[0] if len(missing) == 1 else f"{', '.join(missing[:-1])} or {missing[-1]}"
+        what = f"names no scenario and has no {tables} table"
+    else:
+        what = "is empty"
+    return (
+        f"{source}: the configuration {what}; expected the 'scenario' key or the "
+        f"{', '.join(ROBOT_TABLES[:-1])} and {ROBOT_TABLES[-1]} tables (see config/example.toml)"
+    )
 
 
 def config_for_scenario(scenario_name_or_path: str, **tables: Mapping[str, Any]) -> DaemonConfig:

@@ -1,9 +1,10 @@
 """`afsmc-hil run --config FILE`: the control daemon, as systemd starts it on the robot.
 
 The configuration is read and checked completely before the bus is opened, and so is the log
-directory (created if need be): a bad file or an unusable directory exits 2 having touched
-nothing. SIGTERM, SIGINT and SIGHUP (a terminal that went away) start the safe stop (zero
-torque, drivers disabled, log closed) and the exit code is 0; a FAULT exits 1 so that systemd's
+directory (created if need be): a bad file (one that names no scenario needs the robot,
+controller and reference tables) or an unusable directory exits 2 having touched nothing.
+SIGTERM, SIGINT and SIGHUP (a terminal that went away) start the safe stop (zero torque,
+drivers disabled, log closed) and the exit code is 0; a FAULT exits 1 so that systemd's
 Restart=on-failure acts. A run log that could not be finished (the log disk full, its writer
 killed) is an error line, and the run still ends with its own summary line, `--json` record and
 exit code: a run that stopped in order is not restarted for its log. Under `nohup`, which starts
@@ -23,7 +24,7 @@ from typing import Any
 
 from afsmc_hil.cli_support import add_debug_flag, usable_log_directory
 from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
-from afsmc_hil.config import DaemonConfig, load_config
+from afsmc_hil.config import DaemonConfig, check_describes_a_robot, load_config
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
 from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
@@ -102,6 +103,7 @@ def _log_directory(args: argparse.Namespace, config: DaemonConfig) -> Path:
 def run(args: argparse.Namespace) -> int:
     """The `run` command's exit code: 0 after a safe stop, 1 after a FAULT."""
     config = load_config(args.config)  # ConfigError: reported by the CLI, exit 2
+    check_describes_a_robot(config)
     log_settings = config.settings.log
     # Before the bus is opened: a directory that cannot take the log is a configuration error.
     log_dir = _log_directory(args, config) if log_settings.enabled else None

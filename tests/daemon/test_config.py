@@ -6,7 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.config import config_for_scenario, config_schema_markdown, load_config
+from afsmc_hil.config import (
+    check_describes_a_robot,
+    config_for_scenario,
+    config_schema_markdown,
+    load_config,
+)
 from afsmc_hil.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -32,6 +37,7 @@ def test_the_shipped_example_config_loads() -> None:
     assert config.duration_s is None  # forever = true
     assert config.settings.loop.realtime.cpu_affinity == (1,)
     assert config.scenario.reference.name == "circle"
+    check_describes_a_robot(config)  # by its scenario
 
 
 def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:

@@ -115,6 +115,44 @@ def test_a_config_error_exits_2_before_the_bus_is_touched(
     assert not (tmp_path / "logs").exists()
 
 
+@pytest.mark.parametrize(
+    ("text", "missing"),
+    [
+        (
+            '[bus]\ninterface = "socketcan"\nchannel = "can9"\n',
+            "[robot], [controller] or [reference]",
+        ),
+        ("[robot]\nwheel_radius_m = 0.03\n[controller]\ntype = 'smc'\n", "[reference]"),
+        ("scenario = ''\n[robot]\n[reference]\n[log]\nenabled = false\n", "[controller]"),
+    ],
+)
+def test_a_config_that_names_no_scenario_needs_the_robot_controller_and_reference(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, missing: str
+) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text(text, encoding="utf-8")
+    assert main(["run", "--config", str(path), "--log-dir", str(tmp_path / "logs")]) == 2
+    assert capsys.readouterr().err == (
+        f"afsmc-hil: error: {path}: the configuration names no scenario and has no {missing} "
+        "table; expected the 'scenario' key or the robot, controller and reference tables "
+        "(see config/example.toml)\n"
+    )
+    assert not (tmp_path / "logs").exists()
+
+
+def test_a_config_with_the_robot_controller_and_reference_needs_no_scenario(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text(
+        '[bus]\ninterface = "socketcan"\nchannel = "can9"\n[robot]\nwheel_radius_m = 0.03\n'
+        '[controller]\ntype = "smc"\n[reference]\ntype = "line"\n',
+        encoding="utf-8",
+    )
+    assert main(["run", "--config", str(path), "--log-dir", str(tmp_path / "logs")]) == 1
+    assert "can9" in capsys.readouterr().err  # the bus it names, past the configuration
+
+
 def test_a_bus_that_cannot_be_opened_is_one_line_and_exit_1(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -9,7 +9,7 @@ import pytest
 from afsmc_hil.cli import main
 
 # A bus that does not exist: were it opened, the run would end with exit 1 and its own message.
-NO_BUS = '[bus]\ninterface = "socketcan"\nchannel = "can9"\n'
+NO_BUS = 'scenario = "paper-circle"\n[bus]\ninterface = "socketcan"\nchannel = "can9"\n'
 
 
 def write(tmp_path: Path, text: str = "") -> Path:
