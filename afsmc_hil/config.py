@@ -33,7 +33,13 @@ from afsmc_hil.params import (
     spec_of,
     unknown_key_message,
 )
-from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, parse_scenario, read_scenario_table
+from afsmc_hil.scenario import (
+    LONGEST_DURATION_S,
+    MISS_LIMIT_MAX_PERIODS,
+    Scenario,
+    parse_scenario,
+    read_scenario_table,
+)
 from afsmc_hil.toml_file import read_toml
 from firmware_protocol.params import parameter
 
@@ -154,13 +160,13 @@ class LoopConfig:
         le=RECEIVE_WINDOW_MAX,
     )
     miss_limit: int = param(
-        3,
+        0,
         "periods",
         "consecutive control periods without a good ENCODER from one driver that are a fault "
         "(periods the loop skipped after an overrun count for a driver that missed the cycle "
-        "before them)",
-        ge=1,
-        le=1000,
+        "before them); 0 takes the scenario's miss_limit_periods (3 unless it says otherwise)",
+        ge=0,
+        le=MISS_LIMIT_MAX_PERIODS,
     )
     duration_s: float = param(
         0.0,
@@ -318,7 +324,8 @@ tool."""
 
 @dataclass(frozen=True)
 class DaemonConfig:
-    """A checked configuration: what to track and how to run."""
+    """A checked configuration: what to track and how to run. Its `settings.loop.miss_limit`
+    is the one the run has: the scenario's `miss_limit_periods` where the file said 0."""
 
     settings: DaemonSettings
     scenario: Scenario
@@ -384,6 +391,10 @@ def parse_config(
         )
     _check_interface(settings.bus.interface, source=source)
     cross_check(settings, scenario, source=source, rate_source=rate_source)
+    if not settings.loop.miss_limit:
+        # Resolved here, as the loop reads it from the settings.
+        loop = dataclasses.replace(settings.loop, miss_limit=scenario.miss_limit_periods)
+        settings = dataclasses.replace(settings, loop=loop)
     return DaemonConfig(settings, scenario, source, {**rest, **own})
 
 

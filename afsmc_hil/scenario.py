@@ -32,6 +32,13 @@ run until stopped there is `loop.forever`."""
 
 SHIPPED_PACKAGE = "afsmc_hil.scenarios"
 
+MISS_LIMIT_PERIODS = 3
+"""The default miss limit: two ENCODERs lost in a row (at 200 Hz, 10 ms) are ridden through on
+the last good sample, a third is a fault."""
+
+MISS_LIMIT_MAX_PERIODS = 1000
+"""The highest miss limit, a scenario's or a daemon config's: 5 s at 200 Hz."""
+
 
 @dataclass(frozen=True)
 class InitialPose:
@@ -69,6 +76,14 @@ class Scenario:
         le=LONGEST_DURATION_S,
     )
     control_rate_hz: float = param(200.0, "Hz", "control rate", gt=0, le=10000)
+    miss_limit_periods: int = param(
+        MISS_LIMIT_PERIODS,
+        "periods",
+        "consecutive control periods without a good ENCODER from one driver that end the run "
+        "in FAULT; a daemon config's loop.miss_limit, when not 0, takes its place",
+        ge=1,
+        le=MISS_LIMIT_MAX_PERIODS,
+    )
     seed: int = param(
         0, "", "seed of the noise generator (numpy default_rng) and of the random faults", ge=0
     )
@@ -217,6 +232,11 @@ def schema_markdown() -> str:
     ]
     lines += [_row_text(row) for row in _scenario_rows()]
     lines += [
+        "",
+        "`miss_limit_periods` is the daemon's: the demo and every sweep run use it, and a sweep",
+        "can vary it (`choice` or `grid`) to study frame loss (`faults.drop_probability`) against",
+        "it. A daemon config (config/SCHEMA.md) builds on a scenario: its `loop.miss_limit`, when",
+        "not 0, takes the place of the scenario's; 0, its default, keeps the scenario's.",
         "",
         "`[plant]` is the emulated robot; `[robot]` is the model the controller and the odometry",
         "use. A plant key that is not given takes the `[robot]` value, so a scenario describes a",

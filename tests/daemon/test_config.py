@@ -60,7 +60,7 @@ def test_config_tables_override_the_scenario_key_by_key(tmp_path: Path) -> None:
     [
         ("[bus]\nchanel = 'can0'\n", "robot.toml: unknown key 'bus.chanel'"),
         ("[loop]\nrate_hz = 'fast'\n", "robot.toml: key 'loop.rate_hz': expected number"),
-        ("[loop]\nmiss_limit = 0\n", "key 'loop.miss_limit': expected a number [1, 1000], got 0"),
+        ("[loop]\nmiss_limit = -1\n", "key 'loop.miss_limit': expected a number [0, 1000], got -1"),
         ("[safety]\ntorque_limit_nm = -1\n", "key 'safety.torque_limit_nm'"),
         ("[bus]\nleft_node_id = 2\n", "left_node_id and right_node_id must differ"),
         (
