@@ -42,6 +42,9 @@ class Clock(Protocol):
 
     #: True when time passes by itself (the loop must then hold deadlines for real).
     realtime: bool
+    #: True when time passes whether or not the loop moves it: what a bus queued before the
+    #: loop looked may then be old. A simulated clock stands still until the loop sleeps.
+    free_running: bool
 
     def now_ns(self) -> int:
         """The current time in nanoseconds on this clock's time line."""
@@ -60,6 +63,7 @@ class MonotonicClock:
     """
 
     realtime = True
+    free_running = True
 
     def __init__(self) -> None:
         self._nanosleep = _load_clock_nanosleep()
@@ -115,6 +119,7 @@ class LockstepClock:
     """
 
     realtime = False
+    free_running = False
 
     def __init__(self, start_ns: int = 0) -> None:
         self._now_ns = start_ns

@@ -31,7 +31,12 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.clock import Clock, wait_until
-from afsmc_hil.config import RUN_UNTIL_STOPPED_WINDOW_S, SPIN_MIN_SLEEP, DaemonConfig
+from afsmc_hil.config import (
+    DRIVER_HEARTBEAT_PERIOD_MS,
+    RUN_UNTIL_STOPPED_WINDOW_S,
+    SPIN_MIN_SLEEP,
+    DaemonConfig,
+)
 from afsmc_hil.controller import ControlOutput
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.log_sink import LogSink
@@ -51,6 +56,8 @@ from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import Transport, TransportError
 from firmware_protocol import (
     BROADCAST_NODE_ID,
+    SYNC_ID,
+    TORQUE_ID,
     Command,
     CommandCode,
     DriverState,
@@ -102,6 +109,7 @@ class FaultCause(enum.Enum):
     RUNAWAY = "tracking error beyond the safety limit"
     TRANSPORT = "bus failure"
     STOP_TIMEOUT = "driver not disabled"
+    ANOTHER_CONTROLLER = "another controller on the bus"
     INTERNAL = "internal error"
 
 
@@ -124,6 +132,15 @@ _LOG_HANDOFF_S = 0.01
 """The loop hands its records to the run log once per this much loop time (every 10th cycle at
 1 kHz, every 2nd at 200 Hz): on the wall clock each hand-off wakes the writer process, which
 then takes the CPU time the drivers' side may need, and a batch costs less per record."""
+
+_DRAIN_LIMIT_S = 0.25
+"""The longest the connect spends discarding what queued up before it: a flood that arrives
+faster than it is read must not hold the start up (what comes during the drain is fresh)."""
+
+_LONGEST_DRIVER_WATCHDOG_S = 1.0
+"""The longest watchdog timeout a driver takes (PROTOCOL.md, `watchdog_timeout_ms`): a driver
+that stays ENABLED this long without a TORQUE on the bus has a live controller behind it, or
+none at all; a live one would have sent a TORQUE in that time."""
 
 _SYNC_FRAMES = tuple(Sync(counter).encode() for counter in range(256))
 """The SYNC frame of each counter value, made once: the first thing each cycle sends."""
@@ -329,7 +346,11 @@ class ControlDaemon:
         self.warnings: list[str] = []
         self._stop_requested = False
         self._records: list[Record] = []
-        self._param_answers: dict[int, ParamResponse] = {}
+        # Keyed by (node id, parameter id, tag): an answer is the one to its own request.
+        self._param_answers: dict[tuple[int, int, int], ParamResponse] = {}
+        self._foreign_syncs = 0  # SYNC and TORQUE frames on the bus: another host's, never ours
+        self._foreign_torques = 0
+        self._bus_touched = False  # a frame of this daemon has gone out
         self._true_xy = (config.scenario.initial_pose.x_m, config.scenario.initial_pose.y_m)
         self._true_pose_ns = -(2**63)  # when the last TRUE_POSE was logged
         self._pending_true: tuple[float, float, float] | None = None
@@ -432,13 +453,24 @@ class ControlDaemon:
         self._report(f"{state.value}: {why}")
 
     def _connect(self) -> None:
-        """CONNECTING up to the start of the cycles: HEARTBEATs, version, side, parameters."""
+        """CONNECTING up to the start of the cycles: HEARTBEATs, version, side, parameters.
+
+        Nothing that queued up before the connect is acted on (it is logged, then discarded),
+        and nothing is sent while another controller's SYNC or TORQUE frames are on the bus.
+        """
         safety = self.config.settings.safety
         self._set_state(DaemonState.CONNECTING, "waiting for both drivers' heartbeats")
+        if self.clock.free_running:
+            # On a simulated clock no time passes before the first SYNC: what is queued is
+            # current.
+            self._discard_stale_frames()
         self._wait_for(
-            lambda: all(
-                d.state in (DriverState.IDLE, DriverState.FAULT, DriverState.ENABLED)
-                for d in self.drivers
+            lambda: (
+                self._another_controller_seen()
+                or all(
+                    d.state in (DriverState.IDLE, DriverState.FAULT, DriverState.ENABLED)
+                    for d in self.drivers
+                )
             ),
             safety.connect_timeout_s,
             lambda: DaemonFault(
@@ -450,6 +482,7 @@ class ControlDaemon:
                 ),
             ),
         )
+        self._refuse_if_another_controller()
         for d in self.drivers:
             hb = d.heartbeat
             assert hb is not None
@@ -465,8 +498,21 @@ class ControlDaemon:
                     f"{d.name} reports wheel side {hb.wheel_side.name}; set its wheel_side "
                     "parameter or swap bus.left_node_id and bus.right_node_id",
                 )
+        self._refuse_if_another_controller()
         if any(d.state is DriverState.ENABLED for d in self.drivers):
-            # Left enabled by an earlier run that died: start from a known state.
+            # Left enabled by an earlier run that died, or enabled by a controller that is
+            # alive: that one sends a TORQUE within the drivers' watchdog timeout.
+            self._handle_frames_until(
+                lambda: (
+                    self._another_controller_seen()
+                    or all(d.state is not DriverState.ENABLED for d in self.drivers)
+                ),
+                _LONGEST_DRIVER_WATCHDOG_S + DRIVER_HEARTBEAT_PERIOD_MS / 1e3,
+            )
+            self._refuse_if_another_controller()
+        self._bus_touched = True
+        if any(d.state is DriverState.ENABLED for d in self.drivers):
+            # Start from a known state.
             self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
         tag = 0
         self._params_written = True
@@ -479,16 +525,22 @@ class ControlDaemon:
                 self._write_param(d, name, value, tag)
 
     def _write_param(self, d: DriverLink, name: str, value: float, tag: int) -> None:
-        """One PARAM write, answered OK, or a PARAMETER fault naming driver and parameter."""
-        self._send(write_request(d.node_id, name, value, tag).encode())
+        """One PARAM write, answered OK, or a PARAMETER fault naming driver and parameter.
+
+        The answer is the PARAM_RESPONSE of this driver, parameter and tag: any other on the
+        bus (another host's exchange, garbage that decodes) is not taken for it."""
+        request = write_request(d.node_id, name, value, tag)
+        key = (d.node_id, request.param_id, tag)
+        self._send(request.encode())
         self._wait_for(
-            lambda: tag in self._param_answers,
+            lambda: key in self._param_answers or self._another_controller_seen(),
             self.config.settings.safety.connect_timeout_s,
             lambda: DaemonFault(
                 FaultCause.PARAMETER, f"{d.name} did not answer the write of {name}"
             ),
         )
-        answer = self._param_answers.pop(tag)
+        self._refuse_if_another_controller()
+        answer = self._param_answers.pop(key)
         if answer.status is not ParamStatus.OK:
             raise DaemonFault(
                 FaultCause.PARAMETER, f"{d.name} refused {name} = {value}: {answer.status.name}"
@@ -497,10 +549,21 @@ class ControlDaemon:
     def _wait_for(
         self, done: Callable[[], bool], timeout_s: float, fault: Callable[[], DaemonFault]
     ) -> None:
-        """Handle frames until `done()`; outside the cycles, before SYNC runs.
+        """Handle frames until `done()`, else raise `fault()`; outside the cycles, before SYNC
+        runs. A requested stop ends the wait (`_StopRequested`)."""
+        if not self._handle_frames_until(done, timeout_s, solicit=True):
+            raise fault()
 
-        What is received goes to the log as it comes. A requested stop ends the wait
-        (`_StopRequested`).
+    def _handle_frames_until(
+        self, done: Callable[[], bool], timeout_s: float, *, solicit: bool = False
+    ) -> bool:
+        """Handle frames until `done()` (True) or `timeout_s` passes (False); in lockstep also
+        once nothing more arrives. What is received goes to the log as it comes.
+
+        With `solicit`, a lockstep wait that receives nothing asks the drivers for their
+        HEARTBEATs once: in lockstep no time passes before the first SYNC, so drivers started
+        before this daemon listened sent their boot HEARTBEATs to no one and send no more.
+        DISABLE, which changes nothing for a driver not enabled, is answered with one.
         """
         deadline = time.monotonic() + timeout_s
         reply_timeout = self.config.settings.loop.lockstep_reply_timeout_s
@@ -510,23 +573,54 @@ class ControlDaemon:
                 raise _StopRequested
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise fault()
+                return False
             frame = self.transport.recv(
                 min(remaining, 0.05) if self.clock.realtime else min(remaining, reply_timeout)
             )
             if frame is None:
                 if self.clock.realtime:
                     continue
-                if not self._solicited:
-                    # In lockstep no time passes before the first SYNC, so drivers started
-                    # before this daemon listened sent their boot HEARTBEATs to no one and send
-                    # no more. DISABLE, which changes nothing for a driver not enabled, is
-                    # answered with one.
-                    self._solicited = True
+                if solicit and not self._solicited:
+                    self._solicited = self._bus_touched = True
                     self._send(Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode())
                     continue
-                raise fault()  # in lockstep nothing arrives that has not arrived by now
+                return False  # in lockstep nothing arrives that has not arrived by now
             self._handle(frame, self.clock.now_ns(), expected_counter=None)
+        return True
+
+    def _discard_stale_frames(self) -> None:
+        """Log, then discard, what the bus queued before the connect (HEARTBEATs seconds old,
+        another run's PARAM_RESPONSEs): for at most `_DRAIN_LIMIT_S`."""
+        end = time.monotonic() + _DRAIN_LIMIT_S
+        discarded = 0
+        while time.monotonic() < end:
+            frame = self.transport.recv(0.0)
+            if frame is None:
+                break
+            self._records.append(CanRecord(self.clock.now_ns(), False, *frame))
+            discarded += 1
+        if discarded:
+            self._log(
+                LogLevel.INFO,
+                "bus",
+                f"discarded {discarded} frames that were received before the connect",
+            )
+
+    def _another_controller_seen(self) -> bool:
+        return self._foreign_syncs + self._foreign_torques > 0
+
+    def _refuse_if_another_controller(self) -> None:
+        """Another host's SYNC or TORQUE: two controllers must never drive one pair of
+        drivers. Raised before this daemon has sent anything, it ends the run touching
+        nothing (`_enter_fault`); in the cycles, with the usual fault stop."""
+        if self._another_controller_seen():
+            raise DaemonFault(
+                FaultCause.ANOTHER_CONTROLLER,
+                "another controller is active on this bus: "
+                f"{self._foreign_syncs} SYNC (0x{SYNC_ID:03X}) and {self._foreign_torques} "
+                f"TORQUE (0x{TORQUE_ID:03X}) frames from another host; stop it before "
+                "starting this one",
+            )
 
     def _loop(self) -> None:
         """The cycles: arming in CONNECTING, ARMED, RUNNING, and the safe stop."""
@@ -761,6 +855,8 @@ class ControlDaemon:
         """The faults that end any phase: misses, stale heartbeats, a driver that dropped out."""
         limit = self._miss_limit
         timeout_ns = self._heartbeat_timeout_ns
+        if self._another_controller_seen():
+            self._refuse_if_another_controller()
         for d in self.drivers:
             if d.rebooted:
                 # Re-enabled now, it would run on the torque limit and watchdog timeout of
@@ -839,6 +935,13 @@ class ControlDaemon:
         go again every period until each driver that may be enabled answers with a HEARTBEAT
         that is not ENABLED, for at most `safety.stop_timeout_s` (`_confirm_disabled`).
         """
+        if fault.cause is FaultCause.ANOTHER_CONTROLLER and not self._bus_touched:
+            # Refused before anything went out (another controller is on the bus): sending
+            # DISABLE now would stop that controller's drivers.
+            self._set_state(DaemonState.FAULT, str(fault))
+            self.notifier.stopping(f"state=FAULT {fault}")
+            self._flush_records_after_fault()
+            return
         # Before ENABLE only a driver an earlier run left enabled can be; after it, either.
         at_risk = [d for d in self.drivers if self._enable_sent or d.state is DriverState.ENABLED]
         heartbeats_before = [d.heartbeats for d in at_risk]
@@ -1025,9 +1128,13 @@ class ControlDaemon:
                 sender.fault_frame = message
                 self._log(LogLevel.ERROR, "driver", self._driver_problem(sender))
         elif isinstance(message, ParamResponse):
-            self._param_answers[message.tag] = message
+            self._param_answers[(message.node_id, message.param_id, message.tag)] = message
         elif isinstance(message, TruePose):
             self._take_true_pose(message, now_ns)
+        elif isinstance(message, Sync):
+            self._foreign_syncs += 1  # a bus does not give a sender its own frames back
+        elif isinstance(message, Torque):
+            self._foreign_torques += 1
 
     def _take_true_pose(self, pose: TruePose, now_ns: int) -> None:
         """Pair the emulator's true pose with the cycle it was latched in (its SYNC counter).

@@ -40,6 +40,7 @@ class _ScriptedClock:
     """A real-time clock whose sleeps wake `late_ns` after the target; each read takes 1 us."""
 
     realtime = True
+    free_running = False  # its time moves only when it is read or slept on
 
     def __init__(self, late_ns: int) -> None:
         self.t_ns = 0
