@@ -4,9 +4,10 @@
                    [--compare] [--realtime] [--duration S] [--log-dir DIR]
 
 The scenario is a shipped name (`paper-circle`, the default) or the path of a TOML file;
-`--controller` overrides the scenario's `controller.type`. The daemon and the emulator exchange
-only CAN frames on python-can's virtual bus, lockstep unless `--realtime`, and each run writes
-one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario", "controller",
+`--controller` overrides the scenario's `controller.type`; a scenario file that every user can
+change is a warning (the demo moves no robot). The daemon and the emulator exchange only CAN
+frames on python-can's virtual bus, lockstep unless `--realtime`, and each run writes one MCAP
+log to `--log-dir`. `--json` prints one JSON object `{"scenario", "controller",
 "metrics", "timing", "log"}`; with `--compare`, every controller runs and the text output is one
 table with a column per controller (with `--json`, one object per line, each as its run ends).
 
@@ -34,9 +35,10 @@ from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.daemon import ControlDaemon
 from afsmc_hil.errors import ConfigError, ScenarioError
+from afsmc_hil.file_modes import open_to_everyone
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
-from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, read_scenario_table
+from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, read_scenario_table, scenario_file
 from sim_device.emulator import RobotEmulator
 
 DEFAULT_SCENARIO = "paper-circle"
@@ -117,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         read_scenario_table(args.scenario)
     except ScenarioError as exc:
         raise ConfigError(f"--scenario: {exc}") from None
+    _warn_if_anyone_can_change(args.scenario)
     base = config_for_scenario(args.scenario, bus={"interface": "virtual"}, loop=loop)
     if args.duration is not None and args.duration * base.rate_hz < 1.0:
         raise ConfigError(
@@ -171,6 +174,15 @@ def run(args: argparse.Namespace) -> int:
                 f"log {run.log_path or 'off'}"
             )
     return 0
+
+
+def _warn_if_anyone_can_change(name_or_path: str) -> None:
+    """A warning for a scenario file every user can change: the demo runs no robot, so it goes
+    on, but its figures are what that file said."""
+    path = scenario_file(name_or_path)
+    problem = None if path is None else open_to_everyone(path, lets_anyone="change the runs")
+    if problem is not None:
+        print(f"afsmc-hil demo: warning: {problem}", file=sys.stderr, flush=True)
 
 
 class _SignalStop:

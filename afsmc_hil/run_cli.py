@@ -2,7 +2,9 @@
 
 The configuration is read and checked completely before the bus is opened, and so is the log
 directory (created if need be): a bad file (one that names no scenario needs the robot,
-controller and reference tables) or an unusable directory exits 2 having touched nothing.
+controller and reference tables) or an unusable directory exits 2 having touched nothing. A
+config or scenario file that every user can change is a warning, and as a systemd service, where
+no one reads it, an error (exit 2).
 SIGTERM, SIGINT and SIGHUP (a terminal that went away) start the safe stop (zero torque,
 drivers disabled, log closed) and the exit code is 0; a FAULT exits 1 so that systemd's
 Restart=on-failure acts. A run log that could not be finished (the log disk full, its writer
@@ -27,8 +29,11 @@ from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
 from afsmc_hil.config import DaemonConfig, check_describes_a_robot, load_config
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
+from afsmc_hil.errors import ConfigError
+from afsmc_hil.file_modes import open_to_everyone, under_service_manager
 from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
 from afsmc_hil.log_sink import LogSink, LogSinkError
+from afsmc_hil.scenario import scenario_file
 from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import open_transport
 
@@ -100,10 +105,31 @@ def _log_directory(args: argparse.Namespace, config: DaemonConfig) -> Path:
     return usable_log_directory(directory, origin)
 
 
+def _check_who_can_change(path: Path, config: DaemonConfig) -> None:
+    """A warning for a config file, or the scenario file it builds on, that every user of the
+    machine can change; as a systemd service, where no one reads the warnings, a ConfigError
+    (exit 2). A shipped scenario is the installation's, not looked at."""
+    problems = [open_to_everyone(path, lets_anyone="change the torque limit and the watchdog")]
+    name = config.settings.scenario
+    base = scenario_file(name, relative_to=path.parent) if name else None
+    if base is not None:
+        problems.append(
+            open_to_everyone(
+                base,
+                lets_anyone=f"change the robot, controller and reference that {path} builds on",
+            )
+        )
+    for problem in filter(None, problems):
+        if under_service_manager():
+            raise ConfigError(f"{problem} (refused under systemd)")
+        _report(f"warning: {problem}")
+
+
 def run(args: argparse.Namespace) -> int:
     """The `run` command's exit code: 0 after a safe stop, 1 after a FAULT."""
     config = load_config(args.config)  # ConfigError: reported by the CLI, exit 2
     check_describes_a_robot(config)
+    _check_who_can_change(args.config, config)
     log_settings = config.settings.log
     # Before the bus is opened: a directory that cannot take the log is a configuration error.
     log_dir = _log_directory(args, config) if log_settings.enabled else None

@@ -19,7 +19,8 @@ it cleanly (exit 0); an error is one line on stderr and exit 1, bad usage or a b
 (scenario, fault, rate) exit 2. The rate, from the flag or the scenario, is at most the daemon's
 2000 Hz and at least 1/3600 Hz. A flash file under `--flash-dir` that does not pass is one
 warning line naming the file and what is wrong; that driver boots with its defaults in FAULT
-PARAMETERS.
+PARAMETERS. A scenario file that every user can change is a warning (the emulator moves no
+robot).
 """
 
 from __future__ import annotations
@@ -45,8 +46,9 @@ from afsmc_hil.cli_support import (
 )
 from afsmc_hil.config import LoopConfig
 from afsmc_hil.errors import AfsmcHilError, ConfigError
+from afsmc_hil.file_modes import open_to_everyone
 from afsmc_hil.params import spec_of
-from afsmc_hil.scenario import load_scenario
+from afsmc_hil.scenario import load_scenario, scenario_file
 from afsmc_hil.transport import BITRATE_NOT_SET, Transport, TransportError, open_transport
 from firmware_protocol import (
     DEFAULT_LEFT_NODE_ID,
@@ -64,6 +66,9 @@ DEFAULT_SCENARIO = "paper-circle"
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
 DEFAULT_SERIAL_BAUD = 1_000_000
+SCENARIO_SETS = "change the emulated robot and the faults it injects"
+"""What a scenario file that every user can write lets them do: a warning, not an error (an
+emulator moves no robot)."""
 
 
 def _daemon_rate_max_hz() -> float:
@@ -201,6 +206,10 @@ def build_parser() -> argparse.ArgumentParser:
 def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
     """Build the emulator the arguments describe and serve until SIGINT or SIGTERM."""
     scenario = load_scenario(args.scenario)
+    path = scenario_file(args.scenario)
+    problem = None if path is None else open_to_everyone(path, lets_anyone=SCENARIO_SETS)
+    if problem is not None:
+        _warn(problem)
     if args.rate_hz is None:
         problem = _rate_problem(scenario.control_rate_hz)
         if problem is not None:
