@@ -430,6 +430,7 @@ class ControlDaemon:
             self.rate_hz,
             encoder_misses=sum(d.misses for d in self.drivers),
             crc_errors=sum(d.checker.counts.crc for d in self.drivers),
+            counter_errors=sum(_counter_errors(d) for d in self.drivers),
             log_drops=self.log.drops if self.log else 0,
         )
 
@@ -1060,7 +1061,8 @@ class ControlDaemon:
         return (
             f"state={self.state.value} rate={self.rate_hz:g}Hz jitter_max={jitter_max:.0f}us "
             f"overruns={self.timing.overruns} misses={sum(d.misses for d in self.drivers)} "
-            f"{drivers}"
+            f"crc_errors={sum(d.checker.counts.crc for d in self.drivers)} "
+            f"counter_errors={sum(_counter_errors(d) for d in self.drivers)} {drivers}"
         )
 
     # ------------------------------------------------------------------ frames
@@ -1267,6 +1269,13 @@ _REJECTION_REASONS = (
     ("wrong_id", "a wrong identifier"),
 )
 """The E2E rejections of an ENCODER, as the FAULT message of encoder misses names them."""
+
+
+def _counter_errors(d: DriverLink) -> int:
+    """The driver's ENCODERs with a good CRC that the E2E check rejected for their counter:
+    a repeat, out of sequence, or not the counter of the cycle's SYNC."""
+    counts = d.checker.counts
+    return int(counts.repeated + counts.out_of_sequence + counts.unexpected)
 
 
 def _encoder_history(d: DriverLink) -> str:

@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         f"{result.state.value}: {t['cycles']} cycles, overruns {t['overruns']}, jitter p99 "
         f"{t['jitter_p99_us']:.0f} us, compute p99 {t['compute_p99_us']:.0f} us, "
         f"encoder misses {t['encoder_misses']}, crc errors {t['crc_errors']}, "
-        f"log drops {result.log_drops}"
+        f"counter errors {t['counter_errors']}, log drops {result.log_drops}"
     )
     if args.json:
         record = {

@@ -38,6 +38,7 @@ TIMING_KEYS = {
     "compute_p99_us",
     "encoder_misses",
     "crc_errors",
+    "counter_errors",
     "log_drops",
 }
 

@@ -55,6 +55,7 @@ BOUNDS = (
     Bound("--max-overruns", "timing", "overruns", "", "skipped cycles"),
     Bound("--max-encoder-misses", "timing", "encoder_misses", "", "missed ENCODER frames"),
     Bound("--max-crc-errors", "timing", "crc_errors", "", "ENCODER CRC rejections"),
+    Bound("--max-counter-errors", "timing", "counter_errors", "", "ENCODER E2E counter rejections"),
     Bound("--max-log-drops", "timing", "log_drops", "", "records the log dropped"),
 )
 """An upper bound for every figure of `report` but the rate and the cycle count, which say what

@@ -22,7 +22,7 @@ from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
 from firmware_protocol import e2e, encoder_id
 
 from .errors import AnalysisError, UnreadableLog
-from .run_log import RunLog
+from .run_log import Columns, RunLog
 
 
 @dataclass(frozen=True)
@@ -142,21 +142,46 @@ def crc_failures(ids: np.ndarray, dlc: np.ndarray, data: np.ndarray) -> np.ndarr
 
 @dataclass(frozen=True)
 class FrameHealth:
-    """Frame loss and CRC rejections, per second of log time from the first cycle."""
+    """Frame loss and E2E rejections, per second of log time from the first cycle."""
 
     second: np.ndarray
     encoder_missed: np.ndarray
     crc_rejections: np.ndarray
+    counter_rejections: np.ndarray
 
 
-def _encoder_crc_times(run: RunLog) -> np.ndarray:
-    """Log times of the ENCODER frames whose CRC is wrong; computed once per run (an hour at
-    1 kHz has 7.2 million of them)."""
-    cached = run.derived.get("encoder_crc_times")
-    if cached is not None:
-        return cached
+def counter_failures(
+    ids: np.ndarray, times_ns: np.ndarray, counters: np.ndarray, cycles: Columns, period_ns: int
+) -> np.ndarray:
+    """Whether each ENCODER (with a good CRC) is one the daemon's E2E check rejects for its
+    counter: not the counter of the cycle it came in (the last logged cycle whose deadline is
+    not after it), or a second one from the same driver in that cycle. Frames outside the
+    logged cycles (arming, the stop) are not counted: the log does not say their cycle."""
+    deadlines = cycles.get("log_time_ns", np.zeros(0, dtype=np.int64))
+    if not deadlines.size or "cycle" not in cycles:
+        return np.zeros(ids.size, dtype=bool)
+    slot = np.searchsorted(deadlines, times_ns, side="right") - 1
+    checked = (slot >= 0) & (times_ns < int(deadlines[-1]) + period_ns)
+    expected = cycles["cycle"].astype(np.int64)[np.maximum(slot, 0)] & 0x0F
+    bad: np.ndarray = checked & (counters != expected)
+    good = np.flatnonzero(checked & ~bad)
+    # A repeat: the same driver's second accepted-looking frame in one cycle.
+    pairs = ids[good] * (1 << 40) + slot[good]
+    _, first = np.unique(pairs, return_index=True)
+    repeat = np.ones(good.size, dtype=bool)
+    repeat[first] = False
+    bad[good[repeat]] = True
+    return bad
+
+
+def _encoder_rejection_times(run: RunLog) -> tuple[np.ndarray, np.ndarray]:
+    """Log times of the ENCODER frames the E2E check rejects: for their CRC, and (of those
+    with a good CRC) for their counter. Computed once per run (an hour at 1 kHz has 7.2
+    million of them)."""
+    if "encoder_crc_times" in run.derived:
+        return run.derived["encoder_crc_times"], run.derived["encoder_counter_times"]
     rx = run.columns(TOPIC_CAN_RX)
-    times = np.zeros(0, dtype=np.int64)
+    crc_times = counter_times = np.zeros(0, dtype=np.int64)
     if rx.get("log_time_ns", np.zeros(0)).size:
         if "id" not in rx or "dlc" not in rx or TOPIC_CAN_RX not in run.can_data:
             raise UnreadableLog(
@@ -166,10 +191,26 @@ def _encoder_crc_times(run: RunLog) -> np.ndarray:
         ids = rx["id"].astype(np.int64)
         encoder = np.isin(ids, encoder_ids(run))
         data = run.can_data[TOPIC_CAN_RX][encoder]
-        bad = crc_failures(ids[encoder], rx["dlc"].astype(np.int64)[encoder], data)
-        times = np.asarray(rx["log_time_ns"][encoder][bad])
-    run.derived["encoder_crc_times"] = times
-    return times
+        times = np.asarray(rx["log_time_ns"][encoder])
+        bad_crc = crc_failures(ids[encoder], rx["dlc"].astype(np.int64)[encoder], data)
+        crc_times = times[bad_crc]
+        good = ~bad_crc
+        bad_counter = counter_failures(
+            ids[encoder][good],
+            times[good],
+            data[good][:, 1].astype(np.int64) & 0x0F,
+            run.columns(TOPIC_TIMING),
+            round(1e9 / run.rate_hz) if run.rate_hz > 0 else 0,  # NaN: not known
+        )
+        counter_times = times[good][bad_counter]
+    run.derived["encoder_crc_times"] = crc_times
+    run.derived["encoder_counter_times"] = counter_times
+    return crc_times, counter_times
+
+
+def _per_second(times_ns: np.ndarray, t0: int, n: int) -> np.ndarray:
+    sec = np.clip((times_ns - t0) // 1_000_000_000, 0, n - 1)
+    return np.bincount(sec, minlength=n).astype(float)
 
 
 def frame_health(run: RunLog) -> FrameHealth:
@@ -186,23 +227,24 @@ def frame_health(run: RunLog) -> FrameHealth:
     if "encoder_missed" in timing:
         sec = np.clip((timing["log_time_ns"] - t0) // 1_000_000_000, 0, n - 1)
         missed = np.bincount(sec, weights=timing["encoder_missed"], minlength=n)
-    crc_times = _encoder_crc_times(run)
-    crc_sec = np.clip((crc_times - t0) // 1_000_000_000, 0, n - 1)
-    crc = np.bincount(crc_sec, minlength=n).astype(float)
-    return FrameHealth(np.arange(n), missed, crc)
+    crc_times, counter_times = _encoder_rejection_times(run)
+    return FrameHealth(
+        np.arange(n), missed, _per_second(crc_times, t0, n), _per_second(counter_times, t0, n)
+    )
 
 
 # The counts the daemon's summary record has whole: a record the log dropped takes its
 # cycle's misses and frames with it, and leaves the same gap in the cycle numbers as a cycle
 # the loop skipped.
-_COUNTED_BY_THE_DAEMON = ("overruns", "encoder_misses", "crc_errors", "log_drops")
+_COUNTED_BY_THE_DAEMON = ("overruns", "encoder_misses", "crc_errors", "counter_errors", "log_drops")
 
 
 def timing(run: RunLog) -> dict[str, Any]:
     """The demo's "timing" keys: the cycles and percentiles of the logged cycles; the counts
-    (overruns, encoder misses, CRC errors, log drops) the daemon's, from its summary record,
-    else from the log (gaps in the cycle numbers, the misses and CRC failures logged, no
-    drops: a drop is a record that never reached the file)."""
+    (overruns, encoder misses, CRC and counter errors, log drops) the daemon's, from its
+    summary record, else from the log (gaps in the cycle numbers, the misses logged, the CRC
+    and counter failures of the ENCODERs logged, no drops: a drop is a record that never
+    reached the file)."""
     cols = run.columns(TOPIC_TIMING)
     late = cols.get("lateness_us", np.zeros(0))
     comp = cols.get("compute_us", np.zeros(0))
@@ -214,7 +256,8 @@ def timing(run: RunLog) -> dict[str, Any]:
     logged = {
         "overruns": skipped,
         "encoder_misses": int(np.sum(cols.get("encoder_missed", np.zeros(0)))),
-        "crc_errors": int(_encoder_crc_times(run).size),
+        "crc_errors": int(_encoder_rejection_times(run)[0].size),
+        "counter_errors": int(_encoder_rejection_times(run)[1].size),
         "log_drops": 0,
     }
     counts = {
@@ -234,5 +277,6 @@ def timing(run: RunLog) -> dict[str, Any]:
         **loop_times,
         "encoder_misses": counts["encoder_misses"],
         "crc_errors": counts["crc_errors"],
+        "counter_errors": counts["counter_errors"],
         "log_drops": counts["log_drops"],
     }

@@ -50,6 +50,7 @@ def figures_of(run: RunLog) -> dict[str, Any]:
         "frames": {
             "encoder_missed": int(health.encoder_missed.sum()),
             "crc_rejections": int(health.crc_rejections.sum()),
+            "counter_rejections": int(health.counter_rejections.sum()),
         },
         "complete": run.complete,
         "ended": run.summary.get("state") if run.summary is not None else None,
