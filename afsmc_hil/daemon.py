@@ -466,51 +466,20 @@ class ControlDaemon:
             # current.
             self._discard_stale_frames()
         self._wait_for(
-            lambda: (
-                self._another_controller_seen()
-                or all(
-                    d.state in (DriverState.IDLE, DriverState.FAULT, DriverState.ENABLED)
-                    for d in self.drivers
-                )
-            ),
+            lambda: self._another_controller_seen() or all(_heard_from(d) for d in self.drivers),
             safety.connect_timeout_s,
             lambda: DaemonFault(
                 FaultCause.CONNECT_TIMEOUT,
                 "no HEARTBEAT in IDLE or FAULT within "
                 f"{safety.connect_timeout_s} s from "
-                + ", ".join(
-                    d.name for d in self.drivers if d.state is None or d.state is DriverState.BOOT
-                ),
+                + ", ".join(d.name for d in self.drivers if not _heard_from(d)),
             ),
         )
         self._refuse_if_another_controller()
         for d in self.drivers:
-            hb = d.heartbeat
-            assert hb is not None
-            version = ProtocolVersion(hb.protocol_major, hb.protocol_minor)
-            if not is_compatible(version, HOST_PROTOCOL_VERSION):
-                raise DaemonFault(
-                    FaultCause.PROTOCOL_VERSION,
-                    f"{d.name} speaks protocol {version}, the daemon {HOST_PROTOCOL_VERSION}",
-                )
-            if hb.wheel_side is not d.side:
-                raise DaemonFault(
-                    FaultCause.WHEEL_SIDE,
-                    f"{d.name} reports wheel side {hb.wheel_side.name}; set its wheel_side "
-                    "parameter or swap bus.left_node_id and bus.right_node_id",
-                )
-        self._refuse_if_another_controller()
+            self._check_identity(d)
         if any(d.state is DriverState.ENABLED for d in self.drivers):
-            # Left enabled by an earlier run that died, or enabled by a controller that is
-            # alive: that one sends a TORQUE within the drivers' watchdog timeout.
-            self._handle_frames_until(
-                lambda: (
-                    self._another_controller_seen()
-                    or all(d.state is not DriverState.ENABLED for d in self.drivers)
-                ),
-                _LONGEST_DRIVER_WATCHDOG_S + DRIVER_HEARTBEAT_PERIOD_MS / 1e3,
-            )
-            self._refuse_if_another_controller()
+            self._listen_for_a_live_controller()
         self._bus_touched = True
         if any(d.state is DriverState.ENABLED for d in self.drivers):
             # Start from a known state.
@@ -524,6 +493,36 @@ class ControlDaemon:
             ):
                 tag += 1
                 self._write_param(d, name, value, tag)
+
+    def _check_identity(self, d: DriverLink) -> None:
+        """The driver's HEARTBEAT speaks a compatible protocol and names the right wheel."""
+        hb = d.heartbeat
+        assert hb is not None
+        version = ProtocolVersion(hb.protocol_major, hb.protocol_minor)
+        if not is_compatible(version, HOST_PROTOCOL_VERSION):
+            raise DaemonFault(
+                FaultCause.PROTOCOL_VERSION,
+                f"{d.name} speaks protocol {version}, the daemon {HOST_PROTOCOL_VERSION}",
+            )
+        if hb.wheel_side is not d.side:
+            raise DaemonFault(
+                FaultCause.WHEEL_SIDE,
+                f"{d.name} reports wheel side {hb.wheel_side.name}; set its wheel_side "
+                "parameter or swap bus.left_node_id and bus.right_node_id",
+            )
+
+    def _listen_for_a_live_controller(self) -> None:
+        """Drivers ENABLED: left so by an earlier run that died, or kept so by a controller
+        that is alive, which sends a TORQUE within the drivers' watchdog timeout. Listen that
+        long (or until they leave ENABLED) before anything is sent."""
+        self._handle_frames_until(
+            lambda: (
+                self._another_controller_seen()
+                or all(d.state is not DriverState.ENABLED for d in self.drivers)
+            ),
+            _LONGEST_DRIVER_WATCHDOG_S + DRIVER_HEARTBEAT_PERIOD_MS / 1e3,
+        )
+        self._refuse_if_another_controller()
 
     def _write_param(self, d: DriverLink, name: str, value: float, tag: int) -> None:
         """One PARAM write, answered OK, or a PARAMETER fault naming driver and parameter.
@@ -1133,9 +1132,15 @@ class ControlDaemon:
             self._param_answers[(message.node_id, message.param_id, message.tag)] = message
         elif isinstance(message, TruePose):
             self._take_true_pose(message, now_ns)
-        elif isinstance(message, Sync):
-            self._foreign_syncs += 1  # a bus does not give a sender its own frames back
-        elif isinstance(message, Torque):
+        elif isinstance(message, (Sync, Torque)):
+            self._count_another_hosts(message)
+
+    def _count_another_hosts(self, message: Sync | Torque) -> None:
+        """A bus does not give a sender its own frames back: a SYNC or TORQUE received is
+        another host's."""
+        if isinstance(message, Sync):
+            self._foreign_syncs += 1
+        else:
             self._foreign_torques += 1
 
     def _take_true_pose(self, pose: TruePose, now_ns: int) -> None:
@@ -1269,6 +1274,11 @@ _REJECTION_REASONS = (
     ("wrong_id", "a wrong identifier"),
 )
 """The E2E rejections of an ENCODER, as the FAULT message of encoder misses names them."""
+
+
+def _heard_from(d: DriverLink) -> bool:
+    """A HEARTBEAT out of BOOT has come: the driver's state is known."""
+    return d.state in (DriverState.IDLE, DriverState.FAULT, DriverState.ENABLED)
 
 
 def _counter_errors(d: DriverLink) -> int:
