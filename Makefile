@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-vcan bench clean
+.PHONY: demo test test-fast test-vcan bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,11 +21,24 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed
 	$(BIN)/afsmc-hil demo --compare
 
+# The suite in two runs, both of which must pass: the tests on two workers, then those marked
+# `wallclock` (a real-time loop, an emulator thread at real rate, a process with a deadline)
+# alone, so that no other test takes the CPU they keep time on.
 test: $(VENV)/.installed-test
-	$(BIN)/python -m pytest
+	status=0; \
+	$(BIN)/python -m pytest -n 2 -m "not wallclock" || status=$$?; \
+	$(BIN)/python -m pytest -m wallclock || status=$$?; \
+	exit $$status
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+
+# The inner loop, under a minute: the control core, the protocol codec, the emulator and the
+# daemon in lockstep, on two workers. Not in it: the `wallclock` tests, the bring-up tool (each of
+# its tests runs the emulator at real rate), log analysis and sweeps (they draw plots and run
+# many closed loops), the console scripts, ruff and mypy: `make test` runs them all.
+test-fast: $(VENV)/.installed-test
+	$(BIN)/python -m pytest -n 2 -m "not wallclock" tests/core tests/protocol tests/sim tests/daemon
 
 # Real SocketCAN: boots a small Linux kernel under QEMU with a vcan0 (see vcan/README.md).
 test-vcan: $(VENV)/.installed-test

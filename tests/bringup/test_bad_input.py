@@ -14,6 +14,8 @@ import pytest
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 
 

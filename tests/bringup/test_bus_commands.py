@@ -14,6 +14,8 @@ from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
 from tools.bringup.host import Host
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 REBOOT = CommandCode.REBOOT
 

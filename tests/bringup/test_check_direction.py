@@ -16,6 +16,8 @@ from tools.bringup import check_direction
 from tools.bringup.errors import BringupError
 from tools.bringup.host import Host
 
+pytestmark = pytest.mark.wallclock
+
 SLACK = ("--watchdog-ms", "100")
 
 

@@ -19,6 +19,8 @@ from tests.bringup.conftest import Bench, bench_on, emulator_config
 from tests.bringup.test_spin import heard, listener
 from tools.bringup.scan import HEARTBEAT_KEYS
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 
 

@@ -20,6 +20,8 @@ from sim_device.plant import PlantParams
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
 from tools.bringup.identification import lagged_impulses
 
+pytestmark = pytest.mark.wallclock
+
 MISMATCHED = PlantParams(chassis_mass_kg=1.3, chassis_inertia_kg_m2=0.013)
 """The robot model says 1.0 kg and 0.01 kg m^2."""
 

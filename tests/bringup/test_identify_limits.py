@@ -15,6 +15,8 @@ from sim_device.plant import PlantParams
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
 from tests.bringup.test_spin import commands, heard, listener
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 SLACK = ("--rate-hz", "100", "--watchdog-ms", "200")
 PLANT = PlantParams(chassis_mass_kg=1.3, chassis_inertia_kg_m2=0.013)

@@ -12,6 +12,8 @@ from sim_device.emulator import RobotEmulator
 from sim_device.faults import Faults
 from tests.bringup.conftest import Bench, bench_on, emulator_config
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 
 

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
+
+pytestmark = pytest.mark.wallclock
 
 Rig = tuple[Bench, RobotEmulator]
 

@@ -13,6 +13,8 @@ from firmware_protocol import DriverState
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 
 

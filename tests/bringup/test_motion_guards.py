@@ -33,6 +33,8 @@ from tests.mcap_messages import messages_by_topic
 from tools.bringup import cycle
 from tools.bringup.host import Host
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 SLACK = ("--watchdog-ms", "100")
 

@@ -13,6 +13,8 @@ from firmware_protocol import DriverState, FaultCode
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 
 

@@ -20,6 +20,8 @@ from tests.bringup.conftest import Result, killed_if_left, stopped_by
 from tests.mcap_messages import messages_by_topic
 from tools.bringup_cli import main
 
+pytestmark = pytest.mark.wallclock
+
 SLACK = ("--watchdog-ms", "100")
 """The tests share two loaded cores: give the drivers' watchdog room for a host's hiccup."""
 

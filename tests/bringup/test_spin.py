@@ -10,6 +10,8 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import pytest
+
 from afsmc_hil.transport import Transport, open_transport
 from firmware_protocol import (
     COMMAND_ID,
@@ -22,6 +24,8 @@ from firmware_protocol import (
 )
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
+
+pytestmark = pytest.mark.wallclock
 
 Rig = tuple[Bench, RobotEmulator]
 SLACK = ("--watchdog-ms", "100")

@@ -25,6 +25,8 @@ from tests.bringup.test_serial_link import (
 from tools.bringup import cycle, recording
 from tools.bringup_cli import main
 
+pytestmark = pytest.mark.wallclock
+
 Rig = tuple[Bench, RobotEmulator]
 
 

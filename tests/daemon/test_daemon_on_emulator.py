@@ -39,6 +39,8 @@ from sim_device.faults import Faults
 from tests.daemon.test_clock_and_realtime import may_use_fifo
 from tests.mcap_messages import messages
 
+pytestmark = pytest.mark.wallclock
+
 
 def config(scenario: str = "paper-circle", **tables: Any) -> DaemonConfig:
     return config_for_scenario(scenario, bus={"interface": "virtual"}, **tables)

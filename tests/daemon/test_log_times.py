@@ -6,6 +6,8 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
+import pytest
+
 from afsmc_hil.daemon import ControlDaemon, DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, TruePoseRecord
@@ -19,6 +21,7 @@ def _records(sink: _RecordingSink) -> list[Any]:
     return [record for batch in sink.batches for record in batch]
 
 
+@pytest.mark.wallclock
 def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> None:
     sink = _RecordingSink()
 

@@ -153,6 +153,7 @@ def _children(pid: int) -> list[int]:
     return [int(child) for child in text.split()]
 
 
+@pytest.mark.wallclock
 def test_a_log_writer_killed_mid_run_leaves_the_run_its_safe_stop_record_and_exit_code(
     tmp_path: Path,
     emulator: tuple[subprocess.Popen[str], str],  # noqa: F811
@@ -204,6 +205,7 @@ def _alive(pid: int) -> bool:
     return stat.rpartition(")")[2].split()[0] != "Z"
 
 
+@pytest.mark.wallclock
 def test_a_daemon_killed_outright_leaves_its_log_finished_by_the_writer(
     tmp_path: Path,
     emulator: tuple[subprocess.Popen[str], str],  # noqa: F811

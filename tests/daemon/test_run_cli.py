@@ -22,6 +22,8 @@ from mcap.stream_reader import StreamReader
 
 from afsmc_hil.cli import main
 
+pytestmark = pytest.mark.wallclock
+
 BIN = Path(sys.executable).parent
 
 

@@ -214,6 +214,7 @@ def test_a_writer_that_cannot_open_its_file_is_an_error_at_start(tmp_path: Path)
         )
 
 
+@pytest.mark.wallclock
 def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     sink = ProcessLogSink(
@@ -235,6 +236,7 @@ def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path: Path) -> None
     assert cycles == sorted(cycles) and len(cycles) == 20_000 - sink.drops
 
 
+@pytest.mark.wallclock
 def test_closing_with_the_queue_full_and_the_writer_stuck_gives_up_after_its_timeout(
     tmp_path: Path,
 ) -> None:

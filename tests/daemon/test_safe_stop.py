@@ -91,6 +91,7 @@ def _assert_fault(run: Any, spy: BusSpy, cause: FaultCause, *says: str) -> None:
     assert_stopped_safely(spy)
 
 
+@pytest.mark.wallclock
 def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled() -> None:
     spies: list[BusSpy] = []
 
@@ -207,6 +208,7 @@ def test_a_fault_stop_no_driver_confirms_is_repeated_for_at_most_the_stop_timeou
     )
 
 
+@pytest.mark.wallclock
 def test_a_fault_stop_on_a_silent_wall_clock_bus_is_repeated_for_at_most_the_stop_timeout() -> None:
     spies: list[BusSpy] = []
 

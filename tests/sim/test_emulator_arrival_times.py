@@ -7,6 +7,8 @@ import threading
 import time
 import uuid
 
+import pytest
+
 from afsmc_hil.transport import CanTransport, open_transport
 from firmware_protocol import (
     Command,
@@ -20,6 +22,8 @@ from firmware_protocol import (
 )
 from sim_device.emulator import RobotEmulator
 from tests.sim.rig import LEFT, RIGHT, config, received_for, received_now
+
+pytestmark = pytest.mark.wallclock
 
 WATCHDOG_MS = 50
 STALL_S = 0.15  # three watchdog timeouts

@@ -33,6 +33,8 @@ from sim_device.cli import main
 from sim_device.emulator import RobotEmulator
 from tests.sim.rig import LEFT, RIGHT
 
+pytestmark = pytest.mark.wallclock
+
 
 def _script() -> str:
     found = shutil.which("afsmc-sim", path=str(Path(sys.executable).parent))

@@ -36,6 +36,8 @@ from tests.sim.rig import (
     scenario,
 )
 
+pytestmark = pytest.mark.wallclock
+
 
 @contextmanager
 def virtual_pair() -> Iterator[tuple[CanTransport, CanTransport]]:

@@ -115,6 +115,7 @@ def test_in_lockstep_latency_holds_replies_back_whole_cycles(
             assert {e.counter for e in replies.values()} == {(k - late_cycles) & 0xF}
 
 
+@pytest.mark.wallclock
 def test_in_real_time_latency_delays_every_reply() -> None:
     channel = f"sim-{uuid.uuid4()}"
     host = open_transport("virtual", channel)

@@ -115,6 +115,7 @@ def test_clear_faults_then_enable_recovers_from_a_watchdog_fault() -> None:
     assert driver.applied_torque_nm == pytest.approx(0.1)
 
 
+@pytest.mark.wallclock
 def test_watchdog_expires_on_the_wall_clock_in_real_time() -> None:
     channel = f"sim-{uuid.uuid4()}"
     host = open_transport("virtual", channel)

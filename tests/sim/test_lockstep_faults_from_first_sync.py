@@ -59,6 +59,7 @@ def test_from_the_first_sync_on_the_faults_apply_in_lockstep() -> None:
     assert counters.rx_dropped == 1  # SYNC 0 itself
 
 
+@pytest.mark.wallclock
 def test_in_real_time_the_frame_faults_apply_from_power_on() -> None:
     channel = f"sim-{uuid.uuid4()}"
     host = open_transport("virtual", channel)
