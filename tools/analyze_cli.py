@@ -5,6 +5,8 @@ afsmc-analyze report RUN.mcap --out DIR [--json]
 afsmc-analyze compare A.mcap B.mcap [...] --out DIR
 afsmc-analyze check RUN.mcap --max-settle-s 2 --max-steady-error-m 0.001 ...
 afsmc-analyze export RUN.mcap --csv DIR | --candump FILE
+
+Every command that reads a log refuses a damaged one (exit 2) unless given `--salvage`.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from afsmc_hil.cli_support import (
 
 from .analyze import check, compare, export, info, report
 from .analyze.errors import AnalysisError, UnreadableLog
+from .analyze.loading import add_salvage_flag, salvaging
 
 PROG = "afsmc-analyze"
 
@@ -35,9 +38,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         module.add_parser(subparsers)
     for command in subparsers.choices.values():  # `--debug` after the command too
         add_debug_flag(command)
+        add_salvage_flag(command)
     args = parser.parse_args(argv)
     try:
-        code: int = args.command(args)
+        with salvaging(getattr(args, "salvage", False)):
+            code: int = args.command(args)
         return code
     except UnreadableLog as exc:
         if args.debug:

@@ -1,5 +1,5 @@
 """A damaged run log gives a result or one line naming the file and what is wrong (exit 2),
-never a traceback."""
+never a traceback; with --salvage, what can be read past the damage."""
 
 from __future__ import annotations
 
@@ -14,6 +14,13 @@ import pytest
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER, RunLogWriter
 from tests.analyze.conftest import analyze
+from tests.analyze.damage import (
+    ZEROED_BYTES,
+    first_chunk_after,
+    log_times_in_chunks,
+    records,
+    zero_the_middle,
+)
 from tests.analyze.synthetic import OFFSET_NS, RUN_INFO, cycle
 from tools.analyze.run_log import read_run_log
 
@@ -180,3 +187,157 @@ def test_cycle_times_that_go_back_are_refused_naming_the_two_times(tmp_path: Pat
     code, _, err = analyze("report", str(bad), "--out", str(tmp_path / "r"))
     assert code == 2
     assert "(t_s 0.005 then 0.0025)" in _one_line_error(err, bad)
+
+
+# Zeros over the middle of a log (a bad disk block, a copy gone wrong) are damage in a file that
+# goes on past them, not the end of a file cut short: every command that reads a log refuses it
+# naming the offset, and reads on past it with --salvage.
+
+_READING_COMMANDS = {
+    "info": [],
+    "report": ["--out", "{tmp}/r"],
+    "export": ["--csv", "{tmp}/csv"],
+    "check": ["--max-peak-torque-nm", "1", "--allow-fault"],
+}
+
+
+def _argv(command: str, path: Path, tmp_path: Path, *extra: str) -> list[str]:
+    rest = [arg.format(tmp=tmp_path) for arg in _READING_COMMANDS[command]]
+    return [command, str(path), *rest, *extra]
+
+
+@pytest.mark.parametrize("command", sorted(_READING_COMMANDS))
+def test_zeros_in_the_middle_of_a_log_are_refused_naming_their_offset(
+    short_afsmc: dict[str, Any], tmp_path: Path, command: str
+) -> None:
+    good = Path(short_afsmc["log"])
+    bad = tmp_path / "zeroed.mcap"
+    start = zero_the_middle(good, bad)
+    resume = first_chunk_after(good, start + ZEROED_BYTES)
+    code, _, err = analyze(*_argv(command, bad, tmp_path))
+    assert code == 2, err
+    assert _one_line_error(err, bad) == (
+        f"afsmc-analyze: {bad}: the record at byte {start} has opcode 0x00, which no record has; "
+        f"a readable record follows at byte {resume} (--salvage reads on past it)"
+    )
+    assert "incomplete file" not in err
+
+
+def test_zeros_over_the_very_middle_are_refused_whatever_record_they_hit(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + ZEROED_BYTES] = bytes(ZEROED_BYTES)
+    bad = tmp_path / "zeroed.mcap"
+    bad.write_bytes(bytes(data))
+    # the record the zeros start in, or (zeros that parse as a message index) the next one
+    hit = [start for _, start, end in records(bytes(data)) if end > middle][:2]
+    for command in _READING_COMMANDS:
+        code, _, err = analyze(*_argv(command, bad, tmp_path))
+        assert code == 2, (command, err)
+        line = _one_line_error(err, bad)
+        assert any(f" at byte {start}" in line for start in hit), line
+        code, _, err = analyze(*_argv(command, bad, tmp_path, "--salvage"))
+        assert code == 0, (command, err)
+
+
+@pytest.mark.parametrize("command", sorted(_READING_COMMANDS))
+def test_salvage_reads_on_past_zeros_in_the_middle_saying_what_it_skipped(
+    short_afsmc: dict[str, Any], tmp_path: Path, command: str
+) -> None:
+    good = Path(short_afsmc["log"])
+    bad = tmp_path / "zeroed.mcap"
+    start = zero_the_middle(good, bad)
+    resume = first_chunk_after(good, start + ZEROED_BYTES)
+    code, _, err = analyze(*_argv(command, bad, tmp_path, "--salvage"))
+    assert code == 0, err
+    warning = (
+        f"{bad}: damaged, read with --salvage: the record at byte {start} has opcode 0x00, "
+        f"which no record has: {resume - start} bytes skipped, read on from byte {resume}"
+    )
+    assert err.splitlines() == [warning]
+
+
+def test_salvage_reads_every_message_of_the_chunks_after_the_damage(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    good = Path(short_afsmc["log"])
+    bad = tmp_path / "zeroed.mcap"
+    start = zero_the_middle(good, bad)
+    resume = first_chunk_after(good, start + ZEROED_BYTES)
+    whole = read_run_log(good, topics=(TOPIC_CONTROLLER,)).columns(TOPIC_CONTROLLER)
+    salvaged = read_run_log(bad, topics=(TOPIC_CONTROLLER,), salvage=True)
+    lost_times = log_times_in_chunks(good, TOPIC_CONTROLLER, start, resume)
+    lost = np.isin(whole["log_time_ns"], lost_times)
+    assert 0 < len(lost_times) == np.count_nonzero(lost) < lost.size // 2
+    kept = salvaged.columns(TOPIC_CONTROLLER)
+    for name in ("log_time_ns", "cycle", "torque_left_nm"):
+        np.testing.assert_array_equal(kept[name], whole[name][~lost])
+    assert kept["cycle"][-1] == whole["cycle"][-1]  # the second half is read to its end
+    assert not salvaged.complete
+    assert [(s.offset, s.resumed_at) for s in salvaged.skipped] == [(start, resume)]
+
+
+def test_salvage_skips_a_chunk_that_does_not_decompress(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    _, chunk, end = next(
+        r for r in records(bytes(data)) if r[0] == OP_CHUNK and r[1] > len(data) // 2
+    )
+    data[end - 40 : end - 8] = bytes(32)  # inside the compressed payload
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, _, err = analyze("info", str(bad))
+    assert code == 2 and f"the chunk at byte {chunk}: it does not decompress" in err
+    code, _, err = analyze("info", str(bad), "--salvage")
+    assert code == 0
+    assert err.startswith(f"{bad}: damaged, read with --salvage: the chunk at byte {chunk}: ")
+    assert f": {end - chunk} bytes skipped, read on from byte {end}" in err
+
+
+def test_a_salvaged_log_still_fails_check_as_incomplete(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    bad = tmp_path / "zeroed.mcap"
+    zero_the_middle(Path(short_afsmc["log"]), bad)
+    code, out, _ = analyze("check", str(bad), "--max-peak-torque-nm", "1", "--salvage")
+    assert code == 1 and "FAIL complete = no" in out
+
+
+def test_damage_after_the_last_chunk_of_a_finished_file_is_not_a_cut(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    """No chunk follows the run's summary record, but the footer does: the file was finished,
+    so a summary record that cannot be read is damage, not where the writer stopped."""
+    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+    start = _metadata_record(bytes(data), b"afsmc.summary")
+    data[start : start + 100] = bytes(100)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, _, err = analyze("info", str(bad))
+    assert code == 2
+    assert _one_line_error(err, bad) == (
+        f"afsmc-analyze: {bad}: the record at byte {start} has opcode 0x00, which no record has; "
+        "the file ends with its footer (--salvage reads on past it)"
+    )
+    code, out, err = analyze("info", str(bad), "--salvage")
+    assert code == 0
+    assert "nothing readable after it" in err
+    assert "ended:       no summary record" in out
+    counts = read_run_log(Path(short_afsmc["log"])).message_counts
+    assert read_run_log(bad, salvage=True).message_counts == counts
+
+
+@pytest.mark.parametrize("command", sorted(_READING_COMMANDS))
+def test_a_log_cut_short_is_still_read_with_a_warning(
+    short_afsmc: dict[str, Any], tmp_path: Path, command: str
+) -> None:
+    data = Path(short_afsmc["log"]).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2 + ZEROED_BYTES])
+    code, _, err = analyze(*_argv(command, cut, tmp_path))
+    assert code == 0, err
+    assert err.startswith(f"{cut}: incomplete file, read up to its last complete record; ")
+    assert "damaged" not in err

@@ -1,30 +1,78 @@
-"""Opening a run log for a command: progress bar and the report of what a cut file lost."""
+"""Opening a run log for a command: progress bar, `--salvage`, and the report of what a cut or
+damaged file lost."""
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import sys
-from collections.abc import Collection
+from collections.abc import Collection, Iterator
+from contextvars import ContextVar
 from datetime import UTC, datetime
 from pathlib import Path
 
+from .mcap_scan import Loss, Skip
 from .progress import ProgressBar
 from .run_log import ALL_TOPICS, RunLog, read_run_log
 
+SALVAGE_HELP = (
+    "read a damaged log on past the damage: skip each damaged record up to the next readable "
+    "chunk (saying where and how many bytes); without it a damaged log is refused (exit 2)"
+)
 
-def loss_line(run: RunLog) -> str | None:
-    """One line on what a file cut short lost; None for a complete file."""
-    if run.complete or run.loss is None:
-        return None
-    loss = run.loss
-    text = (
-        f"{run.path}: incomplete file, read up to its last complete record; "
-        f"{loss.bytes_lost} bytes lost"
-    )
+# `--salvage` holds for every log one command reads, however deep in the command the log is
+# opened: the command line sets it around the command (`salvaging`).
+_salvage: ContextVar[bool] = ContextVar("salvage", default=False)
+
+
+def add_salvage_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--salvage", action="store_true", help=SALVAGE_HELP)
+
+
+@contextlib.contextmanager
+def salvaging(enabled: bool) -> Iterator[None]:
+    """Logs opened inside read past damage (`enabled`) or refuse it."""
+    token = _salvage.set(enabled)
+    try:
+        yield
+    finally:
+        _salvage.reset(token)
+
+
+def loss_text(loss: Loss) -> str:
+    """What a file cut short lost after its last complete record."""
+    text = f"{loss.bytes_lost} bytes lost"
     if loss.start_ns is not None and loss.end_ns is not None:
         span_s = (loss.end_ns - loss.start_ns) / 1e9
         start = datetime.fromtimestamp(loss.start_ns / 1e9, UTC).strftime("%H:%M:%S.%f")[:-3]
         text += f" (a chunk of {span_s:.3f} s of messages from {start} UTC on)"
     return text
+
+
+def skip_text(skip: Skip) -> str:
+    """Where a salvaging read skipped damage, and how much."""
+    then = (
+        f"read on from byte {skip.resumed_at}"
+        if skip.resumed_at is not None
+        else "nothing readable after it"
+    )
+    return f"{skip.what}: {skip.bytes_skipped} bytes skipped, {then}"
+
+
+def loss_line(run: RunLog) -> str | None:
+    """One line on what a file cut short or damaged lost; None for a whole file."""
+    if run.complete:
+        return None
+    parts = []
+    if run.skipped:
+        parts.append(
+            "damaged, read with --salvage: " + "; ".join(skip_text(s) for s in run.skipped)
+        )
+    if run.loss is not None:
+        parts.append(f"incomplete file, read up to its last complete record; {loss_text(run.loss)}")
+    if not parts:
+        return None
+    return f"{run.path}: " + "; ".join(parts)
 
 
 def open_run(
@@ -35,7 +83,10 @@ def open_run(
     exact: bool = False,
     verify: bool = False,
     file_order: bool = False,
+    salvage: bool | None = None,
 ) -> RunLog:
+    """Read `path` for a command, with a progress bar; what a cut or damaged file lost goes to
+    stderr. `salvage` None: as the command line said (`salvaging`)."""
     progress = ProgressBar(f"reading {path.name}")
     try:
         run = read_run_log(
@@ -46,6 +97,7 @@ def open_run(
             verify=verify,
             file_order=file_order,
             progress=progress,
+            salvage=_salvage.get() if salvage is None else salvage,
         )
     finally:
         progress.end()  # an error then starts a line of its own, not after the bar

@@ -1,24 +1,30 @@
-"""A linear scan of an MCAP file's data section that survives a file cut short.
+"""A linear scan of an MCAP file's data section that survives a file cut short or damaged.
 
 It walks the top-level records from the start (it never needs the summary section, which a
 crashed writer never wrote), decompresses each chunk once, and finds each channel's messages
 through the message index records that follow the chunk, so message data is sliced out with
 numpy rather than record by record. A chunk without its message indexes (the last one of a cut
 file) is walked record by record instead, and so are message records outside any chunk (a file
-written without chunking), in runs of a few megabytes. Whatever follows the last complete
-record is counted as lost, with the time span the partial chunk's header announced if that
-much was written.
+written without chunking), in runs of a few megabytes.
 
-A damaged file is refused as `UnreadableLog` naming the byte offset and what is wrong, never
-with an index or struct error: message indexes are used only when they tile their chunk exactly
-(each message once, at a message record of the indexed channel and time), else the chunk is
-walked, and a chunk whose records do not fill it, or a record that cannot be parsed, is damaged.
+A record that cannot be read (opcode 0x00, which no record has, a length past the end of the
+file, or contents that do not parse) is either where a file cut short ends or damage: damage
+when the file goes on past it, that is when a readable chunk or metadata record follows (a
+chunk whose CRC-32 matches its records, or whose records parse if it has none) or the file
+ends with its footer. A cut file's loss is what follows its last complete record, with the
+time span the partial chunk's header announced if that much was written. Damage is refused as
+`UnreadableLog` naming the byte offset and what is wrong, never with an index or struct error;
+with `salvage` it is skipped instead, up to the next readable record (a `Skip` each). Message
+indexes are used only when they tile their chunk exactly (each message once, at a message
+record of the indexed channel and time), else the chunk is walked, and a chunk whose records do
+not fill it, or whose bytes do not decompress, is damaged.
 """
 
 from __future__ import annotations
 
 import mmap
 import os
+import re
 import struct
 import threading
 import zlib
@@ -40,6 +46,7 @@ OP_CHANNEL = 0x04
 OP_MESSAGE = 0x05
 OP_CHUNK = 0x06
 OP_MESSAGE_INDEX = 0x07
+OP_ATTACHMENT = 0x09
 OP_METADATA = 0x0C
 OP_DATA_END = 0x0F
 
@@ -55,6 +62,9 @@ _DECOMPRESS_AHEAD = 2 * _DECOMPRESS_THREADS
 _MAX_CHUNK_BYTES = 1 << 30
 # Messages outside chunks (a file written without chunking) are read this many bytes at a time.
 _LOOSE_RUN_BYTES = 16 << 20
+# The records a damaged stretch is read past to: a chunk or a metadata record (see `_Scanner`).
+_RESYNC_OPCODES = re.compile(b"[\x06\x0c]")
+_FOOTER_LENGTH = 20  # summary start, summary offset start, summary CRC
 _per_thread = threading.local()
 
 
@@ -72,6 +82,16 @@ class Channel:
     topic: str
     message_encoding: str
     schema_id: int
+    metadata: dict[str, str] = field(default_factory=dict, compare=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Attachment:
+    log_time_ns: int
+    create_time_ns: int
+    name: str
+    media_type: str
+    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,6 +101,16 @@ class Loss:
     bytes_lost: int
     start_ns: int | None  # the partial chunk's announced message times, when readable
     end_ns: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class Skip:
+    """A damaged stretch of the file that a salvaging scan read past."""
+
+    offset: int  # of the damaged record
+    bytes_skipped: int
+    what: str  # the damaged record and what is wrong with it
+    resumed_at: int | None  # the next readable record; None: none, the rest of the file skipped
 
 
 @dataclass
@@ -106,9 +136,11 @@ class ScanResult:
     channels: dict[int, Channel] = field(default_factory=dict)
     schemas: dict[int, Schema] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    complete: bool = False  # the footer was reached
+    complete: bool = False  # the data end was reached
     loss: Loss | None = None
     file_size: int = 0
+    skipped: list[Skip] = field(default_factory=list)  # damage read past (salvage only)
+    attachments: list[Attachment] = field(default_factory=list)
 
 
 def _string(buf: memoryview, pos: int) -> tuple[str, int]:
@@ -135,7 +167,20 @@ def _channel(content: memoryview) -> Channel:
     channel_id, schema_id = struct.unpack_from("<HH", content, 0)
     topic, pos = _string(content, 4)
     encoding, pos = _string(content, pos)
-    return Channel(channel_id, topic, encoding, schema_id)
+    metadata, _ = _string_map(content, pos)
+    return Channel(channel_id, topic, encoding, schema_id, metadata)
+
+
+def _attachment(content: memoryview) -> Attachment:
+    log_time, create_time = struct.unpack_from("<QQ", content, 0)
+    name, pos = _string(content, 16)
+    media_type, pos = _string(content, pos)
+    (n,) = struct.unpack_from("<Q", content, pos)
+    if pos + 8 + n > len(content):
+        raise ValueError(f"attachment data of {n} bytes runs past the end of its record")
+    return Attachment(
+        log_time, create_time, name, media_type, bytes(content[pos + 8 : pos + 8 + n])
+    )
 
 
 def _schema(content: memoryview) -> Schema:
@@ -299,6 +344,7 @@ class _PendingChunk:
     """A chunk read but not yet queued: its message indexes follow it."""
 
     position: int  # of the chunk record in the file
+    end: int  # of its record (of the last record, for messages outside chunks)
     compression: str
     payload: memoryview
     size: int  # uncompressed
@@ -308,16 +354,23 @@ class _PendingChunk:
     loose: bool = False  # message records outside any chunk, read as one uncompressed chunk
 
 
-def _chunk(position: int, content: memoryview) -> _PendingChunk:
+def _chunk(position: int, content: memoryview, exact: bool = False) -> _PendingChunk:
+    """The chunk record at `position`; with `exact`, its records must end where it ends (as
+    every writer writes them), not just within it."""
     _, _, uncompressed_size, uncompressed_crc = _CHUNK_HEAD.unpack_from(content, 0)
     compression, p = _string(content, _CHUNK_HEAD.size)
     (n,) = struct.unpack_from("<Q", content, p)
-    if p + 8 + n > len(content):
-        raise ValueError(f"its {n} bytes of records run past the end of the chunk")
+    if p + 8 + n > len(content) or (exact and p + 8 + n != len(content)):
+        raise ValueError(f"its {n} bytes of records do not fit the chunk")
     if uncompressed_size > _MAX_CHUNK_BYTES:
         raise ValueError(f"it announces {uncompressed_size} bytes uncompressed")
     return _PendingChunk(
-        position, compression, content[p + 8 : p + 8 + n], uncompressed_size, uncompressed_crc
+        position,
+        position + 9 + len(content),
+        compression,
+        content[p + 8 : p + 8 + n],
+        uncompressed_size,
+        uncompressed_crc,
     )
 
 
@@ -332,45 +385,245 @@ def _add_index(chunk: _PendingChunk, content: memoryview) -> None:
     chunk.indexes[channel_id] = bytes(content[6 : 6 + n])
 
 
-def scan(
-    raw: bytes | mmap.mmap,
-    on_chunk: Callable[[ChunkMessages], None],
-    progress: Callable[[int, int], None] | None = None,
-    wanted: Callable[[Channel], bool] | None = None,
-    verify: bool = False,
-) -> ScanResult:
-    """Walk `raw` (the whole file, read or mapped), calling `on_chunk` for each complete chunk.
+@dataclass
+class _Queued:
+    """A chunk handed to the decompression threads (`work` None: skipped on its indexes)."""
 
-    With `wanted`, a chunk whose message indexes name only known channels that are not wanted
-    is not decompressed: `on_chunk` gets its message counts and no messages. The run log
-    writes the Foxglove poses in chunks of their own, so the analysis skips most of their bytes.
-    With `verify`, each chunk decompressed is checked against the CRC-32 in its header (a
-    third more time on a long log).
-    """
-    view = memoryview(raw)
+    chunk: _PendingChunk
+    work: Future[bytes] | None
+    indexes: dict[int, bytes]
+
+    @property
+    def where(self) -> str:
+        kind = "messages" if self.chunk.loose else "chunk"
+        return f"the {kind} at byte {self.chunk.position}"
+
+
+def _header_record(view: memoryview) -> tuple[str, str, int]:
+    """The profile and library of the header record after the magic, and where it ends."""
     if bytes(view[: len(MAGIC)]) != MAGIC:
         raise UnreadableLog("not an MCAP file (no MCAP magic at the start)")
-    size = len(raw)
     pos = len(MAGIC)
-    result: ScanResult | None = None
-    pending: _PendingChunk | None = None
-    nothing = np.zeros(0, dtype=np.uint8)
-    # Chunks are decompressed on worker threads (zstandard releases the interpreter lock), a
-    # few ahead of the one being read, and handed to `on_chunk` in file order.
-    pool = ThreadPoolExecutor(max_workers=_DECOMPRESS_THREADS)
-    ahead: deque[tuple[str, Future[bytes] | None, dict[int, bytes]]] = deque()
+    if pos + 9 > len(view):
+        raise UnreadableLog("not an MCAP file (cut short inside its header)")
+    opcode, length = _RECORD_HEAD.unpack_from(view, pos)
+    end: int = pos + 9 + length
+    if end > len(view):
+        raise UnreadableLog("not an MCAP file (cut short inside its header)")
+    if opcode != OP_HEADER:
+        raise UnreadableLog("not an MCAP file (no header record)")
+    try:
+        profile, p = _string(view[pos + 9 : end], 0)
+        library, _ = _string(view[pos + 9 : end], p)
+    except (struct.error, ValueError) as exc:
+        raise UnreadableLog(f"the record at byte {pos} (opcode 0x01) is damaged: {exc}") from exc
+    return profile, library, end
 
-    def finish_chunk(last: bool = False) -> None:
-        """Queue the pending chunk. The `last` one of a cut file may have lost some of its
-        message indexes, so it is never skipped on what they say; nor is one with a damaged
-        message index, which is walked instead."""
-        nonlocal pending
-        if pending is None:
+
+def read_header(raw: bytes | mmap.mmap) -> tuple[str, str]:
+    """The profile and library the file's header record names."""
+    profile, library, _ = _header_record(memoryview(raw))
+    return profile, library
+
+
+class _Scanner:
+    """One walk over a file's records, for `scan`."""
+
+    def __init__(
+        self,
+        raw: bytes | mmap.mmap,
+        on_chunk: Callable[[ChunkMessages], None],
+        progress: Callable[[int, int], None] | None,
+        wanted: Callable[[Channel], bool] | None,
+        verify: bool,
+        salvage: bool,
+    ) -> None:
+        self.raw = raw
+        self.view = memoryview(raw)
+        self.size = len(raw)
+        self.on_chunk = on_chunk
+        self.progress = progress
+        self.wanted = wanted
+        self.verify = verify
+        self.salvage = salvage
+        self.result = ScanResult("", "", file_size=self.size)
+        self.pending: _PendingChunk | None = None
+        # Chunks are decompressed on worker threads (zstandard releases the interpreter lock),
+        # a few ahead of the one being read, and handed to `on_chunk` in file order.
+        self.pool = ThreadPoolExecutor(max_workers=_DECOMPRESS_THREADS)
+        self.ahead: deque[_Queued] = deque()
+
+    def run(self) -> ScanResult:
+        try:
+            pos = self._walk(self._header())
+            self._finish_chunk(last=True)
+            self._drain(0)
+            result = self.result
+            skipped_to_end = bool(result.skipped) and result.skipped[-1].resumed_at is None
+            if not result.complete and not skipped_to_end:
+                start_ns = end_ns = None
+                if pos + 9 + _CHUNK_HEAD.size <= self.size and self.view[pos] == OP_CHUNK:
+                    start_ns, end_ns, _, _ = _CHUNK_HEAD.unpack_from(self.view, pos + 9)
+                result.loss = Loss(self.size - pos, start_ns, end_ns)
+            if self.progress is not None:
+                self.progress(self.size, self.size)
+            return result
+        finally:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def _header(self) -> int:
+        """Read the header record; the offset after it."""
+        profile, library, end = _header_record(self.view)
+        self.result = ScanResult(profile, library, file_size=self.size)
+        return end
+
+    def _walk(self, pos: int) -> int:
+        """Read the records from `pos` on; where reading stopped: after the data end, at the
+        end of the file, or where a file cut short ends its last complete record."""
+        view, size = self.view, self.size
+        while pos + 9 <= size:
+            opcode, length = _RECORD_HEAD.unpack_from(view, pos)
+            end = pos + 9 + length
+            if opcode == 0 or end > size:
+                what = (
+                    f"the record at byte {pos} has opcode 0x00, which no record has"
+                    if opcode == 0
+                    else f"the record at byte {pos} (opcode 0x{opcode:02x}, {length} bytes) "
+                    "runs past the end of the file"
+                )
+                resume = self._damaged(pos, what, cut_here=True)
+                if resume is None:
+                    return pos  # a file cut short: it ends here
+                pos = resume
+                continue
+            try:
+                self._record(opcode, pos, end)
+            except (struct.error, ValueError, OverflowError) as exc:
+                what = f"the record at byte {pos} (opcode 0x{opcode:02x}) is damaged: {exc}"
+                resume = self._damaged(pos, what, cut_here=False)
+                assert resume is not None
+                pos = resume
+                continue
+            pos = end
+            if self.progress is not None:
+                self.progress(pos, size)
+            if opcode == OP_DATA_END:
+                self.result.complete = True
+                break
+        return pos
+
+    def _record(self, opcode: int, pos: int, end: int) -> None:
+        """One top-level record that fits the file."""
+        content = self.view[pos + 9 : end]
+        if opcode == OP_MESSAGE:
+            self._loose_message(pos, end)
             return
-        chunk, pending = pending, None
-        assert result is not None
-        channels = result.channels
+        if opcode == OP_MESSAGE_INDEX:
+            if self.pending is not None and not self.pending.loose:
+                _add_index(self.pending, content)
+            return
+        self._finish_chunk()
+        result = self.result
+        if opcode == OP_CHUNK:
+            self.pending = _chunk(pos, content)
+        elif opcode == OP_CHANNEL:
+            ch = _channel(content)
+            result.channels[ch.id] = ch
+        elif opcode == OP_SCHEMA:
+            schema = _schema(content)
+            result.schemas[schema.id] = schema
+        elif opcode == OP_METADATA:
+            name, p = _string(content, 0)
+            result.metadata[name], _ = _string_map(content, p)
+        elif opcode == OP_ATTACHMENT:
+            result.attachments.append(_attachment(content))
+
+    def _loose_message(self, pos: int, end: int) -> None:
+        """A message outside any chunk: gathered with the ones just before it."""
+        pending = self.pending
+        if (
+            pending is not None
+            and pending.loose
+            and pending.end == pos
+            and pending.size < _LOOSE_RUN_BYTES
+        ):
+            pending.end = end
+            pending.size = end - pending.position
+            pending.payload = self.view[pending.position : end]
+            return
+        self._finish_chunk()
+        self.pending = _PendingChunk(pos, end, "", self.view[pos:end], end - pos, 0, loose=True)
+
+    def _damaged(self, pos: int, what: str, cut_here: bool) -> int | None:
+        """The record at `pos` cannot be read: where to read on (salvage), or None where the
+        file was just cut short (`cut_here`: the record may be the partial last one). Refused
+        as damage (not salvage) when the file goes on past it."""
+        self._finish_chunk(last=True)  # it may have lost message indexes to the damage
+        self._drain(0)  # a damaged chunk before this record is reported first
+        resume = self._resync(pos + 1)
+        footer = self._has_footer()
+        if resume is None and not footer and cut_here:
+            return None
+        if not self.salvage:
+            after = (
+                f"a readable record follows at byte {resume}"
+                if resume is not None
+                else "the file ends with its footer"
+                if footer
+                else "nothing readable follows"
+            )
+            raise UnreadableLog(f"{what}; {after} (--salvage reads on past it)")
+        end = self.size if resume is None else resume
+        self._skip(Skip(pos, end - pos, what, resume))
+        return end
+
+    def _resync(self, start: int) -> int | None:
+        """The first offset from `start` on where a chunk or a metadata record reads whole: a
+        chunk that decompresses to its announced size with its CRC-32 (or, without one, into
+        records that parse), a metadata record whose strings fill it exactly."""
+        for match in _RESYNC_OPCODES.finditer(self.raw, start):
+            if self._readable_at(match.start()):
+                return match.start()
+        return None
+
+    def _readable_at(self, pos: int) -> bool:
+        if pos + 9 > self.size:
+            return False
+        opcode, length = _RECORD_HEAD.unpack_from(self.view, pos)
+        if pos + 9 + length > self.size:
+            return False
+        content = self.view[pos + 9 : pos + 9 + length]
+        try:
+            if opcode == OP_METADATA:
+                _, p = _string(content, 0)
+                _, p = _string_map(content, p)
+                return p == len(content)
+            chunk = _chunk(pos, content, exact=True)
+            data = _decompress(chunk.compression, chunk.payload, chunk.size, chunk.crc)
+            if not chunk.crc:
+                _walk_chunk(data, {}, {})
+        except (UnreadableLog, _DamagedChunk, struct.error, ValueError, OverflowError):
+            return False
+        return True
+
+    def _has_footer(self) -> bool:
+        """Whether the file ends with a footer record and the magic: a finished file."""
+        at = self.size - len(MAGIC) - 9 - _FOOTER_LENGTH
+        if at < len(MAGIC) or bytes(self.view[self.size - len(MAGIC) :]) != MAGIC:
+            return False
+        opcode, length = _RECORD_HEAD.unpack_from(self.view, at)
+        return bool(opcode == OP_FOOTER and length == _FOOTER_LENGTH)
+
+    def _finish_chunk(self, last: bool = False) -> None:
+        """Queue the pending chunk. The `last` one of a cut file (or before damage) may have
+        lost some of its message indexes, so it is never skipped on what they say; nor is one
+        with a damaged message index, which is walked instead."""
+        if self.pending is None:
+            return
+        chunk, self.pending = self.pending, None
+        channels = self.result.channels
         indexes = {} if chunk.index_damaged else chunk.indexes
+        wanted = self.wanted
         skip = (
             not last
             and wanted is not None
@@ -380,126 +633,116 @@ def scan(
         work = (
             None
             if skip
-            else pool.submit(
+            else self.pool.submit(
                 _decompress,
                 chunk.compression,
                 chunk.payload,
                 chunk.size,
-                chunk.crc if verify else 0,
+                chunk.crc if self.verify else 0,
             )
         )
-        where = f"the {'messages' if chunk.loose else 'chunk'} at byte {chunk.position}"
-        ahead.append((where, work, indexes))
-        drain(_DECOMPRESS_AHEAD)
+        self.ahead.append(_Queued(chunk, work, indexes))
+        self._drain(_DECOMPRESS_AHEAD)
 
-    def drain(keep: int) -> None:
-        assert result is not None
-        channels = result.channels
-        while len(ahead) > keep:
-            where, work, indexes = ahead.popleft()
-            if work is None:
-                counts = {ch: len(index) // 16 for ch, index in indexes.items()}
-                on_chunk(ChunkMessages(nothing, {}, channels, result.schemas, counts))
+    def _drain(self, keep: int) -> None:
+        """Hand the queued chunks but the last `keep` to `on_chunk`."""
+        result = self.result
+        while len(self.ahead) > keep:
+            queued = self.ahead.popleft()
+            if queued.work is None:
+                counts = {ch: len(index) // 16 for ch, index in queued.indexes.items()}
+                nothing = np.zeros(0, dtype=np.uint8)
+                self.on_chunk(ChunkMessages(nothing, {}, result.channels, result.schemas, counts))
                 continue
             try:
-                data = work.result()
+                data = queued.work.result()
                 by_channel = (
-                    _from_indexes(data, indexes, channels, result.schemas)
-                    if indexes
-                    else _walk_chunk(data, channels, result.schemas)
+                    _from_indexes(data, queued.indexes, result.channels, result.schemas)
+                    if queued.indexes
+                    else _walk_chunk(data, result.channels, result.schemas)
                 )
             except UnreadableLog as exc:
-                raise UnreadableLog(f"{where}: {exc}") from exc
+                self._damaged_chunk(queued, f"{queued.where}: {exc}", exc)
+                continue
             except (_DamagedChunk, struct.error, ValueError, OverflowError) as exc:
-                raise UnreadableLog(f"{where} is damaged: {exc}") from exc
+                self._damaged_chunk(queued, f"{queued.where} is damaged: {exc}", exc)
+                continue
             counts = {ch: int(entry[0].size) for ch, entry in by_channel.items()}
-            on_chunk(
+            self.on_chunk(
                 ChunkMessages(
                     np.frombuffer(data, dtype=np.uint8),
                     by_channel,
-                    channels,
+                    result.channels,
                     result.schemas,
                     counts,
                 )
             )
 
-    try:
-        while True:
-            if pos + 9 > size:
-                break
-            opcode, length = _RECORD_HEAD.unpack_from(view, pos)
-            content_start = pos + 9
-            content_end = content_start + length
-            if content_end > size:
-                break
-            content = view[content_start:content_end]
-            if opcode == OP_MESSAGE and result is not None:
-                # A message outside any chunk: gathered with the ones just before it.
-                if (
-                    pending is not None
-                    and pending.loose
-                    and pending.position + pending.size == pos
-                    and pending.size < _LOOSE_RUN_BYTES
-                ):
-                    pending.size = content_end - pending.position
-                    pending.payload = view[pending.position : content_end]
-                else:
-                    finish_chunk()
-                    pending = _PendingChunk(
-                        pos, "", view[pos:content_end], content_end - pos, 0, loose=True
-                    )
-                pos = content_end
-                if progress is not None:
-                    progress(pos, size)
-                continue
-            if result is not None and opcode != OP_MESSAGE_INDEX:
-                finish_chunk()
-            try:
-                if result is None:
-                    if opcode != OP_HEADER:
-                        raise UnreadableLog("not an MCAP file (no header record)")
-                    profile, p = _string(content, 0)
-                    library, _ = _string(content, p)
-                    result = ScanResult(profile, library, file_size=size)
-                elif opcode == OP_CHUNK:
-                    pending = _chunk(pos, content)
-                elif opcode == OP_MESSAGE_INDEX:
-                    if pending is not None and not pending.loose:
-                        _add_index(pending, content)
-                elif opcode == OP_CHANNEL:
-                    ch = _channel(content)
-                    result.channels[ch.id] = ch
-                elif opcode == OP_SCHEMA:
-                    schema = _schema(content)
-                    result.schemas[schema.id] = schema
-                elif opcode == OP_METADATA:
-                    name, p = _string(content, 0)
-                    result.metadata[name], _ = _string_map(content, p)
-                elif opcode == OP_DATA_END:
-                    result.complete = True
-                    pos = content_end
-                    break
-            except (struct.error, ValueError, OverflowError) as exc:
-                raise UnreadableLog(
-                    f"the record at byte {pos} (opcode 0x{opcode:02x}) is damaged: {exc}"
-                ) from exc
-            pos = content_end
-            if progress is not None:
-                progress(pos, size)
-        if result is None:
-            raise UnreadableLog("not an MCAP file (cut short inside its header)")
-        finish_chunk(last=True)
-        drain(0)
-        if not result.complete:
-            start_ns = end_ns = None
-            if pos + 9 + _CHUNK_HEAD.size <= size and view[pos] == OP_CHUNK:
-                start_ns, end_ns, _, _ = _CHUNK_HEAD.unpack_from(view, pos + 9)
-            result.loss = Loss(size - pos, start_ns, end_ns)
-        if progress is not None:
-            progress(size, size)
-        return result
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    def _damaged_chunk(self, queued: _Queued, what: str, cause: Exception) -> None:
+        """A chunk whose records cannot be read: refused, or (salvage) skipped whole."""
+        if not self.salvage:
+            raise UnreadableLog(f"{what} (--salvage skips it)") from cause
+        chunk = queued.chunk
+        self._skip(Skip(chunk.position, chunk.end - chunk.position, what, chunk.end))
+
+    def _skip(self, skip: Skip) -> None:
+        """Note damage read past; damage right after the last is the same stretch."""
+        skipped = self.result.skipped
+        last = skipped[-1] if skipped else None
+        if last is not None and last.resumed_at == skip.offset:
+            skipped.pop()
+            skip = Skip(
+                last.offset, last.bytes_skipped + skip.bytes_skipped, last.what, skip.resumed_at
+            )
+        skipped.append(skip)
+
+
+def scan(
+    raw: bytes | mmap.mmap,
+    on_chunk: Callable[[ChunkMessages], None],
+    progress: Callable[[int, int], None] | None = None,
+    wanted: Callable[[Channel], bool] | None = None,
+    verify: bool = False,
+    salvage: bool = False,
+) -> ScanResult:
+    """Walk `raw` (the whole file, read or mapped), calling `on_chunk` for each complete chunk.
+
+    With `wanted`, a chunk whose message indexes name only known channels that are not wanted
+    is not decompressed: `on_chunk` gets its message counts and no messages. The run log
+    writes the Foxglove poses in chunks of their own, so the analysis skips most of their bytes.
+    With `verify`, each chunk decompressed is checked against the CRC-32 in its header (a
+    third more time on a long log). With `salvage`, damage is read past rather than refused:
+    a damaged chunk is left out, a damaged record skipped up to the next readable chunk or
+    metadata record, each noted in `ScanResult.skipped`.
+    """
+    return _Scanner(raw, on_chunk, progress, wanted, verify, salvage).run()
+
+
+MESSAGE_HEAD = np.dtype(
+    [
+        ("opcode", "u1"),
+        ("length", "<u8"),
+        ("channel_id", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)
+"""A message record up to its data."""
+
+
+def message_heads(chunk: ChunkMessages) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every message of `chunk` in the order of the file: its record's head (`MESSAGE_HEAD`),
+    and where its data starts and ends in `chunk.data`."""
+    entries = list(chunk.by_channel.values())
+    if not entries:
+        empty = np.zeros(0, dtype=np.int64)
+        return np.zeros(0, dtype=MESSAGE_HEAD), empty, empty
+    starts = np.concatenate([entry[1] for entry in entries])
+    ends = np.concatenate([entry[2] for entry in entries])
+    order = np.argsort(starts, kind="stable")
+    starts, ends = starts[order], ends[order]
+    return records_at(chunk.data, MESSAGE_HEAD, starts - _MESSAGE_DATA_START), starts, ends
 
 
 def message_slices(chunk: ChunkMessages, channel_id: int) -> Iterator[bytes]:

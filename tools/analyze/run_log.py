@@ -39,7 +39,7 @@ from afsmc_hil.runlog import (
 
 from . import numbers
 from .errors import UnreadableLog
-from .mcap_scan import Channel, ChunkMessages, Loss, records_at, scan
+from .mcap_scan import Channel, ChunkMessages, Loss, ScanResult, Skip, records_at, scan
 
 ALL_TOPICS = (
     TOPIC_POSE_ESTIMATED,
@@ -81,6 +81,7 @@ class RunLog:
     # topic -> each message's place in the file (chunk number << 32 | offset in the chunk), so
     # that messages of several topics with one log time sort as they were written
     file_order: dict[str, np.ndarray] = field(default_factory=dict)
+    skipped: list[Skip] = field(default_factory=list)  # damage read past with `salvage`
 
     @property
     def rate_hz(self) -> float:
@@ -277,19 +278,13 @@ def read_run_log(
     progress: Callable[[int, int], None] | None = None,
     verify: bool = False,
     file_order: bool = False,
+    salvage: bool = False,
 ) -> RunLog:
     """Read `path`: the given topics (each restricted to `wanted[topic]` columns if given);
     with `verify`, every chunk read checked against its CRC-32; with `file_order`, each
-    message's place in the file kept in `RunLog.file_order`."""
-    try:
-        with path.open("rb") as f:
-            # Mapped, not read: an hour-long log is gigabytes, and only the chunks wanted are
-            # ever touched. An empty file cannot be mapped.
-            raw: bytes | mmap.mmap = (
-                mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if path.stat().st_size else b""
-            )
-    except OSError as exc:
-        raise UnreadableLog(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    message's place in the file kept in `RunLog.file_order`; with `salvage`, damage read past
+    (`RunLog.skipped`) rather than refused."""
+    raw = map_file(path)
     readers: dict[int, _TopicReader | _CdrTopicReader] = {}
     counts: dict[int, int] = {}
     result_channels: dict[int, str] = {}
@@ -328,7 +323,12 @@ def read_run_log(
 
     try:
         scanned = scan(
-            raw, on_chunk, progress, wanted=lambda channel: channel.topic in topics, verify=verify
+            raw,
+            on_chunk,
+            progress,
+            wanted=lambda channel: channel.topic in topics,
+            verify=verify,
+            salvage=salvage,
         )
     except UnreadableLog as exc:
         raise UnreadableLog(f"{path}: {exc}") from exc
@@ -339,7 +339,7 @@ def read_run_log(
     run = RunLog(
         path=path,
         file_size=scanned.file_size,
-        complete=scanned.complete,
+        complete=_whole(scanned),
         loss=scanned.loss,
         run_info=scanned.metadata.get("afsmc.run", {}),
         config=_metadata_json(path, scanned.metadata, "afsmc.config", "json", "{}"),
@@ -347,6 +347,7 @@ def read_run_log(
         message_counts={
             ch.topic: counts.get(ch_id, 0) for ch_id, ch in sorted(scanned.channels.items())
         },
+        skipped=scanned.skipped,
     )
     _check_metadata(run, scanned.metadata)
     for reader in readers.values():
@@ -366,6 +367,24 @@ def read_run_log(
             )
         run.log_lines.extend(reader.lines)
     return run
+
+
+def map_file(path: Path) -> bytes | mmap.mmap:
+    """The file's bytes, mapped, not read: an hour-long log is gigabytes, and only the chunks
+    wanted are ever touched. An empty file cannot be mapped."""
+    try:
+        with path.open("rb") as f:
+            if not path.stat().st_size:
+                return b""
+            return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    except OSError as exc:
+        raise UnreadableLog(f"{path}: cannot read ({exc.strerror or exc})") from exc
+
+
+def _whole(scanned: ScanResult) -> bool:
+    """Whether the file holds the whole log as its writer finished it: read to its data end,
+    no damage skipped."""
+    return scanned.complete and not scanned.skipped
 
 
 # What a damaged message or metadata value raises while it is decoded: JSON and UTF-8 errors
