@@ -4,32 +4,16 @@ daemon's summary and in the analysis of its log."""
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
 import math
 from pathlib import Path
-from typing import Any
 
 import matplotlib.image as plt_image
 import numpy as np
 import pytest
 
-from afsmc_hil.cli import main as afsmc_hil_main
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.harness import EmulatorRun
 from afsmc_hil.metrics import tracking_metrics
-from tests.analyze.conftest import analyze
-
-
-@pytest.fixture(scope="module")
-def run_1khz(tmp_path_factory: pytest.TempPathFactory) -> EmulatorRun:
-    config = config_for_scenario(
-        "paper-circle",
-        bus={"interface": "virtual"},
-        loop={"rate_hz": 1000.0, "duration_s": 2.0},
-    )
-    return run_on_emulator(config, log_dir=tmp_path_factory.mktemp("1khz"))
+from tests.analyze.conftest import Report
 
 
 def _arrays(run: EmulatorRun) -> dict[str, np.ndarray]:
@@ -74,13 +58,10 @@ def test_at_1khz_the_error_figures_use_the_cycles_with_a_true_pose(
 
 
 def test_at_1khz_the_report_gives_the_daemons_summary_metrics(
-    run_1khz: EmulatorRun, tmp_path: Path
+    run_1khz: EmulatorRun, report_1khz: Report
 ) -> None:
-    assert run_1khz.log_path is not None and run_1khz.metrics is not None
-    code, out, err = analyze("report", str(run_1khz.log_path), "--out", str(tmp_path), "--json")
-    assert code == 0, err
-    record: dict[str, Any] = json.loads(out)
-    assert record["metrics"] == run_1khz.metrics.as_dict()
+    assert run_1khz.metrics is not None
+    assert report_1khz.record["metrics"] == run_1khz.metrics.as_dict()
 
 
 def test_a_step_without_a_pose_counts_for_the_torque_figures_only() -> None:
@@ -139,17 +120,8 @@ def _draws_a_line_across(png: Path) -> bool:
     return pixels > int(image.shape[1]) // 2
 
 
-def test_at_1khz_the_report_draws_the_error_and_tracking_lines(tmp_path: Path) -> None:
+def test_at_1khz_the_report_draws_the_error_and_tracking_lines(report_1khz: Report) -> None:
     # In lockstep at 1 kHz as well, only every few cycles have a true pose: the lines join
     # those cycles instead of breaking at the NaN between each two (which drew nothing).
-    text = (Path(__file__).parents[2] / "scenarios" / "paper-circle.toml").read_text()
-    scenario = tmp_path / "circle-1khz.toml"
-    scenario.write_text(text.replace("control_rate_hz = 200.0", "control_rate_hz = 1000.0"))
-    argv = ["demo", "--scenario", str(scenario), "--duration", "2", "--log-dir", str(tmp_path)]
-    with contextlib.redirect_stdout(io.StringIO()):
-        assert afsmc_hil_main(argv) == 0
-    (log,) = tmp_path.glob("*.mcap")
-    code, _, err = analyze("report", str(log), "--out", str(tmp_path / "report"))
-    assert code == 0, err
     for name in ("errors.png", "tracking_x.png", "tracking_y.png"):
-        assert _draws_a_line_across(tmp_path / "report" / name), name
+        assert _draws_a_line_across(report_1khz.out / name), name

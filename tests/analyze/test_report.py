@@ -5,19 +5,17 @@ from pathlib import Path
 from typing import Any
 
 from afsmc_hil.config import config_for_scenario
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from sim_device.faults import Faults
-from tests.analyze.conftest import analyze
+from tests.analyze.conftest import Report, analyze
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def test_report_metrics_equal_those_the_demo_printed(
-    full_afsmc: dict[str, Any], tmp_path: Path
+    full_afsmc: dict[str, Any], full_afsmc_report: Report
 ) -> None:
-    code, out, _ = analyze("report", full_afsmc["log"], "--out", str(tmp_path), "--json")
-    assert code == 0
-    record = json.loads(out)
+    record = full_afsmc_report.record
     assert record["metrics"].keys() == full_afsmc["metrics"].keys()
     for key, printed in full_afsmc["metrics"].items():
         got = record["metrics"][key]
@@ -27,27 +25,24 @@ def test_report_metrics_equal_those_the_demo_printed(
 
 
 def test_report_timing_has_the_demo_keys_and_its_percentiles(
-    full_afsmc: dict[str, Any], tmp_path: Path
+    full_afsmc: dict[str, Any], full_afsmc_report: Report
 ) -> None:
-    _, out, _ = analyze("report", full_afsmc["log"], "--out", str(tmp_path), "--json")
-    timing = json.loads(out)["timing"]
+    timing = full_afsmc_report.record["timing"]
     assert list(timing) == list(full_afsmc["timing"])
     for key in ("cycles", "jitter_p50_us", "jitter_p99_us", "compute_p50_us", "compute_p99_us"):
         assert timing[key] == full_afsmc["timing"][key], key
     assert timing["crc_errors"] == full_afsmc["timing"]["crc_errors"] == 0
 
 
-def test_report_plots_are_non_empty_png_images(short_afsmc: dict[str, Any], tmp_path: Path) -> None:
-    code, out, _ = analyze("report", short_afsmc["log"], "--out", str(tmp_path), "--json")
-    assert code == 0
-    plots = [Path(p) for p in json.loads(out)["plots"]]
+def test_report_plots_are_non_empty_png_images(short_afsmc_report: Report) -> None:
+    plots = [Path(p) for p in short_afsmc_report.record["plots"]]
     names = {p.name for p in plots}
     assert {"trajectory.png", "tracking_x.png", "tracking_y.png", "errors.png"} <= names
     assert {"torques.png", "internals.png", "lateness.png", "frames.png"} <= names
     for p in plots:
         data = p.read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 5_000, p
-    page = (tmp_path / "report.md").read_text()
+    page = (short_afsmc_report.out / "report.md").read_text()
     assert all(f"({p.name})" in page for p in plots)
 
 
@@ -107,18 +102,12 @@ def test_compare_keeps_apart_runs_whose_files_have_the_same_name(
 
 
 def test_report_and_compare_say_a_run_ended_in_fault(
-    short_afsmc: dict[str, Any], tmp_path: Path
+    short_afsmc: dict[str, Any], short_afsmc_report: Report, heartbeat_fault: Path, tmp_path: Path
 ) -> None:
     # Heartbeats of the right driver stop mid-run: the daemon ends in FAULT after 1.5 s of
     # tracking. Its figures cover only that part, and the report must not pass them off as a
     # whole run's.
-    run = run_on_emulator(
-        config_for_scenario("paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 3.0}),
-        faults=Faults(heartbeat_stop_node_id=2, heartbeat_stop_at_s=1.5),
-        log_dir=tmp_path / "logs",
-    )
-    assert run.log_path is not None and run.result.state.value == "FAULT"
-    log = str(run.log_path)
+    log = str(heartbeat_fault)
     code, out, _ = analyze("report", log, "--out", str(tmp_path / "report"))
     assert code == 0
     assert "ended: FAULT (fault cause: heartbeat stale)" in out
@@ -126,27 +115,20 @@ def test_report_and_compare_say_a_run_ended_in_fault(
     assert "**Ended: FAULT (fault cause: heartbeat stale).**" in page
     _, out, _ = analyze("report", log, "--out", str(tmp_path / "report"), "--json")
     assert json.loads(out)["ended"] == "FAULT"
-    _, out, _ = analyze("report", short_afsmc["log"], "--out", str(tmp_path / "done"), "--json")
-    assert json.loads(out)["ended"] == "DONE"
+    assert short_afsmc_report.record["ended"] == "DONE"
     code, out, _ = analyze("compare", short_afsmc["log"], log, "--out", str(tmp_path / "cmp"))
     assert code == 0
     assert "| ended | DONE | FAULT |" in out.splitlines()
 
 
 def test_compare_of_runs_at_different_rates_says_their_chattering_does_not_compare(
-    short_afsmc: dict[str, Any], tmp_path: Path
+    short_afsmc: dict[str, Any], run_1khz: EmulatorRun, tmp_path: Path
 ) -> None:
-    run = run_on_emulator(
-        config_for_scenario(
-            "paper-circle",
-            bus={"interface": "virtual"},
-            loop={"rate_hz": 1000.0, "duration_s": 1.0},
-        ),
-        log_dir=tmp_path / "logs",
-    )
-    assert run.log_path is not None
+    assert run_1khz.log_path is not None
     out_dir = tmp_path / "cmp"
-    code, _, err = analyze("compare", short_afsmc["log"], str(run.log_path), "--out", str(out_dir))
+    code, _, err = analyze(
+        "compare", short_afsmc["log"], str(run_1khz.log_path), "--out", str(out_dir)
+    )
     assert code == 0
     note = (
         "the runs are at different control rates (200, 1000 Hz): their chattering "
