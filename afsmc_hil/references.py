@@ -161,6 +161,11 @@ class FigureEightReference(Reference):
         )
 
 
+_MIN_CHORD_M = 1e-6
+"""Consecutive waypoints closer than this (1 um, below any wheel odometry's resolution) are
+taken for one point."""
+
+
 @dataclass(frozen=True)
 class WaypointReference(Reference):
     """A C2 cubic spline in time through waypoints, reaching waypoint k at the time it takes
@@ -197,8 +202,13 @@ class WaypointReference(Reference):
             )
         xy = np.array(points, dtype=float)
         chords_m = np.hypot(*np.diff(xy, axis=0).T)
-        if np.any(chords_m <= 0.0):
-            raise ConfigError("WaypointReference.waypoints_m: two consecutive points coincide")
+        if np.any(chords_m < _MIN_CHORD_M):
+            # Closer than that, a segment's spline coefficients (which go as 1 / chord^3)
+            # overflow: 1.5e-184 m apart gave an infinite cubic.
+            raise ConfigError(
+                "WaypointReference.waypoints_m: two consecutive points coincide (closer than "
+                f"{_MIN_CHORD_M * 1e6:g} um)"
+            )
         knots_s = np.concatenate([[0.0], np.cumsum(chords_m / self.speed_m_s)])
         cx = _spline_coefficients(knots_s, xy[:, 0], periodic=self.closed)
         cy = _spline_coefficients(knots_s, xy[:, 1], periodic=self.closed)

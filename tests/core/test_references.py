@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from afsmc_hil.errors import ConfigError
@@ -118,6 +118,7 @@ def test_a_path_that_turns_back_on_itself_is_rejected_not_a_crash() -> None:
 
 
 @given(points=st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=2, max_size=6))
+@example(points=[(0.0, 0.0), (0.0, 1.0), (1.5e-184, 1.0)])  # the spline overflowed
 def test_an_accepted_waypoint_path_never_slows_below_a_tenth_of_its_speed(
     points: list[tuple[float, float]],
 ) -> None:
