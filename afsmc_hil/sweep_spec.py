@@ -49,7 +49,6 @@ import dataclasses
 import functools
 import itertools
 import math
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +60,7 @@ from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.scenario import Scenario
+from afsmc_hil.toml_file import read_toml
 
 DISTRIBUTIONS = ("uniform", "normal", "choice", "grid")
 METRIC_KEYS = tuple(TrackingMetrics.__dataclass_fields__)
@@ -248,16 +248,8 @@ def _parse_vary(source: str, index: int, doc: object) -> Vary:
 
 def load_sweep_spec(path: str | Path) -> SweepSpec:
     """Read and check a sweep spec file."""
-    source = str(path)
-    try:
-        doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SweepSpecError(f"{source}: cannot read the sweep spec: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SweepSpecError(f"{source}: not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepSpecError(f"{source}: not valid TOML: {exc}") from None
-    return parse_sweep_spec(doc, source=source)
+    doc = read_toml(Path(path), what="the sweep spec", error=SweepSpecError)
+    return parse_sweep_spec(doc, source=str(path))
 
 
 def effective_value(scenario: Scenario, key: str, *, where: str) -> float:

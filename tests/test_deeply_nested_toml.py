@@ -38,8 +38,9 @@ def assert_one_line_naming(done: subprocess.CompletedProcess[str], path: Path) -
         ["afsmc-hil", "run", "--config"],
         ["afsmc-hil", "demo", "--no-log", "--scenario"],
         ["afsmc-sim", "--scenario"],
+        ["afsmc-hil", "sweep", "--out", "unused"],
     ],
-    ids=["run", "demo", "sim"],
+    ids=["run", "demo", "sim", "sweep"],
 )
 def test_a_deeply_nested_file_is_one_line_and_exit_2(tmp_path: Path, argv: list[str]) -> None:
     path = deep_file(tmp_path)
