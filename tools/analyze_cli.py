@@ -5,6 +5,7 @@ afsmc-analyze report RUN.mcap --out DIR [--json]
 afsmc-analyze compare A.mcap B.mcap [...] --out DIR
 afsmc-analyze check RUN.mcap --max-settle-s 2 --max-steady-error-m 0.001 ...
 afsmc-analyze export RUN.mcap --csv DIR | --candump FILE
+afsmc-analyze recover RUN.mcap [-o OUT]
 
 Every command that reads a log refuses a damaged one (exit 2) unless given `--salvage`.
 """
@@ -23,7 +24,7 @@ from afsmc_hil.cli_support import (
     quiet_on_broken_pipe,
 )
 
-from .analyze import check, compare, export, info, report
+from .analyze import check, compare, export, info, recover, report
 from .analyze.errors import AnalysisError, UnreadableLog
 from .analyze.loading import add_salvage_flag, salvaging
 
@@ -32,13 +33,18 @@ PROG = "afsmc-analyze"
 
 @quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = make_parser(PROG, "Analyse afsmc-hil MCAP run logs.")
+    parser = make_parser(
+        PROG,
+        "Analyse afsmc-hil MCAP run logs. A damaged log is refused (exit 2) unless --salvage "
+        "is given; `recover` writes a killed or damaged log again as a whole, indexed file.",
+    )
     subparsers = parser.add_subparsers(dest="name", required=True, metavar="COMMAND")
-    for module in (info, report, compare, check, export):
+    for module in (info, report, compare, check, export, recover):
         module.add_parser(subparsers)
-    for command in subparsers.choices.values():  # `--debug` after the command too
+    for name, command in subparsers.choices.items():  # `--debug` after the command too
         add_debug_flag(command)
-        add_salvage_flag(command)
+        if name != "recover":  # which salvages always
+            add_salvage_flag(command)
     args = parser.parse_args(argv)
     try:
         with salvaging(getattr(args, "salvage", False)):

@@ -64,6 +64,11 @@ def loss_line(run: RunLog) -> str | None:
     if run.complete:
         return None
     parts = []
+    if run.recovered is not None:
+        lost = run.recovered.get("lost", "?")
+        parts.append(
+            f"recovered by afsmc-analyze recover from a log that was not whole; lost: {lost}"
+        )
     if run.skipped:
         parts.append(
             "damaged, read with --salvage: " + "; ".join(skip_text(s) for s in run.skipped)

@@ -52,6 +52,8 @@ ALL_TOPICS = (
     TOPIC_LOG,
 )
 _BATCH_BYTES = 4 << 20
+RECOVERED = "afsmc.recovered"
+"""The metadata record `afsmc-analyze recover` adds to a log it wrote again: what was lost."""
 Columns = dict[str, np.ndarray]
 
 
@@ -82,6 +84,7 @@ class RunLog:
     # that messages of several topics with one log time sort as they were written
     file_order: dict[str, np.ndarray] = field(default_factory=dict)
     skipped: list[Skip] = field(default_factory=list)  # damage read past with `salvage`
+    recovered: dict[str, str] | None = None  # the RECOVERED record of a log written again
 
     @property
     def rate_hz(self) -> float:
@@ -348,6 +351,7 @@ def read_run_log(
             ch.topic: counts.get(ch_id, 0) for ch_id, ch in sorted(scanned.channels.items())
         },
         skipped=scanned.skipped,
+        recovered=scanned.metadata.get(RECOVERED),
     )
     _check_metadata(run, scanned.metadata)
     for reader in readers.values():
@@ -383,8 +387,8 @@ def map_file(path: Path) -> bytes | mmap.mmap:
 
 def _whole(scanned: ScanResult) -> bool:
     """Whether the file holds the whole log as its writer finished it: read to its data end,
-    no damage skipped."""
-    return scanned.complete and not scanned.skipped
+    no damage skipped, not written again by `recover` from a log that was not whole."""
+    return scanned.complete and not scanned.skipped and RECOVERED not in scanned.metadata
 
 
 # What a damaged message or metadata value raises while it is decoded: JSON and UTF-8 errors
