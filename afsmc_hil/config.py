@@ -346,11 +346,29 @@ class DaemonConfig:
         return loop.duration_s or self.scenario.duration_s
 
 
+_TYPED_TABLES = ("reference",)
+"""Tables whose keys belong to the `type` they name (each reference has its own). The
+controller table is not one: it holds every controller's gains, and `type` picks one."""
+
+
 def _merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """`override` on top of `base`, table by table. A typed table that names another `type`
+    than the base's replaces the base's whole: the base's keys are its own type's."""
+    out = dict(base)
+    for key in _TYPED_TABLES:
+        mine, below = override.get(key), base.get(key)
+        if not (isinstance(mine, Mapping) and isinstance(below, Mapping)):
+            continue
+        if mine.get("type", below.get("type")) != below.get("type"):
+            del out[key]
+    return _merge_tables(out, override)
+
+
+def _merge_tables(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, value in override.items():
         if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _merge(out[key], value)
+            out[key] = _merge_tables(out[key], value)
         else:
             out[key] = value
     return out

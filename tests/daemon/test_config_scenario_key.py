@@ -8,6 +8,7 @@ import pytest
 
 from afsmc_hil.config import load_config
 from afsmc_hil.errors import ConfigError
+from afsmc_hil.references import CircleReference, WaypointReference
 
 
 def test_a_relative_scenario_path_is_taken_from_the_config_files_folder(
@@ -58,3 +59,34 @@ def test_an_unknown_top_level_table_lists_every_valid_top_level_key(tmp_path: Pa
         assert key in expected
     for key in ("scenario", "bus", "loop", "safety", "log"):
         assert key in expected
+
+
+def test_a_reference_of_another_type_replaces_the_scenarios_not_merges_with_it(
+    tmp_path: Path,
+) -> None:
+    # paper-circle's reference is a circle: its centre and radius are no waypoint path's keys.
+    path = tmp_path / "robot.toml"
+    path.write_text(
+        'scenario = "paper-circle"\n[reference]\ntype = "waypoints"\n'
+        "waypoints_m = [[0.2, 0.1], [0.5, 0.3], [0.8, 0.1]]\n",
+        encoding="utf-8",
+    )
+    assert isinstance(load_config(path).scenario.reference, WaypointReference)
+
+
+def test_a_reference_of_the_same_type_is_merged_key_by_key(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text('scenario = "paper-circle"\n[reference]\nradius_m = 0.3\n', encoding="utf-8")
+    reference = load_config(path).scenario.reference
+    assert isinstance(reference, CircleReference)
+    assert reference.radius_m == 0.3
+    assert reference.angular_speed_rad_s == 0.5  # the scenario's
+
+
+def test_another_controller_type_keeps_the_scenarios_gains(tmp_path: Path) -> None:
+    # The controller table holds every controller's gains; `type` only picks one.
+    path = tmp_path / "robot.toml"
+    path.write_text('scenario = "paper-circle"\n[controller]\ntype = "smc"\n', encoding="utf-8")
+    controller = load_config(path).scenario.controller
+    assert controller.type == "smc"
+    assert controller.sliding.error_scale_m == 0.01  # paper-circle's, not the default 0.05
