@@ -341,3 +341,26 @@ def test_a_log_cut_short_is_still_read_with_a_warning(
     assert code == 0, err
     assert err.startswith(f"{cut}: incomplete file, read up to its last complete record; ")
     assert "damaged" not in err
+
+
+def test_salvage_takes_the_channels_from_the_summary_when_their_chunk_is_damaged(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    """The first chunk holds every schema and channel record; in a finished file the summary
+    section repeats them, so the chunks after a damaged first one are still read."""
+    good = Path(short_afsmc["log"])
+    data = bytearray(good.read_bytes())
+    _, first, end = next(r for r in records(bytes(data)) if r[0] == OP_CHUNK)
+    data[first + 100 : first + 140] = bytes(40)  # inside its compressed payload
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    whole = read_run_log(good)
+    salvaged = read_run_log(bad, salvage=True)
+    assert [(s.offset, s.resumed_at) for s in salvaged.skipped] == [(first, end)]
+    for topic, count in whole.message_counts.items():
+        lost = log_times_in_chunks(good, topic, first, end)
+        assert salvaged.message_counts[topic] == count - len(lost)
+    assert salvaged.message_counts[TOPIC_CONTROLLER] == whole.message_counts[TOPIC_CONTROLLER] > 0
+    np.testing.assert_array_equal(
+        salvaged.columns(TOPIC_CONTROLLER)["cycle"], whole.columns(TOPIC_CONTROLLER)["cycle"]
+    )

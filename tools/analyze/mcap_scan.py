@@ -455,7 +455,10 @@ class _Scanner:
 
     def run(self) -> ScanResult:
         try:
-            pos = self._walk(self._header())
+            start = self._header()
+            if self.salvage:
+                self._summary_channels()
+            pos = self._walk(start)
             self._finish_chunk(last=True)
             self._drain(0)
             result = self.result
@@ -605,6 +608,33 @@ class _Scanner:
         except (UnreadableLog, _DamagedChunk, struct.error, ValueError, OverflowError):
             return False
         return True
+
+    def _summary_channels(self) -> None:
+        """The schemas and channels a finished file's summary section repeats: a salvaging
+        read needs them when the chunk that first had them is damaged. A summary that cannot
+        be read gives none."""
+        if not self._has_footer():
+            return
+        footer = self.size - len(MAGIC) - 9 - _FOOTER_LENGTH
+        (pos,) = struct.unpack_from("<Q", self.view, footer + 9)
+        if pos < len(MAGIC):
+            return  # no summary section
+        result = self.result
+        try:
+            while pos + 9 <= footer:
+                opcode, length = _RECORD_HEAD.unpack_from(self.view, pos)
+                end = pos + 9 + length
+                if end > footer:
+                    return
+                if opcode == OP_SCHEMA:
+                    schema = _schema(self.view[pos + 9 : end])
+                    result.schemas.setdefault(schema.id, schema)
+                elif opcode == OP_CHANNEL:
+                    channel = _channel(self.view[pos + 9 : end])
+                    result.channels.setdefault(channel.id, channel)
+                pos = end
+        except (struct.error, ValueError, OverflowError):
+            return
 
     def _has_footer(self) -> bool:
         """Whether the file ends with a footer record and the magic: a finished file."""

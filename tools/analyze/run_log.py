@@ -335,6 +335,15 @@ def read_run_log(
         )
     except UnreadableLog as exc:
         raise UnreadableLog(f"{path}: {exc}") from exc
+    run = _run_log(path, scanned, counts)
+    _check_metadata(run, scanned.metadata)
+    for reader in readers.values():
+        _finish(run, reader)
+    return run
+
+
+def _run_log(path: Path, scanned: ScanResult, counts: dict[int, int]) -> RunLog:
+    """The run log `scanned` is, its topics still to be filled in."""
     if scanned.profile != PROFILE:
         raise UnreadableLog(
             f"{path}: an MCAP file, but not an afsmc-hil run log (profile {scanned.profile!r})"
@@ -353,24 +362,26 @@ def read_run_log(
         skipped=scanned.skipped,
         recovered=scanned.metadata.get(RECOVERED),
     )
-    _check_metadata(run, scanned.metadata)
-    for reader in readers.values():
-        try:
-            cols, hex_data = reader.finish()
-        except _DECODE_ERRORS as exc:
-            raise UnreadableLog(
-                f"{path}: {reader.topic}: a message cannot be read ({_cause(exc)})"
-            ) from exc
-        run.topics[reader.topic] = cols
-        run.field_names[reader.topic] = list(reader.names or [])
-        if hex_data is not None:
-            run.can_data[reader.topic] = hex_data
-        if reader.order is not None:
-            run.file_order[reader.topic] = (
-                np.concatenate(reader.order) if reader.order else np.zeros(0, dtype=np.int64)
-            )
-        run.log_lines.extend(reader.lines)
     return run
+
+
+def _finish(run: RunLog, reader: _TopicReader | _CdrTopicReader) -> None:
+    """A topic's columns, CAN payloads, file order and log lines into `run`."""
+    try:
+        cols, hex_data = reader.finish()
+    except _DECODE_ERRORS as exc:
+        raise UnreadableLog(
+            f"{run.path}: {reader.topic}: a message cannot be read ({_cause(exc)})"
+        ) from exc
+    run.topics[reader.topic] = cols
+    run.field_names[reader.topic] = list(reader.names or [])
+    if hex_data is not None:
+        run.can_data[reader.topic] = hex_data
+    if reader.order is not None:
+        run.file_order[reader.topic] = (
+            np.concatenate(reader.order) if reader.order else np.zeros(0, dtype=np.int64)
+        )
+    run.log_lines.extend(reader.lines)
 
 
 def map_file(path: Path) -> bytes | mmap.mmap:
