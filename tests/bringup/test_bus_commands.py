@@ -4,7 +4,6 @@ virtual bus, running on the wall clock."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import pytest
@@ -12,6 +11,7 @@ import pytest
 from firmware_protocol import COMMAND_ID, Command, CommandCode, DriverState, FaultCode, Frame
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.sim.rig import wait_until
 from tools.bringup.host import Host
 
 pytestmark = pytest.mark.wallclock
@@ -146,8 +146,7 @@ def test_estop_then_clear_faults_then_enable_then_disable(bench: Rig) -> None:
     assert enabled.code == 0, enabled.err
     assert json.loads(enabled.out)[0]["state"] == "ENABLED"
     # No TORQUE frames: the watchdog faults it, and disable says so.
-    time.sleep(0.1)
-    assert emulator.drivers[1].fault_code is FaultCode.WATCHDOG
+    assert wait_until(lambda: emulator.drivers[1].fault_code is FaultCode.WATCHDOG)
     refused = rig.run("disable", "1")
     assert refused.code == 1 and "WATCHDOG" in refused.err
 

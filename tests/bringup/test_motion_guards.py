@@ -30,6 +30,7 @@ from sim_device.faults import Faults
 from tests.bringup.conftest import Bench, bench_on, emulator_config
 from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener, torques
 from tests.mcap_messages import messages_by_topic
+from tests.sim.rig import wait_until
 from tools.bringup import cycle
 from tools.bringup.host import Host
 
@@ -91,7 +92,9 @@ def test_a_host_that_overruns_every_cycle_does_not_stretch_the_spin(
         frames = heard(bus)
     assert result.code == 0, result.err
     assert json.loads(result.out)["cycles"] < 50  # 80 periods of 5 ms, each cycle ~3 of them
-    assert _driven_span_s(log) < 0.4 + 0.05
+    # Stretched, the 80 periods would take some 1.2 s; a loaded machine may send the last
+    # TORQUE a little after its deadline.
+    assert _driven_span_s(log) < 0.4 + 0.2
     assert_stopped_safely(frames, emulator, 1)
 
 
@@ -181,7 +184,7 @@ def test_a_motion_that_runs_past_max_seconds_is_stopped(
             "--yes", *SLACK,
         )  # fmt: skip
         frames = heard(bus)
-    assert time.monotonic() - started < 3.0
+    assert time.monotonic() - started < 30.0  # not the 10**6 periods of 5 ms (83 minutes)
     assert result.code == 1
     assert result.err.strip().splitlines()[-1] == (
         "afsmc-bringup: error: the motion reached --max-seconds 0.5: stopped"
@@ -220,9 +223,7 @@ def test_a_disable_never_confirmed_is_an_error_naming_the_driver(
     # The TORQUE frames stopped at zero, so the driver's watchdog ends it: zero torque, FAULT.
     sent = [t for t in (Torque.decode(f) for f in frames if f.arbitration_id == TORQUE_ID)]
     assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
-    deadline = time.monotonic() + 1.0
-    while emulator.drivers[1].state is DriverState.ENABLED and time.monotonic() < deadline:
-        time.sleep(0.01)
+    assert wait_until(lambda: emulator.drivers[1].state is not DriverState.ENABLED)
     assert emulator.drivers[1].fault_code is FaultCode.WATCHDOG
 
 

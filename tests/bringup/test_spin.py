@@ -7,7 +7,7 @@ import json
 import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import pytest
@@ -24,6 +24,7 @@ from firmware_protocol import (
 )
 from sim_device.emulator import RobotEmulator
 from tests.bringup.conftest import Bench
+from tests.sim.rig import wait_until
 
 pytestmark = pytest.mark.wallclock
 
@@ -108,16 +109,30 @@ def test_spin_turns_the_wheel_forward_then_stops_at_zero_torque(bench: Rig) -> N
     assert_stopped_safely(frames, emulator, 1)
 
 
+@contextmanager
+def once_driven(
+    emulator: RobotEmulator, node_id: int, action: Callable[[], None]
+) -> Iterator[None]:
+    """Runs `action` from a thread as soon as the driver applies a torque: mid-motion, however
+    long a loaded machine takes to start the motion."""
+
+    def wait_then_act() -> None:
+        if wait_until(lambda: emulator.drivers[node_id].applied_torque_nm != 0.0):
+            action()
+
+    thread = threading.Thread(target=wait_then_act)
+    thread.start()
+    try:
+        yield
+    finally:
+        thread.join()
+
+
 def test_spin_stops_on_sigint_with_zero_torque_last(bench: Rig) -> None:
     rig, emulator = bench
-    timer = threading.Timer(0.4, os.kill, (os.getpid(), signal.SIGINT))
     with listener(rig.channel) as bus:
-        timer.start()
-        try:
+        with once_driven(emulator, 1, lambda: os.kill(os.getpid(), signal.SIGINT)):
             result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "3", "--yes", *SLACK)
-        finally:
-            timer.cancel()
-            timer.join()
         frames = heard(bus)
     assert result.code == 130
     assert result.err.strip().splitlines()[-1] == "afsmc-bringup: interrupted"
@@ -133,13 +148,9 @@ def test_spin_stops_when_the_driver_faults_mid_run(bench: Rig) -> None:
         with listener(rig.channel) as other:
             other.send(Command(1, CommandCode.EMERGENCY_STOP).encode())
 
-    timer = threading.Timer(0.3, estop)
     with listener(rig.channel) as bus:
-        timer.start()
-        try:
+        with once_driven(emulator, 1, estop):
             result = rig.run("spin", "1", "--torque", "0.02", "--seconds", "2", "--yes", *SLACK)
-        finally:
-            timer.join()
         frames = heard(bus)
     assert result.code == 1
     assert "node 1 left ENABLED: FAULT (EMERGENCY_STOP" in result.err

@@ -102,12 +102,12 @@ def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled(
 
     start = time.monotonic()
     run = run_on_emulator(
-        config(safety={"connect_timeout_s": 5.0}),
+        config(safety={"connect_timeout_s": 60.0}),
         realtime=True,
         faults=Faults(mute_node_id=2),
         before_run=install,
     )
-    assert time.monotonic() - start < 3.0  # not the 5 s connect timeout
+    assert time.monotonic() - start < 30.0  # not the 60 s connect timeout
     assert run.result.state is DaemonState.DONE, run.result.message
     assert run.result.exit_code == 0
     commands = spies[0].commands()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
@@ -193,3 +193,32 @@ def received_for(transport: Transport, duration_s: float) -> list[Message]:
         if frame is not None:
             received.append(decode(frame))
     return received
+
+
+WAIT_S = 5.0
+"""The longest a test waits for a thread of this process to do something (start, answer, count
+a frame): milliseconds on a quiet machine, but a loaded one may not run the thread for a while."""
+
+
+def received_until(
+    transport: Transport, done: Callable[[list[Message]], bool], timeout_s: float = WAIT_S
+) -> list[Message]:
+    """Every frame received until `done(received)` holds or `timeout_s` of wall time passed,
+    decoded."""
+    received: list[Message] = []
+    end_s = time.monotonic() + timeout_s
+    while not done(received) and (left_s := end_s - time.monotonic()) > 0:
+        frame = transport.recv(left_s)
+        if frame is not None:
+            received.append(decode(frame))
+    return received
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float = WAIT_S) -> bool:
+    """Whether `condition()` came to hold within `timeout_s` of wall time (polled)."""
+    end_s = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > end_s:
+            return False
+        time.sleep(0.005)
+    return True

@@ -6,7 +6,7 @@ import os
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import pytest
@@ -18,6 +18,7 @@ from firmware_protocol import (
     DriverState,
     Encoder,
     Heartbeat,
+    Message,
     Sync,
     Torque,
     TruePose,
@@ -33,6 +34,7 @@ from tests.sim.rig import (
     heartbeats,
     received_for,
     received_now,
+    received_until,
     scenario,
 )
 
@@ -96,7 +98,7 @@ def test_a_frame_pipe_carries_a_lockstep_run_like_a_bus() -> None:
 
 def test_a_lockstep_emulator_serves_from_its_own_thread() -> None:
     with virtual_pair() as (host, device), RobotEmulator(device, config(), lockstep=True) as emu:
-        assert len(heartbeats(received_for(host, 0.2))) == 4
+        assert len(heartbeats(received_until(host, lambda got: len(got) >= 4))) == 4
         host.send(Sync(0).encode())
         replies = []
         for _ in range(3):
@@ -129,9 +131,23 @@ def test_an_emulator_thread_on_cpus_the_system_refuses_is_an_error_and_not_left_
             thread = _thread_of(emulator)
             assert thread is not None
             assert os.sched_getaffinity(thread) == {cpu}
-            assert heartbeats(received_for(host, 0.2))
+            assert heartbeats(received_until(host, bool))
         finally:
             emulator.stop()
+
+
+def _heartbeats_from_both(state: DriverState | None = None) -> Callable[[list[Message]], bool]:
+    """A `received_until` condition: a HEARTBEAT from each driver (in `state`, if given)."""
+
+    def done(got: list[Message]) -> bool:
+        heard = {h.node_id for h in heartbeats(got) if state is None or h.state is state}
+        return heard == {LEFT, RIGHT}
+
+    return done
+
+
+def _encoders_from_both(got: list[Message]) -> bool:
+    return {m.node_id for m in got if isinstance(m, Encoder)} == {LEFT, RIGHT}
 
 
 def test_a_real_time_emulator_follows_the_wall_clock() -> None:
@@ -141,32 +157,42 @@ def test_a_real_time_emulator_follows_the_wall_clock() -> None:
         emulator = RobotEmulator(device, emulator_config, lockstep=False)
         started_s = time.monotonic()
         with emulator:
-            received = received_for(host, 0.35)
+            # Timed from the power-on HEARTBEATs: however late a loaded machine starts the
+            # thread, the emulator's time runs from then on.
+            received = received_until(host, _heartbeats_from_both())
+            powered_s = time.monotonic()
+            received += received_for(host, 0.35)
             host.send(Sync(9).encode())
-            received += received_for(host, 0.05)
+            received += received_until(host, _encoders_from_both)
             elapsed_s = time.monotonic() - started_s
+            since_power_on_s = time.monotonic() - powered_s
             x_m = emulator.true_pose[0]
             emulator_s = emulator.time_s
     for node_id in (LEFT, RIGHT):
         periodic = [h for h in heartbeats(received, node_id) if h.state is DriverState.IDLE]
         assert 3 <= len(periodic) <= 5  # at boot, then every 100 ms
-    assert {m.node_id for m in received if isinstance(m, Encoder)} == {LEFT, RIGHT}
-    assert 0.3 < emulator_s <= elapsed_s + 0.01
+    assert _encoders_from_both(received)
+    assert since_power_on_s - 0.1 < emulator_s <= elapsed_s + 0.01
     # x = x0 + a t^2 / 2 with a = 0.5 N / M_v: it moved as far as the time it ran.
     m_v = emulator_config.plant.translational_inertia_kg
     assert x_m - 0.2 == pytest.approx(0.5 / m_v * emulator_s**2 / 2, rel=0.1)
 
 
+BOOT_S = 1.0
+"""The longest BOOT a driver may have: a host late by half of it still sees it booting."""
+
+
 def test_in_real_time_a_driver_stays_in_boot_for_its_boot_duration() -> None:
     with virtual_pair() as (host, device):
-        emulator = RobotEmulator(device, config(boot_duration_s=0.2), lockstep=False)
+        emulator = RobotEmulator(device, config(boot_duration_s=BOOT_S), lockstep=False)
         with emulator:
-            early = received_for(host, 0.05)
+            early = received_until(host, _heartbeats_from_both())  # at power-on
+            early += received_for(host, 0.2)
             host.send(Sync(0).encode())
-            early += received_for(host, 0.05)
-            late = received_for(host, 0.25)
+            early += received_for(host, 0.2)
+            late = received_until(host, _heartbeats_from_both(DriverState.IDLE))
             host.send(Sync(1).encode())
-            late += received_for(host, 0.05)
+            late += received_until(host, _encoders_from_both)
     assert {h.state for h in heartbeats(early)} == {DriverState.BOOT}
     assert not [m for m in early if isinstance(m, Encoder)]  # BOOT does not answer SYNC
     assert [h.state for h in heartbeats(late)][-2:] == [DriverState.IDLE] * 2

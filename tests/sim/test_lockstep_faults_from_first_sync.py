@@ -5,7 +5,6 @@ and its parameter answers. In real time they apply from power-on."""
 from __future__ import annotations
 
 import dataclasses
-import time
 import uuid
 
 import pytest
@@ -14,10 +13,19 @@ from afsmc_hil.config import config_for_scenario
 from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.transport import open_transport
-from firmware_protocol import DriverState, Encoder, Heartbeat, ParamStatus, Sync, decode
+from firmware_protocol import DriverState, Encoder, Heartbeat, ParamStatus, Sync
 from sim_device.emulator import EmulatorCounters, RobotEmulator
 from sim_device.faults import Faults
-from tests.sim.rig import LEFT, RIGHT, config, encoders, heartbeats, lockstep_host
+from tests.sim.rig import (
+    LEFT,
+    RIGHT,
+    config,
+    encoders,
+    heartbeats,
+    lockstep_host,
+    received_now,
+    wait_until,
+)
 
 
 @pytest.mark.parametrize(
@@ -67,14 +75,10 @@ def test_in_real_time_the_frame_faults_apply_from_power_on() -> None:
     emulator = RobotEmulator(device, config(faults=Faults(drop_probability=1.0)), lockstep=False)
     try:
         with emulator:
-            time.sleep(0.1)
-            received = []
-            while (frame := host.recv(0.0)) is not None:
-                received.append(decode(frame))
+            assert wait_until(lambda: emulator.counters.tx_dropped >= 4)  # the boot heartbeats
             host.send(Sync(0).encode())
-            time.sleep(0.05)
-            while (frame := host.recv(0.0)) is not None:
-                received.append(decode(frame))
+            assert wait_until(lambda: emulator.counters.rx_dropped >= 1)
+            received = received_now(host)
         counters = emulator.counters
     finally:
         host.close()
