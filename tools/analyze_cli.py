@@ -26,7 +26,7 @@ from afsmc_hil.cli_support import (
 
 from .analyze import check, compare, export, info, recover, report
 from .analyze.errors import AnalysisError, UnreadableLog
-from .analyze.loading import add_salvage_flag, salvaging
+from .analyze.loading import add_salvage_flag
 
 PROG = "afsmc-analyze"
 
@@ -47,8 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             add_salvage_flag(command)
     args = parser.parse_args(argv)
     try:
-        with salvaging(getattr(args, "salvage", False)):
-            code: int = args.command(args)
+        code: int = args.command(args)
         return code
     except UnreadableLog as exc:
         if args.debug:

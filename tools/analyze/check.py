@@ -111,7 +111,7 @@ def ending(run: RunLog, allow_fault: bool = False) -> list[tuple[bool, str]]:
             + ")"
         )
     if not run.complete:
-        problems.append("complete = no (the log was cut short)")
+        problems.append("complete = no (the log was cut short or damaged)")
     if allow_fault:
         return [(True, f"ok   {p}, allowed by --allow-fault") for p in problems]
     return [(False, f"FAIL {p}") for p in problems]
@@ -140,7 +140,9 @@ def run_command(args: argparse.Namespace) -> int:
             "afsmc-analyze check: give at least one bound, e.g. --max-settle-s 2", file=sys.stderr
         )
         return EXIT_USAGE
-    run = open_for_report(args.run, verify=True)  # a gate reads only what was written
+    run = open_for_report(
+        args.run, verify=True, salvage=args.salvage
+    )  # a gate reads only what was written
     results = ending(run, args.allow_fault) if run.tool is None else []
     try:
         record = figures_of(run)

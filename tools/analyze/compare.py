@@ -63,7 +63,7 @@ def run_command(args: argparse.Namespace) -> int:
         print("afsmc-analyze compare: give at least two run logs", file=sys.stderr)
         return EXIT_USAGE
     out: Path = args.out
-    runs = [open_for_report(p) for p in args.runs]
+    runs = [open_for_report(p, salvage=args.salvage) for p in args.runs]
     records = [figures_of(r) for r in runs]
     try:  # once every log is read: a refused one leaves no directory behind
         out.mkdir(parents=True, exist_ok=True)

@@ -141,7 +141,15 @@ def run_command(args: argparse.Namespace) -> int:
     wanted: dict[str, Collection[str]] | None = (
         None if args.csv is not None else {topic: ("id", "dlc") for topic in topics}
     )
-    run = open_run(args.run, topics=topics, wanted=wanted, exact=True, verify=True, file_order=True)
+    run = open_run(
+        args.run,
+        topics=topics,
+        wanted=wanted,
+        exact=True,
+        verify=True,
+        file_order=True,
+        salvage=args.salvage,
+    )
     if args.csv is not None:
         for path in write_csv(run, args.csv):
             print(f"wrote {path}")

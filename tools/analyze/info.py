@@ -89,6 +89,11 @@ def _describe_tool_log(run: RunLog, tool: str) -> list[str]:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    run = open_run(args.run, topics=(TOPIC_CONTROLLER, TOPIC_LOG), wanted={TOPIC_CONTROLLER: ()})
+    run = open_run(
+        args.run,
+        topics=(TOPIC_CONTROLLER, TOPIC_LOG),
+        wanted={TOPIC_CONTROLLER: ()},
+        salvage=args.salvage,
+    )
     print("\n".join(describe(run)))
     return 0

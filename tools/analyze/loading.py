@@ -4,10 +4,8 @@ damaged file lost."""
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
-from collections.abc import Collection, Iterator
-from contextvars import ContextVar
+from collections.abc import Collection
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -20,23 +18,9 @@ SALVAGE_HELP = (
     "chunk (saying where and how many bytes); without it a damaged log is refused (exit 2)"
 )
 
-# `--salvage` holds for every log one command reads, however deep in the command the log is
-# opened: the command line sets it around the command (`salvaging`).
-_salvage: ContextVar[bool] = ContextVar("salvage", default=False)
-
 
 def add_salvage_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--salvage", action="store_true", help=SALVAGE_HELP)
-
-
-@contextlib.contextmanager
-def salvaging(enabled: bool) -> Iterator[None]:
-    """Logs opened inside read past damage (`enabled`) or refuse it."""
-    token = _salvage.set(enabled)
-    try:
-        yield
-    finally:
-        _salvage.reset(token)
 
 
 def loss_text(loss: Loss) -> str:
@@ -88,10 +72,10 @@ def open_run(
     exact: bool = False,
     verify: bool = False,
     file_order: bool = False,
-    salvage: bool | None = None,
+    salvage: bool = False,
 ) -> RunLog:
     """Read `path` for a command, with a progress bar; what a cut or damaged file lost goes to
-    stderr. `salvage` None: as the command line said (`salvaging`)."""
+    stderr. A damaged file is refused unless `salvage` (the command's `--salvage`)."""
     progress = ProgressBar(f"reading {path.name}")
     try:
         run = read_run_log(
@@ -102,7 +86,7 @@ def open_run(
             verify=verify,
             file_order=file_order,
             progress=progress,
-            salvage=_salvage.get() if salvage is None else salvage,
+            salvage=salvage,
         )
     finally:
         progress.end()  # an error then starts a line of its own, not after the bar

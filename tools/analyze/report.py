@@ -35,8 +35,10 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     p.set_defaults(command=run_command)
 
 
-def open_for_report(path: Path, verify: bool = False) -> RunLog:
-    return open_run(path, topics=REPORT_TOPICS, wanted=dict(REPORT_COLUMNS), verify=verify)
+def open_for_report(path: Path, *, verify: bool = False, salvage: bool = False) -> RunLog:
+    return open_run(
+        path, topics=REPORT_TOPICS, wanted=dict(REPORT_COLUMNS), verify=verify, salvage=salvage
+    )
 
 
 def figures_of(run: RunLog) -> dict[str, Any]:
@@ -108,7 +110,7 @@ def write_report(run: RunLog, out: Path) -> dict[str, Any]:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    run = open_for_report(args.run)
+    run = open_for_report(args.run, salvage=args.salvage)
     record = write_report(run, args.out)
     if args.json:
         print(json.dumps(record))
