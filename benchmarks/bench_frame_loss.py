@@ -208,7 +208,7 @@ def theory(
 ) -> tuple[float, float]:
     """P(FAULT within `cycles`) and the median time in seconds to it, given that it comes."""
     alive = survival(loss, limit, watchdog_periods, cycles)
-    p_fault = 1.0 - float(alive[-1])
+    p_fault = max(0.0, 1.0 - float(alive[-1]))  # not -0.00 from rounding
     if p_fault < MIN_FAULT_PROBABILITY:
         return p_fault, math.nan
     median_k = int(np.searchsorted(1.0 - alive, p_fault / 2.0)) + 1
