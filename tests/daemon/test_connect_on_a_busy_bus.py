@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import can
+import pytest
 
 from afsmc_hil.clock import MonotonicClock
 from afsmc_hil.config import DaemonConfig, config_for_scenario
@@ -36,7 +37,11 @@ from firmware_protocol import (
 )
 from sim_device.emulator import EmulatorConfig, RobotEmulator
 
-BOOT_S = 0.3
+pytestmark = pytest.mark.wallclock
+
+BOOT_S = 1.0
+"""The longest BOOT a driver may have. What the peer sends while the daemon connects must be on
+the bus before the drivers leave BOOT: on a loaded machine its thread may start late."""
 
 
 def config() -> DaemonConfig:
