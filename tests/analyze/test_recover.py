@@ -87,6 +87,7 @@ def _read_with_the_seeking_reader(path: Path) -> dict[str, int]:
     return counts
 
 
+@pytest.mark.wallclock
 def test_the_seeking_reader_fails_on_a_killed_log_and_reads_it_once_recovered(
     killed_log: Path, tmp_path: Path
 ) -> None:
@@ -111,6 +112,7 @@ def test_the_seeking_reader_fails_on_a_killed_log_and_reads_it_once_recovered(
     assert metadata["afsmc.recovered"]["lost"] == line["lost"]
 
 
+@pytest.mark.wallclock
 def test_a_recovered_log_has_the_indexes_an_indexed_reader_seeks_with(
     killed_log: Path, tmp_path: Path
 ) -> None:
@@ -153,6 +155,7 @@ def _figures(path: Path, out: Path) -> dict[str, Any]:
     return {k: record[k] for k in ("metrics", "timing", "frames", "complete", "ended")}
 
 
+@pytest.mark.wallclock
 def test_a_recovered_log_reports_the_figures_of_the_killed_one(
     killed_log: Path, tmp_path: Path
 ) -> None:
@@ -167,6 +170,7 @@ def test_a_recovered_log_reports_the_figures_of_the_killed_one(
     assert f"{out}: recovered by afsmc-analyze recover from a log that was not whole" in err
 
 
+@pytest.mark.wallclock
 def test_recover_in_place_keeps_the_original_and_a_second_run_leaves_the_file_alone(
     killed_log: Path, tmp_path: Path
 ) -> None:
@@ -184,6 +188,7 @@ def test_recover_in_place_keeps_the_original_and_a_second_run_leaves_the_file_al
     assert path.read_bytes() == written
 
 
+@pytest.mark.wallclock
 def test_recover_in_place_refuses_to_overwrite_a_kept_original(
     killed_log: Path, tmp_path: Path
 ) -> None:
