@@ -1,12 +1,16 @@
-"""`afsmc-hil`: the control daemon (`run`) and its lockstep demo (`demo`)."""
+"""`afsmc-hil`: the control daemon (`run`), its lockstep demo (`demo`), `sweep` and `tune`.
+
+A command's module is imported only when that command runs: `run`, on the robot, loads nothing
+of the emulator that the demo and the sweeps drive.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
-from afsmc_hil import demo_cli, run_cli, sweep_cli
 from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.log_sink import LogSinkError
@@ -16,21 +20,53 @@ PROG = "afsmc-hil"
 EXIT_INTERRUPTED = 130
 """The shell's code for a command ended by Ctrl-C (128 + SIGINT)."""
 
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": (
+        "afsmc_hil.demo_cli",
+        "run a scenario in lockstep against the emulated robot and print its metrics",
+    ),
+    "run": ("afsmc_hil.run_cli", "run the control daemon on a CAN bus or serial link"),
+    "sweep": ("afsmc_hil.sweep_cli", "Monte Carlo robustness sweep of full lockstep runs"),
+    "tune": ("afsmc_hil.sweep_cli", "random search over the gains for the best worst case or p95"),
+}
+"""Each command: the module whose `add_parser(commands)` adds its parser, and its line in the
+list of commands."""
+
 Handler = Callable[[argparse.Namespace], int]
+
+
+def _parser(module: str | None) -> argparse.ArgumentParser:
+    """The parser with every command listed and none of their options (`module` None), or with
+    the commands of `module`, imported now, and all their options."""
+    parser = make_parser(PROG, "AFSMC trajectory-tracking daemon for differential-drive robots.")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+    if module is None:
+        for name, (_module, line) in COMMANDS.items():
+            # No `--help` of its own: `COMMAND --help` is for the command's full parser.
+            commands.add_parser(name, help=line, add_help=False)
+    else:
+        importlib.import_module(module).add_parser(commands)
+    return parser
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace | None:
+    """The arguments, parsed by the parser of the command they name; None (with the list of
+    commands on stderr) when they name none."""
+    listing = _parser(None)
+    named, _rest = listing.parse_known_args(argv)
+    if named.command is None:
+        listing.print_help(sys.stderr)
+        return None
+    module, _line = COMMANDS[named.command]
+    return _parser(module).parse_args(argv)
 
 
 @quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = make_parser(PROG, "AFSMC trajectory-tracking daemon for differential-drive robots.")
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
-    demo_cli.add_parser(commands)
-    run_cli.add_parser(commands)
-    sweep_cli.add_parsers(commands)
-    args = parser.parse_args(argv)
-    handler: Handler | None = getattr(args, "handler", None)
-    if handler is None:
-        parser.print_help(sys.stderr)
+    args = _parse(argv)
+    if args is None:
         return EXIT_USAGE
+    handler: Handler = args.handler
     try:
         return handler(args)
     except ConfigError as exc:

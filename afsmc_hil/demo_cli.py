@@ -39,7 +39,6 @@ from afsmc_hil.file_modes import open_to_everyone
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, read_scenario_table, scenario_file
-from sim_device.emulator import RobotEmulator
 
 DEFAULT_SCENARIO = "paper-circle"
 
@@ -62,7 +61,6 @@ def add_parser(commands: Any) -> None:
     """Add the `demo` subcommand to the subparsers `commands`."""
     parser: argparse.ArgumentParser = commands.add_parser(
         "demo",
-        help="run a scenario in lockstep against the emulated robot and print its metrics",
         description="Run a scenario in lockstep (controller and emulated robot in one process, "
         "through encoder counts and odometry) and print its figures of merit, taken on the "
         "true pose.",
@@ -196,7 +194,7 @@ class _SignalStop:
         """The signal received so far, if any."""
         return self._signum
 
-    def attach(self, daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+    def attach(self, daemon: ControlDaemon, _emulator: object) -> None:
         """The run about to start (`run_on_emulator`'s `before_run`)."""
         self._daemon = daemon
         if self._signum is not None:

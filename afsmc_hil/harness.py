@@ -11,18 +11,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import os
-import signal
 import sys
 import threading
-import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
 import can
 
@@ -30,13 +25,14 @@ from afsmc_hil.clock import Clock, LockstepClock, MonotonicClock
 from afsmc_hil.config import DaemonConfig
 from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, RunResult, metrics_from_trace
-from afsmc_hil.log_sink import InlineLogSink, LogSink, LogSinkError, ProcessLogSink
+from afsmc_hil.emulation_params import Faults
+from afsmc_hil.log_sink import LogSink, LogSinkError
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.realtime import has_cpu_affinity
-from afsmc_hil.runlog import LogOptions, RunLogWriter
+from afsmc_hil.run_log_files import open_run_log, run_log_path, summary_metadata
+from afsmc_hil.stop_signals import stop_signals
 from afsmc_hil.transport import CanTransport, Transport
 from sim_device.emulator import EmulatorConfig, RobotEmulator
-from sim_device.faults import Faults
 from sim_device.lockstep import PumpedTransport, frame_pipe
 
 
@@ -49,105 +45,6 @@ class EmulatorRun:
     """None when the run never reached RUNNING."""
     log_path: Path | None
     controller: str
-
-
-def run_log_path(directory: Path, scenario: str, controller: str) -> Path:
-    """A new file name for a run log: UTC start time, scenario and controller."""
-    directory.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    base = f"{stamp}-{scenario}-{controller}"
-    path = directory / f"{base}.mcap"
-    n = 1
-    while path.exists():
-        n += 1
-        path = directory / f"{base}-{n}.mcap"
-    return path
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
-
-
-def open_run_log(
-    config: DaemonConfig,
-    path: Path,
-    *,
-    clock: Clock,
-    controller: str,
-    internal_names: tuple[str, ...],
-    on_emulator: bool,
-    report: Callable[[str], None] | None = None,
-) -> LogSink:
-    """The log sink of a run: a writer process on the wall clock, inline in lockstep.
-    `report` gets a line if the writer process is found gone during the run."""
-    log = config.settings.log
-    options = LogOptions(
-        chunk_size_bytes=log.chunk_size_bytes, flush_interval_s=log.flush_interval_s
-    )
-    # Log times are epoch nanoseconds: the loop's clock plus this offset, fixed at start.
-    epoch_offset_ns = time.time_ns() - clock.now_ns()
-    run_info = {
-        "controller": controller,
-        "scenario": config.scenario.name,
-        "rate_hz": repr(config.rate_hz),
-        "clock": "realtime" if clock.realtime else "lockstep",
-        "on_emulator": "true" if on_emulator else "false",
-        "torque_limit_nm": repr(config.scenario.robot.torque_limit_nm),
-        "settle_band_m": repr(config.scenario.metrics.settle_band_m),
-        "steady_start_s": repr(config.scenario.metrics.steady_start_s),
-        "config_source": config.source,
-    }
-    what = {
-        "epoch_offset_ns": epoch_offset_ns,
-        "run_info": run_info,
-        "config": _jsonable(config.document),
-        "internal_names": internal_names,
-        "options": options,
-    }
-    if clock.realtime:
-        return ProcessLogSink(path, **what, report=report)
-    return InlineLogSink(RunLogWriter(path, **what))
-
-
-def summary_metadata(result: RunResult, metrics: TrackingMetrics | None) -> dict[str, str]:
-    """What the run log's `afsmc.summary` record says about how the run ended."""
-    out = {
-        "state": result.state.value,
-        "cause": result.cause.value if result.cause else "",
-        "message": result.message,
-        "timing": json.dumps(result.timing),
-    }
-    if metrics is not None:
-        out["metrics"] = json.dumps(metrics.as_dict())
-    return out
-
-
-@contextlib.contextmanager
-def stop_signals(daemon: ControlDaemon) -> Iterator[None]:
-    """SIGINT, SIGTERM and SIGHUP start the daemon's safe stop while inside the block.
-
-    SIGHUP is a terminal that went away (a dropped SSH session): its default would end the
-    process with the torque of the last cycle still applied until the drivers' watchdogs trip.
-    A SIGHUP that the process was started ignoring (`nohup`) stays ignored: the run was meant
-    to outlive the terminal.
-    """
-
-    def stop(_signum: int, _frame: object) -> None:
-        daemon.request_stop()
-
-    signals = [signal.SIGINT, signal.SIGTERM]
-    if signal.getsignal(signal.SIGHUP) != signal.SIG_IGN:
-        signals.append(signal.SIGHUP)
-    previous = {s: signal.signal(s, stop) for s in signals}
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 SHARED_SWITCH_INTERVAL_S = 0.0001

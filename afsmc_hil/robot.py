@@ -2,9 +2,9 @@
 
 Pure computation, no I/O, no clock, no globals. Symbols and defaults are those of control.md
 section 1: two wheels of radius R on an axle of length 2L, the chassis centre of mass a distance
-d ahead of the axle midpoint A. The emulator has its own parameter class
-(`sim_device.plant.PlantParams`), so a scenario can give the controller a model that differs from
-the robot it drives.
+d ahead of the axle midpoint A. The emulated robot has its own parameter class
+(`afsmc_hil.emulation_params.PlantParams`), so a scenario can give the controller a model that
+differs from the robot it drives.
 """
 
 from __future__ import annotations

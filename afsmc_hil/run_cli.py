@@ -31,10 +31,11 @@ from afsmc_hil.controllers import make_controller
 from afsmc_hil.daemon import ControlDaemon, metrics_from_trace
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.file_modes import open_to_everyone, under_service_manager
-from afsmc_hil.harness import open_run_log, run_log_path, stop_signals, summary_metadata
 from afsmc_hil.log_sink import LogSink, LogSinkError
+from afsmc_hil.run_log_files import open_run_log, run_log_path, summary_metadata
 from afsmc_hil.scenario import scenario_file
 from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.stop_signals import stop_signals
 from afsmc_hil.transport import open_transport
 
 PROG = "afsmc-hil run"
@@ -43,7 +44,6 @@ PROG = "afsmc-hil run"
 def add_parser(commands: Any) -> None:
     parser: argparse.ArgumentParser = commands.add_parser(
         "run",
-        help="run the control daemon on a CAN bus or serial link",
         description="Connect to both motor drivers, track the configured reference at a "
         "fixed rate and log the run to one MCAP file, until the duration ends or SIGTERM.",
     )

@@ -16,15 +16,12 @@ from importlib import resources
 from pathlib import Path
 
 from afsmc_hil.controllers import ControllerConfig
+from afsmc_hil.emulation_params import Disturbance, Faults, NoiseParams, PlantParams
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.params import SchemaRow, check_params, from_table, param, schema_rows, section
 from afsmc_hil.references import REFERENCES, CircleReference, Reference
 from afsmc_hil.robot import RobotParams
 from afsmc_hil.toml_file import parse_toml, read_toml
-from sim_device.disturbance import Disturbance
-from sim_device.faults import Faults
-from sim_device.plant import PlantParams
-from sim_device.sensors import NoiseParams
 
 LONGEST_DURATION_S = 1e9
 """The longest run a duration may ask for (32 years): a loop counts its cycles as integers; for a

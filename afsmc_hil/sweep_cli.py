@@ -80,16 +80,13 @@ def _executor_options(parser: argparse.ArgumentParser) -> None:
     add_debug_flag(parser)
 
 
-def add_parsers(commands: Any) -> None:
-    sweep: argparse.ArgumentParser = commands.add_parser(
-        "sweep", help="Monte Carlo robustness sweep of full lockstep runs"
-    )
+def add_parser(commands: Any) -> None:
+    """Add the `sweep` and `tune` subcommands to the subparsers `commands`."""
+    sweep: argparse.ArgumentParser = commands.add_parser("sweep")
     _executor_options(sweep)
     sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     sweep.set_defaults(handler=run_sweep_command)
-    tune: argparse.ArgumentParser = commands.add_parser(
-        "tune", help="random search over the gains for the best worst case or p95"
-    )
+    tune: argparse.ArgumentParser = commands.add_parser("tune")
     _executor_options(tune)
     tune.add_argument("--out", type=Path, metavar="FILE", help="write the gains' TOML fragment")
     tune.set_defaults(handler=run_tune_command)

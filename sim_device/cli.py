@@ -45,6 +45,7 @@ from afsmc_hil.cli_support import (
     quiet_on_broken_pipe,
 )
 from afsmc_hil.config import LoopConfig
+from afsmc_hil.emulation_params import NO_NODE, Faults
 from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.file_modes import open_to_everyone
 from afsmc_hil.params import spec_of
@@ -57,7 +58,6 @@ from firmware_protocol import (
     NODE_ID_MIN,
 )
 from sim_device.emulator import CONTROL_PERIOD_MAX_S, EmulatorConfig, RobotEmulator
-from sim_device.faults import NO_NODE, Faults
 from sim_device.flash import FileFlash, FlashError
 from sim_device.pty_link import open_pty_link
 

@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from afsmc_hil.emulation_params import NO_NODE, Disturbance, Faults, NoiseParams, PlantParams
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.params import check_params, param
 from afsmc_hil.scenario import InitialPose
@@ -76,12 +77,11 @@ from firmware_protocol.ids import (
     PARAM_RESPONSE_BASE,
 )
 from firmware_protocol.messages import is_protocol_id
-from sim_device.disturbance import Disturbance
 from sim_device.driver import NEVER_NS, DriverFirmware, DriverHardware, DriverStatus
-from sim_device.faults import NO_NODE, Faults, FrameFaults
+from sim_device.faults import FrameFaults
 from sim_device.flash import FileFlash, Flash, MemoryFlash
-from sim_device.plant import Plant, PlantParams
-from sim_device.sensors import NoiseParams, encoder_counts
+from sim_device.plant import Plant
+from sim_device.sensors import encoder_counts
 
 if TYPE_CHECKING:
     from afsmc_hil.scenario import Scenario

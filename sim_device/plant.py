@@ -21,18 +21,15 @@ from __future__ import annotations
 import cmath
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from afsmc_hil.params import check_params, param
-from sim_device.disturbance import Disturbance, DisturbanceProfile
+from afsmc_hil.emulation_params import Disturbance, DisturbanceProfile, NoiseParams, PlantParams
 from sim_device.sensors import (
     WHEEL_SPEED_RAW_LIMIT,
     WHEEL_SPEED_RESOLUTION_RAD_S,
     EncoderReading,
-    NoiseParams,
 )
 
 _INT32_MIN = -(1 << 31)
@@ -50,62 +47,6 @@ _new_tuple = tuple.__new__
 
 _Terms = tuple[float, tuple[tuple[float, float, float], ...]]
 _Substeps = tuple[float, int, float, float, float, complex]
-
-
-@dataclass(frozen=True)
-class PlantParams:
-    """The emulated robot and its drivers; by default the robot of control.md section 1."""
-
-    wheel_radius_m: float = param(0.033, "m", "wheel radius R", gt=0)
-    half_axle_m: float = param(0.08, "m", "half the axle length L", gt=0)
-    com_offset_m: float = param(
-        0.02, "m", "distance d from A forward to the chassis centre of mass", ge=0
-    )
-    chassis_mass_kg: float = param(1.0, "kg", "chassis mass m_c", gt=0)
-    wheel_mass_kg: float = param(0.05, "kg", "mass m_w of one wheel with its motor rotor", ge=0)
-    chassis_inertia_kg_m2: float = param(0.01, "kg m^2", "chassis inertia I_c about C", gt=0)
-    wheel_inertia_kg_m2: float = param(2.7e-5, "kg m^2", "wheel inertia I_w about its axle", ge=0)
-    wheel_diameter_inertia_kg_m2: float = param(
-        1.4e-5, "kg m^2", "wheel inertia I_m about a diameter", ge=0
-    )
-    torque_limit_nm: float = param(0.5, "N m", "torque limit each driver enforces", gt=0)
-    encoder_cpr: int = param(4096, "counts", "encoder counts per wheel revolution", gt=0)
-    encoder_sign_right: int = param(
-        1, "", "+1 if the right encoder counts up when driving forward", choices=(1, -1)
-    )
-    encoder_sign_left: int = param(
-        1, "", "+1 if the left encoder counts up when driving forward", choices=(1, -1)
-    )
-    encoder_start_counts: int = param(
-        0, "counts", "both counters' reading at t = 0", ge=_INT32_MIN, le=_INT32_MAX
-    )
-    internal_step_s: float = param(
-        0.001, "s", "longest RK4 step, whatever the control period", gt=0, le=0.001
-    )
-
-    def __post_init__(self) -> None:
-        check_params(self)
-
-    @property
-    def translational_inertia_kg(self) -> float:
-        """M_v = m_c + 2 m_w + 2 I_w / R^2."""
-        return (
-            self.chassis_mass_kg
-            + 2.0 * self.wheel_mass_kg
-            + 2.0 * self.wheel_inertia_kg_m2 / self.wheel_radius_m**2
-        )
-
-    @property
-    def rotational_inertia_kg_m2(self) -> float:
-        """M_w = I_c + m_c d^2 + 2 m_w L^2 + 2 I_m + 2 L^2 I_w / R^2."""
-        half_axle = self.half_axle_m
-        return (
-            self.chassis_inertia_kg_m2
-            + self.chassis_mass_kg * self.com_offset_m**2
-            + 2.0 * self.wheel_mass_kg * half_axle**2
-            + 2.0 * self.wheel_diameter_inertia_kg_m2
-            + 2.0 * half_axle**2 * self.wheel_inertia_kg_m2 / self.wheel_radius_m**2
-        )
 
 
 class PlantState(NamedTuple):

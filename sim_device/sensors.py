@@ -10,10 +10,7 @@ Generator the caller seeds, so a noisy run is reproducible.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Final, NamedTuple
-
-from afsmc_hil.params import check_params, param
 
 WHEEL_SPEED_RESOLUTION_RAD_S: Final = 0.001
 """One step of the ENCODER frame's wheel-speed signal."""
@@ -31,21 +28,6 @@ class EncoderReading(NamedTuple):
     counts_left: int
     speed_right_rad_s: float
     speed_left_rad_s: float
-
-
-@dataclass(frozen=True)
-class NoiseParams:
-    """Gaussian measurement noise of the drivers; zero means an ideal sensor."""
-
-    encoder_counts: float = param(
-        0.0, "counts", "standard deviation of the noise on each count reading (rounded)", ge=0
-    )
-    wheel_speed_rad_s: float = param(
-        0.0, "rad/s", "standard deviation of the noise on each reported wheel speed", ge=0
-    )
-
-    def __post_init__(self) -> None:
-        check_params(self)
 
 
 def wrap_int32(counts: int) -> int:

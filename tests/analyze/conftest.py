@@ -15,8 +15,8 @@ import pytest
 
 from afsmc_hil.cli import main as afsmc_hil_main
 from afsmc_hil.config import config_for_scenario
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
-from sim_device.faults import Faults
 from tools.analyze_cli import main as analyze_main
 
 

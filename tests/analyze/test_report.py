@@ -5,8 +5,8 @@ from pathlib import Path
 from typing import Any
 
 from afsmc_hil.config import config_for_scenario
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
-from sim_device.faults import Faults
 from tests.analyze.conftest import Report, analyze
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

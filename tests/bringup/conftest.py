@@ -15,11 +15,10 @@ from pathlib import Path
 
 import pytest
 
+from afsmc_hil.emulation_params import Faults, PlantParams
 from afsmc_hil.scenario import load_scenario
 from afsmc_hil.transport import open_transport
 from sim_device.emulator import EmulatorConfig, RobotEmulator
-from sim_device.faults import Faults
-from sim_device.plant import PlantParams
 from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
 from tools.bringup_cli import main
 

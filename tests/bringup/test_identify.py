@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from afsmc_hil.config import parse_config
+from afsmc_hil.emulation_params import PlantParams
 from sim_device.emulator import RobotEmulator
-from sim_device.plant import PlantParams
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
 from tools.bringup.identification import lagged_impulses
 

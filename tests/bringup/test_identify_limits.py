@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from afsmc_hil.emulation_params import PlantParams
 from firmware_protocol import CommandCode
 from sim_device.emulator import RobotEmulator
-from sim_device.plant import PlantParams
 from tests.bringup.conftest import Bench, emulator_config, running_emulator
 from tests.bringup.test_spin import commands, heard, listener
 

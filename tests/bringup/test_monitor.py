@@ -8,8 +8,8 @@ from unittest.mock import ANY
 
 import pytest
 
+from afsmc_hil.emulation_params import Faults
 from sim_device.emulator import RobotEmulator
-from sim_device.faults import Faults
 from tests.bringup.conftest import Bench, bench_on, emulator_config
 
 pytestmark = pytest.mark.wallclock

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from afsmc_hil.emulation_params import Faults
 from firmware_protocol import (
     COMMAND_ID,
     SYNC_ID,
@@ -26,7 +27,6 @@ from firmware_protocol import (
     Torque,
 )
 from sim_device.emulator import RobotEmulator
-from sim_device.faults import Faults
 from tests.bringup.conftest import Bench, bench_on, emulator_config
 from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener, torques
 from tests.mcap_messages import messages_by_topic

@@ -19,10 +19,11 @@ from afsmc_hil.controllers import (
     TorqueMap,
     make_controller,
 )
+from afsmc_hil.emulation_params import PlantParams
 from afsmc_hil.errors import ConfigError, NonFiniteInputError
 from afsmc_hil.references import CircleReference, ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState
-from sim_device.plant import Plant, PlantParams
+from sim_device.plant import Plant
 
 ROBOT = RobotParams()
 CONFIG = ControllerConfig()

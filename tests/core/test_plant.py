@@ -9,14 +9,19 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from afsmc_hil.emulation_params import (
+    Disturbance,
+    DisturbanceProfile,
+    NoiseParams,
+    PlantParams,
+    Sine,
+)
 from firmware_protocol import SPEED_MAX_RAD_S
-from sim_device.disturbance import Disturbance, DisturbanceProfile, Sine
-from sim_device.plant import Plant, PlantParams
+from sim_device.plant import Plant
 from sim_device.sensors import (
     WHEEL_SPEED_RAW_LIMIT,
     WHEEL_SPEED_RESOLUTION_RAD_S,
     EncoderReading,
-    NoiseParams,
     encoder_counts,
     quantise_wheel_speed,
     wheel_speed_raw,

@@ -10,6 +10,13 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil.controllers import ControllerConfig
+from afsmc_hil.emulation_params import (
+    Disturbance,
+    DisturbanceProfile,
+    NoiseParams,
+    PlantParams,
+    Sine,
+)
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.references import CircleReference, WaypointReference
 from afsmc_hil.robot import RobotParams
@@ -20,9 +27,6 @@ from afsmc_hil.scenario import (
     schema_markdown,
     shipped_scenarios,
 )
-from sim_device.disturbance import Disturbance, DisturbanceProfile, Sine
-from sim_device.plant import PlantParams
-from sim_device.sensors import NoiseParams
 
 SCHEMA_MD = Path(__file__).resolve().parents[2] / "scenarios" / "SCHEMA.md"
 

@@ -18,6 +18,7 @@ import pytest
 
 from afsmc_hil.config import DaemonConfig, config_for_scenario
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.sd_notify import Notifier
@@ -35,7 +36,6 @@ from firmware_protocol import (
     encoder_id,
 )
 from sim_device.emulator import RobotEmulator
-from sim_device.faults import Faults
 from tests.daemon.test_clock_and_realtime import may_use_fifo
 from tests.mcap_messages import messages
 

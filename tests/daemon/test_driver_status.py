@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
 from firmware_protocol import (
     TORQUE_ID,
@@ -18,7 +19,6 @@ from firmware_protocol import (
     decode,
 )
 from sim_device.emulator import RobotEmulator
-from sim_device.faults import Faults
 from tests.daemon.test_daemon_on_emulator import BusSpy, assert_stopped_safely, config
 
 

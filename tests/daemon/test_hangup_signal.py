@@ -6,12 +6,10 @@ from __future__ import annotations
 import os
 import signal
 from collections.abc import Iterator
-from typing import cast
 
 import pytest
 
-from afsmc_hil.daemon import ControlDaemon
-from afsmc_hil.harness import stop_signals
+from afsmc_hil.stop_signals import stop_signals
 
 
 class _Daemon:
@@ -32,7 +30,7 @@ def hangup_disposition() -> Iterator[None]:
 
 def _hang_up_inside_stop_signals() -> _Daemon:
     daemon = _Daemon()
-    with stop_signals(cast(ControlDaemon, daemon)):
+    with stop_signals(daemon):
         os.kill(os.getpid(), signal.SIGHUP)
         signal.getsignal(signal.SIGHUP)  # a Python handler has run by the next call
     return daemon

@@ -10,9 +10,9 @@ import logging
 import pytest
 
 from afsmc_hil.config import config_for_scenario
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.harness import run_on_emulator
-from sim_device.faults import Faults
 from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
 
 

@@ -4,10 +4,10 @@ watchdog timeout): the run ends in FAULT rather than enabling it as it came up."
 from __future__ import annotations
 
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
 from firmware_protocol import CommandCode, DriverState
 from sim_device.emulator import RobotEmulator
-from sim_device.faults import Faults
 from tests.daemon.test_daemon_on_emulator import assert_stopped_safely, config
 from tests.daemon.test_safe_stop import _Spy
 

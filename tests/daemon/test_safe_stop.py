@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
 from firmware_protocol import (
     SYNC_ID,
@@ -25,7 +26,6 @@ from firmware_protocol import (
     decode,
 )
 from sim_device.emulator import RobotEmulator
-from sim_device.faults import Faults
 from tests.daemon.test_daemon_on_emulator import BusSpy, assert_stopped_safely, config
 
 

@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.scenario import Scenario, load_scenario
 from afsmc_hil.transport import CanTransport, Transport, open_transport
 from firmware_protocol import (
@@ -31,7 +32,6 @@ from firmware_protocol import (
     write_request,
 )
 from sim_device.emulator import EmulatorConfig, RobotEmulator
-from sim_device.faults import Faults
 
 LEFT, RIGHT = 1, 2
 """The default node ids of the left and right drivers."""

@@ -11,6 +11,7 @@ from contextlib import contextmanager
 
 import pytest
 
+from afsmc_hil.emulation_params import Disturbance, DisturbanceProfile
 from afsmc_hil.transport import CanTransport, open_transport
 from firmware_protocol import (
     Command,
@@ -24,7 +25,6 @@ from firmware_protocol import (
     TruePose,
     decode,
 )
-from sim_device.disturbance import Disturbance, DisturbanceProfile
 from sim_device.emulator import EmulatorConfig, RobotEmulator
 from sim_device.lockstep import PumpedTransport, frame_pipe
 from tests.sim.rig import (

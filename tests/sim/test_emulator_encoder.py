@@ -8,13 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from afsmc_hil.emulation_params import Disturbance, DisturbanceProfile, NoiseParams
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.scenario import InitialPose
 from firmware_protocol import CommandCode, EncoderStatus, position_delta_counts
 from firmware_protocol.messages import HEADING_SCALE_RAD, POSE_SCALE_M
-from sim_device.disturbance import Disturbance, DisturbanceProfile
 from sim_device.plant import Plant
-from sim_device.sensors import NoiseParams
 from tests.sim.rig import LEFT, RIGHT, config, encoders, lockstep_host, scenario, true_poses
 
 # Rolling backwards and turning under a constant disturbance, without any torque.

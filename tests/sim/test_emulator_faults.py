@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from afsmc_hil.emulation_params import Faults, NoiseParams
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.scenario import load_scenario
 from afsmc_hil.transport import open_transport
@@ -28,8 +29,6 @@ from firmware_protocol import (
     read_request,
 )
 from sim_device.emulator import EmulatorConfig, RobotEmulator
-from sim_device.faults import Faults
-from sim_device.sensors import NoiseParams
 from tests.sim.rig import (
     LEFT,
     RIGHT,

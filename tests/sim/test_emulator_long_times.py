@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.errors import ConfigError
 from firmware_protocol import DriverState
 from sim_device.emulator import EmulatorConfig
-from sim_device.faults import Faults
 from tests.sim.rig import LEFT, RIGHT, config, encoders, heartbeats, lockstep_host, scenario
 
 

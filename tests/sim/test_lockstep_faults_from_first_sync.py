@@ -11,11 +11,11 @@ import pytest
 
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.daemon import DaemonState
+from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.transport import open_transport
 from firmware_protocol import DriverState, Encoder, Heartbeat, ParamStatus, Sync
 from sim_device.emulator import EmulatorCounters, RobotEmulator
-from sim_device.faults import Faults
 from tests.sim.rig import (
     LEFT,
     RIGHT,
