@@ -264,6 +264,28 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class DrivesConfig:
+    """The wheel drives: which protocol they speak (`afsmc_hil.drives`)."""
+
+    protocol: str = param(
+        "afsmc",
+        "",
+        "the drives' protocol: afsmc (this project's, firmware_protocol/PROTOCOL.md), or a "
+        "plugin's (docs/plugins.md)",
+    )
+
+    def __post_init__(self) -> None:
+        check_params(self)
+        from afsmc_hil.drives import protocol_names  # here: the drives import this module
+
+        names = protocol_names()
+        if self.protocol not in names:
+            raise ConfigError(
+                f"protocol: expected one of {', '.join(names)}, got {self.protocol!r}"
+            )
+
+
+@dataclass(frozen=True)
 class DaemonSettings:
     """The daemon's own tables of a config file."""
 
@@ -274,6 +296,7 @@ class DaemonSettings:
         "from this file's folder), to build on; empty: this file alone",
     )
     bus: BusConfig = field(default_factory=BusConfig, metadata=section("the bus"))
+    drives: DrivesConfig = field(default_factory=DrivesConfig, metadata=section("the drives"))
     loop: LoopConfig = field(default_factory=LoopConfig, metadata=section("the loop"))
     safety: SafetyConfig = field(default_factory=SafetyConfig, metadata=section("safety"))
     log: LogConfig = field(default_factory=LogConfig, metadata=section("the run log"))

@@ -47,6 +47,7 @@ import numpy as np
 
 from afsmc_hil.config import DaemonConfig, parse_config
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.drives.afsmc import AfsmcDrives
 from afsmc_hil.errors import AfsmcHilError
 from afsmc_hil.harness import run_on_emulator
 from sim_device.emulator import RobotEmulator
@@ -115,15 +116,17 @@ def run_one(task: Task) -> Outcome:
     daemon: ControlDaemon = seen["daemon"]
     emulator: RobotEmulator = seen["emulator"]
     drivers = emulator.drivers
+    drives = daemon.drives
+    assert isinstance(drives, AfsmcDrives)
     return Outcome(
         task,
         run.result.cause if run.result.state is DaemonState.FAULT else None,
         int(run.result.timing["cycles"]) / config.rate_hz,
         emulator.counters.syncs,
-        (daemon.left.misses, daemon.right.misses),
+        (drives.left.misses, drives.right.misses),
         (
-            drivers[daemon.left.node_id].torque_e2e.accepted,
-            drivers[daemon.right.node_id].torque_e2e.accepted,
+            drivers[drives.left.node_id].torque_e2e.accepted,
+            drivers[drives.right.node_id].torque_e2e.accepted,
         ),
     )
 

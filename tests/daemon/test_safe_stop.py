@@ -12,6 +12,7 @@ import pytest
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.phases import CycleTimes
 from firmware_protocol import (
     SYNC_ID,
     TORQUE_ID,
@@ -133,14 +134,14 @@ def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_a
 ) -> None:
     """A driver takes a TORQUE only with the last SYNC's counter and never the same counter
     twice: after this cycle's TORQUE, the fault's zero TORQUE needs a SYNC of its own."""
-    original = ControlDaemon._record_cycle
+    original = ControlDaemon.record_cycle
 
-    def failing(self: ControlDaemon, k: int, *args: Any) -> None:
-        if k == 300:
+    def failing(self: ControlDaemon, times: CycleTimes, *args: Any) -> None:
+        if times.cycle == 300:
             raise RuntimeError("a bug after the TORQUE of cycle 300")
-        original(self, k, *args)
+        original(self, times, *args)
 
-    monkeypatch.setattr(ControlDaemon, "_record_cycle", failing)
+    monkeypatch.setattr(ControlDaemon, "record_cycle", failing)
     run, spy = _run(config(), swallow_disable=True)  # as if the drivers missed the DISABLE
     assert run.result.cause is FaultCause.INTERNAL
     cycles = [decode(f) for f in spy.sent if f.arbitration_id in (SYNC_ID, TORQUE_ID)]
@@ -157,14 +158,14 @@ def test_a_fault_after_the_cycles_torque_went_out_sends_a_zero_torque_a_driver_a
 
 def _fail_at_cycle(monkeypatch: pytest.MonkeyPatch, cycle: int) -> None:
     """An internal error in the loop after the TORQUE of `cycle`."""
-    original = ControlDaemon._record_cycle
+    original = ControlDaemon.record_cycle
 
-    def failing(self: ControlDaemon, k: int, *args: Any) -> None:
-        if k == cycle:
+    def failing(self: ControlDaemon, times: CycleTimes, *args: Any) -> None:
+        if times.cycle == cycle:
             raise RuntimeError(f"a bug after the TORQUE of cycle {cycle}")
-        original(self, k, *args)
+        original(self, times, *args)
 
-    monkeypatch.setattr(ControlDaemon, "_record_cycle", failing)
+    monkeypatch.setattr(ControlDaemon, "record_cycle", failing)
 
 
 def test_a_disable_lost_at_a_fault_is_sent_again_and_both_drivers_end_disabled(
