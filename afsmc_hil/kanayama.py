@@ -22,10 +22,6 @@ from afsmc_hil.params import check_params, param
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState
 
-# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
-# typing.NamedTuple and costs a third as much, which matters at every control step.
-_new = tuple.__new__
-
 if TYPE_CHECKING:
     from afsmc_hil.controllers import ControllerConfig
 
@@ -108,5 +104,5 @@ class KanayamaController(Controller):
         tau_right, tau_left, saturated = self._torque.torques(
             dv_c + k4 * (v_c - v), dw_c + k4 * (w_c - w), v, w
         )
-        internals = _new(KanayamaInternals, (x_e, y_e, theta_e, v_c, w_c))
-        return _new(ControlOutput, (tau_right, tau_left, saturated, internals))
+        internals = KanayamaInternals(x_e, y_e, theta_e, v_c, w_c)
+        return ControlOutput(tau_right, tau_left, saturated, internals)

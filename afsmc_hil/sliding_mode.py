@@ -25,10 +25,6 @@ from afsmc_hil.params import check_params, param
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState
 
-# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
-# typing.NamedTuple and costs a third as much, which matters at every control step.
-_new = tuple.__new__
-
 
 @dataclass(frozen=True)
 class SlidingModeGains:
@@ -141,7 +137,4 @@ class SlidingModeController(Controller):
         dw = (c * q_y - s * q_x) / b
         tau_right, tau_left, saturated = self._torque.torques(dv, dw, v, w)
         internals = (e_x, e_y, de_x, de_y, s_x, s_y, gain_x, gain_y, fuzzy_x, fuzzy_y)
-        return _new(
-            ControlOutput,
-            (tau_right, tau_left, saturated, _new(SlidingModeInternals, internals)),
-        )
+        return ControlOutput(tau_right, tau_left, saturated, SlidingModeInternals(*internals))
