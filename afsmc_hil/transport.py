@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import queue
 import select
 import threading
 import time
@@ -19,8 +18,8 @@ from collections import deque
 from typing import Any, Protocol
 
 import can
-from can.interfaces.virtual import VirtualBus
 
+from afsmc_hil import virtual_bus_fast_path
 from firmware_protocol import Frame, SerialDecoder, encode_serial
 
 
@@ -59,52 +58,6 @@ def _wait_limit(timeout_s: float) -> float | None:
     return 0.0
 
 
-_new_message = object.__new__
-_new_tuple = tuple.__new__
-
-
-class _FrameMessage(can.Message):
-    """The `can.Message` of a protocol frame: a classic data frame with an 11-bit identifier,
-    built without `Message.__init__`'s conversions, with the frame's immutable `bytes` as data.
-
-    Immutable data makes a copy of the message a shallow one: python-can's `virtual` interface
-    deep-copies every message it delivers, once per receiver, and a full deep copy costs more
-    than everything else a frame goes through on that bus. The kind of frame is fixed; what a
-    bus sets on a copy (time stamp, channel, direction) is copied.
-    """
-
-    __slots__ = ()
-
-    @classmethod
-    def of(
-        cls,
-        arbitration_id: int,
-        data: bytes,
-        timestamp: float = 0.0,
-        channel: Any = None,
-        is_rx: bool = False,
-    ) -> _FrameMessage:
-        message = _new_message(cls)
-        message.timestamp = timestamp
-        message.arbitration_id = arbitration_id
-        message.data = data  # type: ignore[assignment]  # bytes, not bytearray: see above
-        message.dlc = len(data)
-        message.channel = channel
-        message.is_rx = is_rx
-        message.is_extended_id = message.is_remote_frame = message.is_error_frame = False
-        message.is_fd = message.bitrate_switch = message.error_state_indicator = False
-        return message
-
-    def __deepcopy__(self, memo: dict[int, Any] | None) -> _FrameMessage:
-        return self.__copy__()
-
-    def __copy__(self) -> _FrameMessage:
-        # bytes() of bytes is the same object: no copy, unless the data was made mutable.
-        return _FrameMessage.of(
-            self.arbitration_id, bytes(self.data), self.timestamp, self.channel, self.is_rx
-        )
-
-
 def _plain_message(arbitration_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
 
@@ -114,64 +67,55 @@ _HOST_CLOCK_STAMPS = frozenset({"VirtualBus", "SocketcanBus"})
 
 
 class CanTransport:
-    """A python-can bus carrying classic CAN frames with 11-bit identifiers."""
+    """A python-can bus carrying classic CAN frames with 11-bit identifiers.
 
-    def __init__(self, bus: can.BusABC, *, owns_bus: bool = True) -> None:
+    On python-can's virtual bus the frames take `virtual_bus_fast_path` where it applies (and
+    `fast_path` is not False); everywhere else the bus's public `send` and `recv`.
+    """
+
+    def __init__(self, bus: can.BusABC, *, owns_bus: bool = True, fast_path: bool = True) -> None:
         self.bus = bus
         self._owns_bus = owns_bus
         self._closed = False
         self.rejected = 0
-        # On python-can's virtual bus (in-process, where the copies are made) a frame goes out
-        # as a _FrameMessage; other interfaces get a plain Message, whose data some of them
-        # write to (gs_usb pads it, ixxat maps it into a ctypes buffer).
-        virtual = isinstance(bus, VirtualBus)
-        self._message = _FrameMessage.of if virtual else _plain_message
-        # On the virtual bus a frame is handed to each receiver's queue and taken from this
-        # bus's own, as VirtualBus.send and recv do, without their per-frame generic work (a
-        # deep copy through copy.deepcopy, BusABC.recv's filter and logging steps), which
-        # costs more than the rest of what a frame goes through. Taken only where that work
-        # has nothing to do: no receive filters, receive time stamps of the send.
-        self._virtual: VirtualBus | None = None
-        if (
-            isinstance(bus, VirtualBus)
-            and type(getattr(bus, "queue", None)) is queue.Queue
-            and isinstance(getattr(bus.queue, "queue", None), deque)
-            and isinstance(getattr(bus, "channel", None), list)
-            and isinstance(getattr(bus, "_open", None), bool)
-            and not getattr(bus, "preserve_timestamps", True)
-            and not bus.filters
-        ):
-            self._virtual = bus
+        # A plain Message on the public path: some interfaces write to its data (gs_usb pads
+        # it, ixxat maps it into a ctypes buffer).
+        self._fast = virtual_bus_fast_path.fast_path(bus) if fast_path else None
+        self._receive = bus.recv if self._fast is None else self._fast.recv
         # python-can's virtual bus stamps a frame with time.time() when it is sent, SocketCAN
         # with the kernel's clock when it arrives; other interfaces may count from anywhere.
         self._host_stamps = type(bus).__name__ in _HOST_CLOCK_STAMPS
         self.rx_timestamp_s: float | None = None
         """When the last frame received arrived, on `time.time()`'s clock; None if unknown."""
 
+    @property
+    def on_fast_path(self) -> bool:
+        """Whether frames take `virtual_bus_fast_path` rather than the bus's public API."""
+        return self._fast is not None
+
     def send(self, frame: Frame) -> None:
-        if self._virtual is not None:
-            self._send_virtual(self._virtual, frame)
-            return
         try:
-            self.bus.send(self._message(*frame))
+            if self._fast is not None:
+                self._fast.send(*frame)
+            else:
+                self.bus.send(_plain_message(*frame))
         except Exception as exc:  # CanError, OSError, or an interface's own error
             raise TransportError(
                 f"cannot send {frame!r} on {self.bus.channel_info}: {exc}"
             ) from exc
 
     def recv(self, timeout_s: float | None) -> Frame | None:
-        virtual = self._virtual
-        if self._closed or (virtual is not None and not virtual._open):
+        if self._closed:
             raise TransportError(f"receive on {self.bus.channel_info}: the bus is closed")
         if timeout_s is not None and not 0 < timeout_s <= _LONGEST_WAIT_S:
             timeout_s = _wait_limit(timeout_s)
-        if timeout_s == 0 and virtual is not None and not virtual.queue.queue:
-            return None  # no lock taken, no exception raised and caught, when it is empty
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        # A poll (0) has no deadline to keep: it stays a poll after a skipped frame.
+        deadline = time.monotonic() + timeout_s if timeout_s else None
         while True:
-            message = (
-                self._take(timeout_s) if virtual is None else _take_virtual(virtual, timeout_s)
-            )
+            try:
+                message = self._receive(timeout_s)
+            except (can.CanError, OSError) as exc:
+                raise TransportError(f"receive failed on {self.bus.channel_info}: {exc}") from exc
             if message is None:
                 return None
             if (
@@ -186,74 +130,12 @@ class CanTransport:
                 continue
             if self._host_stamps:
                 self.rx_timestamp_s = message.timestamp
-            return _new_tuple(Frame, (message.arbitration_id, bytes(message.data)))
-
-    def _take(self, timeout_s: float | None) -> can.Message | None:
-        try:
-            return self.bus.recv(timeout_s)
-        except (can.CanError, OSError) as exc:
-            raise TransportError(f"receive failed on {self.bus.channel_info}: {exc}") from exc
+            return Frame(message.arbitration_id, bytes(message.data))
 
     def close(self) -> None:
         self._closed = True
         if self._owns_bus:
             self.bus.shutdown()
-
-    @staticmethod
-    def _send_virtual(bus: VirtualBus, frame: Frame) -> None:
-        """VirtualBus.send without its deep copy: a message for each receiver, in its queue."""
-        if not bus._open:
-            raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: the bus is closed")
-        arbitration_id, data = frame
-        timestamp = time.time()
-        own, channel, echo = bus.queue, bus.channel_id, bus.receive_own_messages
-        for receiver in tuple(bus.channel):  # a bus opened or shut meanwhile changes the list
-            if receiver is own and not echo:
-                continue
-            message = _FrameMessage.of(
-                arbitration_id, data, timestamp, channel, receiver is not own
-            )
-            if receiver.maxsize <= 0:
-                _put_unbounded(receiver, message)
-                continue
-            try:
-                receiver.put(message)
-            except Exception as exc:  # a receiver's bounded queue that stays full
-                raise TransportError(f"cannot send {frame!r} on {bus.channel_info}: {exc}") from exc
-
-
-# python-can's virtual bus keeps each receiver's messages in a queue.Queue, unbounded unless
-# made with rx_queue_size. For an unbounded one these two do what its put and get_nowait do
-# (the same lock, deque and wake-up of a waiting get) in a third of their time: those go
-# through Condition objects written in Python, and get wakes the senders a full queue holds
-# up, which an unbounded one never has.
-
-
-def _put_unbounded(inbox: queue.Queue[can.Message], message: can.Message) -> None:
-    with inbox.mutex:
-        inbox.queue.append(message)
-        inbox.unfinished_tasks += 1
-        inbox.not_empty.notify()
-
-
-def _take_virtual(bus: VirtualBus, timeout_s: float | None) -> can.Message | None:
-    """VirtualBus.recv without BusABC.recv's generic steps: the next message of its queue."""
-    inbox = bus.queue
-    if inbox.maxsize <= 0:
-        waiting = inbox.queue
-        if waiting:
-            with inbox.mutex:
-                if waiting:
-                    message: can.Message = waiting.popleft()
-                    return message
-        if timeout_s == 0:
-            return None
-    try:
-        if timeout_s == 0:
-            return inbox.get_nowait()
-        return inbox.get(timeout=timeout_s)
-    except queue.Empty:
-        return None
 
 
 _READ_SIZE = 4096
