@@ -9,13 +9,13 @@ daemon's `true_pose` sink.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
 from afsmc_hil.config import DRIVER_HEARTBEAT_PERIOD_MS
+from afsmc_hil.drives.afsmc_stop import SafeStop, StopOutcome
 from afsmc_hil.drives.interface import DriveContext, WheelSample
 from afsmc_hil.run_faults import DaemonFault, FaultCause, StopRequested
 from afsmc_hil.runlog import CanRecord, LogLevel
@@ -431,96 +431,60 @@ class AfsmcDrives:
     # ------------------------------------------------------------------ the fault stop
 
     def fault_stop(self, announce: Callable[[], None]) -> None:
-        """DISABLE first: it stops the power stage at once. The zero TORQUE is for a driver
-        that missed the DISABLE; a driver accepts it only with the counter of the last SYNC
-        and not twice, so if this cycle's TORQUE has gone already a new SYNC comes first.
-        `announce` (the run's FAULT) once those went out. One lost frame must not leave a
-        driver enabled on its last torque: DISABLE, SYNC and zero TORQUE go again every period
-        until each driver that may be enabled answers with a HEARTBEAT that is not ENABLED,
-        for at most `safety.stop_timeout_s`. Never raises.
+        """The safe stop of `afsmc_stop`: DISABLE, a SYNC if this cycle's TORQUE has gone
+        already, zero TORQUE; `announce` (the run's FAULT) once those went out; then the same
+        again every period until each driver that may be enabled answers with a HEARTBEAT that
+        is not ENABLED, for at most `safety.stop_timeout_s`. Never raises.
 
         After a refusal for another controller, before anything of this run went out, nothing
         is sent: a DISABLE would stop that controller's drivers."""
         if self._stand_clear:
             announce()
             return
+        context = self.context
+        safety = context.config.settings.safety
+        stop = SafeStop(
+            clock=context.clock,
+            period_ns=round(1e9 / context.config.rate_hz),
+            timeout_s=safety.stop_timeout_s,
+            send=self._send,
+            disable=self.disable,
+        )
         # Before ENABLE only a driver an earlier run left enabled can be; after it, either.
         at_risk = [d for d in self.drivers if self._enable_sent or d.state is DriverState.ENABLED]
         heartbeats_before = [d.heartbeats for d in at_risk]
-        counter = self._cycle
-        if self._torque_cycle == counter:
-            counter += 1
-        bus_ok = self._send_fault_stop(counter, with_sync=counter != self._cycle)
+        bus_ok = stop.begin(self._cycle, torque_sent=self._torque_cycle == self._cycle)
         announce()
-        if bus_ok and at_risk:
-            self._confirm_disabled(at_risk, heartbeats_before, counter)
+        if not (bus_ok and at_risk):
+            return
 
-    def _send_fault_stop(self, counter: int, *, with_sync: bool) -> bool:
-        """DISABLE, the SYNC of `counter` if asked, zero TORQUE; False if the bus refused any."""
-        frames = [Command(BROADCAST_NODE_ID, CommandCode.DISABLE).encode()]
-        if with_sync:
-            frames.append(Sync(counter & 0xFF).encode())
-        frames.append(Torque(counter & 0x0F, 0.0, 0.0).encode())
-        sent_all = True
-        for frame in frames:
-            try:
-                self._send(frame)
-            except Exception:  # the bus is gone: the drivers' watchdogs stop the motors
-                sent_all = False
-        return sent_all
-
-    def _confirm_disabled(
-        self, drivers: list[DriverLink], heartbeats_before: list[int], counter: int
-    ) -> None:
-        """A bus that refuses a frame or fails to receive ends it at once; so does, in
-        lockstep, a peer that answers nothing within the bound (nothing arrives there that
-        has not arrived by now)."""
-        context = self.context
-        safety = context.config.settings.safety
-        period = round(1e9 / context.config.rate_hz)
-        attempts = max(1, math.ceil(safety.stop_timeout_s * 1e9 / period))
-        wall_end = time.monotonic() + safety.stop_timeout_s
+        def unconfirmed() -> list[DriverLink]:
+            return [
+                d
+                for d, before in zip(at_risk, heartbeats_before, strict=True)
+                if not (d.heartbeats > before and d.state is not DriverState.ENABLED)
+            ]
 
         def confirmed() -> bool:
-            return all(
-                d.heartbeats > before and d.state is not DriverState.ENABLED
-                for d, before in zip(drivers, heartbeats_before, strict=True)
-            )
+            return not unconfirmed()
 
-        clock = context.clock
-        start_ns = clock.now_ns()
-        try:
-            for attempt in range(1, attempts + 1):
-                due_ns = start_ns + attempt * period
-                if not self._listen_for_confirmation(due_ns, wall_end, confirmed):
-                    break
-                if confirmed():
-                    return
-                if attempt == attempts or time.monotonic() > wall_end:
-                    break
-                if context.receiving.silence_is_final:
-                    clock.sleep_until(due_ns)
-                counter += 1
-                if not self._send_fault_stop(counter, with_sync=True):
-                    return
-        except Exception:  # a receive failed: the bus is gone, the drivers' watchdogs act
-            return
-        names = ", ".join(
-            d.name
-            for d, before in zip(drivers, heartbeats_before, strict=True)
-            if not (d.heartbeats > before and d.state is not DriverState.ENABLED)
-        )
-        context.warn(
-            f"no HEARTBEAT from {names} said it left ENABLED within {safety.stop_timeout_s} s "
-            "of the fault's DISABLE and zero TORQUE; a driver's own watchdog drops its torque "
-            f"{safety.driver_watchdog_ms} ms after the last TORQUE it accepted"
-        )
+        def listen(due_ns: int, wall_end: float) -> bool:
+            return self._listen_for_confirmation(due_ns, wall_end, confirmed)
+
+        if stop.confirm(confirmed, listen) is StopOutcome.UNCONFIRMED:
+            context.warn(
+                f"no HEARTBEAT from {', '.join(d.name for d in unconfirmed())} said it left "
+                f"ENABLED within {safety.stop_timeout_s} s of the fault's DISABLE and zero "
+                "TORQUE; a driver's own watchdog drops its torque "
+                f"{safety.driver_watchdog_ms} ms after the last TORQUE it accepted"
+            )
 
     def _listen_for_confirmation(
         self, due_ns: int, wall_end: float, confirmed: Callable[[], bool]
     ) -> bool:
         """Handle frames up to one attempt's due time; False when, in lockstep, the peer
-        answered nothing (there is no point in asking again)."""
+        answered nothing within the bound (there is no point in asking again: nothing arrives
+        there that has not arrived by now)."""
         context = self.context
         clock, transport = context.clock, context.transport
         if not context.receiving.silence_is_final:
