@@ -1,14 +1,15 @@
 """`afsmc-hil demo`: the daemon against the emulator on an in-process CAN bus; its metrics.
 
-    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller afsmc|smc|kanayama] [--json]
+    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller NAME] [--json]
                    [--compare] [--realtime] [--duration S] [--log-dir DIR]
 
 The scenario is a shipped name (`paper-circle`, the default) or the path of a TOML file;
-`--controller` overrides the scenario's `controller.type`; a scenario file that every user can
-change is a warning (the demo moves no robot). The daemon and the emulator exchange only CAN
-frames on python-can's virtual bus, lockstep unless `--realtime`, and each run writes one MCAP
-log to `--log-dir`. `--json` prints one JSON object `{"scenario", "controller",
-"metrics", "timing", "log"}`; with `--compare`, every controller runs and the text output is one
+`--controller` overrides the scenario's `controller.type` (a built-in or an installed plugin's
+name: docs/plugins.md); a scenario file that every user can change is a warning (the demo moves
+no robot). The daemon and the emulator exchange only CAN frames on python-can's virtual bus,
+lockstep unless `--realtime`, and each run writes one MCAP log to `--log-dir`. `--json` prints
+one JSON object `{"scenario", "controller", "metrics", "timing", "log"}`; with `--compare`,
+every controller runs (the built-ins, then installed plugins) and the text output is one
 table with a column per controller (with `--json`, one object per line, each as its run ends).
 
 A run that ends in FAULT stops the demo, exit 1, with one line on stderr; with `--json` it is a
@@ -73,12 +74,15 @@ def add_parser(commands: Any) -> None:
     )
     parser.add_argument(
         "--controller",
-        choices=tuple(CONTROLLERS),
-        help="the controller to run (default: the scenario's controller.type, afsmc)",
+        metavar="NAME",
+        help="the controller to run: afsmc, smc, kanayama or an installed plugin's "
+        "(default: the scenario's controller.type, afsmc)",
     )
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument(
-        "--compare", action="store_true", help="run every controller and show them side by side"
+        "--compare",
+        action="store_true",
+        help="run every controller (installed plugins too) and show them side by side",
     )
     parser.add_argument(
         "--realtime",
@@ -113,6 +117,11 @@ def run(args: argparse.Namespace) -> int:
                 f"{LONGEST_DURATION_S:g}, got {args.duration}"
             )
         loop["duration_s"] = args.duration
+    if args.controller is not None and args.controller not in CONTROLLERS:
+        raise ConfigError(
+            f"--controller: unknown controller {args.controller!r}; expected one of: "
+            f"{CONTROLLERS.choices_text(str)}"
+        )
     try:
         read_scenario_table(args.scenario)
     except ScenarioError as exc:

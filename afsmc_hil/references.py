@@ -1,6 +1,8 @@
 """Reference trajectories: pose, velocities and accelerations of the axle point A at time t.
 
-Pure computation, no I/O, no clock, no globals. Every reference is analytic (control.md 3): the
+Pure computation, no I/O, no clock, no globals, except that `REFERENCES` also holds the
+references other distributions install (`afsmc_hil.plugins`: reading their metadata and
+importing them is done there, on first use). Every reference is analytic (control.md 3): the
 velocities and accelerations are derivatives worked out by hand, never numerical differences,
 because the controllers feed them forward. Each reference is a frozen dataclass whose fields are
 its scenario parameters; `REFERENCES` maps the scenario's `reference.type` to the class.
@@ -15,12 +17,13 @@ import bisect
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.params import check_params, param, required
+from afsmc_hil.plugins import REFERENCE_GROUP, PluginRegistry, parameter_class_problem
 
 # Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
 # typing.NamedTuple and costs a third as much, which matters at every control step.
@@ -359,8 +362,21 @@ def _spline_coefficients(knots_s: np.ndarray, values: np.ndarray, *, periodic: b
     return np.column_stack([c0, c1, c2, c3])
 
 
-REFERENCES: dict[str, type[Reference]] = {
-    cls.name: cls
-    for cls in (CircleReference, LineReference, FigureEightReference, WaypointReference)
-}
-"""The reference classes by the name a scenario's `reference.type` uses."""
+def _plugin_problem(cls: type[Any]) -> str | None:
+    """A plugin reference is read from its `[reference]` table as the built-ins are."""
+    problem = parameter_class_problem(cls)
+    return None if problem is None else f"its parameters cannot be read from [reference]: {problem}"
+
+
+REFERENCES: PluginRegistry[Reference] = PluginRegistry(
+    REFERENCE_GROUP,
+    {
+        cls.name: cls
+        for cls in (CircleReference, LineReference, FigureEightReference, WaypointReference)
+    },
+    Reference,
+    what="reference",
+    check=_plugin_problem,
+)
+"""The reference classes by the name a scenario's `reference.type` uses: the built-ins, then
+those of installed plugins."""

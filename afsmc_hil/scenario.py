@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from afsmc_hil.controllers import ControllerConfig
+from afsmc_hil.controllers import ControllerConfig, controller_config_from_table
 from afsmc_hil.emulation_params import Disturbance, Faults, NoiseParams, PlantParams
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.params import SchemaRow, check_params, from_table, param, schema_rows, section
@@ -134,13 +134,14 @@ def parse_scenario(table: Mapping[str, object], *, source: str, name: str) -> Sc
     rest = dict(table)
     reference_table = _table(rest.pop("reference", {}), "reference", source)
     plant_table = _table(rest.pop("plant", {}), "plant", source)
+    controller_table = rest.pop("controller", {})
     scenario = from_table(Scenario, rest, source=source, keypath="", error=ScenarioError)
 
     kind = reference_table.pop("type", CircleReference.name)
     if kind not in REFERENCES:
         raise ScenarioError(
             f"{source}: key 'reference.type': expected one of "
-            f"{', '.join(repr(k) for k in REFERENCES)}, got {kind!r}"
+            f"{REFERENCES.choices_text()}, got {kind!r}"
         )
     reference = from_table(
         REFERENCES[str(kind)],
@@ -157,7 +158,10 @@ def parse_scenario(table: Mapping[str, object], *, source: str, name: str) -> Sc
         defaults=_plant_defaults(scenario.robot),
         error=ScenarioError,
     )
-    return dataclasses.replace(scenario, reference=reference, plant=plant, name=name, source=source)
+    controller = controller_config_from_table(controller_table, source=source, error=ScenarioError)
+    return dataclasses.replace(
+        scenario, reference=reference, plant=plant, controller=controller, name=name, source=source
+    )
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -272,10 +276,11 @@ def _scenario_rows() -> Iterator[SchemaRow]:
                 "string",
                 "",
                 f'"{CircleReference.name}"',
-                ", ".join(f'"{k}"' for k in REFERENCES),
-                "which reference trajectory; the keys below marked (type) belong to that type",
+                ", ".join(f'"{k}"' for k in REFERENCES.builtins),
+                "which reference trajectory (or an installed plugin's: docs/plugins.md); the keys "
+                "below marked (type) belong to that type",
             )
-            for kind, cls in REFERENCES.items():
+            for kind, cls in REFERENCES.builtins.items():
                 for row in schema_rows(cls, "reference"):
                     yield dataclasses.replace(row, description=f"({kind}) {row.description}")
         elif f.name == "plant":

@@ -1,0 +1,1 @@
+"""An example afsmc-hil plugin: the `proportional` controller and the `square` reference."""

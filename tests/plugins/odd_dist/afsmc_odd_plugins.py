@@ -1,0 +1,80 @@
+"""Plugin objects for the tests of the plugin machinery, most of them wrong on purpose."""
+
+from __future__ import annotations
+
+from afsmc_hil.controller import Controller, ControlOutput
+from afsmc_hil.controllers import ControllerConfig
+from afsmc_hil.references import ReferenceSample
+from afsmc_hil.robot import RobotParams, RobotState
+
+
+class NotAController:
+    """Has the name, not the base class."""
+
+    name = "not-a-controller"
+
+
+class UntypedGains:
+    """Not a parameter dataclass: a scenario's table cannot be read into it."""
+
+    k_per_s = 1.0
+
+
+class UntypedGainsController(Controller):
+    """A controller whose gains_class is not a parameter dataclass."""
+
+    name = "untyped-gains"
+    internal_names = ()
+    gains_class = UntypedGains
+
+    @classmethod
+    def from_config(cls, robot: RobotParams, config: ControllerConfig) -> UntypedGainsController:
+        return cls()
+
+    def _control(self, state: RobotState, reference: ReferenceSample) -> ControlOutput:
+        return ControlOutput(0.0, 0.0, False, ())
+
+
+class StillController(Controller):
+    """A controller that takes no gains: zero torque, whatever the error."""
+
+    name = "still"
+    internal_names = ()
+
+    @classmethod
+    def from_config(cls, robot: RobotParams, config: ControllerConfig) -> StillController:
+        return cls()
+
+    def _control(self, state: RobotState, reference: ReferenceSample) -> ControlOutput:
+        return ControlOutput(0.0, 0.0, False, ())
+
+
+class ShadowingController(Controller):
+    """A controller whose internals are named like fields the run log has already."""
+
+    name = "shadowing"
+    internal_names = ("x_m",)
+
+    @classmethod
+    def from_config(cls, robot: RobotParams, config: ControllerConfig) -> ShadowingController:
+        return cls()
+
+    def _control(self, state: RobotState, reference: ReferenceSample) -> ControlOutput:
+        return ControlOutput(0.0, 0.0, False, (0.0,))
+
+
+class LoopbackDrives:
+    """A class of a protocol, not of a base class, as drive protocols are."""
+
+    protocol = "loopback"
+    counter_modulus = 0
+
+    def connect(self) -> None:
+        """Nothing to find on a loopback."""
+
+
+class HalfDrives:
+    """Says it is a drive protocol but has none of its methods."""
+
+    protocol = "half"
+    counter_modulus = 0
