@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from afsmc_hil.errors import AfsmcHilError
+
 ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
 """The CDR header of every message: plain CDR, little endian, no options."""
 TIME_TYPE = "builtin_interfaces/Time"
@@ -49,7 +51,7 @@ _FIELD_NAME = re.compile(r"^[a-z](?:[a-z0-9]|_(?!_))*(?<!_)$")
 _ARRAY = re.compile(r"^([a-z0-9]+)\[([0-9]+)\]$")
 
 
-class MessageDefinitionError(ValueError):
+class MessageDefinitionError(AfsmcHilError, ValueError):
     """A message definition this module cannot lay out (names the field and the reason)."""
 
 

@@ -13,8 +13,6 @@ from collections.abc import Callable, Sequence
 
 from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
 from afsmc_hil.errors import AfsmcHilError, ConfigError
-from afsmc_hil.log_sink import LogSinkError
-from afsmc_hil.transport import TransportError
 
 PROG = "afsmc-hil"
 EXIT_INTERRUPTED = 130
@@ -75,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (AfsmcHilError, TransportError, LogSinkError) as exc:
+    except AfsmcHilError as exc:  # a TransportError, LogSinkError, DaemonFault, ...
         if args.debug:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)

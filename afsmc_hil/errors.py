@@ -1,7 +1,14 @@
-"""The errors of afsmc_hil, by phase: configuration, and computation on invalid input.
+"""The base of afsmc_hil's errors, and the errors that many of its modules raise.
 
-Every error is also a `ValueError`, so callers that only care about "bad value" can catch that;
-each message names the file, key or input it is about and what was expected.
+Every error class of afsmc_hil and of the emulator (sim_device) derives from `AfsmcHilError`, so
+a command line maps them in two clauses: a `ConfigError` (exit 2, found before anything touches
+the bus) and any other `AfsmcHilError` (exit 1). The rule for where a class lives: here
+when several modules raise it (configuration, scenario, non-finite input); otherwise in the
+module whose work raises it, derived from `AfsmcHilError` (`transport.TransportError`,
+`log_sink.LogSinkError`, `sweep.SweepBroken`, ...). Each also keeps the built-in base that its
+callers catch: a bad value is a `ValueError`, a failed bus or link an `OSError`, a run log that
+could not be finished a `RuntimeError`. Each message names the file, key or input it is about
+and what was expected. An interrupt (a `KeyboardInterrupt` subclass) is not an error.
 """
 
 from __future__ import annotations

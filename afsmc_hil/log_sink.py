@@ -36,6 +36,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
 
+from afsmc_hil.errors import AfsmcHilError
 from afsmc_hil.runlog import LogOptions, LogRecord, Record, RunLogWriter, controller_message
 
 _LENGTH = struct.Struct("<I")
@@ -49,7 +50,7 @@ READY = b"R"
 READY_TIMEOUT_S = 60.0
 
 
-class LogSinkError(RuntimeError):
+class LogSinkError(AfsmcHilError, RuntimeError):
     """The log could not be opened or finished."""
 
 

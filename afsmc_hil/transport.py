@@ -20,11 +20,13 @@ from typing import Any, Protocol
 import can
 
 from afsmc_hil import virtual_bus_fast_path
+from afsmc_hil.errors import AfsmcHilError
 from firmware_protocol import Frame, SerialDecoder, encode_serial
 
 
-class TransportError(OSError):
-    """The bus or link failed: cannot open, cannot send, went away."""
+class TransportError(AfsmcHilError, OSError):
+    """The bus or link failed: cannot open, cannot send, went away. Also an OSError, as the
+    failures of the bus and the link underneath are."""
 
 
 class Transport(Protocol):

@@ -50,7 +50,7 @@ from afsmc_hil.errors import AfsmcHilError, ConfigError
 from afsmc_hil.file_modes import open_to_everyone
 from afsmc_hil.params import spec_of
 from afsmc_hil.scenario import load_scenario, scenario_file
-from afsmc_hil.transport import BITRATE_NOT_SET, Transport, TransportError, open_transport
+from afsmc_hil.transport import BITRATE_NOT_SET, Transport, open_transport
 from firmware_protocol import (
     DEFAULT_LEFT_NODE_ID,
     DEFAULT_RIGHT_NODE_ID,
@@ -105,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (AfsmcHilError, TransportError) as exc:
+    except AfsmcHilError as exc:  # a TransportError, a FlashError, ...
         if args.debug:
             raise
         print(f"{PROG}: error: {exc}", file=sys.stderr)

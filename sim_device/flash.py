@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Protocol
 
+from afsmc_hil.errors import AfsmcHilError
 from firmware_protocol import PARAMETERS, ParamId, RangeError
 
 logger = logging.getLogger(__name__)
@@ -40,7 +41,7 @@ _WRITABLE = {spec.name: spec for spec in PARAMETERS.values() if not spec.read_on
 _DOCUMENT_KEYS = frozenset({"format", "parameters"})
 
 
-class FlashError(ValueError):
+class FlashError(AfsmcHilError, ValueError):
     """Stored parameters that cannot be used; the message names the file and the key."""
 
 
