@@ -276,12 +276,11 @@ class DrivesConfig:
 
     def __post_init__(self) -> None:
         check_params(self)
-        from afsmc_hil.drives import protocol_names  # here: the drives import this module
+        from afsmc_hil.drives import PROTOCOLS  # here: the drives import this module
 
-        names = protocol_names()
-        if self.protocol not in names:
+        if self.protocol not in PROTOCOLS:
             raise ConfigError(
-                f"protocol: expected one of {', '.join(names)}, got {self.protocol!r}"
+                f"protocol: expected one of {PROTOCOLS.choices_text()}, got {self.protocol!r}"
             )
 
 

@@ -1,15 +1,24 @@
 """The wheel drives' protocols behind one interface (`afsmc_hil.drives.interface`), by name.
 
 `drives.protocol` in the config (default "afsmc") and `--protocol NAME` on the CLIs select one.
+Another distribution adds its own through the entry-point group `afsmc_hil.drives`
+(docs/plugins.md).
 """
 
 from __future__ import annotations
 
 from afsmc_hil.drives.afsmc import AfsmcDrives, TruePoseSink
 from afsmc_hil.drives.interface import DriveContext, DrivePair
+from afsmc_hil.plugins import DRIVE_GROUP, PluginRegistry
 
-PROTOCOLS: dict[str, type[AfsmcDrives]] = {AfsmcDrives.protocol: AfsmcDrives}
-"""The drive pair classes by protocol name."""
+PROTOCOLS: PluginRegistry[DrivePair] = PluginRegistry(
+    DRIVE_GROUP,
+    {AfsmcDrives.protocol: AfsmcDrives},
+    DrivePair,
+    what="drive protocol",
+    name_attribute="protocol",
+)
+"""The drive pair classes by protocol name: the built-in, then the plugins'."""
 
 
 def protocol_names() -> tuple[str, ...]:
@@ -21,10 +30,6 @@ def make_drives(
 ) -> DrivePair:
     """The drive pair of `protocol` on the context's bus; `true_pose` takes the emulator's
     ground truth where the protocol carries it."""
-    try:
-        cls = PROTOCOLS[protocol]
-    except KeyError:
-        raise ValueError(
-            f"unknown drive protocol {protocol!r}; known: {', '.join(PROTOCOLS)}"
-        ) from None
-    return cls(context, true_pose)
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown drive protocol {protocol!r}; known: {PROTOCOLS.choices_text()}")
+    return PROTOCOLS[protocol](context, true_pose)

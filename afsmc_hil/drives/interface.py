@@ -71,6 +71,15 @@ class DrivePair(Protocol):
     """The cycle numbers the wire tells apart (an E2E counter's range); 0 for none. After an
     overrun the loop never lands on a cycle whose counter repeats the last one's."""
 
+    def __init__(
+        self,
+        context: DriveContext,
+        true_pose: Callable[[float, float, float, int, int], None] | None = None,
+    ) -> None:
+        """The pair on `context`'s bus; `true_pose` takes an emulator's ground truth (x, y,
+        theta, the cycles since it was latched, its arrival time) where the protocol has it."""
+        ...
+
     def connect(self) -> None:
         """Before the cycles: find both drives, check them, write their parameters."""
         ...

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil.controllers import CONTROLLERS
+from afsmc_hil.drives import PROTOCOLS
 from afsmc_hil.references import REFERENCES
 
 HERE = Path(__file__).resolve().parent
@@ -40,6 +41,7 @@ def example_entry_points() -> dict[str, dict[str, str]]:
 def forget_plugins() -> None:
     CONTROLLERS.forget_plugins()
     REFERENCES.forget_plugins()
+    PROTOCOLS.forget_plugins()
     for module in list(sys.modules):
         if module.partition(".")[0] in PLUGIN_MODULES:
             del sys.modules[module]

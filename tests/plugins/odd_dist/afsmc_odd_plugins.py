@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from afsmc_hil.controller import Controller, ControlOutput
 from afsmc_hil.controllers import ControllerConfig
+from afsmc_hil.drives.afsmc import AfsmcDrives
 from afsmc_hil.references import ReferenceSample
 from afsmc_hil.robot import RobotParams, RobotState
 
@@ -78,3 +79,10 @@ class HalfDrives:
 
     protocol = "half"
     counter_modulus = 0
+
+
+class RelabelledDrives(AfsmcDrives):
+    """A drive protocol of a plugin that speaks this project's protocol under another name:
+    what a robot whose drives need a different start-up would subclass."""
+
+    protocol = "relabelled"
