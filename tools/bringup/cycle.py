@@ -3,37 +3,41 @@
 `CycleLoop.cycle` is one cycle of PROTOCOL.md section 4: at the absolute deadline
 `t_0 + k T` send SYNC k, collect the ENCODER replies of the drivers (E2E checked against
 counter k mod 16) until the receive window closes, then send TORQUE k mod 16, which feeds the
-drivers' watchdogs. After an overrun the loop skips to the next deadline.
+drivers' watchdogs. The deadlines, and the skips after an overrun, are the daemon's
+(`afsmc_hil.schedule.CycleSchedule`, on the daemon's monotonic `Clock`).
 
 `powered(...)` is the only way the tool applies torque. It refuses drivers that are not IDLE,
 speak an incompatible protocol, are not the wheel the command expects, or whose watchdog the
 control rate could not feed (a period longer than half `watchdog_timeout_ms`); it enables them
 with zero-torque TORQUE frames from the same cycle on (ENABLE repeated until the ENCODER frames
-say ENABLED), and on the way out (completion, any error, Ctrl-C, a dying driver) sends zero
-torque, then DISABLE, then zero torque until each driver confirms it is no longer ENABLED
-(ENCODER or HEARTBEAT), repeating DISABLE meanwhile: one lost frame must not leave a driver
-enabled. A driver that never confirms is an error naming it. A motion's length is measured on
-the clock, not in cycles, so a host that cannot hold the rate does not stretch it; and a motion
-that runs past `--max-seconds` is stopped whatever its caller does. The stop sequence ends on
-a TORQUE of E2E counter 15, so that the next motion's first (counter 0) is never taken for a
-repeated frame. While it runs, a stop signal (SIGINT, SIGTERM, SIGHUP: Ctrl-C, `kill`, a
-dropped SSH session) only sets a flag that the next cycle turns into `Interrupted` (a
-KeyboardInterrupt), so the stop sequence itself cannot be interrupted; a signal that arrives
-during the stop sequence is raised once the drivers are stopped and the handlers restored, so
-it still ends the command.
+say ENABLED), and on the way out (completion, any error, Ctrl-C, a dying driver) runs the
+daemon's safe stop (`afsmc_hil.drives.afsmc_stop`): DISABLE, a SYNC of its own, zero TORQUE,
+again every period until each driver confirms it is no longer ENABLED (ENCODER or HEARTBEAT):
+one lost frame must not leave a driver enabled. A driver that never confirms is an error naming
+it. A motion's length is measured on the clock, not in cycles, so a host that cannot hold the
+rate does not stretch it; and a motion that runs past `--max-seconds` is stopped whatever its
+caller does. The stop sequence ends on a TORQUE of E2E counter 15, so that the next motion's
+first (counter 0) is never taken for a repeated frame. While it runs, a stop signal (SIGINT,
+SIGTERM, SIGHUP: Ctrl-C, `kill`, a dropped SSH session) only sets a flag that the next cycle
+turns into `Interrupted` (a KeyboardInterrupt), so the stop sequence itself cannot be
+interrupted; a signal that arrives during the stop sequence is raised once the drivers are
+stopped and the handlers restored, so it still ends the command.
 """
 
 from __future__ import annotations
 
 import signal
 import threading
-import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
 
+from afsmc_hil.clock import Clock, MonotonicClock
+from afsmc_hil.drives import PROTOCOLS
+from afsmc_hil.drives.afsmc_stop import Attempt, SafeStop, StopOutcome
 from afsmc_hil.runlog import LogLevel
+from afsmc_hil.schedule import CycleSchedule
 from firmware_protocol import (
     CommandCode,
     CounterError,
@@ -65,15 +69,12 @@ ENABLE_TIMEOUT_S = 0.5
 ENABLE_RESEND_S = 0.05
 """ENABLE is sent again this often to a driver not yet ENABLED (a lost frame)."""
 DISABLE_CONFIRM_S = 0.5
-"""How long the stop sequence waits for every driver to confirm DISABLE."""
-DISABLE_RESEND_S = 0.02
-"""DISABLE is sent again this often to a driver still ENABLED."""
+"""How long the stop sequence waits for every driver to confirm DISABLE (it sends DISABLE
+again every period meanwhile)."""
 MAX_PERIOD_OF_WATCHDOG = 0.5
 """The control period may be at most this fraction of a driver's `watchdog_timeout_ms`."""
 MISSED_LIMIT_S = 0.1
 """A driver whose ENCODER is missing this long is lost: stop."""
-STOP_CYCLES = 3
-"""Zero-torque cycles before and after DISABLE."""
 LAST_COUNTER = 15
 """The E2E counter of a motion's last TORQUE frame. Every loop starts at 0, and a driver
 rejects a TORQUE whose counter is that of the last one it accepted (PROTOCOL.md 7.2), also
@@ -112,7 +113,8 @@ class StopRequest:
 
 @dataclass(frozen=True)
 class Sample:
-    """What one cycle measured and commanded. Times on the host's monotonic clock."""
+    """What one cycle measured and commanded. Times on the loop's clock, in seconds since its
+    first cycle."""
 
     k: int
     t_s: float
@@ -144,49 +146,69 @@ class LinkCounts:
 
 
 class CycleLoop:
-    """SYNC, ENCODER, TORQUE at a fixed rate, on one bus."""
+    """SYNC, ENCODER, TORQUE at a fixed rate, on one bus; the schedule starts with the first
+    cycle. `clock` is the daemon's clock (default: the monotonic one)."""
 
-    def __init__(self, host: Host, node_ids: Sequence[int], rate_hz: float) -> None:
+    def __init__(
+        self, host: Host, node_ids: Sequence[int], rate_hz: float, clock: Clock | None = None
+    ) -> None:
         self.host = host
         self.node_ids = tuple(node_ids)
-        self.period_s = 1.0 / rate_hz
+        self.clock: Clock = MonotonicClock() if clock is None else clock
+        self.counter_modulus = PROTOCOLS[host.protocol].counter_modulus
+        self.schedule = CycleSchedule(
+            self.clock, round(1e9 / rate_hz), counter_modulus=self.counter_modulus
+        )
+        self.window_ns = round(RECEIVE_WINDOW * self.schedule.period_ns)
         self.checkers: dict[int, E2EChecker[Encoder]] = {n: encoder_checker(n) for n in node_ids}
         self.counts = {n: LinkCounts() for n in node_ids}
         self.overruns = 0
-        self._k = 0
-        self._t0_s: float | None = None
+        """Deadlines skipped after an overrun."""
+        self.last_k: int | None = None
+        """The cycle that ran last (its SYNC went out), None before the first."""
+        self._torque_k: int | None = None  # the cycle whose TORQUE went out last
         self.last_sent: tuple[float, float] | None = None
-        self.last_torque_counter: int | None = None
+
+    @property
+    def period_s(self) -> float:
+        return self.schedule.period_ns / 1e9
+
+    @property
+    def last_torque_counter(self) -> int | None:
         """The E2E counter of the last TORQUE frame sent, None before the first."""
+        return None if self._torque_k is None else self._torque_k & 0x0F
 
     @property
     def next_k(self) -> int:
         """The deadline index of the next cycle, were it run now: after an overrun it jumps
         with the clock, so differences of it measure time in periods, not cycles run."""
-        return self._deadline_index(time.monotonic())
+        return 0 if self.last_k is None else self.schedule.next_cycle(self.last_k)[0]
 
-    def _deadline_index(self, now_s: float) -> int:
-        """The deadline the cycle that starts at `now_s` runs at: the next one in order, or,
-        when that one is a period gone already, the next one still ahead (the overrun skips),
-        but never one whose E2E counter (k mod 16) is the last cycle's: a repeated counter is
-        rejected, the ENCODERs by the host and the TORQUE by the drivers (PROTOCOL.md 7.2)."""
-        if self._t0_s is None or now_s <= self._t0_s + (self._k + 1) * self.period_s:
-            return self._k
-        k = int((now_s - self._t0_s) / self.period_s) + 1
-        if (k - (self._k - 1)) % 16 == 0:
-            k += 1
-        return k
-
-    def _wait_until(self, t_s: float) -> None:
-        """Read (and note) whatever arrives until `t_s`; an ENCODER of a node of the loop is
-        one that came after its receive window, counted."""
-        while (remaining := t_s - time.monotonic()) > 0:
-            frame = self.host.receive_frame(remaining)
+    def _receive_until(self, deadline_ns: int, done: Callable[[], bool] | None = None) -> None:
+        """Read (and note) whatever arrives until `deadline_ns`, or `done()`; an ENCODER of a
+        node of the loop is one that came after its receive window, counted."""
+        clock = self.clock
+        while not (done is not None and done()):
+            remaining_s = (deadline_ns - clock.now_ns()) / 1e9
+            if remaining_s <= 0:
+                return
+            frame = self.host.receive_frame(remaining_s)
             if frame is not None:
                 node_id = _encoder_node(frame)
                 if node_id in self.counts:
                     self.counts[node_id].late_since_received += 1
                 self.host.decode(frame)
+
+    def _next_cycle(self) -> int:
+        """The cycle to run now, its deadline reached (the first one starts the schedule)."""
+        schedule = self.schedule
+        if self.last_k is None:
+            schedule.start()
+            return 0
+        k, skipped = schedule.next_cycle(self.last_k)
+        self.overruns += skipped
+        self._receive_until(schedule.deadline_ns(k))
+        return k
 
     def cycle(
         self,
@@ -194,46 +216,39 @@ class CycleLoop:
         before_torque: Callable[[], None] | None = None,
     ) -> Sample:
         """One cycle; `torque` is (left, right) N m, None to send no TORQUE frame."""
-        now = time.monotonic()
-        if self._t0_s is None:
-            self._t0_s = now
-        k = self._deadline_index(now)
-        if k != self._k:
-            self.overruns += 1
-            self._k = k
-        self._wait_until(self._t0_s + k * self.period_s)
-        self._k += 1
-        sent_s = time.monotonic()
+        k = self.last_k = self._next_cycle()
+        clock, t0_ns = self.clock, self.schedule.t0_ns
+        sent_ns = clock.now_ns()
         self.host.send(Sync(k & 0xFF))
-        encoders = self._collect(k, sent_s + RECEIVE_WINDOW * self.period_s)
-        received_s = time.monotonic()
+        encoders = self._collect(k, sent_ns + self.window_ns)
+        received_ns = clock.now_ns()
         if before_torque is not None:
             before_torque()
         torque_sent_s: float | None = None
         if torque is not None:
             left, right = torque
-            torque_sent_s = time.monotonic() - self._t0_s
+            torque_sent_s = (clock.now_ns() - t0_ns) / 1e9
             self.host.send(Torque(k & 0x0F, left, right))
             self.last_sent = (left, right)
-            self.last_torque_counter = k & 0x0F
+            self._torque_k = k
         return Sample(
             k,
-            sent_s - self._t0_s,
+            (sent_ns - t0_ns) / 1e9,
             encoders,
             None if torque is None else torque[0],
             None if torque is None else torque[1],
-            received_s - self._t0_s,
+            (received_ns - t0_ns) / 1e9,
             torque_sent_s,
         )
 
-    def _collect(self, k: int, window_end_s: float) -> dict[int, Encoder]:
+    def _collect(self, k: int, window_end_ns: int) -> dict[int, Encoder]:
         found: dict[int, Encoder] = {}
-        host = self.host
+        host, clock = self.host, self.clock
         while len(found) < len(self.node_ids):
-            remaining = window_end_s - time.monotonic()
-            if remaining <= 0:
+            remaining_s = (window_end_ns - clock.now_ns()) / 1e9
+            if remaining_s <= 0:
                 break
-            frame = host.receive_frame(remaining)
+            frame = host.receive_frame(remaining_s)
             if frame is None:
                 break
             node_id = _encoder_node(frame)
@@ -258,6 +273,19 @@ class CycleLoop:
                 counts.consecutive_missed += 1
         return found
 
+    def stop_point(self) -> tuple[int, bool] | None:
+        """The cycle a safe stop follows, and whether that cycle's TORQUE went out; None
+        before the first cycle (nothing, ENABLE included, has gone out)."""
+        if self.last_k is None:
+            return None
+        return self.last_k, self._torque_k == self.last_k
+
+    def stopped_at(self, counter: int) -> None:
+        """A safe stop sent SYNC and zero TORQUE up to cycle `counter`: the next cycle follows
+        it (skipping as after an overrun if the stop took longer than its periods)."""
+        self.last_k = self._torque_k = counter
+        self.last_sent = (0.0, 0.0)
+
 
 def _encoder_node(frame: Frame) -> int | None:
     offset = frame.arbitration_id - ENCODER_BASE
@@ -274,12 +302,13 @@ class Motion:
     stop: StopRequest = field(default_factory=StopRequest)
     max_seconds: float | None = None
     """No cycle is run once the motion is older than this (`--max-seconds`)."""
-    started_s: float | None = None
+    started_ns: int | None = None
+    """When the motion started, on the loop's clock."""
     started_k: int = 0
 
     def start(self) -> None:
         """Mark the start of the motion: the drivers are ENABLED."""
-        self.started_s = time.monotonic()
+        self.started_ns = self.loop.clock.now_ns()
         self.started_k = self.loop.next_k
 
     @property
@@ -297,8 +326,8 @@ class Motion:
         self.stop.raise_if_set()
         if (
             self.max_seconds is not None
-            and self.started_s is not None
-            and time.monotonic() - self.started_s > self.max_seconds
+            and self.started_ns is not None
+            and self.loop.clock.now_ns() - self.started_ns > self.max_seconds * 1e9
         ):
             raise BringupError(f"the motion reached --max-seconds {self.max_seconds:g}: stopped")
         for name, value in (("left", left_nm), ("right", right_nm)):
@@ -398,36 +427,32 @@ def stop_signals_set(stop: StopRequest) -> Iterator[None]:
             signal.signal(signum, handler_before)
 
 
-@contextmanager
-def powered(
+@dataclass(frozen=True)
+class _ReadyDrivers:
+    """What `powered` learnt of the drivers before enabling any."""
+
+    sides: dict[int, WheelSide]
+    limit_nm: float
+    """The smallest of `--max-torque` and the drivers' `torque_limit_nm`."""
+    watchdog_ms: dict[int, int]
+    """Each driver's `watchdog_timeout_ms` before the motion."""
+
+
+def _ready_drivers(
     host: Host,
     node_ids: Sequence[int],
     *,
-    rate_hz: float = DEFAULT_RATE_HZ,
+    rate_hz: float,
     max_torque_nm: float,
-    watchdog_ms: int | None = None,
-    peak_torque_nm: float = 0.0,
-    max_seconds: float | None = None,
-    expected_sides: Mapping[int, WheelSide] | None = None,
-) -> Iterator[Motion]:
-    """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE.
-
-    `watchdog_ms`: the drivers' `watchdog_timeout_ms` for the motion only (in RAM, the previous
-    value written back after DISABLE), for hosts that cannot hold the default 25 ms.
-    `peak_torque_nm`: the largest torque the motion will ask, refused before anything is enabled
-    if it is beyond `max_torque_nm` (the tool's `--max-torque`) or a driver's `torque_limit_nm`,
-    the message naming which. `max_seconds`: no cycle runs once the motion is older.
-    `expected_sides`: the wheel each node must be (its HEARTBEAT's `wheel_side`), checked
-    before anything is enabled. A control period longer than `MAX_PERIOD_OF_WATCHDOG` of a
-    driver's watchdog timeout (the one in effect during the motion) is refused likewise.
-    """
+    watchdog_ms: int | None,
+    peak_torque_nm: float,
+    expected_sides: Mapping[int, WheelSide] | None,
+) -> _ReadyDrivers:
+    """Each driver IDLE, compatible, the wheel expected, its torque limit at least the peak
+    torque and its watchdog fed by the rate; else BringupError, before anything is enabled."""
     sides: dict[int, WheelSide] = {}
     limit = max_torque_nm
     period_ms = 1000.0 / rate_hz
-    if not abs(peak_torque_nm) <= max_torque_nm:
-        raise BringupError(
-            f"torque {peak_torque_nm:g} N m is beyond --max-torque {max_torque_nm:g} N m"
-        )
     previous_watchdog: dict[int, int] = {}
     for node_id in node_ids:
         sides[node_id] = ready_heartbeat(host, node_id).wheel_side
@@ -456,10 +481,49 @@ def powered(
                 f"--rate-hz {rate_hz:g} sends TORQUE every {period_ms:g} ms, more than half "
                 f"{where}: raise --rate-hz or --watchdog-ms"
             )
-    if watchdog_ms is None:
-        previous_watchdog.clear()  # nothing to write back
+    return _ReadyDrivers(sides, limit, previous_watchdog)
+
+
+@contextmanager
+def powered(
+    host: Host,
+    node_ids: Sequence[int],
+    *,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    max_torque_nm: float,
+    watchdog_ms: int | None = None,
+    peak_torque_nm: float = 0.0,
+    max_seconds: float | None = None,
+    expected_sides: Mapping[int, WheelSide] | None = None,
+) -> Iterator[Motion]:
+    """Enable `node_ids` and yield a `Motion`; always ends in zero torque and DISABLE.
+
+    `watchdog_ms`: the drivers' `watchdog_timeout_ms` for the motion only (in RAM, the previous
+    value written back after DISABLE), for hosts that cannot hold the default 25 ms.
+    `peak_torque_nm`: the largest torque the motion will ask, refused before anything is enabled
+    if it is beyond `max_torque_nm` (the tool's `--max-torque`) or a driver's `torque_limit_nm`,
+    the message naming which. `max_seconds`: no cycle runs once the motion is older.
+    `expected_sides`: the wheel each node must be (its HEARTBEAT's `wheel_side`), checked
+    before anything is enabled. A control period longer than `MAX_PERIOD_OF_WATCHDOG` of a
+    driver's watchdog timeout (the one in effect during the motion) is refused likewise.
+    """
+    if not abs(peak_torque_nm) <= max_torque_nm:
+        raise BringupError(
+            f"torque {peak_torque_nm:g} N m is beyond --max-torque {max_torque_nm:g} N m"
+        )
+    ready = _ready_drivers(
+        host,
+        node_ids,
+        rate_hz=rate_hz,
+        max_torque_nm=max_torque_nm,
+        watchdog_ms=watchdog_ms,
+        peak_torque_nm=peak_torque_nm,
+        expected_sides=expected_sides,
+    )
+    # Written back after the motion only if the motion changes it.
+    previous_watchdog = {} if watchdog_ms is None else ready.watchdog_ms
     loop = CycleLoop(host, node_ids, rate_hz)
-    motion = Motion(loop, sides, limit, max_seconds=max_seconds)
+    motion = Motion(loop, ready.sides, ready.limit_nm, max_seconds=max_seconds)
     with stop_signals_set(motion.stop):
         try:
             if watchdog_ms is not None:
@@ -518,15 +582,17 @@ def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int], stop: StopRequ
             if node_id in waiting:
                 host.command(node_id, CommandCode.ENABLE)
 
-    started = time.monotonic()
+    clock = loop.clock
+    started_ns = clock.now_ns()
     loop.cycle((0.0, 0.0), before_torque=send_enable)
-    deadline = started + ENABLE_TIMEOUT_S
-    next_send = started + ENABLE_RESEND_S
+    deadline_ns = started_ns + round(ENABLE_TIMEOUT_S * 1e9)
+    resend_ns = round(ENABLE_RESEND_S * 1e9)
+    next_send_ns = started_ns + resend_ns
     while waiting:
         stop.raise_if_set()
-        resend = time.monotonic() >= next_send
+        resend = clock.now_ns() >= next_send_ns
         if resend:
-            next_send += ENABLE_RESEND_S
+            next_send_ns += resend_ns
         sample = loop.cycle((0.0, 0.0), before_torque=send_enable if resend else None)
         for node_id in list(waiting):
             encoder = sample.encoders.get(node_id)
@@ -534,76 +600,84 @@ def _enable(host: Host, loop: CycleLoop, node_ids: Sequence[int], stop: StopRequ
                 waiting.discard(node_id)
             elif encoder is not None and encoder.fault:
                 raise BringupError(f"node {node_id} faulted on ENABLE{_fault_of(host, node_id)}")
-        if waiting and time.monotonic() > deadline:
+        if waiting and clock.now_ns() > deadline_ns:
             first = min(waiting)
             raise _late(loop, first) or DriverTimeout(
                 first, "ENABLE with an ENABLED ENCODER", ENABLE_TIMEOUT_S
             )
 
 
+class _DisableConfirmation:
+    """Which nodes of a stop have not confirmed its DISABLE yet: an ENCODER without `enabled`,
+    or a HEARTBEAT heard since the stop began in another state than ENABLED, confirms it."""
+
+    def __init__(self, host: Host, loop: CycleLoop, node_ids: Sequence[int]) -> None:
+        self.host = host
+        self.loop = loop
+        self.node_ids = tuple(node_ids)
+        self.waiting = set(node_ids)
+        self._heartbeats_before = {n: host.heartbeat_counts.get(n, 0) for n in node_ids}
+
+    def send_disable(self) -> None:
+        """DISABLE to each node still waiting."""
+        for node_id in self.node_ids:
+            if node_id in self.waiting:
+                self.host.command(node_id, CommandCode.DISABLE)
+
+    def confirmed(self) -> bool:
+        heartbeats, counts = self.host.heartbeats, self.host.heartbeat_counts
+        for node_id in list(self.waiting):
+            heartbeat = heartbeats.get(node_id)
+            if (
+                heartbeat is not None
+                and counts.get(node_id, 0) > self._heartbeats_before[node_id]
+                and heartbeat.state is not DriverState.ENABLED
+            ):
+                self.waiting.discard(node_id)
+        return not self.waiting
+
+    def listen(self, attempt: Attempt) -> bool:
+        """The ENCODERs that answer the attempt's SYNC, then whatever comes until it is due."""
+        loop = self.loop
+        window_end_ns = min(attempt.due_ns, loop.clock.now_ns() + loop.window_ns)
+        for node_id, encoder in loop._collect(attempt.counter, window_end_ns).items():
+            if not encoder.enabled:
+                self.waiting.discard(node_id)
+        loop._receive_until(attempt.due_ns, self.confirmed)
+        return True
+
+
 def _stop(
     host: Host, loop: CycleLoop, node_ids: Sequence[int], *, after: BaseException | None = None
 ) -> None:
-    """Zero torque, DISABLE, zero torque until every node confirms it is not ENABLED (an
-    ENCODER without `enabled`, or a HEARTBEAT heard after the DISABLE in another state), with
-    DISABLE repeated every `DISABLE_RESEND_S` meanwhile: each step tried whatever the one
-    before did. BringupError if a step failed or a node never confirmed; `after`, the error
-    that ended the motion, goes first in its message."""
-    failure: BaseException | None = None
-
-    def zero_cycle(before_torque: Callable[[], None] | None = None) -> Sample | None:
-        nonlocal failure
-        try:
-            return loop.cycle((0.0, 0.0), before_torque=before_torque)
-        except Exception as exc:
-            failure = failure or exc
-            return None
-
-    for _ in range(STOP_CYCLES):
-        zero_cycle()
-    waiting = set(node_ids)
-
-    def send_disable() -> None:
-        nonlocal failure
-        for node_id in node_ids:
-            if node_id in waiting:
-                try:
-                    host.command(node_id, CommandCode.DISABLE)
-                except Exception as exc:
-                    failure = failure or exc
-
-    sent_s = time.monotonic()
-    send_disable()
-    deadline = sent_s + DISABLE_CONFIRM_S
-    next_send = sent_s + DISABLE_RESEND_S
-    cycles = 0
-    while cycles < STOP_CYCLES or (waiting and time.monotonic() < deadline):
-        resend = bool(waiting) and time.monotonic() >= next_send
-        if resend:
-            next_send += DISABLE_RESEND_S
-        sample = zero_cycle(send_disable if resend else None)
-        cycles += 1
-        for node_id in list(waiting):
-            encoder = None if sample is None else sample.encoders.get(node_id)
-            heartbeat = host.heartbeats.get(node_id)
-            if (encoder is not None and not encoder.enabled) or (
-                heartbeat is not None
-                and host.heartbeat_times_s.get(node_id, 0.0) > sent_s
-                and heartbeat.state is not DriverState.ENABLED
-            ):
-                waiting.discard(node_id)
-    for _ in range(2 * 16):  # bounded: a cycle that fails still counts
-        if loop.last_torque_counter in (None, LAST_COUNTER):
-            break
-        zero_cycle()
+    """The safe stop (`afsmc_stop.SafeStop`): DISABLE, a SYNC, zero TORQUE, again every period
+    until every node confirms it is not ENABLED, for at most `DISABLE_CONFIRM_S`; then cycles
+    of zero torque up to a TORQUE of counter `LAST_COUNTER`. BringupError if the bus failed or
+    a node never confirmed; `after`, the error that ended the motion, goes first in its
+    message."""
+    point = loop.stop_point()
+    if point is None:
+        return  # no cycle ran: no ENABLE went out
+    confirmation = _DisableConfirmation(host, loop, node_ids)
+    stop = SafeStop(
+        clock=loop.clock,
+        period_ns=loop.schedule.period_ns,
+        timeout_s=DISABLE_CONFIRM_S,
+        send=host.send_frame,
+        disable=confirmation.send_disable,
+    )
+    outcome = StopOutcome.BUS_FAILED
+    if stop.begin(point[0], torque_sent=point[1]):
+        outcome = stop.confirm(confirmation.confirmed, confirmation.listen)
+    loop.stopped_at(stop.counter)
+    failure = stop.failure if outcome is StopOutcome.BUS_FAILED else _end_on_last_counter(loop)
     host.note(f"zero torque, DISABLE sent to nodes {list(node_ids)}")
-    problems: list[str] = []
-    if failure is not None:
-        problems.append(str(failure))
+    problems = [] if failure is None else [str(failure)]
+    within = f" within {DISABLE_CONFIRM_S:g} s" if outcome is StopOutcome.UNCONFIRMED else ""
     problems += [
-        f"node {node_id} did not confirm DISABLE within {DISABLE_CONFIRM_S:g} s "
+        f"node {node_id} did not confirm DISABLE{within} "
         "(its watchdog zeroes the torque once TORQUE frames stop)"
-        for node_id in sorted(waiting)
+        for node_id in sorted(confirmation.waiting)
     ]
     if problems:
         host.note("stop sequence: " + "; ".join(problems), LogLevel.ERROR)
@@ -611,3 +685,16 @@ def _stop(
         raise BringupError(
             f"{before}while stopping: {'; '.join(problems)}; check the drivers"
         ) from failure
+
+
+def _end_on_last_counter(loop: CycleLoop) -> Exception | None:
+    """Cycles of zero torque until the last TORQUE has counter `LAST_COUNTER` (bounded: an
+    overrun may skip it); the error of a cycle that failed, which ends them."""
+    for _ in range(2 * loop.counter_modulus):
+        if loop.last_torque_counter == LAST_COUNTER:
+            return None
+        try:
+            loop.cycle((0.0, 0.0))
+        except Exception as exc:
+            return exc
+    return None

@@ -1,9 +1,9 @@
 """The host end of the bus for every subcommand: shared options, the parameter service, commands.
 
-`add_bus_arguments` declares the options every subcommand takes (python-can's `cli.py` style):
-`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--timeout`, `--json`,
-`--log FILE.mcap`. `open_host(args)` opens the transport they describe and yields a
-`Host`, closed on the way out whatever happens.
+`bus_options` declares the options every subcommand takes (python-can's `cli.py` style):
+`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`,
+`--timeout`, `--json`, `--log FILE.mcap`. `open_host(args)` opens the transport they describe
+and yields a `Host`, closed on the way out whatever happens.
 
 A `Host` sends protocol messages and reads what comes back, keeping the last HEARTBEAT of
 every driver it has heard. Whatever waits for a driver waits at most `timeout_s` and then raises
@@ -51,6 +51,7 @@ from .signals import EndingSignals
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "can0"
 DEFAULT_BAUD = 1_000_000
+DEFAULT_PROTOCOL = "afsmc"
 DEFAULT_TIMEOUT_S = 0.5
 PARAM_RETRY_S = 0.05
 """PROTOCOL.md section 8: a request may be repeated, with the same tag, after 50 ms."""
@@ -227,13 +228,17 @@ class Host:
         *,
         timeout_s: float = DEFAULT_TIMEOUT_S,
         recorder: FrameRecorder | None = None,
+        protocol: str = DEFAULT_PROTOCOL,
     ) -> None:
         self.transport = transport
+        self.protocol = protocol
+        """The drivers' protocol (`afsmc_hil.drives.PROTOCOLS`): its cycle counter's range."""
         self.timeout_s = timeout_s
         self.recorder = recorder
         self.heartbeats: dict[int, Heartbeat] = {}
         """The last HEARTBEAT heard from each node."""
-        self.heartbeat_times_s: dict[int, float] = {}
+        self.heartbeat_counts: dict[int, int] = {}
+        """How many HEARTBEATs each node sent (a new one: a count that grew)."""
         self.faults: list[Fault] = []
         """Every FAULT frame heard, in order."""
         self.undecodable = 0
@@ -266,7 +271,9 @@ class Host:
             return None
         if isinstance(message, Heartbeat):
             self.heartbeats[message.node_id] = message
-            self.heartbeat_times_s[message.node_id] = time.monotonic()
+            self.heartbeat_counts[message.node_id] = (
+                self.heartbeat_counts.get(message.node_id, 0) + 1
+            )
         elif isinstance(message, Fault):
             self.faults.append(message)
         return message
