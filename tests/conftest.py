@@ -1,4 +1,5 @@
-"""Settings for the whole suite: Hypothesis profiles.
+"""Settings for the whole suite: Hypothesis profiles, and pytest's assertion rewriting for the
+shared helpers of tests/helpers (a failed assert there shows its values, as in a test).
 
 CI runs derandomized (`CI=true` selects the `ci` profile): the same examples on every run, so a
 result depends on the code only. Local runs draw at random (the `dev` profile) to find new
@@ -10,7 +11,10 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import settings
+
+pytest.register_assert_rewrite("tests.helpers")
 
 settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
 settings.register_profile("dev", deadline=None, print_blob=True)

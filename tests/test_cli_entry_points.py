@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil import __version__
-from tests.closed_pipe import run_into_a_closed_pipe
+from tests.helpers.closed_pipe import run_into_a_closed_pipe
 
 SCRIPTS = ["afsmc-hil", "afsmc-sim", "afsmc-analyze", "afsmc-bringup"]
 

@@ -4,41 +4,16 @@ that changes one works on a copy of it."""
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from afsmc_hil.cli import main as afsmc_hil_main
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
-from tools.analyze_cli import main as analyze_main
-
-
-def demo(directory: Path, controller: str, duration_s: float | None) -> dict[str, Any]:
-    """Run `afsmc-hil demo --json` on the paper circle; its printed record."""
-    argv = ["demo", "--scenario", "paper-circle", "--controller", controller, "--json"]
-    argv += ["--log-dir", str(directory)]
-    if duration_s is not None:
-        argv += ["--duration", str(duration_s)]
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        assert afsmc_hil_main(argv) == 0
-    record: dict[str, Any] = json.loads(out.getvalue())
-    return record
-
-
-def analyze(*argv: str) -> tuple[int, str, str]:
-    """Run `afsmc-analyze`; its exit code, stdout and stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = analyze_main(list(argv))
-    return code, out.getvalue(), err.getvalue()
+from tests.helpers.analyze_cli import Report, report
+from tests.helpers.demo_cli import demo
 
 
 @pytest.fixture(scope="session")
@@ -57,21 +32,6 @@ def short_afsmc(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def short_smc(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A 3 s SMC demo run."""
     return demo(tmp_path_factory.mktemp("short-smc"), "smc", 3.0)
-
-
-@dataclass(frozen=True)
-class Report:
-    """What `afsmc-analyze report --json` printed, and the folder it drew its page and plots in."""
-
-    record: dict[str, Any]
-    out: Path
-
-
-def report(log: str | Path, out: Path) -> Report:
-    """Run `afsmc-analyze report LOG --out OUT --json`, which must succeed."""
-    code, text, err = analyze("report", str(log), "--out", str(out), "--json")
-    assert code == 0, err
-    return Report(json.loads(text), out)
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,7 @@ from typing import Any
 
 import pytest
 
-from tests.analyze.conftest import analyze
+from tests.helpers.analyze_cli import analyze
 from tools.analyze_cli import main
 
 

@@ -10,7 +10,7 @@ import pytest
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
-from tests.analyze.conftest import analyze
+from tests.helpers.analyze_cli import analyze
 
 BOUNDS = ("--max-settle-s", "2", "--max-peak-torque-nm", "0.5")
 

@@ -15,7 +15,7 @@ from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, Frame, encoder_id
 from sim_device.emulator import RobotEmulator
-from tests.analyze.conftest import analyze
+from tests.helpers.analyze_cli import analyze
 
 REPLAYS = 20
 

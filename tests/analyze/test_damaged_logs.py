@@ -13,36 +13,26 @@ import numpy as np
 import pytest
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER, RunLogWriter
-from tests.analyze.conftest import analyze
-from tests.analyze.damage import (
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.log_damage import (
+    OP_CHUNK,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
     ZEROED_BYTES,
     first_chunk_after,
     log_times_in_chunks,
     records,
     zero_the_middle,
 )
-from tests.analyze.synthetic import OFFSET_NS, RUN_INFO, cycle
+from tests.helpers.synthetic_logs import OFFSET_NS, RUN_INFO, cycle
 from tools.analyze.run_log import read_run_log
-
-OP_MESSAGE_INDEX = 0x07
-OP_METADATA = 0x0C
-
-
-def _records(data: bytes) -> list[tuple[int, int, int]]:
-    """(opcode, start, end) of each top-level MCAP record."""
-    out, pos = [], 8
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        out.append((opcode, pos, pos + 9 + length))
-        pos += 9 + length
-    return out
 
 
 def _metadata_record(data: bytes, name: bytes) -> int:
     """The start of the metadata record called `name`."""
     return next(
         start
-        for opcode, start, _ in _records(data)
+        for opcode, start, _ in records(data)
         if opcode == OP_METADATA and data[start + 13 : start + 13 + len(name)] == name
     )
 
@@ -58,7 +48,7 @@ def test_a_damaged_message_index_offset_is_read_by_walking_its_chunk(
     short_afsmc: dict[str, Any], tmp_path: Path
 ) -> None:
     data = bytearray(Path(short_afsmc["log"]).read_bytes())
-    index = next(start for opcode, start, _ in _records(bytes(data)) if opcode == OP_MESSAGE_INDEX)
+    index = next(start for opcode, start, _ in records(bytes(data)) if opcode == OP_MESSAGE_INDEX)
     # The first entry's offset: after the record head, channel id, length and log time.
     offset_at = index + 9 + 2 + 4 + 8
     data[offset_at : offset_at + 8] = struct.pack("<Q", 1 << 40)
@@ -153,16 +143,13 @@ def test_every_command_on_a_damaged_log_gives_a_result_or_one_line(
         )
 
 
-OP_CHUNK = 0x06
-
-
 def test_a_chunk_whose_records_do_not_match_its_crc_is_refused(
     short_afsmc: dict[str, Any], tmp_path: Path
 ) -> None:
     """A damaged byte inside a chunk that still decompresses and parses would be read as
     written; the CRC-32 the writer puts in each chunk's header catches it."""
     data = bytearray(Path(short_afsmc["log"]).read_bytes())
-    chunks = [start for opcode, start, _ in _records(bytes(data)) if opcode == OP_CHUNK]
+    chunks = [start for opcode, start, _ in records(bytes(data)) if opcode == OP_CHUNK]
     assert chunks
     for start in chunks:
         crc_at = start + 9 + 24  # after the record head and start time, end time, size

@@ -13,9 +13,9 @@ from mcap_ros2.decoder import DecoderFactory
 
 from afsmc_hil.runlog import CanRecord
 from firmware_protocol import DBC_PATH, Frame, encoder_checker
-from tests.analyze.conftest import analyze
-from tests.analyze.synthetic import PERIOD_NS, write_log
-from tests.mcap_messages import messages_by_topic
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.mcap_messages import messages_by_topic
+from tests.helpers.synthetic_logs import PERIOD_NS, write_log
 
 
 def _messages(path: Path, topic: str) -> list[tuple[int, dict[str, Any]]]:

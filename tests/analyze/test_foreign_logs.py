@@ -15,8 +15,8 @@ from mcap.writer import Writer
 from afsmc_hil.cdr import TIME_TYPE, Field, FixedMessage
 from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING, CanRecord
 from firmware_protocol import e2e, encoder_id
-from tests.analyze.conftest import analyze
-from tests.analyze.synthetic import write_log
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.synthetic_logs import write_log
 
 PERIOD_NS = 5_000_000
 

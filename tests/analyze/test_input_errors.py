@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER
-from tests.analyze.conftest import analyze
+from tests.helpers.analyze_cli import analyze
 from tools.analyze.run_log import read_run_log
 
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tests.analyze.conftest import analyze
-from tests.analyze.synthetic import done_summary, write_log
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.synthetic_logs import done_summary, write_log
 
 # Cycles 100 to 119 never reached the file; the loop ran every one of them, and two of them
 # missed an ENCODER frame.

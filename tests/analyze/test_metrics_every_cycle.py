@@ -13,7 +13,7 @@ import pytest
 
 from afsmc_hil.harness import EmulatorRun
 from afsmc_hil.metrics import tracking_metrics
-from tests.analyze.conftest import Report
+from tests.helpers.analyze_cli import Report
 
 
 def _arrays(run: EmulatorRun) -> dict[str, np.ndarray]:

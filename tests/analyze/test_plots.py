@@ -8,7 +8,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER
-from tests.analyze.conftest import demo
+from tests.helpers.demo_cli import demo
 from tools.analyze import plots
 from tools.analyze.run_log import read_run_log
 

@@ -7,10 +7,8 @@ import io
 from pathlib import Path
 from typing import Any
 
-from tests.analyze.test_damaged_logs import _records
+from tests.helpers.log_damage import OP_CHUNK, records
 from tools.analyze_cli import main as analyze_main
-
-OP_CHUNK = 0x06
 
 
 class _Terminal(io.StringIO):
@@ -27,7 +25,7 @@ def test_an_error_while_reading_starts_a_line_of_its_own_after_the_bar(
     short_afsmc: dict[str, Any], tmp_path: Path
 ) -> None:
     data = bytearray(Path(short_afsmc["log"]).read_bytes())
-    chunks = [end for opcode, _, end in _records(bytes(data)) if opcode == OP_CHUNK]
+    chunks = [end for opcode, _, end in records(bytes(data)) if opcode == OP_CHUNK]
     middle = chunks[len(chunks) // 2]
     data[middle - 40 : middle - 8] = bytes(32)  # its compressed payload, half-way through
     bad = tmp_path / "bad.mcap"

@@ -22,8 +22,8 @@ from mcap.records import MessageIndex
 from mcap.stream_reader import StreamReader
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER
-from tests.analyze.conftest import analyze
-from tests.analyze.damage import cut_before_the_summary_record, zero_the_middle
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.log_damage import cut_before_the_summary_record, zero_the_middle
 from tools.analyze.run_log import read_run_log
 
 BIN = Path(sys.executable).parent

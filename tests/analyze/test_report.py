@@ -7,7 +7,7 @@ from typing import Any
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
-from tests.analyze.conftest import Report, analyze
+from tests.helpers.analyze_cli import Report, analyze
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from firmware_protocol import Frame
-from tests.analyze.conftest import analyze
-from tests.closed_pipe import run_into_a_closed_pipe
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.closed_pipe import run_into_a_closed_pipe
 from tools.analyze.check import BOUNDS
 from tools.bringup.recording import FrameRecorder
 

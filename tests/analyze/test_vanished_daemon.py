@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil.log_sink import ProcessLogSink
-from tests.analyze.conftest import analyze
-from tests.analyze.synthetic import OFFSET_NS, RUN_INFO, cycle
+from tests.helpers.analyze_cli import analyze
+from tests.helpers.synthetic_logs import OFFSET_NS, RUN_INFO, cycle
 
 
 @pytest.fixture(scope="module")

@@ -4,87 +4,14 @@ virtual bus or an open file descriptor behind (the emulator tests' check)."""
 
 from __future__ import annotations
 
-import dataclasses
-import signal
-import subprocess
-import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults, PlantParams
-from afsmc_hil.scenario import load_scenario
-from afsmc_hil.transport import open_transport
-from sim_device.emulator import EmulatorConfig, RobotEmulator
+from sim_device.emulator import RobotEmulator
+from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
 from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
-from tools.bringup_cli import main
-
-
-@dataclass(frozen=True)
-class Result:
-    code: int
-    out: str
-    err: str
-
-
-@contextmanager
-def running_emulator(channel: str, config: EmulatorConfig) -> Iterator[RobotEmulator]:
-    """The emulator serving `channel` in a thread, on the wall clock."""
-    transport = open_transport("virtual", channel)
-    try:
-        with RobotEmulator(transport, config, lockstep=False) as emulator:
-            yield emulator
-    finally:
-        transport.close()
-
-
-def emulator_config(
-    flash_dir: Path | None = None, plant: PlantParams | None = None, faults: Faults | None = None
-) -> EmulatorConfig:
-    config = EmulatorConfig.from_scenario(load_scenario("paper-circle"), flash_dir=flash_dir)
-    if plant is not None:
-        config = dataclasses.replace(config, plant=plant)
-    return config if faults is None else dataclasses.replace(config, faults=faults)
-
-
-@contextmanager
-def bench_on(
-    capsys: pytest.CaptureFixture[str], flash_dir: Path, config: EmulatorConfig
-) -> Iterator[tuple[Bench, RobotEmulator]]:
-    """The CLI pointed at an emulator of `config` on a fresh virtual channel."""
-    rig = Bench(capsys, flash_dir)
-    with running_emulator(rig.channel, config) as emulator:
-        yield rig, emulator
-
-
-class Bench:
-    """The emulator on a virtual channel and the CLI pointed at it."""
-
-    def __init__(self, capsys: pytest.CaptureFixture[str], flash_dir: Path) -> None:
-        self.capsys = capsys
-        self.channel = f"bringup-{uuid.uuid4()}"
-        self.flash_dir = flash_dir
-
-    @property
-    def bus(self) -> list[str]:
-        return ["--interface", "virtual", "--channel", self.channel]
-
-    def run(self, *argv: str) -> Result:
-        """`afsmc-bringup ARGV --interface virtual --channel CHANNEL`, in this process."""
-        return self.run_raw(*argv, *self.bus)
-
-    def run_raw(self, *argv: str) -> Result:
-        """`afsmc-bringup ARGV`, in this process."""
-        self.capsys.readouterr()
-        try:
-            code = main(list(argv))
-        except SystemExit as exc:  # argparse usage errors
-            code = int(exc.code or 0)
-        captured = self.capsys.readouterr()
-        return Result(code, captured.out, captured.err)
 
 
 @pytest.fixture
@@ -95,21 +22,3 @@ def bench(
     made.flash_dir.mkdir()
     with running_emulator(made.channel, emulator_config(made.flash_dir)) as emulator:
         yield made, emulator
-
-
-@contextmanager
-def killed_if_left(process: subprocess.Popen[str]) -> Iterator[subprocess.Popen[str]]:
-    """`process`, killed on the way out if it has not ended (a failed test leaves none)."""
-    try:
-        yield process
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.communicate()
-
-
-def stopped_by(process: subprocess.Popen[str], signum: signal.Signals) -> str:
-    """Send `signum` and wait for the process to end; its stderr."""
-    process.send_signal(signum)
-    _, err = process.communicate(timeout=10)
-    return err

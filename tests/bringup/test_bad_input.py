@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
+from tests.helpers.bringup_bench import Bench
 
 pytestmark = pytest.mark.wallclock
 

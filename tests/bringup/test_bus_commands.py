@@ -10,8 +10,8 @@ import pytest
 
 from firmware_protocol import COMMAND_ID, Command, CommandCode, DriverState, FaultCode, Frame
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
-from tests.sim.rig import wait_until
+from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
+from tests.helpers.waiting import wait_until
 from tools.bringup.host import Host
 
 pytestmark = pytest.mark.wallclock

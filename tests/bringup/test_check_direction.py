@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
 from tools.bringup import check_direction
 from tools.bringup.errors import BringupError
 from tools.bringup.host import Host

@@ -15,8 +15,8 @@ from afsmc_hil.emulation_params import Faults
 from firmware_protocol import COMMAND_ID, NODE_ID_MAX, SYNC_ID, TORQUE_ID, Frame
 from firmware_protocol.ids import PARAM_REQUEST_BASE
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, bench_on, emulator_config
-from tests.bringup.test_spin import heard, listener
+from tests.helpers.bringup_bench import Bench, bench_on, emulator_config
+from tests.helpers.bus_listener import heard, listener
 from tools.bringup.scan import HEARTBEAT_KEYS
 
 pytestmark = pytest.mark.wallclock

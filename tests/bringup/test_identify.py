@@ -17,7 +17,7 @@ import pytest
 from afsmc_hil.config import parse_config
 from afsmc_hil.emulation_params import PlantParams
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
 from tools.bringup.identification import lagged_impulses
 
 pytestmark = pytest.mark.wallclock

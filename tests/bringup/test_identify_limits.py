@@ -12,8 +12,8 @@ import pytest
 from afsmc_hil.emulation_params import PlantParams
 from firmware_protocol import CommandCode
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
-from tests.bringup.test_spin import commands, heard, listener
+from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
+from tests.helpers.bus_listener import commands, heard, listener
 
 pytestmark = pytest.mark.wallclock
 

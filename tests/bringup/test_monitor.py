@@ -10,7 +10,7 @@ import pytest
 
 from afsmc_hil.emulation_params import Faults
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, bench_on, emulator_config
+from tests.helpers.bringup_bench import Bench, bench_on, emulator_config
 
 pytestmark = pytest.mark.wallclock
 

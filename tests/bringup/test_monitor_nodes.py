@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
+from tests.helpers.bringup_bench import Bench
 
 pytestmark = pytest.mark.wallclock
 

@@ -11,7 +11,7 @@ import pytest
 
 from firmware_protocol import DriverState
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
+from tests.helpers.bringup_bench import Bench
 
 pytestmark = pytest.mark.wallclock
 

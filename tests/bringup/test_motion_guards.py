@@ -27,10 +27,10 @@ from firmware_protocol import (
     Torque,
 )
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, bench_on, emulator_config
-from tests.bringup.test_spin import assert_stopped_safely, commands, heard, listener, torques
-from tests.mcap_messages import messages_by_topic
-from tests.sim.rig import wait_until
+from tests.helpers.bringup_bench import Bench, bench_on, emulator_config
+from tests.helpers.bus_listener import assert_stopped_safely, commands, heard, listener, torques
+from tests.helpers.mcap_messages import messages_by_topic
+from tests.helpers.waiting import wait_until
 from tools.bringup import cycle
 from tools.bringup.host import Host
 

@@ -11,7 +11,7 @@ import pytest
 
 from firmware_protocol import DriverState, FaultCode
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, emulator_config, running_emulator
+from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
 
 pytestmark = pytest.mark.wallclock
 

@@ -4,56 +4,20 @@ the tool on the pty it prints, in this process or as a process of its own."""
 from __future__ import annotations
 
 import json
-import shutil
 import signal
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
-from firmware_protocol import COMMAND_ID, TORQUE_ID, Command, CommandCode, Frame, Torque
-from tests.bringup.conftest import Result, killed_if_left, stopped_by
-from tests.mcap_messages import messages_by_topic
+from tests.helpers.bringup_bench import Result
+from tests.helpers.bringup_serial import assert_spin_ended_safely, emulator_on_pty, signal_a_spin
 from tools.bringup_cli import main
 
 pytestmark = pytest.mark.wallclock
 
 SLACK = ("--watchdog-ms", "100")
 """The tests share two loaded cores: give the drivers' watchdog room for a host's hiccup."""
-
-
-def _script(name: str) -> str:
-    found = shutil.which(name, path=str(Path(sys.executable).parent))
-    assert found is not None, f"{name} is not installed next to {sys.executable}"
-    return found
-
-
-@contextmanager
-def emulator_on_pty(flash_dir: Path) -> Iterator[str]:
-    """`afsmc-sim --serial-pty` running; its device path."""
-    process = subprocess.Popen(
-        [_script("afsmc-sim"), "--serial-pty", "--flash-dir", str(flash_dir)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert process.stdout is not None
-        path = process.stdout.readline().strip()
-        assert path.startswith("/dev/"), f"no device path printed: {path!r}"
-        yield path
-    finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-        try:
-            process.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.communicate()
 
 
 class SerialBench:
@@ -108,51 +72,9 @@ def test_spin_over_serial_moves_the_wheel(serial_bench: SerialBench) -> None:
     assert json.loads(result.out)["moved_counts"] > 50
 
 
-def _logged(path: Path) -> list[tuple[bool, Frame]]:
-    frames = [
-        (t_ns, topic.endswith("tx"), Frame(m["id"], m["data"][: m["dlc"]]))
-        for topic, messages in messages_by_topic(path, ("/afsmc/can/tx", "/afsmc/can/rx")).items()
-        for t_ns, m in messages
-    ]
-    frames.sort(key=lambda row: row[0])
-    return [(tx, frame) for _, tx, frame in frames]
-
-
-def signal_a_spin(port: str, log: Path, signum: signal.Signals) -> tuple[int, str]:
-    """`afsmc-bringup spin` (node 1, 0.02 N m, 4 s, watchdog 100 ms) as a process, sent
-    `signum` mid-spin; its exit code and standard error."""
-    spin = subprocess.Popen(
-        [
-            *(_script("afsmc-bringup"), "spin", "1", "--torque", "0.02", "--seconds", "4"),
-            *("--yes", "--serial", port, "--log", str(log), "--watchdog-ms", "100"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    with killed_if_left(spin):
-        assert spin.stderr is not None
-        started = spin.stderr.readline()  # the wheel is powered: stop it mid-spin
-        assert "N m for 4 s" in started, started
-        time.sleep(0.5)
-        err = stopped_by(spin, signum)
-    return spin.returncode, err
-
-
 def test_spin_as_a_process_stops_on_sigint_with_zero_torque_last(tmp_path: Path) -> None:
     log = tmp_path / "spin.mcap"
     with emulator_on_pty(tmp_path) as port:
         code, err = signal_a_spin(port, log, signal.SIGINT)
     assert code == 130, err
     assert_spin_ended_safely(log)
-
-
-def assert_spin_ended_safely(log: Path) -> None:
-    """The spin's log: its torque went out, then zero torque, and DISABLE came last."""
-    sent = [f for tx, f in _logged(log) if tx]
-    torques = [Torque.decode(f) for f in sent if f.arbitration_id == TORQUE_ID]
-    assert any(t.left_nm == 0.02 for t in torques)
-    assert torques[-1].left_nm == torques[-1].right_nm == 0.0
-    assert Command.decode([f for f in sent if f.arbitration_id == COMMAND_ID][-1]) == Command(
-        1, CommandCode.DISABLE
-    )

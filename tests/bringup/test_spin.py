@@ -12,61 +12,27 @@ from contextlib import contextmanager
 
 import pytest
 
-from afsmc_hil.transport import Transport, open_transport
 from firmware_protocol import (
-    COMMAND_ID,
-    TORQUE_ID,
     Command,
     CommandCode,
     DriverState,
-    Frame,
-    Torque,
 )
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench
-from tests.sim.rig import wait_until
+from tests.helpers.bringup_bench import Bench
+from tests.helpers.bus_listener import (
+    assert_stopped_safely,
+    commands,
+    heard,
+    listener,
+    torques,
+)
+from tests.helpers.waiting import wait_until
 
 pytestmark = pytest.mark.wallclock
 
 Rig = tuple[Bench, RobotEmulator]
 SLACK = ("--watchdog-ms", "100")
 """The tests share two loaded cores: give the drivers' watchdog room for a host's hiccup."""
-
-
-@contextmanager
-def listener(channel: str) -> Iterator[Transport]:
-    """A third node on the bus that only listens."""
-    transport = open_transport("virtual", channel)
-    try:
-        yield transport
-    finally:
-        transport.close()
-
-
-def heard(transport: Transport) -> list[Frame]:
-    frames = []
-    while (frame := transport.recv(0.0)) is not None:
-        frames.append(frame)
-    return frames
-
-
-def torques(frames: list[Frame]) -> list[Torque]:
-    return [Torque.decode(f) for f in frames if f.arbitration_id == TORQUE_ID]
-
-
-def commands(frames: list[Frame]) -> list[Command]:
-    return [Command.decode(f) for f in frames if f.arbitration_id == COMMAND_ID]
-
-
-def assert_stopped_safely(frames: list[Frame], emulator: RobotEmulator, node_id: int) -> None:
-    sent = torques(frames)
-    assert any(t.left_nm != 0.0 for t in sent), "the wheel was never driven"
-    assert (sent[-1].left_nm, sent[-1].right_nm) == (0.0, 0.0)
-    assert Command(node_id, CommandCode.DISABLE) in commands(frames)
-    last_disable = max(i for i, f in enumerate(frames) if f.arbitration_id == COMMAND_ID)
-    after = torques(frames[last_disable:])
-    assert after and all(t.left_nm == t.right_nm == 0.0 for t in after)
-    assert emulator.drivers[node_id].state is DriverState.IDLE
 
 
 def test_spin_refuses_without_yes_and_sends_nothing(bench: Rig) -> None:

@@ -15,13 +15,9 @@ import pytest
 from mcap.reader import make_reader
 
 from sim_device.emulator import RobotEmulator
-from tests.bringup.conftest import Bench, killed_if_left, stopped_by
-from tests.bringup.test_serial_link import (
-    _script,
-    assert_spin_ended_safely,
-    emulator_on_pty,
-    signal_a_spin,
-)
+from tests.helpers.bringup_bench import Bench, killed_if_left, stopped_by
+from tests.helpers.bringup_serial import assert_spin_ended_safely, emulator_on_pty, signal_a_spin
+from tests.helpers.console_scripts import script
 from tools.bringup import cycle, recording
 from tools.bringup_cli import main
 
@@ -80,7 +76,7 @@ def test_monitor_as_a_process_ended_by_sigterm_or_sighup_leaves_a_complete_log(
     log = tmp_path / "monitor.mcap"
     with emulator_on_pty(tmp_path) as port:
         monitor = subprocess.Popen(
-            [_script("afsmc-bringup"), "monitor", "--json", "--serial", port, "--log", str(log)],
+            [script("afsmc-bringup"), "monitor", "--json", "--serial", port, "--log", str(log)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -114,7 +110,7 @@ def test_a_command_ended_by_sigterm_or_sighup_leaves_a_complete_log(
     log = tmp_path / "session.mcap"
     with emulator_on_pty(tmp_path) as port:
         process = subprocess.Popen(
-            [_script("afsmc-bringup"), *command, "--serial", port, "--log", str(log)],
+            [script("afsmc-bringup"), *command, "--serial", port, "--log", str(log)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -20,7 +20,7 @@ from afsmc_hil.cdr import (
     MessageDefinitionError,
     parse_ros2msg,
 )
-from tests.mcap_messages import plain
+from tests.helpers.mcap_messages import plain
 
 # Every alignment case: 1-byte fields before 8-, 4- and 2-byte ones, an array, a Time late on.
 MIXED = FixedMessage(

@@ -12,6 +12,7 @@ import pytest
 from afsmc_hil.clock import LockstepClock, MonotonicClock, wait_until
 from afsmc_hil.harness import SHARED_SWITCH_INTERVAL_S, _switch_interval
 from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc, restore_realtime
+from tests.helpers.realtime import may_use_fifo
 
 
 def test_lockstep_clock_jumps_to_the_deadline_and_never_goes_back() -> None:
@@ -180,18 +181,6 @@ def test_overlapping_real_time_runs_leave_the_switch_interval_as_they_found_it()
             pass  # the inner run ends first: the outer one still has its interval
         assert sys.getswitchinterval() == pytest.approx(SHARED_SWITCH_INTERVAL_S, rel=0.05)
     assert sys.getswitchinterval() == before
-
-
-def may_use_fifo() -> bool:
-    """Whether this process may switch to SCHED_FIFO (CAP_SYS_NICE or an RLIMIT_RTPRIO); it
-    is left with the policy it had."""
-    before = (os.sched_getscheduler(0), os.sched_getparam(0))
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, *before)
-    return True
 
 
 @pytest.mark.skipif(not may_use_fifo(), reason="needs CAP_SYS_NICE for SCHED_FIFO")

@@ -9,14 +9,13 @@ import re
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from afsmc_hil.config import DaemonConfig, config_for_scenario
 from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
@@ -27,23 +26,20 @@ from firmware_protocol import (
     COMMAND_ID,
     SYNC_ID,
     TORQUE_ID,
-    TRUE_POSE_ID,
     Command,
     CommandCode,
     Frame,
-    Torque,
     decode,
     encoder_id,
 )
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_clock_and_realtime import may_use_fifo
-from tests.mcap_messages import messages
+from tests.helpers.bus_spy import BusSpy, assert_stopped_safely, run_with_spy
+from tests.helpers.daemon_config import config
+from tests.helpers.mcap_messages import messages
+from tests.helpers.realtime import may_use_fifo
+from tests.helpers.true_poses_held import TruePosesHeld
 
 pytestmark = pytest.mark.wallclock
-
-
-def config(scenario: str = "paper-circle", **tables: Any) -> DaemonConfig:
-    return config_for_scenario(scenario, bus={"interface": "virtual"}, **tables)
 
 
 class Runs:
@@ -97,62 +93,6 @@ def test_a_lockstep_run_is_deterministic() -> None:
     b = run_on_emulator(config(loop={"duration_s": 2.0}))
     assert a.result.trace == b.result.trace
     assert a.result.timing["cycles"] == 401
-
-
-class BusSpy:
-    """Wraps the daemon's transport and keeps every frame it sends."""
-
-    def __init__(self, inner: Any, silent_after_syncs: int | None = None) -> None:
-        self.inner = inner
-        self.sent: list[Frame] = []
-        self.rejected = 0
-        self.syncs = 0
-        self.silent_after_syncs = silent_after_syncs
-
-    def send(self, frame: Frame) -> None:
-        self.sent.append(frame)
-        self.syncs += frame.arbitration_id == SYNC_ID
-        self.inner.send(frame)
-
-    def recv(self, timeout_s: float | None) -> Frame | None:
-        if self.silent_after_syncs is not None and self.syncs > self.silent_after_syncs:
-            return None  # the emulator has gone: nothing arrives any more
-        frame: Frame | None = self.inner.recv(timeout_s)
-        return frame
-
-    def close(self) -> None:
-        self.inner.close()
-
-    def torques(self) -> list[Torque]:
-        return [decode(f) for f in self.sent if f.arbitration_id == TORQUE_ID]  # type: ignore[misc]
-
-    def commands(self) -> list[CommandCode]:
-        return [
-            decode(f).command  # type: ignore[union-attr]
-            for f in self.sent
-            if isinstance(decode(f), Command)
-        ]
-
-
-def run_with_spy(
-    cfg: DaemonConfig, faults: Faults | None = None, silent_after_syncs: int | None = None
-) -> tuple[EmulatorRun, BusSpy]:
-    spies: list[BusSpy] = []
-
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spy = BusSpy(daemon.transport, silent_after_syncs)
-        daemon.transport = spy
-        spies.append(spy)
-
-    run = run_on_emulator(cfg, faults=faults, before_run=install)
-    return run, spies[0]
-
-
-def assert_stopped_safely(spy: BusSpy) -> None:
-    torques = spy.torques()
-    assert torques, "no TORQUE was ever sent"
-    assert torques[-1].left_nm == 0.0 and torques[-1].right_nm == 0.0
-    assert spy.commands()[-1] is CommandCode.DISABLE
 
 
 def test_an_emulator_that_stops_answering_is_a_fault_within_the_miss_limit() -> None:
@@ -569,46 +509,6 @@ def test_a_driver_that_falls_silent_faults_within_the_miss_limit_in_periods_howe
     seen = transports[0]
     assert seen.silent_from_ns is not None and seen.disable_ns is not None
     assert seen.disable_ns - seen.silent_from_ns <= 3 * period_ns
-
-
-class TruePosesHeld:
-    """The daemon's transport, with the TRUE_POSEs of the cycles `held(syncs)` says held back
-    until the SYNC after which `released(syncs)` says, in order (`syncs`: SYNCs sent so far)."""
-
-    def __init__(
-        self,
-        inner: Any,
-        held: Callable[[int], bool] = lambda syncs: True,
-        released: Callable[[int], bool] = lambda syncs: True,
-    ) -> None:
-        self.inner = inner
-        self.held_in, self.released_at = held, released
-        self.syncs = 0
-        self.held: list[Frame] = []
-        self.due: list[Frame] = []
-
-    def send(self, frame: Frame) -> None:
-        if frame.arbitration_id == SYNC_ID:
-            self.syncs += 1
-            if self.released_at(self.syncs):
-                self.due, self.held = self.due + self.held, []
-        self.inner.send(frame)
-
-    def recv(self, timeout: float) -> Frame | None:
-        if self.due:
-            return self.due.pop(0)
-        while True:
-            frame: Frame | None = self.inner.recv(timeout)
-            if (
-                frame is None
-                or frame.arbitration_id != TRUE_POSE_ID
-                or not self.held_in(self.syncs)
-            ):
-                return frame
-            self.held.append(frame)
-
-    def close(self) -> None:
-        self.inner.close()
 
 
 def test_a_true_pose_one_cycle_late_is_paired_with_its_cycle_in_the_trace_and_log(

@@ -19,7 +19,8 @@ from firmware_protocol import (
     decode,
 )
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import BusSpy, assert_stopped_safely, config
+from tests.helpers.bus_spy import BusSpy, assert_stopped_safely
+from tests.helpers.daemon_config import config
 
 
 class _LossySpy(BusSpy):

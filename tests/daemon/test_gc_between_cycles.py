@@ -14,7 +14,7 @@ from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.realtime import collect_if_due
 from firmware_protocol import SYNC_ID, TORQUE_ID, Frame
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import config
+from tests.helpers.daemon_config import config
 
 
 class _RealTimeLockstepClock(LockstepClock):

@@ -8,30 +8,12 @@ from afsmc_hil.daemon import ControlDaemon, DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, CycleRecord
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import config
+from tests.helpers.daemon_config import config
+from tests.helpers.recording_sink import RecordingSink
 
 
-class _RecordingSink:
-    def __init__(self) -> None:
-        self.batches: list[list[Any]] = []
-        self.drops = 0
-
-    def put(self, record: Any) -> bool:
-        return self.put_batch([record])
-
-    def put_batch(self, records: list[Any]) -> bool:
-        self.batches.append(list(records))
-        return True
-
-    def keep_off_cpus(self, cpus: object) -> str | None:
-        return None
-
-    def close(self, summary: Any = None) -> None:
-        pass
-
-
-def _run(rate_hz: float) -> tuple[Any, _RecordingSink]:
-    sink = _RecordingSink()
+def _run(rate_hz: float) -> tuple[Any, RecordingSink]:
+    sink = RecordingSink()
 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         daemon.log = sink

@@ -13,17 +13,18 @@ from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, TruePoseRecord
 from firmware_protocol import SYNC_ID, TORQUE_ID, encoder_id
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import TruePosesHeld, config
-from tests.daemon.test_log_handoff import _RecordingSink
+from tests.helpers.daemon_config import config
+from tests.helpers.recording_sink import RecordingSink
+from tests.helpers.true_poses_held import TruePosesHeld
 
 
-def _records(sink: _RecordingSink) -> list[Any]:
+def _records(sink: RecordingSink) -> list[Any]:
     return [record for batch in sink.batches for record in batch]
 
 
 @pytest.mark.wallclock
 def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> None:
-    sink = _RecordingSink()
+    sink = RecordingSink()
 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         daemon.log = sink
@@ -50,7 +51,7 @@ def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> 
 
 
 def test_true_poses_that_come_late_are_logged_at_their_cycles_never_back_in_time() -> None:
-    sink = _RecordingSink()
+    sink = RecordingSink()
 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         daemon.log = sink

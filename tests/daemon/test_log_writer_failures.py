@@ -22,14 +22,8 @@ from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import TOPIC_TIMING, CanRecord, LogOptions, Record, RunLogWriter
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_run_cli import (  # noqa: F401 - `emulator` is a fixture
-    BIN,
-    emulator,
-    only_log,
-    running_daemon,
-    wait_for_running,
-    write_config,
-)
+from tests.helpers.console_scripts import BIN
+from tests.helpers.daemon_process import only_log, running_daemon, wait_for_running, write_config
 
 
 def _sink(path: Path) -> ProcessLogSink:
@@ -156,7 +150,7 @@ def _children(pid: int) -> list[int]:
 @pytest.mark.wallclock
 def test_a_log_writer_killed_mid_run_leaves_the_run_its_safe_stop_record_and_exit_code(
     tmp_path: Path,
-    emulator: tuple[subprocess.Popen[str], str],  # noqa: F811
+    emulator: tuple[subprocess.Popen[str], str],
 ) -> None:
     _sim, device = emulator
     daemon = subprocess.Popen(
@@ -208,7 +202,7 @@ def _alive(pid: int) -> bool:
 @pytest.mark.wallclock
 def test_a_daemon_killed_outright_leaves_its_log_finished_by_the_writer(
     tmp_path: Path,
-    emulator: tuple[subprocess.Popen[str], str],  # noqa: F811
+    emulator: tuple[subprocess.Popen[str], str],
 ) -> None:
     """SIGKILL of the daemon alone (the out-of-memory killer): the writer reads to the end of
     the pipe, so all the daemon handed over is in a complete, indexed file."""

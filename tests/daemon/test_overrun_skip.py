@@ -10,7 +10,7 @@ from afsmc_hil.clock import LockstepClock
 from afsmc_hil.daemon import ControlDaemon, DaemonState
 from afsmc_hil.harness import run_on_emulator
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import config
+from tests.helpers.daemon_config import config
 
 PERIOD_NS = 5_000_000
 

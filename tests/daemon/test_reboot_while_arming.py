@@ -8,17 +8,17 @@ from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
 from firmware_protocol import CommandCode, DriverState
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import assert_stopped_safely, config
-from tests.daemon.test_safe_stop import _Spy
+from tests.helpers.bus_spy import CommandLossSpy, assert_stopped_safely
+from tests.helpers.daemon_config import config
 
 
 def test_a_driver_that_restarts_while_arming_is_not_enabled_again_without_its_parameters() -> None:
-    spies: list[_Spy] = []
+    spies: list[CommandLossSpy] = []
     emulators: list[RobotEmulator] = []
 
     def install(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
         # the first ENABLE is lost, so the arming lasts until ENABLE goes again at 0.1 s
-        spies.append(_Spy(daemon.transport, lose_first_enable=True))
+        spies.append(CommandLossSpy(daemon.transport, lose_first_enable=True))
         daemon.transport = spies[-1]
         emulators.append(emulator)
 

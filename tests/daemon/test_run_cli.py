@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import json
 import os
 import signal
 import subprocess
-import sys
 import termios
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -21,87 +18,10 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from afsmc_hil.cli import main
+from tests.helpers.console_scripts import BIN
+from tests.helpers.daemon_process import only_log, running_daemon, wait_for_running, write_config
 
 pytestmark = pytest.mark.wallclock
-
-BIN = Path(sys.executable).parent
-
-
-@pytest.fixture
-def emulator() -> Iterator[tuple[subprocess.Popen[str], str]]:
-    """`afsmc-sim` on a pseudo-terminal, in real time; yields the process and the pty path."""
-    proc = subprocess.Popen(
-        [str(BIN / "afsmc-sim"), "--serial-pty", "--scenario", "paper-circle"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    assert proc.stdout is not None
-    path = proc.stdout.readline().strip()
-    assert path.startswith("/dev/"), f"afsmc-sim printed {path!r}"
-    yield proc, path
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    proc.wait(timeout=10)
-    proc.stdout.close()
-    assert proc.stderr is not None
-    proc.stderr.close()
-
-
-def write_config(tmp_path: Path, device: str, extra: str = "") -> Path:
-    path = tmp_path / "robot.toml"
-    path.write_text(
-        'scenario = "paper-circle"\n'
-        f'[bus]\ninterface = "serial"\nchannel = "{device}"\n'
-        "[loop]\nforever = true\n"
-        # Two processes on a shared 2-core machine can stall for tens of milliseconds, which a
-        # robot computer would not: wider windows and a 250 ms driver watchdog keep these
-        # tests about stopping and logging, not about the test machine's load.
-        "receive_window = 0.8\nmiss_limit = 50\n"
-        "[safety]\nheartbeat_timeout_s = 2.0\ndriver_watchdog_ms = 250\n" + extra,
-        encoding="utf-8",
-    )
-    return path
-
-
-@contextlib.contextmanager
-def running_daemon(config: Path, log_dir: Path) -> Iterator[subprocess.Popen[str]]:
-    """`afsmc-hil run` in its own process group, killed with its log writer if still alive."""
-    daemon = subprocess.Popen(
-        [str(BIN / "afsmc-hil"), "run", "--config", str(config), "--log-dir", str(log_dir)],
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # its own process group, like a systemd unit's cgroup
-    )
-    try:
-        yield daemon
-    finally:
-        if daemon.poll() is None:
-            os.killpg(daemon.pid, signal.SIGKILL)
-            daemon.wait(timeout=10)
-        assert daemon.stderr is not None
-        daemon.stderr.close()
-
-
-def wait_for_running(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> list[str]:
-    """The daemon's stderr lines up to RUNNING."""
-    assert proc.stderr is not None
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
-            break
-        lines.append(line)
-        if "RUNNING" in line:
-            return lines
-    raise AssertionError("the daemon never reached RUNNING:\n" + "".join(lines))
-
-
-def only_log(log_dir: Path) -> Path:
-    logs = list(log_dir.glob("*.mcap"))
-    assert len(logs) == 1, logs
-    return logs[0]
 
 
 def test_a_config_error_exits_2_before_the_bus_is_touched(

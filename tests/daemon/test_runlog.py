@@ -43,7 +43,7 @@ from afsmc_hil.runlog import (
     TruePoseRecord,
 )
 from firmware_protocol import SYNC_ID, TORQUE_ID, TRUE_POSE_ID, encoder_id
-from tests.mcap_messages import messages_by_topic
+from tests.helpers.mcap_messages import messages_by_topic
 
 PERIOD_NS = 5_000_000
 OFFSET_NS = 1_700_000_000_000_000_000

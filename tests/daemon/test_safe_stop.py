@@ -16,67 +16,23 @@ from afsmc_hil.phases import CycleTimes
 from firmware_protocol import (
     SYNC_ID,
     TORQUE_ID,
-    Command,
     CommandCode,
     DriverState,
-    Fault,
-    FaultCode,
     Frame,
     Sync,
     Torque,
     decode,
 )
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import BusSpy, assert_stopped_safely, config
+from tests.helpers.bus_spy import BusSpy, CommandLossSpy, assert_stopped_safely
+from tests.helpers.daemon_config import config
 
 
-class _Spy(BusSpy):
-    """A BusSpy that can keep DISABLE off the bus and make a driver fault once it was sent."""
-
-    def __init__(
-        self,
-        inner: Any,
-        *,
-        swallow_disable: bool = False,
-        fault_node: int = 0,
-        lose_first_enable: bool = False,
-        lose_first_disable: bool = False,
-    ) -> None:
-        super().__init__(inner)
-        self.swallow_disable = swallow_disable
-        self.lose_first_enable = lose_first_enable
-        self.lose_first_disable = lose_first_disable
-        self.fault_node = fault_node
-        self.disable_sent = False
-        self.injected = False
-
-    def send(self, frame: Frame) -> None:
-        message = decode(frame)
-        command = message.command if isinstance(message, Command) else None
-        if command is CommandCode.ENABLE and self.lose_first_enable:
-            self.lose_first_enable = False
-            self.sent.append(frame)
-            return
-        if command is CommandCode.DISABLE:
-            self.disable_sent = True
-            if self.swallow_disable or self.lose_first_disable:
-                self.lose_first_disable = False
-                self.sent.append(frame)
-                return
-        super().send(frame)
-
-    def recv(self, timeout_s: float | None) -> Frame | None:
-        if self.fault_node and self.disable_sent and not self.injected:
-            self.injected = True
-            return Fault(self.fault_node, FaultCode.OVERCURRENT, DriverState.ENABLED, 1234).encode()
-        return super().recv(timeout_s)
-
-
-def _run(cfg: Any, **spy_options: Any) -> tuple[Any, _Spy]:
-    spies: list[_Spy] = []
+def _run(cfg: Any, **spy_options: Any) -> tuple[Any, CommandLossSpy]:
+    spies: list[CommandLossSpy] = []
 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(_Spy(daemon.transport, **spy_options))
+        spies.append(CommandLossSpy(daemon.transport, **spy_options))
         daemon.transport = spies[-1]
 
     return run_on_emulator(cfg, before_run=install), spies[0]
@@ -172,11 +128,11 @@ def test_a_disable_lost_at_a_fault_is_sent_again_and_both_drivers_end_disabled(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     _fail_at_cycle(monkeypatch, 300)
-    spies: list[_Spy] = []
+    spies: list[CommandLossSpy] = []
     emulators: list[RobotEmulator] = []
 
     def install(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        spies.append(_Spy(daemon.transport, lose_first_disable=True))
+        spies.append(CommandLossSpy(daemon.transport, lose_first_disable=True))
         daemon.transport = spies[-1]
         emulators.append(emulator)
 

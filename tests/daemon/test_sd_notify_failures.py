@@ -10,7 +10,7 @@ from afsmc_hil.daemon import ControlDaemon, DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.sd_notify import Notifier
 from sim_device.emulator import RobotEmulator
-from tests.daemon.test_daemon_on_emulator import config
+from tests.helpers.daemon_config import config
 
 
 def test_a_notify_socket_that_names_nothing_is_a_warning_naming_it(tmp_path: Path) -> None:

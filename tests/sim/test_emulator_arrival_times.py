@@ -22,7 +22,14 @@ from firmware_protocol import (
     write_request,
 )
 from sim_device.emulator import RobotEmulator
-from tests.sim.rig import LEFT, RIGHT, config, received_for, received_now, received_until
+from tests.helpers.emulator_rig import (
+    LEFT,
+    RIGHT,
+    config,
+    received_for,
+    received_now,
+    received_until,
+)
 
 pytestmark = pytest.mark.wallclock
 

@@ -4,97 +4,41 @@ from __future__ import annotations
 
 import errno
 import os
-import shutil
 import signal
-import subprocess
-import sys
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-import serial
 
-from afsmc_hil.transport import SerialTransport
 from firmware_protocol import (
     Command,
     CommandCode,
     DriverState,
     Encoder,
     Heartbeat,
-    Message,
     Sync,
     Torque,
     TruePose,
-    decode,
 )
 from sim_device.cli import main
 from sim_device.emulator import RobotEmulator
-from tests.sim.rig import LEFT, RIGHT
+from tests.helpers.emulator_rig import LEFT, RIGHT
+from tests.helpers.sim_process import collect, emulator_process, stopped_with
 
 pytestmark = pytest.mark.wallclock
 
 
-def _script() -> str:
-    found = shutil.which("afsmc-sim", path=str(Path(sys.executable).parent))
-    assert found is not None, f"afsmc-sim is not installed next to {sys.executable}"
-    return found
-
-
-@contextmanager
-def emulator_process(*args: str) -> Iterator[tuple[subprocess.Popen[str], SerialTransport]]:
-    """`afsmc-sim --serial-pty ARGS` and a pyserial client on the device path it prints."""
-    process = subprocess.Popen(
-        [_script(), "--serial-pty", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    client: SerialTransport | None = None
-    try:
-        assert process.stdout is not None
-        path = process.stdout.readline().strip()
-        assert path.startswith("/dev/"), f"no device path printed: {path!r}"
-        client = SerialTransport(serial.Serial(path, timeout=0))
-        yield process, client
-    finally:
-        if client is not None:
-            client.close()
-        if process.poll() is None:
-            process.kill()
-        process.communicate(timeout=10)
-
-
-def _collect(client: SerialTransport, duration_s: float, until: int = 0) -> list[Message]:
-    """What arrives in `duration_s`, or as soon as `until` messages have."""
-    received: list[Message] = []
-    end_s = time.monotonic() + duration_s
-    while (left_s := end_s - time.monotonic()) > 0 and (until == 0 or len(received) < until):
-        frame = client.recv(min(left_s, 0.1))
-        if frame is not None:
-            received.append(decode(frame))
-    return received
-
-
-def _stop(process: subprocess.Popen[str], signum: int) -> tuple[int, str]:
-    process.send_signal(signum)
-    _, stderr = process.communicate(timeout=10)
-    return process.returncode, stderr
-
-
 def test_a_pyserial_client_runs_lockstep_cycles_over_the_pty_and_sigterm_stops_it() -> None:
     with emulator_process("--lockstep") as (process, client):
-        boot = _collect(client, 5.0, until=4)
+        boot = collect(client, 5.0, until=4)
         client.send(Command(0, CommandCode.ENABLE).encode())
-        enabled = _collect(client, 5.0, until=2)
+        enabled = collect(client, 5.0, until=2)
         for k in range(20):
             client.send(Sync(k).encode())
-            replies = [m for m in _collect(client, 5.0, until=3) if not isinstance(m, Heartbeat)]
+            replies = [m for m in collect(client, 5.0, until=3) if not isinstance(m, Heartbeat)]
             assert [type(m) for m in replies] == [Encoder, Encoder, TruePose]
             client.send(Torque(k & 0xF, 0.1, 0.1).encode())
         last = [m for m in replies if isinstance(m, Encoder)]
-        code, stderr = _stop(process, signal.SIGTERM)
+        code, stderr = stopped_with(process, signal.SIGTERM)
     assert [h.state for h in boot if isinstance(h, Heartbeat)] == [
         DriverState.BOOT,
         DriverState.IDLE,
@@ -110,30 +54,30 @@ def test_a_pyserial_client_runs_lockstep_cycles_over_the_pty_and_sigterm_stops_i
 
 def test_garbage_on_the_pty_line_does_not_stop_the_drivers_answering() -> None:
     with emulator_process("--lockstep") as (process, client):
-        _collect(client, 5.0, until=4)
+        collect(client, 5.0, until=4)
         client.port.write(b"\x00\xde\xad\xbe\xef" * 40 + b"\x00" + bytes(range(1, 255)) + b"\x00")
         client.send(Sync(0).encode())
-        replies = _collect(client, 5.0, until=3)
-        code, stderr = _stop(process, signal.SIGINT)
+        replies = collect(client, 5.0, until=3)
+        code, stderr = stopped_with(process, signal.SIGINT)
     assert {m.node_id for m in replies if isinstance(m, Encoder)} == {LEFT, RIGHT}
     assert code == 0, stderr
 
 
 def test_fault_flags_override_the_scenario() -> None:
     with emulator_process("--lockstep", "--mute-node-id", "2") as (process, client):
-        _collect(client, 5.0, until=4)
+        collect(client, 5.0, until=4)
         client.send(Sync(0).encode())
-        replies = _collect(client, 5.0, until=2)  # ENCODER of the left driver, TRUE_POSE
-        replies += _collect(client, 0.2)
-        code, _ = _stop(process, signal.SIGTERM)
+        replies = collect(client, 5.0, until=2)  # ENCODER of the left driver, TRUE_POSE
+        replies += collect(client, 0.2)
+        code, _ = stopped_with(process, signal.SIGTERM)
     assert [m.node_id for m in replies if isinstance(m, Encoder)] == [LEFT]
     assert code == 0
 
 
 def test_sigint_stops_a_real_time_emulator_cleanly() -> None:
     with emulator_process("--left-node-id", "5", "--right-node-id", "6") as (process, client):
-        heartbeats = [m for m in _collect(client, 5.0, until=4) if isinstance(m, Heartbeat)]
-        code, stderr = _stop(process, signal.SIGINT)
+        heartbeats = [m for m in collect(client, 5.0, until=4) if isinstance(m, Heartbeat)]
+        code, stderr = stopped_with(process, signal.SIGINT)
     assert {h.node_id for h in heartbeats} == {5, 6}
     assert code == 0, stderr
 
@@ -289,8 +233,8 @@ def test_rates_given_to_the_pty_link_are_warnings_naming_them() -> None:
         process,
         client,
     ):
-        boot = _collect(client, 5.0, until=4)
-        code, stderr = _stop(process, signal.SIGTERM)
+        boot = collect(client, 5.0, until=4)
+        code, stderr = stopped_with(process, signal.SIGTERM)
     assert len(boot) == 4 and code == 0
     warnings = [line for line in stderr.splitlines() if "warning" in line]
     assert warnings == [

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from sim_device.cli import main
-from tests.sim.test_emulator_cli import _script
+from tests.helpers.console_scripts import script
 
 
 def _one_line_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -46,7 +46,7 @@ def test_a_fault_out_of_range_in_the_scenario_file_exits_2_as_the_same_flag_does
 
 def test_the_installed_program_exits_2_on_a_missing_scenario_file() -> None:
     done = subprocess.run(
-        [_script(), "--scenario", "/nonexistent.toml"],
+        [script("afsmc-sim"), "--scenario", "/nonexistent.toml"],
         capture_output=True,
         text=True,
         timeout=30,

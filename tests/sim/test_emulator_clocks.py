@@ -27,7 +27,7 @@ from firmware_protocol import (
 )
 from sim_device.emulator import EmulatorConfig, RobotEmulator
 from sim_device.lockstep import PumpedTransport, frame_pipe
-from tests.sim.rig import (
+from tests.helpers.emulator_rig import (
     LEFT,
     RIGHT,
     config,

@@ -15,7 +15,7 @@ from firmware_protocol import (
 )
 from sim_device.driver import DriverFirmware, DriverHardware
 from sim_device.flash import FlashError, MemoryFlash, ParamValues
-from tests.sim.rig import LEFT, RIGHT, faults_of, heartbeats, lockstep_host
+from tests.helpers.emulator_rig import LEFT, RIGHT, faults_of, heartbeats, lockstep_host
 
 BOOT_NS = 50_000_000
 

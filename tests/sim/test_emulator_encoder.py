@@ -14,7 +14,15 @@ from afsmc_hil.scenario import InitialPose
 from firmware_protocol import CommandCode, EncoderStatus, position_delta_counts
 from firmware_protocol.messages import HEADING_SCALE_RAD, POSE_SCALE_M
 from sim_device.plant import Plant
-from tests.sim.rig import LEFT, RIGHT, config, encoders, lockstep_host, scenario, true_poses
+from tests.helpers.emulator_rig import (
+    LEFT,
+    RIGHT,
+    config,
+    encoders,
+    lockstep_host,
+    scenario,
+    true_poses,
+)
 
 # Rolling backwards and turning under a constant disturbance, without any torque.
 DRIFT = Disturbance(

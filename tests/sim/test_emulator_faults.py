@@ -29,7 +29,7 @@ from firmware_protocol import (
     read_request,
 )
 from sim_device.emulator import EmulatorConfig, RobotEmulator
-from tests.sim.rig import (
+from tests.helpers.emulator_rig import (
     LEFT,
     RIGHT,
     config,

@@ -25,7 +25,7 @@ from firmware_protocol import (
 )
 from sim_device.driver import DriverFirmware, DriverHardware, DriverStatus
 from sim_device.flash import FLASH_FORMAT, FileFlash, FlashError
-from tests.sim.rig import LEFT, config, faults_of, heartbeats, lockstep_host
+from tests.helpers.emulator_rig import LEFT, config, faults_of, heartbeats, lockstep_host
 
 WRITABLE = [spec for spec in PARAMETERS.values() if not spec.read_only]
 HARDWARE = DriverHardware(mounted_side=WheelSide.LEFT, factory_node_id=LEFT)

@@ -23,7 +23,7 @@ from firmware_protocol.ids import PARAM_REQUEST_BASE
 from sim_device.emulator import RobotEmulator
 from sim_device.lockstep import frame_pipe
 from sim_device.pty_link import open_pty_link
-from tests.sim.rig import LEFT, RIGHT, config, encoders, heartbeats, lockstep_host
+from tests.helpers.emulator_rig import LEFT, RIGHT, config, encoders, heartbeats, lockstep_host
 
 
 def test_each_kind_of_torque_rejection_is_counted_and_reported_in_the_heartbeat() -> None:

@@ -9,7 +9,15 @@ from afsmc_hil.emulation_params import Faults
 from afsmc_hil.errors import ConfigError
 from firmware_protocol import DriverState
 from sim_device.emulator import EmulatorConfig
-from tests.sim.rig import LEFT, RIGHT, config, encoders, heartbeats, lockstep_host, scenario
+from tests.helpers.emulator_rig import (
+    LEFT,
+    RIGHT,
+    config,
+    encoders,
+    heartbeats,
+    lockstep_host,
+    scenario,
+)
 
 
 def test_a_fault_time_past_any_run_never_comes() -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from firmware_protocol import Frame, ParamId, ParamResponse, ParamStatus, ValueType
 from firmware_protocol.ids import PARAM_REQUEST_BASE
-from tests.sim.rig import LEFT, lockstep_host, one
+from tests.helpers.emulator_rig import LEFT, lockstep_host, one
 
 READ, WRITE = 1, 2
 NON_FINITE = [math.nan, math.inf, -math.inf]

@@ -25,7 +25,15 @@ from firmware_protocol import (
 )
 from firmware_protocol.params import float32
 from sim_device.flash import FLASH_FORMAT
-from tests.sim.rig import LEFT, RIGHT, config, faults_of, heartbeats, lockstep_host, one
+from tests.helpers.emulator_rig import (
+    LEFT,
+    RIGHT,
+    config,
+    faults_of,
+    heartbeats,
+    lockstep_host,
+    one,
+)
 
 
 def test_every_parameter_reads_back_its_default_or_its_factory_setting() -> None:

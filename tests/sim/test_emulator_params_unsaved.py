@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol import CommandCode, DriverState, FaultCode
-from tests.sim.rig import LEFT, RIGHT, config, heartbeats, lockstep_host
+from tests.helpers.emulator_rig import LEFT, RIGHT, config, heartbeats, lockstep_host
 
 
 def _invalid_left_flash(flash_dir: Path) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from firmware_protocol import CommandCode, DriverState, FaultCode, ParamStatus
-from tests.sim.rig import LEFT, RIGHT, encoders, faults_of, heartbeats, lockstep_host
+from tests.helpers.emulator_rig import LEFT, RIGHT, encoders, faults_of, heartbeats, lockstep_host
 
 
 def test_power_on_sends_a_boot_then_an_idle_heartbeat_per_driver_before_any_sync() -> None:

@@ -9,7 +9,7 @@ import pytest
 from firmware_protocol import CommandCode, EncoderStatus
 from firmware_protocol.params import float32
 from sim_device.plant import Plant
-from tests.sim.rig import LEFT, RIGHT, config, encoders, lockstep_host, scenario
+from tests.helpers.emulator_rig import LEFT, RIGHT, config, encoders, lockstep_host, scenario
 
 KHZ = scenario(control_rate_hz=1000.0)
 """At 1 kHz one control period is one 1 ms physics substep."""

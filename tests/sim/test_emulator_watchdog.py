@@ -21,7 +21,15 @@ from firmware_protocol import (
     write_request,
 )
 from sim_device.emulator import RobotEmulator
-from tests.sim.rig import LEFT, RIGHT, Host, config, faults_of, heartbeats, lockstep_host
+from tests.helpers.emulator_rig import (
+    LEFT,
+    RIGHT,
+    Host,
+    config,
+    faults_of,
+    heartbeats,
+    lockstep_host,
+)
 
 PERIOD_MS = 5  # paper-circle runs at 200 Hz
 

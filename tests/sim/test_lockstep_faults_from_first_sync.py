@@ -16,7 +16,7 @@ from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.transport import open_transport
 from firmware_protocol import DriverState, Encoder, Heartbeat, ParamStatus, Sync
 from sim_device.emulator import EmulatorCounters, RobotEmulator
-from tests.sim.rig import (
+from tests.helpers.emulator_rig import (
     LEFT,
     RIGHT,
     config,
@@ -24,8 +24,8 @@ from tests.sim.rig import (
     heartbeats,
     lockstep_host,
     received_now,
-    wait_until,
 )
+from tests.helpers.waiting import wait_until
 
 
 @pytest.mark.parametrize(

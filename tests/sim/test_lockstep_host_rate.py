@@ -15,8 +15,8 @@ from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from firmware_protocol import Sync, TruePose
 from sim_device.cli import main
 from sim_device.emulator import EmulatorConfig, RobotEmulator
-from tests.sim.rig import lockstep_host, scenario, true_poses
-from tests.sim.test_emulator_cli import _collect, _stop, emulator_process
+from tests.helpers.emulator_rig import lockstep_host, scenario, true_poses
+from tests.helpers.sim_process import collect, emulator_process, stopped_with
 
 DURATION_S = 0.5
 
@@ -99,14 +99,14 @@ def test_a_rate_outside_the_daemons_range_is_bad_usage(
 
 def test_at_rate_hz_1000_a_lockstep_process_sends_true_pose_with_every_5th_sync() -> None:
     with emulator_process("--lockstep", "--rate-hz", "1000") as (process, client):
-        _collect(client, 5.0, until=4)  # the boot heartbeats
+        collect(client, 5.0, until=4)  # the boot heartbeats
         with_pose = []
         for k in range(11):
             client.send(Sync(k).encode())
-            replies = _collect(client, 5.0, until=2) + _collect(client, 0.02)  # ENCODERs, TRUE_POSE
+            replies = collect(client, 5.0, until=2) + collect(client, 0.02)  # ENCODERs, TRUE_POSE
             if any(isinstance(m, TruePose) for m in replies):
                 with_pose.append(k)
-        code, stderr = _stop(process, signal.SIGTERM)
+        code, stderr = stopped_with(process, signal.SIGTERM)
     assert with_pose == [0, 5, 10]
     assert code == 0, stderr
     assert "lockstep, host at 1000 Hz" in stderr

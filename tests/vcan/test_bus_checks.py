@@ -10,8 +10,8 @@ from cantools.database.can import Database
 
 from firmware_protocol import DriverState, FaultCode, Frame
 from firmware_protocol.messages import Fault, Heartbeat, Sync, Torque
-from tests.vcan.bus_checks import WATCHDOG_CODE, decode_capture, e2e_ids, watchdog_faults
-from tests.vcan.capture import CandumpFrame
+from tests.helpers.candump import CandumpFrame
+from tests.helpers.vcan_bus_checks import WATCHDOG_CODE, decode_capture, e2e_ids, watchdog_faults
 
 DBC_PATH = Path(__file__).resolve().parents[2] / "firmware_protocol" / "afsmc_drive.dbc"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.vcan.capture import CandumpFrame, CandumpParseError, parse_candump_log, raw_receivers
+from tests.helpers.candump import CandumpFrame, CandumpParseError, parse_candump_log, raw_receivers
 
 LOG = """\
 (1797218328.140628) vcan0 123#DEADBEEF

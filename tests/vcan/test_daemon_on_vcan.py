@@ -24,9 +24,8 @@ from typing import IO
 
 import pytest
 
-from tests.vcan.capture import CandumpCapture
-from tests.vcan.conftest import missing_vcan_reason
-from tests.vcan.daemon_runs import (
+from tests.helpers.candump import CandumpCapture
+from tests.helpers.vcan_daemon_runs import (
     CHANNEL,
     DAEMON_CONFIG,
     DAEMON_STDERR,
@@ -37,6 +36,7 @@ from tests.vcan.daemon_runs import (
     RunRecord,
     daemon_config,
 )
+from tests.helpers.vcan_interface import missing_vcan_reason
 
 pytestmark = pytest.mark.vcan
 

@@ -18,9 +18,9 @@ from mcap.reader import make_reader
 from mcap.summary import Summary
 
 from afsmc_hil.runlog import TOPIC_POSE_TRUE
-from tests.vcan.bus_checks import WATCHDOG_CODE, decode_capture, e2e_ids, watchdog_faults
-from tests.vcan.capture import read_candump_log
-from tests.vcan.daemon_runs import (
+from tests.helpers.candump import read_candump_log
+from tests.helpers.vcan_bus_checks import WATCHDOG_CODE, decode_capture, e2e_ids, watchdog_faults
+from tests.helpers.vcan_daemon_runs import (
     CAPTURE,
     DRIVER_WATCHDOG_MS,
     HEARTBEAT_PERIOD_S,
@@ -146,7 +146,7 @@ def test_afsmc_tracked_the_paper_circle_over_vcan0(runs: dict[str, Path]) -> Non
     # The error starts at 112 mm. On the host at this rate it settles into 5 mm in 1.05 s and
     # stays within 2.9 mm; in the guest it reached about 5 mm in 2 s, and overruns threw it back
     # to 30 mm for a moment (steady RMSE 11 mm). So the bounds are loose, stated as the band of
-    # daemon_runs.SETTLE_BAND_M (50 mm): entered during the run and never left after it, and a
+    # vcan_daemon_runs.SETTLE_BAND_M (50 mm): entered during the run and never left after it, and a
     # steady RMSE within 20 mm.
     assert metrics["settle_time_s"] is not None, metrics
     assert metrics["settle_time_s"] < TRACKING_RUNNING_S, metrics

@@ -8,7 +8,7 @@ from collections.abc import Callable
 import can
 import pytest
 
-from tests.vcan.capture import CandumpCapture
+from tests.helpers.candump import CandumpCapture
 
 pytestmark = pytest.mark.vcan
 

@@ -32,6 +32,7 @@ from firmware_protocol import (
     write_request,
 )
 from sim_device.emulator import EmulatorConfig, RobotEmulator
+from tests.helpers.waiting import WAIT_S
 
 LEFT, RIGHT = 1, 2
 """The default node ids of the left and right drivers."""
@@ -195,11 +196,6 @@ def received_for(transport: Transport, duration_s: float) -> list[Message]:
     return received
 
 
-WAIT_S = 5.0
-"""The longest a test waits for a thread of this process to do something (start, answer, count
-a frame): milliseconds on a quiet machine, but a loaded one may not run the thread for a while."""
-
-
 def received_until(
     transport: Transport, done: Callable[[list[Message]], bool], timeout_s: float = WAIT_S
 ) -> list[Message]:
@@ -212,13 +208,3 @@ def received_until(
         if frame is not None:
             received.append(decode(frame))
     return received
-
-
-def wait_until(condition: Callable[[], bool], timeout_s: float = WAIT_S) -> bool:
-    """Whether `condition()` came to hold within `timeout_s` of wall time (polled)."""
-    end_s = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > end_s:
-            return False
-        time.sleep(0.005)
-    return True

@@ -1,9 +1,10 @@
 """The daemon-and-emulator runs on vcan0: their settings, and the record each leaves behind.
 
-The guest tests (`test_daemon_on_vcan.py`) start `afsmc-sim` and `afsmc-hil run` as separate
-processes and leave, in each run's artefact folder, the daemon's config, stderr and MCAP, the
-candump capture and `run.json`; the host checks (`test_guest_artefacts.py`) find the runs by
-that record. Settings are chosen for the VM's emulated CPU, many times slower than the host.
+The guest tests (`tests/vcan/test_daemon_on_vcan.py`) start `afsmc-sim` and `afsmc-hil run` as
+separate processes and leave, in each run's artefact folder, the daemon's config, stderr and
+MCAP, the candump capture and `run.json`; the host checks (`tests/vcan/test_guest_artefacts.py`)
+find the runs by that record. Settings are chosen for the VM's emulated CPU, many times slower
+than the host.
 """
 
 from __future__ import annotations

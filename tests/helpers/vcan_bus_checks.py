@@ -17,7 +17,7 @@ from cantools.database.can import Database
 from firmware_protocol import DriverState, FaultCode
 from firmware_protocol.e2e import data_id
 from firmware_protocol.ids import TORQUE_ID, encoder_id, fault_id, heartbeat_id
-from tests.vcan.capture import CandumpFrame
+from tests.helpers.candump import CandumpFrame
 
 
 def e2e_ids(node_ids: Sequence[int]) -> frozenset[int]:
