@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from afsmc_hil.config import DRIVER_HEARTBEAT_PERIOD_MS
-from afsmc_hil.drives.afsmc_stop import SafeStop, StopOutcome
+from afsmc_hil.drives.afsmc_stop import Attempt, SafeStop, StopOutcome
 from afsmc_hil.drives.interface import DriveContext, WheelSample
 from afsmc_hil.run_faults import DaemonFault, FaultCause, StopRequested
 from afsmc_hil.runlog import CanRecord, LogLevel
@@ -468,8 +468,8 @@ class AfsmcDrives:
         def confirmed() -> bool:
             return not unconfirmed()
 
-        def listen(due_ns: int, wall_end: float) -> bool:
-            return self._listen_for_confirmation(due_ns, wall_end, confirmed)
+        def listen(attempt: Attempt) -> bool:
+            return self._listen_for_confirmation(attempt.due_ns, attempt.wall_end_s, confirmed)
 
         if stop.confirm(confirmed, listen) is StopOutcome.UNCONFIRMED:
             context.warn(

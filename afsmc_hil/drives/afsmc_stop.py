@@ -17,14 +17,27 @@ import enum
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from afsmc_hil.clock import Clock
 from firmware_protocol import Frame, Sync, Torque
 
-Listen = Callable[[int, float], bool]
-"""Handles received frames until the attempt's due time on the stop's clock (ns), or sooner
-once the stop is confirmed, given the wall-clock time (`time.monotonic`) the stop ends by;
-False when nothing more will come (a lockstep peer that answered nothing)."""
+
+@dataclass(frozen=True, slots=True)
+class Attempt:
+    """One round of the stop's frames, as its listen sees it."""
+
+    counter: int
+    """The cycle counter of its SYNC (or, in the first round without one, of the last SYNC)."""
+    due_ns: int
+    """When the next round is due, on the stop's clock."""
+    wall_end_s: float
+    """When the whole stop ends at the latest, on the wall clock (`time.monotonic`)."""
+
+
+Listen = Callable[[Attempt], bool]
+"""Handles received frames until the attempt's due time, or sooner once the stop is
+confirmed; False when nothing more will come (a lockstep peer that answered nothing)."""
 
 
 class StopOutcome(enum.Enum):
@@ -82,7 +95,7 @@ class SafeStop:
         try:
             for attempt in range(1, attempts + 1):
                 due_ns = start_ns + attempt * self.period_ns
-                if not listen(due_ns, wall_end):
+                if not listen(Attempt(self.counter, due_ns, wall_end)):
                     return StopOutcome.UNCONFIRMED
                 if confirmed():
                     return StopOutcome.CONFIRMED

@@ -4,7 +4,7 @@ repeated each period, and what ends it (a confirmation, the bound, a bus that fa
 from __future__ import annotations
 
 from afsmc_hil.clock import LockstepClock
-from afsmc_hil.drives.afsmc_stop import SafeStop, StopOutcome
+from afsmc_hil.drives.afsmc_stop import Attempt, SafeStop, StopOutcome
 from firmware_protocol import (
     BROADCAST_NODE_ID,
     Command,
@@ -61,14 +61,14 @@ def test_an_unconfirmed_stop_is_repeated_each_period_until_its_bound() -> None:
     wire, clock = Wire(), LockstepClock()
     stop = _stop(wire, clock, timeout_s=0.02)  # four periods
     stop.begin(3, torque_sent=True)
-    listened: list[int] = []
+    listened: list[tuple[int, int]] = []
 
-    def listen(due_ns: int, wall_end_s: float) -> bool:
-        listened.append(due_ns)
+    def listen(attempt: Attempt) -> bool:
+        listened.append((attempt.counter, attempt.due_ns))
         return True
 
     assert stop.confirm(lambda: False, listen) is StopOutcome.UNCONFIRMED
-    assert listened == [PERIOD_NS, 2 * PERIOD_NS, 3 * PERIOD_NS, 4 * PERIOD_NS]
+    assert listened == [(4, PERIOD_NS), (5, 2 * PERIOD_NS), (6, 3 * PERIOD_NS), (7, 4 * PERIOD_NS)]
     again = [DISABLE, Sync(5), Torque(5, 0.0, 0.0), DISABLE, Sync(6), Torque(6, 0.0, 0.0)]
     assert wire.sent[3:9] == again
     assert len(wire.sent) == 3 + 3 * 3  # the first, then one after each of three periods
@@ -80,7 +80,7 @@ def test_a_confirmed_stop_ends_without_sending_again() -> None:
     wire = Wire()
     stop = _stop(wire, LockstepClock())
     stop.begin(3, torque_sent=True)
-    assert stop.confirm(lambda: True, lambda due_ns, wall_end_s: True) is StopOutcome.CONFIRMED
+    assert stop.confirm(lambda: True, lambda attempt: True) is StopOutcome.CONFIRMED
     assert len(wire.sent) == 3
 
 
@@ -88,7 +88,7 @@ def test_a_peer_that_answers_nothing_ends_the_stop_unconfirmed_at_once() -> None
     wire = Wire()
     stop = _stop(wire, LockstepClock(), timeout_s=1.0)
     stop.begin(3, torque_sent=True)
-    assert stop.confirm(lambda: False, lambda due_ns, wall_end_s: False) is StopOutcome.UNCONFIRMED
+    assert stop.confirm(lambda: False, lambda attempt: False) is StopOutcome.UNCONFIRMED
     assert len(wire.sent) == 3
 
 
@@ -101,7 +101,7 @@ def test_a_bus_that_refuses_a_frame_ends_the_stop_and_keeps_the_error() -> None:
     wire.refuse_from = 4
     stop = _stop(wire, LockstepClock())
     stop.begin(3, torque_sent=True)
-    outcome = stop.confirm(lambda: False, lambda due_ns, wall_end_s: True)
+    outcome = stop.confirm(lambda: False, lambda attempt: True)
     assert outcome is StopOutcome.BUS_FAILED
 
 
@@ -109,7 +109,7 @@ def test_a_receive_that_fails_ends_the_stop_and_keeps_the_error() -> None:
     stop = _stop(Wire(), LockstepClock())
     stop.begin(3, torque_sent=True)
 
-    def listen(due_ns: int, wall_end_s: float) -> bool:
+    def listen(attempt: Attempt) -> bool:
         raise OSError("the bus went away")
 
     assert stop.confirm(lambda: False, listen) is StopOutcome.BUS_FAILED
