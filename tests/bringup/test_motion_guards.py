@@ -77,8 +77,8 @@ def test_a_host_that_overruns_every_cycle_does_not_stretch_the_spin(
     rig, emulator = bench
     collect = cycle.CycleLoop._collect
 
-    def slow(self: cycle.CycleLoop, k: int, window_end_s: float) -> object:
-        found = collect(self, k, window_end_s)
+    def slow(self: cycle.CycleLoop, k: int, window_end_ns: int) -> object:
+        found = collect(self, k, window_end_ns)
         time.sleep(0.012)  # a host busy elsewhere: every 5 ms cycle takes three periods
         return found
 
