@@ -1,7 +1,7 @@
 """The host end of the bus for every subcommand: shared options, the parameter service, commands.
 
 `bus_options` declares the options every subcommand takes (python-can's `cli.py` style):
-`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`,
+`--interface/--channel/--bitrate` or `--serial PORT [--baud N]`, `--protocol NAME`,
 `--timeout`, `--json`, `--log FILE.mcap`. `open_host(args)` opens the transport they describe
 and yields a `Host`, closed on the way out whatever happens.
 
@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from afsmc_hil.cli_support import number_arg
+from afsmc_hil.drives import protocol_names
 from afsmc_hil.runlog import LogLevel
 from afsmc_hil.transport import BITRATE_NOT_SET, Transport, open_transport
 from firmware_protocol import (
@@ -132,6 +133,13 @@ def bus_options() -> argparse.ArgumentParser:
         metavar="N",
         help=f"baud rate of --serial (default: {DEFAULT_BAUD})",
     )
+    bus.add_argument(
+        "--protocol",
+        choices=protocol_names(),
+        default=DEFAULT_PROTOCOL,
+        metavar="NAME",
+        help=f"the drivers' protocol: {', '.join(protocol_names())} (default: {DEFAULT_PROTOCOL})",
+    )
     out = parent.add_argument_group("output")
     out.add_argument(
         "--timeout",
@@ -208,7 +216,7 @@ def open_host(args: argparse.Namespace, argv: list[str]) -> Iterator[Host]:
                 transport = open_bus(args)
                 if args.log is not None:
                     recorder = FrameRecorder(args.log, argv)
-            yield Host(transport, timeout_s=args.timeout, recorder=recorder)
+            yield Host(transport, timeout_s=args.timeout, recorder=recorder, protocol=args.protocol)
         finally:
             with signals.deferred():
                 try:
