@@ -1,15 +1,17 @@
 """`afsmc-sim`: the motor-driver and robot emulator as a bus peer.
 
     afsmc-sim [--interface NAME] [--channel CHANNEL] [--bitrate BIT_S] [--serial-baud BAUD]
-              | [--serial-pty] [--scenario NAME_OR_PATH] [--lockstep] [--rate-hz HZ]
-              [--left-node-id N] [--right-node-id N] [--flash-dir DIR] [fault flags]
+              | [--serial-pty] [--protocol NAME] [--scenario NAME_OR_PATH] [--lockstep]
+              [--rate-hz HZ] [--left-node-id N] [--right-node-id N] [--flash-dir DIR]
+              [fault flags]
 
 Serves the two drivers of the scenario's robot (default `paper-circle`) on any python-can
 interface (`socketcan` on `vcan0` by default, `virtual`, ...), on a serial port (`--interface
 serial --channel /dev/ttyUSB0`), or on a new pseudo-terminal (`--serial-pty`, whose device path
-is the one line printed on stdout). A rate option for the other kind of link is bad usage
-(`--bitrate` with `--interface serial`, `--serial-baud` on a CAN bus); one the link has no use
-for (`--bitrate` on socketcan, whose rate `ip link` sets, on virtual or with `--serial-pty`,
+is the one line printed on stdout), in the drivers' `--protocol` (`sim_device.protocols`: afsmc,
+this project's, is the one emulated so far). A rate option for the other kind of link is bad
+usage (`--bitrate` with `--interface serial`, `--serial-baud` on a CAN bus); one the link has no
+use for (`--bitrate` on socketcan, whose rate `ip link` sets, on virtual or with `--serial-pty`,
 `--serial-baud` with `--serial-pty`) is a warning naming it. `--rate-hz` is the host's control
 rate (default: the scenario's): in lockstep the robot advances one period of it per SYNC; in
 real time it only sets how often TRUE_POSE goes. The fault flags, one per key of the scenario's
@@ -57,8 +59,9 @@ from firmware_protocol import (
     NODE_ID_MAX,
     NODE_ID_MIN,
 )
-from sim_device.emulator import CONTROL_PERIOD_MAX_S, EmulatorConfig, RobotEmulator
+from sim_device.emulator import CONTROL_PERIOD_MAX_S, EmulatorConfig
 from sim_device.flash import FileFlash, FlashError
+from sim_device.protocols import EMULATED_PROTOCOLS, emulated_protocol_names
 from sim_device.pty_link import open_pty_link
 
 PROG = "afsmc-sim"
@@ -66,6 +69,7 @@ DEFAULT_SCENARIO = "paper-circle"
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
 DEFAULT_SERIAL_BAUD = 1_000_000
+DEFAULT_PROTOCOL = "afsmc"
 SCENARIO_SETS = "change the emulated robot and the faults it injects"
 """What a scenario file that every user can write lets them do: a warning, not an error (an
 emulator moves no robot)."""
@@ -143,6 +147,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--serial-pty",
         action="store_true",
         help="serve the serial framing on a new pseudo-terminal; print its device path",
+    )
+    link.add_argument(
+        "--protocol",
+        choices=emulated_protocol_names(),
+        default=DEFAULT_PROTOCOL,
+        metavar="NAME",
+        help=f"the drivers' protocol: {', '.join(emulated_protocol_names())} (default: "
+        f"{DEFAULT_PROTOCOL})",
     )
     robot = parser.add_argument_group("robot")
     robot.add_argument(
@@ -254,12 +266,12 @@ def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
             )
             where = f"{interface} channel {channel}"
         try:
-            emulator = RobotEmulator(transport, config, lockstep=args.lockstep)
+            emulator = EMULATED_PROTOCOLS[args.protocol](transport, config, lockstep=args.lockstep)
             clock = "lockstep" if args.lockstep else "real time"
             print(
                 f"{PROG}: drivers {config.left_node_id} (left) and {config.right_node_id} "
                 f"(right) of scenario {scenario.name} on {where}, {clock}, host at "
-                f"{1.0 / config.control_period_s:g} Hz",
+                f"{1.0 / config.control_period_s:g} Hz, protocol {args.protocol}",
                 file=sys.stderr,
                 flush=True,
             )
