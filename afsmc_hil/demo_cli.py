@@ -1,16 +1,17 @@
 """`afsmc-hil demo`: the daemon against the emulator on an in-process CAN bus; its metrics.
 
-    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller NAME] [--json]
+    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller NAME] [--protocol NAME] [--json]
                    [--compare] [--realtime] [--duration S] [--log-dir DIR]
 
 The scenario is a shipped name (`paper-circle`, the default) or the path of a TOML file;
 `--controller` overrides the scenario's `controller.type` (a built-in or an installed plugin's
-name: docs/plugins.md); a scenario file that every user can change is a warning (the demo moves
-no robot). The daemon and the emulator exchange only CAN frames on python-can's virtual bus,
-lockstep unless `--realtime`, and each run writes one MCAP log to `--log-dir`. `--json` prints
-one JSON object `{"scenario", "controller", "metrics", "timing", "log"}`; with `--compare`,
-every controller runs (the built-ins, then installed plugins) and the text output is one
-table with a column per controller (with `--json`, one object per line, each as its run ends).
+name: docs/plugins.md), `--protocol` the drives' protocol (`drives.protocol`, default afsmc); a
+scenario file that every user can change is a warning (the demo moves no robot). The daemon and
+the emulator exchange only CAN frames on python-can's virtual bus, lockstep unless `--realtime`,
+and each run writes one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario",
+"controller", "metrics", "timing", "log"}`; with `--compare`, every controller runs (the
+built-ins, then installed plugins) and the text output is one table with a column per controller
+(with `--json`, one object per line, each as its run ends).
 
 A run that ends in FAULT stops the demo, exit 1, with one line on stderr; with `--json` it is a
 record too, after the records of the runs before it, with `"state"`, `"cause"` and `"message"`
@@ -35,6 +36,7 @@ from afsmc_hil.cli_support import add_debug_flag, usable_log_directory
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
 from afsmc_hil.daemon import ControlDaemon
+from afsmc_hil.drives import PROTOCOLS
 from afsmc_hil.errors import ConfigError, ScenarioError
 from afsmc_hil.file_modes import open_to_everyone
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
@@ -42,6 +44,7 @@ from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.scenario import LONGEST_DURATION_S, Scenario, read_scenario_table, scenario_file
 
 DEFAULT_SCENARIO = "paper-circle"
+DEFAULT_PROTOCOL = "afsmc"
 
 # (metrics field, label, unit shown, scale from SI to the unit shown)
 _ROWS: tuple[tuple[str, str, str, float], ...] = (
@@ -77,6 +80,12 @@ def add_parser(commands: Any) -> None:
         metavar="NAME",
         help="the controller to run: afsmc, smc, kanayama or an installed plugin's "
         "(default: the scenario's controller.type, afsmc)",
+    )
+    parser.add_argument(
+        "--protocol",
+        default=DEFAULT_PROTOCOL,
+        metavar="NAME",
+        help=f"the drives' protocol: afsmc or an installed plugin's (default: {DEFAULT_PROTOCOL})",
     )
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument(
@@ -122,12 +131,20 @@ def run(args: argparse.Namespace) -> int:
             f"--controller: unknown controller {args.controller!r}; expected one of: "
             f"{CONTROLLERS.choices_text(str)}"
         )
+    if args.protocol not in PROTOCOLS:
+        raise ConfigError(
+            f"--protocol: unknown drive protocol {args.protocol!r}; expected one of: "
+            f"{PROTOCOLS.choices_text(str)}"
+        )
+    drives = {"protocol": args.protocol}
     try:
         read_scenario_table(args.scenario)
     except ScenarioError as exc:
         raise ConfigError(f"--scenario: {exc}") from None
     _warn_if_anyone_can_change(args.scenario)
-    base = config_for_scenario(args.scenario, bus={"interface": "virtual"}, loop=loop)
+    base = config_for_scenario(
+        args.scenario, bus={"interface": "virtual"}, loop=loop, drives=drives
+    )
     if args.duration is not None and args.duration * base.rate_hz < 1.0:
         raise ConfigError(
             f"--duration: {args.duration:g} s is shorter than one control period "
@@ -143,7 +160,11 @@ def run(args: argparse.Namespace) -> int:
             if signum is not None:
                 return _stopped(signum, f"before the {name} run")
             config = config_for_scenario(
-                args.scenario, bus={"interface": "virtual"}, loop=loop, controller={"type": name}
+                args.scenario,
+                bus={"interface": "virtual"},
+                loop=loop,
+                controller={"type": name},
+                drives=drives,
             )
             run = run_on_emulator(
                 config, realtime=args.realtime, log_dir=log_dir, before_run=stop.attach
