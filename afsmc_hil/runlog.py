@@ -30,6 +30,7 @@ a reader that needs no poses (the analyser) skips their chunks without decompres
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -423,21 +424,30 @@ class RunLogWriter:
         )
 
     def close(self, summary: Mapping[str, str] | None = None) -> None:
-        """Finish the file: summary metadata, index, footer. Safe to call twice."""
+        """Finish the file: summary metadata, index, footer. Safe to call twice. A file the
+        writer opened itself is closed even when finishing it fails (a full disk), and the
+        error goes on up."""
         if self._closed:
             return
         self._closed = True
+        try:
+            self._finish(summary)
+        except BaseException:
+            if self._own_stream:
+                with contextlib.suppress(OSError):  # the same disk: what is buffered may not fit
+                    self._stream.close()
+            raise
+        if self._own_stream:
+            self._stream.close()
+
+    def _finish(self, summary: Mapping[str, str] | None) -> None:
         self._write_pending()
         if summary is not None:
             self._writer.add_metadata("afsmc.summary", dict(summary))
         self._writer.finish()  # type: ignore[no-untyped-call]
-        if self._own_stream:
-            self._stream.flush()
-            if os.fstat(self._stream.fileno()).st_nlink == 0:
-                self._write_again_under_its_name()
-            self._stream.close()
-        else:
-            self._stream.flush()
+        self._stream.flush()
+        if self._own_stream and os.fstat(self._stream.fileno()).st_nlink == 0:
+            self._write_again_under_its_name()
 
     def _write_again_under_its_name(self) -> None:
         """The file lost its name while it was written (its folder removed, the file deleted):

@@ -24,6 +24,7 @@ from afsmc_hil.runlog import TOPIC_TIMING, CanRecord, LogOptions, Record, RunLog
 from sim_device.emulator import RobotEmulator
 from tests.helpers.console_scripts import BIN
 from tests.helpers.daemon_process import only_log, running_daemon, wait_for_running, write_config
+from tests.helpers.descriptors import descriptors_of
 
 
 def _sink(path: Path) -> ProcessLogSink:
@@ -83,6 +84,18 @@ def test_an_inline_log_on_a_full_disk_counts_drops_then_is_a_log_error_at_close(
     assert sink.drops > 1
     with pytest.raises(LogSinkError, match=r"cannot write the run log: .*No space left"):
         sink.close({"state": "DONE"})
+
+
+def test_a_run_log_that_cannot_be_finished_on_a_full_disk_still_closes_its_file() -> None:
+    """A writer whose index and footer do not fit raises, and keeps no descriptor of its file:
+    a process that goes on after a failed run (the demo's --compare) does not collect them."""
+    before = descriptors_of("/dev/full")
+    writer = RunLogWriter("/dev/full", epoch_offset_ns=0, run_info={}, config={}, internal_names=())
+    assert descriptors_of("/dev/full") == before + 1
+    writer.write(CanRecord(1_000_000, False, 0x701, bytes(8)))
+    with pytest.raises(OSError, match="No space left"):
+        writer.close({"state": "DONE"})
+    assert descriptors_of("/dev/full") == before
 
 
 def test_a_full_log_disk_under_the_lockstep_loop_costs_the_log_not_the_run() -> None:
