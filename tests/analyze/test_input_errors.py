@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import gc
 import json
 import struct
 from pathlib import Path
@@ -9,6 +10,7 @@ import numpy as np
 
 from afsmc_hil.runlog import TOPIC_CONTROLLER
 from tests.helpers.analyze_cli import analyze
+from tests.helpers.descriptors import descriptors_of
 from tools.analyze.run_log import read_run_log
 
 
@@ -78,13 +80,35 @@ def test_a_file_cut_inside_the_last_chunks_message_indexes_loses_none_of_its_mes
     )
 
 
-def test_a_chunk_that_does_not_decompress_is_refused_in_one_line_with_exit_2(
-    short_afsmc: dict[str, Any], tmp_path: Path
-) -> None:
-    data = bytearray(Path(short_afsmc["log"]).read_bytes())
+def _first_chunk_damaged(log: str, tmp_path: Path) -> Path:
+    """A copy of `log` whose first chunk's compressed payload does not decompress."""
+    data = bytearray(Path(log).read_bytes())
     chunk_end = next(end for opcode, end in _records(bytes(data)) if opcode == 0x06)
     data[chunk_end - 40 : chunk_end - 8] = bytes(32)  # inside the compressed payload
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
+    return bad
+
+
+def test_a_chunk_that_does_not_decompress_is_refused_in_one_line_with_exit_2(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    bad = _first_chunk_damaged(short_afsmc["log"], tmp_path)
     code, _, err = analyze("info", str(bad))
     assert code == 2 and err.count("\n") == 1 and "does not decompress" in err, err
+
+
+def test_a_log_refused_for_a_chunk_that_does_not_decompress_is_let_go_of_with_the_error(
+    short_afsmc: dict[str, Any], tmp_path: Path
+) -> None:
+    """The mapped file is closed when the error is handled, not when the garbage collector
+    next runs: a process that reads many logs (a notebook, a script) keeps none it refused."""
+    bad = _first_chunk_damaged(short_afsmc["log"], tmp_path)
+    gc.disable()
+    try:
+        code, _, _ = analyze("info", str(bad))
+        still_open = descriptors_of(bad)
+    finally:
+        gc.enable()
+    assert code == 2
+    assert still_open == 0

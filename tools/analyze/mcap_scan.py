@@ -426,6 +426,20 @@ def read_header(raw: bytes | mmap.mmap) -> tuple[str, str]:
     return profile, library
 
 
+def _decompressed(queued: _Queued) -> bytes:
+    """The bytes of a chunk handed to the decompression threads, or what its work raised.
+
+    The chunk lets go of its future first: a future that raised holds the exception, and the
+    exception's traceback the frames that asked for the result. Kept, that cycle would keep
+    the mapped file (and its descriptor) open until the garbage collector ran."""
+    work, queued.work = queued.work, None
+    assert work is not None
+    try:
+        return work.result()
+    finally:
+        del work
+
+
 class _Scanner:
     """One walk over a file's records, for `scan`."""
 
@@ -685,7 +699,7 @@ class _Scanner:
                 self.on_chunk(ChunkMessages(nothing, {}, result.channels, result.schemas, counts))
                 continue
             try:
-                data = queued.work.result()
+                data = _decompressed(queued)
                 by_channel = (
                     _from_indexes(data, queued.indexes, result.channels, result.schemas)
                     if queued.indexes
