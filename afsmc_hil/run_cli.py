@@ -141,7 +141,9 @@ def run(args: argparse.Namespace) -> int:
     )
     log: LogSink | None = None
     path: Path | None = None
+    notifier: Notifier | None = None
     try:
+        notifier = Notifier()  # the service manager's socket, when systemd runs this
         if log_dir is not None:
             path = run_log_path(log_dir, config.scenario.name, controller.name)
             log = open_run_log(
@@ -154,9 +156,7 @@ def run(args: argparse.Namespace) -> int:
                 report=_report,
             )
             _report(f"logging to {path}")
-        daemon = ControlDaemon(
-            config, transport, clock, log=log, notifier=Notifier(), report=_report
-        )
+        daemon = ControlDaemon(config, transport, clock, log=log, notifier=notifier, report=_report)
 
         # Held until the log is closed: a SIGTERM that comes while the daemon is already
         # stopping (a fault, say) must not cut the summary off.
@@ -176,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if log is not None:
             log.close({"state": "FAULT", "message": "the daemon failed before the run ended"})
+        if notifier is not None:
+            notifier.close()
         transport.close()
     t = result.timing
     _report(

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import fcntl
+import gc
 import json
 import os
 import signal
+import socket
 import subprocess
 import termios
 import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -18,8 +21,10 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from afsmc_hil.cli import main
+from tests.helpers.bringup_bench import emulator_config, running_emulator
 from tests.helpers.console_scripts import BIN
 from tests.helpers.daemon_process import only_log, running_daemon, wait_for_running, write_config
+from tests.helpers.descriptors import sockets_open
 
 pytestmark = pytest.mark.wallclock
 
@@ -194,3 +199,34 @@ def test_a_terminal_that_goes_away_mid_run_stops_safely_and_leaves_a_complete_lo
     assert summary is not None and summary.statistics is not None  # indexed, complete
     assert metadata["afsmc.summary"]["state"] == "DONE"
     assert any(s.startswith("STOPPING: stop requested") for s in states)
+
+
+def test_a_run_in_this_process_closes_its_socket_to_the_service_manager(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`afsmc-hil run` called as a function (a supervisor in Python, these tests) leaves no
+    socket to NOTIFY_SOCKET open for the garbage collector to find: the daemon it made is in
+    reference cycles, and collecting those may take a long time."""
+    channel = f"notify-{uuid.uuid4()}"
+    config = tmp_path / "robot.toml"
+    config.write_text(
+        f'scenario = "paper-circle"\n[bus]\ninterface = "virtual"\nchannel = "{channel}"\n'
+        "[loop]\nduration_s = 0.3\nmiss_limit = 1000\n[log]\nenabled = false\n",
+        encoding="utf-8",
+    )
+    path = str(tmp_path / "notify.sock")
+    monkeypatch.setenv("NOTIFY_SOCKET", path)
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as manager:
+        manager.bind(path)
+        with running_emulator(channel, emulator_config()):
+            before = sockets_open()
+            gc.disable()
+            try:
+                code = main(["run", "--config", str(config)])
+                left = sockets_open() - before
+            finally:
+                gc.enable()
+        received = manager.recv(4096, socket.MSG_DONTWAIT)
+    assert code == 0, capsys.readouterr().err
+    assert received.startswith(b"STATUS=")  # the socket was used
+    assert left == 0
