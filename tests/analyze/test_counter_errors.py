@@ -4,6 +4,7 @@ STATUS line and the report, which counts them again from the logged frames."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 from pathlib import Path
@@ -63,16 +64,18 @@ def test_counter_rejections_are_counted_in_the_summary_status_and_report(
     status_socket.bind(str(tmp_path / "notify.sock"))
     status_socket.setblocking(False)
     spies: list[ReplaysEncoders] = []
+    notifier = Notifier({"NOTIFY_SOCKET": str(tmp_path / "notify.sock")})
 
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         spies.append(ReplaysEncoders(daemon.transport))
         daemon.transport = spies[0]
-        daemon.notifier = Notifier({"NOTIFY_SOCKET": str(tmp_path / "notify.sock")})
+        daemon.notifier = notifier
 
     cfg = config_for_scenario(
         "paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 2.0}
     )
-    run = run_on_emulator(cfg, before_run=install, log_dir=tmp_path / "logs")
+    with contextlib.closing(notifier):
+        run = run_on_emulator(cfg, before_run=install, log_dir=tmp_path / "logs")
     statuses = []
     while True:
         try:

@@ -1,6 +1,6 @@
 """Fixtures of the bring-up tests: the emulator in a thread on a fresh `virtual` channel, and the
 CLI run in-process against it. Every test fails if it leaves a thread, a child process, a
-virtual bus or an open file descriptor behind (the emulator tests' check)."""
+virtual bus or an open file descriptor behind (the suite's check, tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import pytest
 
 from sim_device.emulator import RobotEmulator
 from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
-from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
 
 
 @pytest.fixture

@@ -238,17 +238,16 @@ def test_sd_notify_says_ready_when_armed_then_watchdog_status_and_stopping(
     manager: tuple[list[str], str],
 ) -> None:
     received, path = manager
-
-    notifiers: list[Notifier] = []
+    # a ping every 50 ms of wall time
+    notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
 
     def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        # a ping every 50 ms of wall time
-        daemon.notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
-        notifiers.append(daemon.notifier)
+        daemon.notifier = notifier
 
-    run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach)
+    with contextlib.closing(notifier):
+        run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach)
     assert run.result.state is DaemonState.DONE
-    assert notifiers[0].send_errors == 0
+    assert notifier.send_errors == 0
     time.sleep(0.2)
     kinds = [m.split("\n", 1)[0].split("=", 1)[0] for m in received]
     ready = kinds.index("READY")
@@ -281,9 +280,11 @@ def test_sd_notify_status_goes_once_a_second_while_every_cycle_overruns(tmp_path
     sock.bind(path)
     sock.setblocking(False)
 
+    notifier = Notifier({"NOTIFY_SOCKET": path})
+
     def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         daemon.clock = OverloadedClock()
-        daemon.notifier = Notifier({"NOTIFY_SOCKET": path})
+        daemon.notifier = notifier
 
     try:
         run = run_on_emulator(config(loop={"duration_s": 3.0}), before_run=attach)
@@ -292,6 +293,7 @@ def test_sd_notify_status_goes_once_a_second_while_every_cycle_overruns(tmp_path
             while True:
                 received.append(sock.recv(4096).decode())
     finally:
+        notifier.close()
         sock.close()
     assert run.result.state is DaemonState.DONE, run.result.message
     assert run.result.timing["overruns"] > 200

@@ -13,7 +13,6 @@ from afsmc_hil.config import config_for_scenario
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.harness import run_on_emulator
-from tests.sim.conftest import _no_leaks  # noqa: F401 - the autouse leak check
 
 
 def test_an_emulator_config_error_leaves_no_virtual_bus_open(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 from collections.abc import Iterator
@@ -84,19 +85,19 @@ def test_without_a_service_manager_every_call_is_a_no_op() -> None:
 
 
 def test_a_vanished_manager_is_counted_not_raised(tmp_path: Path) -> None:
-    notifier = Notifier({"NOTIFY_SOCKET": str(tmp_path / "gone.sock")})
-    assert not notifier.watchdog()
-    assert notifier.send_errors == 1
+    with contextlib.closing(Notifier({"NOTIFY_SOCKET": str(tmp_path / "gone.sock")})) as notifier:
+        assert not notifier.watchdog()
+        assert notifier.send_errors == 1
 
 
 def test_a_full_manager_socket_never_blocks_the_sender(
     manager: tuple[socket.socket, str],
 ) -> None:
     _sock, path = manager
-    notifier = Notifier({"NOTIFY_SOCKET": path})
-    for _ in range(10_000):  # nobody reads: the socket's queue fills up
-        notifier.watchdog()
-    assert notifier.send_errors > 0
+    with contextlib.closing(Notifier({"NOTIFY_SOCKET": path})) as notifier:
+        for _ in range(10_000):  # nobody reads: the socket's queue fills up
+            notifier.watchdog()
+        assert notifier.send_errors > 0
 
 
 def test_watchdog_interval_is_half_of_watchdog_usec_for_this_process() -> None:

@@ -3,6 +3,7 @@ that names nothing, or a socket that is full (a busy boot)."""
 
 from __future__ import annotations
 
+import contextlib
 import socket
 from pathlib import Path
 
@@ -15,12 +16,16 @@ from tests.helpers.daemon_config import config
 
 def test_a_notify_socket_that_names_nothing_is_a_warning_naming_it(tmp_path: Path) -> None:
     path = tmp_path / "no-such.sock"
+    notifier = Notifier({"NOTIFY_SOCKET": str(path)})
 
     def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.notifier = Notifier({"NOTIFY_SOCKET": str(path)})
+        daemon.notifier = notifier
 
     lines: list[str] = []
-    run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=attach, report=lines.append)
+    with contextlib.closing(notifier):
+        run = run_on_emulator(
+            config(loop={"duration_s": 0.5}), before_run=attach, report=lines.append
+        )
     assert run.result.state is DaemonState.DONE, run.result.message
     warnings = [w for w in run.result.warnings if "service manager" in w]
     assert len(warnings) == 1
@@ -49,8 +54,10 @@ def test_a_ready_the_full_manager_socket_refused_is_sent_again(tmp_path: Path) -
             except BlockingIOError:
                 return
 
+    notifier = Notifier({"NOTIFY_SOCKET": path})
+
     def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.notifier = Notifier({"NOTIFY_SOCKET": path})
+        daemon.notifier = notifier
 
     def on_state(line: str) -> None:
         if line.startswith("RUNNING"):  # the READY=1 of ARMED has been refused by now
@@ -60,6 +67,7 @@ def test_a_ready_the_full_manager_socket_refused_is_sent_again(tmp_path: Path) -
         run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach, report=on_state)
         drain()
     finally:
+        notifier.close()
         manager.close()
         filler.close()
     assert run.result.state is DaemonState.DONE, run.result.message
@@ -101,6 +109,7 @@ def test_a_watchdog_ping_the_manager_socket_refused_is_sent_again_next_cycle(
     try:
         run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=attach)
     finally:
+        notifier.close()
         manager.close()
     assert run.result.state is DaemonState.DONE, run.result.message
     first, *again = notifier.ping_cycles

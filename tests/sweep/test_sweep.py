@@ -11,6 +11,7 @@ import os
 import re
 import signal
 import socket
+import subprocess
 import sys
 import textwrap
 import tomllib
@@ -25,7 +26,7 @@ import pytest
 
 from afsmc_hil.cli import main
 from afsmc_hil.config import parse_config
-from afsmc_hil.errors import AfsmcHilError, ConfigError
+from afsmc_hil.errors import ConfigError
 from afsmc_hil.sweep import (
     PoolExecutor,
     RunTask,
@@ -92,6 +93,7 @@ def test_a_sweep_is_the_same_in_one_process_and_in_a_pool(tmp_path: Path) -> Non
     assert afsmc == smc and len(set(afsmc)) == 3
 
 
+@pytest.mark.usefixtures("dask_process_services")
 def test_a_sweep_runs_on_a_dask_cluster_with_the_same_result(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     from afsmc_hil.sweep import DaskExecutor
@@ -112,18 +114,31 @@ def test_a_sweep_runs_on_a_dask_cluster_with_the_same_result(tmp_path: Path) -> 
     assert without_wall_time(rows) == without_wall_time(run_sweep(spec, SerialExecutor()))
 
 
-def test_a_dask_address_where_no_scheduler_answers_is_one_error_naming_it(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_a_dask_address_where_no_scheduler_answers_is_one_error_naming_it() -> None:
     pytest.importorskip("distributed")
-    import afsmc_hil.sweep as sweep_module
-
     with socket.socket() as probe:  # a port nothing listens on
         probe.bind(("127.0.0.1", 0))
         address = f"tcp://127.0.0.1:{probe.getsockname()[1]}"
-    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 1)
-    with pytest.raises(AfsmcHilError, match=f"--dask {address}: no Dask scheduler answers"):
-        sweep_module.DaskExecutor(address)
+    # A Client that fails to connect leaves its IO loop thread and three descriptors for the
+    # life of its process (distributed does), so it is made in a process of its own.
+    script = textwrap.dedent(
+        f"""
+        import sys
+        import afsmc_hil.sweep as sweep_module
+        from afsmc_hil.errors import AfsmcHilError
+        sweep_module.CONNECT_TIMEOUT_S = 1
+        try:
+            sweep_module.DaskExecutor({address!r})
+        except AfsmcHilError as exc:
+            print(exc)
+            sys.exit(3)
+        """
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 3, done.stderr
+    assert done.stdout.startswith(f"--dask {address}: no Dask scheduler answers"), done.stdout
 
 
 @pytest.mark.parametrize(

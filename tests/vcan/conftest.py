@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import re
-import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -29,35 +28,6 @@ def _require_vcan(request: pytest.FixtureRequest) -> None:
     if os.environ.get("AFSMC_VCAN_REQUIRED"):
         pytest.fail(f"AFSMC_VCAN_REQUIRED is set but {reason}", pytrace=False)
     pytest.skip(reason)
-
-
-@pytest.fixture(autouse=True)
-def _no_leaked_threads_or_processes() -> Iterator[None]:
-    threads_before = set(threading.enumerate())
-    children_before = _child_pids()
-    yield
-    leaked_threads = [t.name for t in threading.enumerate() if t not in threads_before]
-    leaked_children = sorted(_child_pids() - children_before)
-    if leaked_threads or leaked_children:
-        pytest.fail(f"the test left threads {leaked_threads} and child processes {leaked_children}")
-
-
-def _child_pids() -> set[int]:
-    """Live (not zombie) processes whose parent is this one, from /proc."""
-    children = set()
-    me = os.getpid()
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:  # It exited while we looked.
-            continue
-        # The command name in parentheses may hold spaces: the fields after it are fixed.
-        state, parent = stat[stat.rindex(")") + 2 :].split()[:2]
-        if int(parent) == me and state != "Z":
-            children.add(int(entry.name))
-    return children
 
 
 @pytest.fixture
