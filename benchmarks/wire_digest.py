@@ -16,12 +16,10 @@ import struct
 
 from afsmc_hil.config import config_for_scenario
 from afsmc_hil.controllers import CONTROLLERS
-from afsmc_hil.daemon import ControlDaemon
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.scenario import shipped_scenarios
 from afsmc_hil.transport import Transport
 from firmware_protocol import Frame
-from sim_device.emulator import RobotEmulator
 
 
 class _Recorded:
@@ -58,14 +56,14 @@ class _Recorded:
 def digest_of_run(scenario: str, controller: str) -> tuple[str, int, str]:
     recorders: list[_Recorded] = []
 
-    def record(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        recorders.append(_Recorded(daemon.transport))
-        daemon.transport = recorders[0]
+    def record(inner: Transport) -> _Recorded:
+        recorders.append(_Recorded(inner))
+        return recorders[0]
 
     config = config_for_scenario(
         scenario, bus={"interface": "virtual"}, controller={"type": controller}
     )
-    run = run_on_emulator(config, before_run=record)
+    run = run_on_emulator(config, wrap_transport=record)
     metrics = hashlib.sha256()
     if run.metrics is not None:
         for name, value in sorted(run.metrics.as_dict().items()):

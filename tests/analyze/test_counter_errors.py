@@ -10,12 +10,11 @@ import socket
 from pathlib import Path
 
 from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.sd_notify import Notifier
 from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, Frame, encoder_id
-from sim_device.emulator import RobotEmulator
 from tests.helpers.analyze_cli import analyze
 
 REPLAYS = 20
@@ -64,18 +63,18 @@ def test_counter_rejections_are_counted_in_the_summary_status_and_report(
     status_socket.bind(str(tmp_path / "notify.sock"))
     status_socket.setblocking(False)
     spies: list[ReplaysEncoders] = []
-    notifier = Notifier({"NOTIFY_SOCKET": str(tmp_path / "notify.sock")})
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(ReplaysEncoders(daemon.transport))
-        daemon.transport = spies[0]
-        daemon.notifier = notifier
+    def replays(inner: Transport) -> ReplaysEncoders:
+        spies.append(ReplaysEncoders(inner))
+        return spies[0]
 
     cfg = config_for_scenario(
         "paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 2.0}
     )
-    with contextlib.closing(notifier):
-        run = run_on_emulator(cfg, before_run=install, log_dir=tmp_path / "logs")
+    with contextlib.closing(Notifier({"NOTIFY_SOCKET": str(tmp_path / "notify.sock")})) as notifier:
+        run = run_on_emulator(
+            cfg, wrap_transport=replays, notifier=notifier, log_dir=tmp_path / "logs"
+        )
     statuses = []
     while True:
         try:

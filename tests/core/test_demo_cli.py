@@ -230,16 +230,10 @@ def test_a_signal_stops_the_compare_in_the_run_it_cuts_short(
     started: list[str] = []
 
     def run_cut_in_the_second(config: Any, **options: Any) -> Any:
-        theirs = options.pop("before_run", None)
         started.append(config.scenario.controller.type)
-
-        def install(daemon: Any, emulator: Any) -> None:
-            if theirs is not None:
-                theirs(daemon, emulator)
-            if len(started) == 2:
-                daemon.transport = _SignalAfterSends(daemon.transport, signum, sends=300)
-
-        return run_on_emulator(config, before_run=install, **options)
+        if len(started) == 2:
+            options["wrap_transport"] = lambda inner: _SignalAfterSends(inner, signum, sends=300)
+        return run_on_emulator(config, **options)
 
     monkeypatch.setattr(demo_cli, "run_on_emulator", run_cut_in_the_second)
     logs = tmp_path / "logs"

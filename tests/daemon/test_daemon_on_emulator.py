@@ -21,7 +21,7 @@ from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.metrics import TrackingMetrics
 from afsmc_hil.sd_notify import Notifier
-from afsmc_hil.transport import TransportError
+from afsmc_hil.transport import Transport, TransportError
 from firmware_protocol import (
     COMMAND_ID,
     SYNC_ID,
@@ -138,10 +138,10 @@ class _CorruptEncodersAfterSyncs(BusSpy):
 
 
 def test_the_encoder_miss_fault_says_how_many_frames_were_rejected_and_why() -> None:
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.transport = _CorruptEncodersAfterSyncs(daemon.transport, node_id=2, syncs=300)
-
-    run = run_on_emulator(config(loop={"miss_limit": 3}), before_run=install)
+    run = run_on_emulator(
+        config(loop={"miss_limit": 3}),
+        wrap_transport=lambda inner: _CorruptEncodersAfterSyncs(inner, node_id=2, syncs=300),
+    )
     assert run.result.cause is FaultCause.ENCODER_MISSES
     assert re.fullmatch(
         r"right driver \(node 2\): no good ENCODER in 3 consecutive periods \(limit 3\); in "
@@ -167,11 +167,11 @@ class _LinkLostAfterSyncs(BusSpy):
 def test_a_link_that_fails_on_receive_is_a_bus_failure_with_a_safe_stop() -> None:
     spies: list[BusSpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(_LinkLostAfterSyncs(daemon.transport, syncs=300))
-        daemon.transport = spies[-1]
+    def link_lost(inner: Transport) -> BusSpy:
+        spies.append(_LinkLostAfterSyncs(inner, syncs=300))
+        return spies[-1]
 
-    run = run_on_emulator(config(), before_run=install)
+    run = run_on_emulator(config(), wrap_transport=link_lost)
     assert run.result.state is DaemonState.FAULT
     assert run.result.cause is FaultCause.TRANSPORT  # not an internal error
     assert run.result.message.startswith("cannot read from /dev/ttyACM0")
@@ -240,12 +240,8 @@ def test_sd_notify_says_ready_when_armed_then_watchdog_status_and_stopping(
     received, path = manager
     # a ping every 50 ms of wall time
     notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
-
-    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.notifier = notifier
-
     with contextlib.closing(notifier):
-        run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach)
+        run = run_on_emulator(config(loop={"duration_s": 2.0}), notifier=notifier)
     assert run.result.state is DaemonState.DONE
     assert notifier.send_errors == 0
     time.sleep(0.2)
@@ -281,13 +277,10 @@ def test_sd_notify_status_goes_once_a_second_while_every_cycle_overruns(tmp_path
     sock.setblocking(False)
 
     notifier = Notifier({"NOTIFY_SOCKET": path})
-
-    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.clock = OverloadedClock()
-        daemon.notifier = notifier
-
     try:
-        run = run_on_emulator(config(loop={"duration_s": 3.0}), before_run=attach)
+        run = run_on_emulator(
+            config(loop={"duration_s": 3.0}), clock=OverloadedClock(), notifier=notifier
+        )
         received: list[str] = []
         with contextlib.suppress(BlockingIOError):
             while True:
@@ -356,10 +349,7 @@ def test_after_an_overrun_the_loop_skips_ahead_and_the_reference_keeps_time() ->
                 self.stalled = True
                 self.advance_ns(period_ns * 7 // 2)
 
-    def stall(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.clock = StallingClock()
-
-    run = run_on_emulator(config(loop={"duration_s": 1.0}), before_run=stall)
+    run = run_on_emulator(config(loop={"duration_s": 1.0}), clock=StallingClock())
     assert run.result.state is DaemonState.DONE, run.result.message
     assert run.result.timing["overruns"] == 3
     steps = np.diff(np.asarray(run.result.trace.t_s))
@@ -420,15 +410,16 @@ def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
         def close(self) -> None:
             self.inner.close()
 
+    clock = LateWakingClock()
     transports: list[RepliesAfterSync] = []
 
-    def late(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        clock = LateWakingClock()
-        daemon.clock = clock
-        transports.append(RepliesAfterSync(daemon.transport, clock))
-        daemon.transport = transports[0]
+    def replies_after_sync(inner: Transport) -> RepliesAfterSync:
+        transports.append(RepliesAfterSync(inner, clock))
+        return transports[-1]
 
-    run = run_on_emulator(config(loop={"duration_s": 1.0}), before_run=late)
+    run = run_on_emulator(
+        config(loop={"duration_s": 1.0}), clock=clock, wrap_transport=replies_after_sync
+    )
     assert run.result.state is DaemonState.DONE, run.result.message
     timing = run.result.timing
     assert timing["jitter_max_us"] == pytest.approx(4000.0)  # the late wake-ups were there
@@ -494,17 +485,17 @@ def test_a_driver_that_falls_silent_faults_within_the_miss_limit_in_periods_howe
         def close(self) -> None:
             self.inner.close()
 
+    clock = AlwaysLateClock()
     transports: list[LeftFallsSilent] = []
 
-    def late(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        clock = AlwaysLateClock()
-        daemon.clock = clock
-        transports.append(LeftFallsSilent(daemon.transport, clock))
-        daemon.transport = transports[0]
+    def left_falls_silent(inner: Transport) -> LeftFallsSilent:
+        transports.append(LeftFallsSilent(inner, clock))
+        return transports[-1]
 
     run = run_on_emulator(
         config(loop={"duration_s": 2.0, "miss_limit": 3}, safety={"heartbeat_timeout_s": 1.0}),
-        before_run=late,
+        clock=clock,
+        wrap_transport=left_falls_silent,
     )
     assert run.result.cause is FaultCause.ENCODER_MISSES, run.result.message
     assert "left driver (node 1): no good ENCODER in 3 consecutive periods" in run.result.message
@@ -516,13 +507,10 @@ def test_a_driver_that_falls_silent_faults_within_the_miss_limit_in_periods_howe
 def test_a_true_pose_one_cycle_late_is_paired_with_its_cycle_in_the_trace_and_log(
     tmp_path: Path,
 ) -> None:
-    def delay(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        # Every TRUE_POSE held until after the next SYNC: one cycle late.
-        daemon.transport = TruePosesHeld(daemon.transport)  # type: ignore[assignment]
-
     cfg = config(loop={"duration_s": 1.0})
     on_time = run_on_emulator(cfg)
-    late = run_on_emulator(cfg, before_run=delay, log_dir=tmp_path)
+    # Every TRUE_POSE held until after the next SYNC: one cycle late.
+    late = run_on_emulator(cfg, wrap_transport=TruePosesHeld, log_dir=tmp_path)
     assert late.result.state is DaemonState.DONE, late.result.message
     true_on_time = np.asarray(on_time.result.trace.true)
     true_late = np.asarray(late.result.trace.true)
@@ -540,14 +528,15 @@ def test_a_true_pose_one_cycle_late_is_paired_with_its_cycle_in_the_trace_and_lo
 class _StopAfterSyncs(BusSpy):
     """A BusSpy that asks the daemon to stop once it has sent `syncs` SYNCs (a SIGTERM)."""
 
-    def __init__(self, inner: Any, daemon: ControlDaemon, syncs: int) -> None:
+    def __init__(self, inner: Any, syncs: int) -> None:
         super().__init__(inner)
-        self.daemon = daemon
+        self.daemon: ControlDaemon | None = None
         self.stop_at = syncs
 
     def send(self, frame: Frame) -> None:
         super().send(frame)
         if self.syncs == self.stop_at:
+            assert self.daemon is not None
             self.daemon.request_stop()
 
 
@@ -560,13 +549,20 @@ def test_a_run_until_stopped_keeps_the_samples_of_a_bounded_window(
     import afsmc_hil.daemon as daemon_module
 
     monkeypatch.setattr(daemon_module, "RUN_UNTIL_STOPPED_WINDOW_S", 1.0, raising=False)
+    spies: list[_StopAfterSyncs] = []
     daemons: list[ControlDaemon] = []
 
+    def stop_after_syncs(inner: Transport) -> _StopAfterSyncs:
+        spies.append(_StopAfterSyncs(inner, syncs=700))
+        return spies[-1]
+
     def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.transport = _StopAfterSyncs(daemon.transport, daemon, syncs=700)
+        spies[-1].daemon = daemon
         daemons.append(daemon)
 
-    run = run_on_emulator(config(loop={"forever": True}), before_run=install)
+    run = run_on_emulator(
+        config(loop={"forever": True}), wrap_transport=stop_after_syncs, before_run=install
+    )
     assert run.result.state is DaemonState.DONE, run.result.message
     trace = run.result.trace
     assert trace.t_s == pytest.approx([k / 200 for k in range(200)])  # its first second
@@ -584,16 +580,23 @@ of a loaded machine must not end them."""
 
 class PlacementSeen:
     """The daemon's transport, noting where the loop, the emulator's thread and the log writer
-    may run when the first TORQUE goes out (the loop sends it, from its own thread)."""
+    may run when the first TORQUE goes out (the loop sends it, from its own thread); `watch`
+    names the daemon and the emulator of the run before it starts."""
 
-    def __init__(self, daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        self.inner, self.daemon, self.emulator = daemon.transport, daemon, emulator
+    def __init__(self, inner: Transport) -> None:
+        self.inner = inner
+        self.daemon: ControlDaemon | None = None
+        self.emulator: RobotEmulator | None = None
         self.seen: dict[str, set[int]] | None = None
         self.policies: dict[str, int] = {}
         self.rejected = 0
 
+    def watch(self, daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+        self.daemon, self.emulator = daemon, emulator
+
     def send(self, frame: Frame) -> None:
         if frame.arbitration_id == TORQUE_ID and self.seen is None:
+            assert self.emulator is not None and self.daemon is not None
             assert self.emulator.thread_id is not None and self.daemon.log is not None
             writer = self.daemon.log._proc.pid  # type: ignore[attr-defined]
             writer_threads = [int(t) for t in os.listdir(f"/proc/{writer}/task")]
@@ -635,15 +638,20 @@ def test_a_real_time_run_in_one_process_puts_loop_and_emulator_on_the_same_cpus_
     affinity = [] if configured == "none" else sorted(loop_cpus)
     watched: list[PlacementSeen] = []
 
+    def placement_seen(inner: Transport) -> PlacementSeen:
+        watched.append(PlacementSeen(inner))
+        return watched[-1]
+
     def watch(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        watched.append(PlacementSeen(daemon, emulator))
-        daemon.transport = watched[0]
+        watched[-1].watch(daemon, emulator)
 
     cfg = config(
         loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"cpu_affinity": affinity}},
         safety=LENIENT_SAFETY,
     )
-    run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
+    run = run_on_emulator(
+        cfg, realtime=True, log_dir=tmp_path, wrap_transport=placement_seen, before_run=watch
+    )
     assert run.result.state is DaemonState.DONE, run.result.message
     assert watched[0].seen == {
         "loop": loop_cpus,
@@ -663,16 +671,21 @@ def test_a_run_leaves_the_callers_thread_as_it_found_it_so_the_next_run_starts_c
     before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
     watched: list[PlacementSeen] = []
 
+    def placement_seen(inner: Transport) -> PlacementSeen:
+        watched.append(PlacementSeen(inner))
+        return watched[-1]
+
     def watch(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        watched.append(PlacementSeen(daemon, emulator))
-        daemon.transport = watched[-1]
+        watched[-1].watch(daemon, emulator)
 
     cfg = config(
         loop={"duration_s": 0.2, "miss_limit": 1000, "realtime": {"fifo_priority": 10}},
         safety=LENIENT_SAFETY,
     )
     for _ in range(2):
-        run = run_on_emulator(cfg, realtime=True, log_dir=tmp_path, before_run=watch)
+        run = run_on_emulator(
+            cfg, realtime=True, log_dir=tmp_path, wrap_transport=placement_seen, before_run=watch
+        )
         assert run.result.state is DaemonState.DONE, run.result.message
         assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
     for seen in watched:

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.daemon import DaemonState, FaultCause
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.transport import Transport
 from firmware_protocol import (
     TORQUE_ID,
     DriverState,
@@ -18,7 +19,6 @@ from firmware_protocol import (
     Heartbeat,
     decode,
 )
-from sim_device.emulator import RobotEmulator
 from tests.helpers.bus_spy import BusSpy, assert_stopped_safely
 from tests.helpers.daemon_config import config
 
@@ -64,11 +64,11 @@ class _LossySpy(BusSpy):
 def _run(spy: Any, faults: Faults | None = None) -> Any:
     spies: list[_LossySpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(spy(daemon.transport))
-        daemon.transport = spies[-1]
+    def spy_on(inner: Transport) -> _LossySpy:
+        spies.append(spy(inner))
+        return spies[-1]
 
-    return run_on_emulator(config(), faults=faults, before_run=install), spies[0]
+    return run_on_emulator(config(), faults=faults, wrap_transport=spy_on), spies[0]
 
 
 def test_a_driver_that_rebooted_mid_run_is_a_fault_before_its_restarted_count_steers() -> None:

@@ -9,11 +9,11 @@ from typing import Any
 import pytest
 
 from afsmc_hil.clock import LockstepClock
-from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.realtime import collect_if_due
+from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, TORQUE_ID, Frame
-from sim_device.emulator import RobotEmulator
 from tests.helpers.daemon_config import config
 
 
@@ -64,15 +64,16 @@ class _MakesGarbageInEachCycle:
 def test_with_gc_freeze_the_collector_runs_only_between_cycles(mode: str) -> None:
     watched: list[_MakesGarbageInEachCycle] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.clock = _RealTimeLockstepClock()
-        watched.append(_MakesGarbageInEachCycle(daemon.transport))
-        daemon.transport = watched[0]
+    def makes_garbage(inner: Transport) -> _MakesGarbageInEachCycle:
+        watched.append(_MakesGarbageInEachCycle(inner))
         gc.callbacks.append(watched[0].on_gc)
+        return watched[0]
 
     try:
         run = run_on_emulator(
-            config(loop={"duration_s": 1.0, "realtime": {"gc": mode}}), before_run=install
+            config(loop={"duration_s": 1.0, "realtime": {"gc": mode}}),
+            clock=_RealTimeLockstepClock(),
+            wrap_transport=makes_garbage,
         )
     finally:
         gc.callbacks.remove(watched[0].on_gc)

@@ -4,21 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, CycleRecord
-from sim_device.emulator import RobotEmulator
 from tests.helpers.daemon_config import config
 from tests.helpers.recording_sink import RecordingSink
 
 
 def _run(rate_hz: float) -> tuple[Any, RecordingSink]:
     sink = RecordingSink()
-
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.log = sink
-
-    run = run_on_emulator(config(loop={"rate_hz": rate_hz, "duration_s": 0.5}), before_run=install)
+    run = run_on_emulator(config(loop={"rate_hz": rate_hz, "duration_s": 0.5}), log_sink=sink)
     assert run.result.state is DaemonState.DONE, run.result.message
     return run, sink
 

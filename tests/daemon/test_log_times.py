@@ -8,11 +8,11 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, TruePoseRecord
+from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, TORQUE_ID, encoder_id
-from sim_device.emulator import RobotEmulator
 from tests.helpers.daemon_config import config
 from tests.helpers.recording_sink import RecordingSink
 from tests.helpers.true_poses_held import TruePosesHeld
@@ -25,14 +25,10 @@ def _records(sink: RecordingSink) -> list[Any]:
 @pytest.mark.wallclock
 def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> None:
     sink = RecordingSink()
-
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.log = sink
-
     # On the wall clock, where the times differ; a busy machine may end the run early (a miss
     # limit of 1000 keeps late replies from doing so): what it logged until then is checked.
     cfg = config(loop={"duration_s": 0.3, "rate_hz": 1000.0, "miss_limit": 1000})
-    run_on_emulator(cfg, realtime=True, before_run=install)
+    run_on_emulator(cfg, realtime=True, log_sink=sink)
     frames = [r for r in _records(sink) if isinstance(r, CanRecord)]
     encoders = {encoder_id(1), encoder_id(2)}
     last_encoder_ns = None
@@ -53,18 +49,17 @@ def test_a_torque_is_logged_when_it_was_sent_after_the_encoders_it_answers() -> 
 def test_true_poses_that_come_late_are_logged_at_their_cycles_never_back_in_time() -> None:
     sink = RecordingSink()
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.log = sink
+    def late_true_poses(inner: Transport) -> TruePosesHeld:
         # Every 10th cycle's TRUE_POSE and the next one's come after the SYNC of the cycle
         # after: two cycles and one cycle late, in order, as after a stall of the emulator.
-        daemon.transport = TruePosesHeld(  # type: ignore[assignment]
-            daemon.transport,
+        return TruePosesHeld(
+            inner,
             held=lambda syncs: syncs % 10 in (1, 2),
             released=lambda syncs: syncs % 10 == 3,
         )
 
     cfg = config(loop={"duration_s": 1.0})
-    run = run_on_emulator(cfg, before_run=install)
+    run = run_on_emulator(cfg, log_sink=sink, wrap_transport=late_true_poses)
     assert run.result.state is DaemonState.DONE, run.result.message
     times = [r.t_ns for r in _records(sink) if isinstance(r, TruePoseRecord)]
     assert len(times) > 150

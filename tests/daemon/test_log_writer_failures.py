@@ -17,11 +17,10 @@ import pytest
 from mcap.reader import make_reader
 
 from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
 from afsmc_hil.runlog import TOPIC_TIMING, CanRecord, LogOptions, Record, RunLogWriter
-from sim_device.emulator import RobotEmulator
 from tests.helpers.console_scripts import BIN
 from tests.helpers.daemon_process import only_log, running_daemon, wait_for_running, write_config
 from tests.helpers.descriptors import descriptors_of
@@ -100,13 +99,9 @@ def test_a_run_log_that_cannot_be_finished_on_a_full_disk_still_closes_its_file(
 
 def test_a_full_log_disk_under_the_lockstep_loop_costs_the_log_not_the_run() -> None:
     sink = _full_disk_inline_sink()
-
-    def log_to_the_full_disk(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.log = sink
-
     run = run_on_emulator(
         config_for_scenario("paper-circle", bus={"interface": "virtual"}, loop={"duration_s": 1}),
-        before_run=log_to_the_full_disk,
+        log_sink=sink,
     )
     assert run.result.state is DaemonState.DONE, run.result.message
     assert run.result.warnings == []

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from afsmc_hil.clock import LockstepClock
-from afsmc_hil.daemon import ControlDaemon, DaemonState
+from afsmc_hil.daemon import DaemonState
 from afsmc_hil.harness import run_on_emulator
 from sim_device.emulator import RobotEmulator
 from tests.helpers.daemon_config import config
@@ -36,11 +36,11 @@ def test_a_stall_of_sixteen_periods_loses_no_encoder_reply_and_no_torque(
 ) -> None:
     emulators: list[RobotEmulator] = []
 
-    def stall(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        daemon.clock = _StallingClock(late_periods)
-        emulators.append(emulator)
-
-    run = run_on_emulator(config(loop={"duration_s": 1.0}), before_run=stall)
+    run = run_on_emulator(
+        config(loop={"duration_s": 1.0}),
+        clock=_StallingClock(late_periods),
+        before_run=lambda _daemon, emulator: emulators.append(emulator),
+    )
     assert run.result.state is DaemonState.DONE, run.result.message
     assert run.result.timing["encoder_misses"] == 0
     for driver in emulators[0].drivers.values():

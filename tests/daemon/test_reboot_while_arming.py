@@ -3,9 +3,10 @@ watchdog timeout): the run ends in FAULT rather than enabling it as it came up."
 
 from __future__ import annotations
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.daemon import DaemonState, FaultCause
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.transport import Transport
 from firmware_protocol import CommandCode, DriverState
 from sim_device.emulator import RobotEmulator
 from tests.helpers.bus_spy import CommandLossSpy, assert_stopped_safely
@@ -16,16 +17,16 @@ def test_a_driver_that_restarts_while_arming_is_not_enabled_again_without_its_pa
     spies: list[CommandLossSpy] = []
     emulators: list[RobotEmulator] = []
 
-    def install(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
+    def spy_on(inner: Transport) -> CommandLossSpy:
         # the first ENABLE is lost, so the arming lasts until ENABLE goes again at 0.1 s
-        spies.append(CommandLossSpy(daemon.transport, lose_first_enable=True))
-        daemon.transport = spies[-1]
-        emulators.append(emulator)
+        spies.append(CommandLossSpy(inner, lose_first_enable=True))
+        return spies[-1]
 
     run = run_on_emulator(
         config(loop={"duration_s": 1.0}),
         faults=Faults(reset_node_id=2, reset_at_s=0.05),
-        before_run=install,
+        wrap_transport=spy_on,
+        before_run=lambda _daemon, emulator: emulators.append(emulator),
     )
     spy = spies[0]
     assert run.result.state is DaemonState.FAULT

@@ -13,6 +13,7 @@ from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import run_on_emulator
 from afsmc_hil.phases import CycleTimes
+from afsmc_hil.transport import Transport
 from firmware_protocol import (
     SYNC_ID,
     TORQUE_ID,
@@ -31,11 +32,11 @@ from tests.helpers.daemon_config import config
 def _run(cfg: Any, **spy_options: Any) -> tuple[Any, CommandLossSpy]:
     spies: list[CommandLossSpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(CommandLossSpy(daemon.transport, **spy_options))
-        daemon.transport = spies[-1]
+    def spy_on(inner: Transport) -> CommandLossSpy:
+        spies.append(CommandLossSpy(inner, **spy_options))
+        return spies[-1]
 
-    return run_on_emulator(cfg, before_run=install), spies[0]
+    return run_on_emulator(cfg, wrap_transport=spy_on), spies[0]
 
 
 def _assert_fault(run: Any, spy: BusSpy, cause: FaultCause, *says: str) -> None:
@@ -52,9 +53,11 @@ def _assert_fault(run: Any, spy: BusSpy, cause: FaultCause, *says: str) -> None:
 def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled() -> None:
     spies: list[BusSpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(BusSpy(daemon.transport))
-        daemon.transport = spies[-1]
+    def spy_on(inner: Transport) -> BusSpy:
+        spies.append(BusSpy(inner))
+        return spies[-1]
+
+    def stop_soon(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
         threading.Timer(0.3, daemon.request_stop).start()  # SIGTERM while a driver is silent
 
     start = time.monotonic()
@@ -62,7 +65,8 @@ def test_a_stop_while_connecting_ends_at_once_in_done_with_the_drivers_disabled(
         config(safety={"connect_timeout_s": 60.0}),
         realtime=True,
         faults=Faults(mute_node_id=2),
-        before_run=install,
+        wrap_transport=spy_on,
+        before_run=stop_soon,
     )
     assert time.monotonic() - start < 30.0  # not the 60 s connect timeout
     assert run.result.state is DaemonState.DONE, run.result.message
@@ -131,12 +135,15 @@ def test_a_disable_lost_at_a_fault_is_sent_again_and_both_drivers_end_disabled(
     spies: list[CommandLossSpy] = []
     emulators: list[RobotEmulator] = []
 
-    def install(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        spies.append(CommandLossSpy(daemon.transport, lose_first_disable=True))
-        daemon.transport = spies[-1]
-        emulators.append(emulator)
+    def spy_on(inner: Transport) -> CommandLossSpy:
+        spies.append(CommandLossSpy(inner, lose_first_disable=True))
+        return spies[-1]
 
-    run = run_on_emulator(config(), before_run=install)
+    run = run_on_emulator(
+        config(),
+        wrap_transport=spy_on,
+        before_run=lambda _daemon, emulator: emulators.append(emulator),
+    )
     spy = spies[0]
     _assert_fault(run, spy, FaultCause.INTERNAL, "a bug after the TORQUE of cycle 300")
     assert not spy.lose_first_disable  # the fault's first DISABLE never reached the drivers
@@ -169,12 +176,12 @@ def test_a_fault_stop_no_driver_confirms_is_repeated_for_at_most_the_stop_timeou
 def test_a_fault_stop_on_a_silent_wall_clock_bus_is_repeated_for_at_most_the_stop_timeout() -> None:
     spies: list[BusSpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(BusSpy(daemon.transport, silent_after_syncs=100))
-        daemon.transport = spies[-1]
+    def spy_on(inner: Transport) -> BusSpy:
+        spies.append(BusSpy(inner, silent_after_syncs=100))
+        return spies[-1]
 
     cfg = config(loop={"miss_limit": 3}, safety={"stop_timeout_s": 0.1})
-    run = run_on_emulator(cfg, realtime=True, before_run=install)
+    run = run_on_emulator(cfg, realtime=True, wrap_transport=spy_on)
     assert run.result.state is DaemonState.FAULT, run.result.message
     # The third silent cycle (SYNC 103) is the fault at the latest; then one SYNC with its
     # zero TORQUE each period of the stop timeout but the last, then no more.
@@ -185,16 +192,17 @@ def test_a_fault_stop_on_a_silent_wall_clock_bus_is_repeated_for_at_most_the_sto
 
 class _SilentPeer(BusSpy):
     """A lockstep peer in another process that goes silent after `syncs` SYNCs: each receive
-    would wait its whole timeout (noted here with the daemon's state) for nothing."""
+    would wait its whole timeout (noted here with the state of `daemon`) for nothing."""
 
-    def __init__(self, inner: Any, daemon: ControlDaemon, syncs: int) -> None:
+    def __init__(self, inner: Any, syncs: int) -> None:
         super().__init__(inner, silent_after_syncs=syncs)
-        self.daemon = daemon
+        self.daemon: ControlDaemon | None = None
         self.waits: list[tuple[DaemonState, float | None]] = []
 
     def recv(self, timeout_s: float | None) -> Frame | None:
         frame = super().recv(timeout_s)
         if frame is None:
+            assert self.daemon is not None
             self.waits.append((self.daemon.state, timeout_s))
         return frame
 
@@ -202,12 +210,15 @@ class _SilentPeer(BusSpy):
 def test_a_lockstep_peer_gone_silent_is_waited_for_at_most_the_stop_timeout_at_the_fault() -> None:
     spies: list[_SilentPeer] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(_SilentPeer(daemon.transport, daemon, syncs=300))
-        daemon.transport = spies[-1]
+    def silent_peer(inner: Transport) -> _SilentPeer:
+        spies.append(_SilentPeer(inner, syncs=300))
+        return spies[-1]
+
+    def watch(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
+        spies[-1].daemon = daemon
 
     cfg = config(safety={"stop_timeout_s": 0.1}, loop={"lockstep_reply_timeout_s": 5.0})
-    run = run_on_emulator(cfg, before_run=install)
+    run = run_on_emulator(cfg, wrap_transport=silent_peer, before_run=watch)
     assert run.result.cause is FaultCause.ENCODER_MISSES
     after_fault = [t for state, t in spies[0].waits if state is DaemonState.FAULT]
     assert after_fault and all(t is not None and t <= 0.1 for t in after_fault)
@@ -255,12 +266,12 @@ class _FullDisk:
 def test_a_log_that_fails_mid_run_ends_the_run_in_fault_with_a_result() -> None:
     spies: list[BusSpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(BusSpy(daemon.transport))
-        daemon.transport = spies[-1]
-        daemon.log = _FullDisk(writes=200)  # the lockstep loop writes in its own thread
+    def spy_on(inner: Transport) -> BusSpy:
+        spies.append(BusSpy(inner))
+        return spies[-1]
 
-    run = run_on_emulator(config(), before_run=install)  # returns: does not raise
+    full_disk = _FullDisk(writes=200)  # the lockstep loop writes in its own thread
+    run = run_on_emulator(config(), wrap_transport=spy_on, log_sink=full_disk)  # does not raise
     _assert_fault(run, spies[0], FaultCause.INTERNAL, "No space left on device")
     assert any("lost its last records" in warning for warning in run.result.warnings)
 
@@ -270,13 +281,13 @@ def test_lockstep_drivers_booted_before_the_daemon_listened_are_asked_for_heartb
     lockstep a driver sends no periodic ones before the first SYNC."""
     spies: list[BusSpy] = []
 
-    def start_first(daemon: ControlDaemon, emulator: RobotEmulator) -> None:
-        while daemon.transport.recv(0.0) is not None:  # the boot heartbeats, lost
+    def started_first(inner: Transport) -> BusSpy:
+        while inner.recv(0.0) is not None:  # the boot heartbeats, lost
             pass
-        spies.append(BusSpy(daemon.transport))
-        daemon.transport = spies[-1]
+        spies.append(BusSpy(inner))
+        return spies[-1]
 
-    run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=start_first)
+    run = run_on_emulator(config(loop={"duration_s": 0.5}), wrap_transport=started_first)
     assert run.result.state is DaemonState.DONE, run.result.message
     assert spies[0].commands()[:2] == [CommandCode.DISABLE, CommandCode.ENABLE]
 
@@ -300,13 +311,16 @@ def test_a_keyboard_interrupt_stops_the_drivers_before_it_goes_on_up() -> None:
     spies: list[_InterruptedSpy] = []
     daemons: list[ControlDaemon] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spies.append(_InterruptedSpy(daemon.transport))
-        daemon.transport = spies[0]
-        daemons.append(daemon)
+    def interrupted(inner: Transport) -> _InterruptedSpy:
+        spies.append(_InterruptedSpy(inner))
+        return spies[0]
 
     with pytest.raises(KeyboardInterrupt):
-        run_on_emulator(config(), before_run=install)
+        run_on_emulator(
+            config(),
+            wrap_transport=interrupted,
+            before_run=lambda daemon, _emulator: daemons.append(daemon),
+        )
     assert daemons[0].state is DaemonState.FAULT
     assert spies[0].receives > 300  # it waited for the drivers to say they are disabled
     assert_stopped_safely(spies[0])

@@ -16,15 +16,10 @@ from tests.helpers.daemon_config import config
 
 def test_a_notify_socket_that_names_nothing_is_a_warning_naming_it(tmp_path: Path) -> None:
     path = tmp_path / "no-such.sock"
-    notifier = Notifier({"NOTIFY_SOCKET": str(path)})
-
-    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.notifier = notifier
-
     lines: list[str] = []
-    with contextlib.closing(notifier):
+    with contextlib.closing(Notifier({"NOTIFY_SOCKET": str(path)})) as notifier:
         run = run_on_emulator(
-            config(loop={"duration_s": 0.5}), before_run=attach, report=lines.append
+            config(loop={"duration_s": 0.5}), notifier=notifier, report=lines.append
         )
     assert run.result.state is DaemonState.DONE, run.result.message
     warnings = [w for w in run.result.warnings if "service manager" in w]
@@ -56,15 +51,12 @@ def test_a_ready_the_full_manager_socket_refused_is_sent_again(tmp_path: Path) -
 
     notifier = Notifier({"NOTIFY_SOCKET": path})
 
-    def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        daemon.notifier = notifier
-
     def on_state(line: str) -> None:
         if line.startswith("RUNNING"):  # the READY=1 of ARMED has been refused by now
             drain()
 
     try:
-        run = run_on_emulator(config(loop={"duration_s": 2.0}), before_run=attach, report=on_state)
+        run = run_on_emulator(config(loop={"duration_s": 2.0}), notifier=notifier, report=on_state)
         drain()
     finally:
         notifier.close()
@@ -103,11 +95,12 @@ def test_a_watchdog_ping_the_manager_socket_refused_is_sent_again_next_cycle(
     notifier = _FirstPingRefused(path)
 
     def attach(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        notifier.daemon = daemon
-        daemon.notifier = notifier
+        notifier.daemon = daemon  # it notes the cycle of each ping
 
     try:
-        run = run_on_emulator(config(loop={"duration_s": 0.5}), before_run=attach)
+        run = run_on_emulator(
+            config(loop={"duration_s": 0.5}), notifier=notifier, before_run=attach
+        )
     finally:
         notifier.close()
         manager.close()

@@ -7,9 +7,9 @@ from __future__ import annotations
 from typing import Any
 
 from afsmc_hil.config import DaemonConfig
-from afsmc_hil.daemon import ControlDaemon
 from afsmc_hil.emulation_params import Faults
 from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.transport import Transport
 from firmware_protocol import (
     SYNC_ID,
     TORQUE_ID,
@@ -22,7 +22,6 @@ from firmware_protocol import (
     Torque,
     decode,
 )
-from sim_device.emulator import RobotEmulator
 
 
 class BusSpy:
@@ -63,14 +62,14 @@ class BusSpy:
 def run_with_spy(
     cfg: DaemonConfig, faults: Faults | None = None, silent_after_syncs: int | None = None
 ) -> tuple[EmulatorRun, BusSpy]:
+    """A lockstep run of `cfg` on the emulator with a BusSpy on the daemon's transport."""
     spies: list[BusSpy] = []
 
-    def install(daemon: ControlDaemon, _emulator: RobotEmulator) -> None:
-        spy = BusSpy(daemon.transport, silent_after_syncs)
-        daemon.transport = spy
-        spies.append(spy)
+    def spy_on(inner: Transport) -> BusSpy:
+        spies.append(BusSpy(inner, silent_after_syncs))
+        return spies[-1]
 
-    run = run_on_emulator(cfg, faults=faults, before_run=install)
+    run = run_on_emulator(cfg, faults=faults, wrap_transport=spy_on)
     return run, spies[0]
 
 

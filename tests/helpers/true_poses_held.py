@@ -21,6 +21,7 @@ class TruePosesHeld:
     ) -> None:
         self.inner = inner
         self.held_in, self.released_at = held, released
+        self.rejected = 0
         self.syncs = 0
         self.held: list[Frame] = []
         self.due: list[Frame] = []
@@ -32,11 +33,11 @@ class TruePosesHeld:
                 self.due, self.held = self.due + self.held, []
         self.inner.send(frame)
 
-    def recv(self, timeout: float) -> Frame | None:
+    def recv(self, timeout_s: float | None) -> Frame | None:
         if self.due:
             return self.due.pop(0)
         while True:
-            frame: Frame | None = self.inner.recv(timeout)
+            frame: Frame | None = self.inner.recv(timeout_s)
             if (
                 frame is None
                 or frame.arbitration_id != TRUE_POSE_ID
