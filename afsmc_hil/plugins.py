@@ -31,8 +31,8 @@ from importlib.metadata import EntryPoint, entry_points
 from types import MappingProxyType
 from typing import Any, Generic, Protocol, TypeVar
 
+from afsmc_hil.config.schema import spec_of
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.params import spec_of
 
 T = TypeVar("T")
 
@@ -231,8 +231,8 @@ def class_problem(obj: object, name: str, base_class: type, name_attribute: str)
 
 def parameter_class_problem(cls: object) -> str | None:
     """What keeps `cls` from being read from a TOML table as the built-in parameter classes
-    are (`afsmc_hil.params.from_table`), or None. It must be a dataclass whose every init field
-    is declared with `param(...)`, `required(...)` or a `section(...)` and holds a number, an
+    are (`afsmc_hil.config.schema.from_table`), or None. It must be a dataclass whose every init
+    field is declared with `param(...)`, `required(...)` or a `section(...)` and holds a number, an
     integer, a boolean, a string, an array of those or a nested parameter class."""
     if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
         return f"{_shown(cls)} is not a dataclass"

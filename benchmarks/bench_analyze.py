@@ -25,8 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from afsmc_hil.core.controllers.sliding_mode import SlidingModeInternals
 from afsmc_hil.runlog import CanRecord, CycleRecord, RunLogWriter, TruePoseRecord
-from afsmc_hil.sliding_mode import SlidingModeInternals
 from firmware_protocol import Encoder, Sync, Torque, TruePose
 
 

@@ -19,11 +19,11 @@ import time
 import timeit
 from collections.abc import Callable
 
-from afsmc_hil.controllers import CONTROLLERS, make_controller
-from afsmc_hil.odometry import Odometry
-from afsmc_hil.references import ReferenceSample
-from afsmc_hil.scenario import Scenario, load_scenario
-from afsmc_hil.simulation import run_scenario
+from afsmc_hil.config.scenario import Scenario, load_scenario
+from afsmc_hil.core.controllers import CONTROLLERS, make_controller
+from afsmc_hil.core.odometry import Odometry
+from afsmc_hil.core.references import ReferenceSample
+from afsmc_hil.emulation.simulation import run_scenario
 from sim_device.plant import Plant
 from sim_device.sensors import EncoderReading
 

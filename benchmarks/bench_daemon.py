@@ -48,11 +48,11 @@ from typing import Any
 import numpy as np
 from bench_control import recorded_inputs
 
-from afsmc_hil.config import config_for_scenario, parse_config
-from afsmc_hil.controllers import make_controller
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.odometry import Odometry
-from afsmc_hil.scenario import load_scenario
+from afsmc_hil.config.daemon import config_for_scenario, parse_config
+from afsmc_hil.config.scenario import load_scenario
+from afsmc_hil.core.controllers import make_controller
+from afsmc_hil.core.odometry import Odometry
+from afsmc_hil.emulation.harness import run_on_emulator
 from firmware_protocol import Sync, Torque
 
 BIN = Path(sys.executable).parent

@@ -29,7 +29,7 @@ import timeit
 import uuid
 from collections.abc import Callable
 
-from afsmc_hil.scenario import load_scenario
+from afsmc_hil.config.scenario import load_scenario
 from afsmc_hil.transport import Transport, open_transport
 from firmware_protocol import Command, CommandCode, Frame, Sync, Torque
 from sim_device.emulator import EmulatorConfig, RobotEmulator

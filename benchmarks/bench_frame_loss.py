@@ -45,11 +45,11 @@ from typing import Any
 
 import numpy as np
 
-from afsmc_hil.config import DaemonConfig, parse_config
-from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.config.daemon import DaemonConfig, parse_config
+from afsmc_hil.daemon.loop import ControlDaemon, DaemonState, FaultCause
 from afsmc_hil.drives.afsmc import AfsmcDrives
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.errors import AfsmcHilError
-from afsmc_hil.harness import run_on_emulator
 from sim_device.emulator import RobotEmulator
 
 SCENARIO = "paper-circle"

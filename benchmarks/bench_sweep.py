@@ -13,8 +13,8 @@ import argparse
 import os
 import time
 
-from afsmc_hil.sweep import PoolExecutor, SerialExecutor, run_sweep
-from afsmc_hil.sweep_spec import parse_sweep_spec
+from afsmc_hil.sweep.runner import PoolExecutor, SerialExecutor, run_sweep
+from afsmc_hil.sweep.spec import parse_sweep_spec
 
 
 def main() -> None:

@@ -24,10 +24,9 @@ from collections.abc import Callable, Iterator
 import can
 from bench_emulator import serve_cycles
 
-from afsmc_hil import virtual_bus_fast_path
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.transport import CanTransport
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.emulation.harness import run_on_emulator
+from afsmc_hil.transport import CanTransport, virtual_bus_fast_path
 from firmware_protocol import Frame
 
 HOPS = 20000

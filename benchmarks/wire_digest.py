@@ -14,10 +14,10 @@ from __future__ import annotations
 import hashlib
 import struct
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.controllers import CONTROLLERS
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.scenario import shipped_scenarios
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.scenario import shipped_scenarios
+from afsmc_hil.core.controllers import CONTROLLERS
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import Frame
 

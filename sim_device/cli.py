@@ -39,19 +39,19 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from afsmc_hil.cli_support import (
+from afsmc_hil.cli.support import (
     EXIT_FAILED,
     EXIT_USAGE,
     make_parser,
     number_arg,
     quiet_on_broken_pipe,
 )
-from afsmc_hil.config import LoopConfig
-from afsmc_hil.emulation_params import NO_NODE, Faults
+from afsmc_hil.config.daemon import LoopConfig
+from afsmc_hil.config.emulation import NO_NODE, Faults
+from afsmc_hil.config.file_modes import open_to_everyone
+from afsmc_hil.config.scenario import load_scenario, scenario_file
+from afsmc_hil.config.schema import spec_of
 from afsmc_hil.errors import AfsmcHilError, ConfigError
-from afsmc_hil.file_modes import open_to_everyone
-from afsmc_hil.params import spec_of
-from afsmc_hil.scenario import load_scenario, scenario_file
 from afsmc_hil.transport import BITRATE_NOT_SET, Transport, open_transport
 from firmware_protocol import (
     DEFAULT_LEFT_NODE_ID,

@@ -49,10 +49,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from afsmc_hil.emulation_params import NO_NODE, Disturbance, Faults, NoiseParams, PlantParams
+from afsmc_hil.config.emulation import NO_NODE, Disturbance, Faults, NoiseParams, PlantParams
+from afsmc_hil.config.scenario import InitialPose
+from afsmc_hil.config.schema import check_params, param
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.params import check_params, param
-from afsmc_hil.scenario import InitialPose
 from afsmc_hil.transport import Transport, TransportError
 from firmware_protocol import (
     COMMAND_ID,
@@ -84,7 +84,7 @@ from sim_device.plant import Plant
 from sim_device.sensors import encoder_counts
 
 if TYPE_CHECKING:
-    from afsmc_hil.scenario import Scenario
+    from afsmc_hil.config.scenario import Scenario
 
 logger = logging.getLogger(__name__)
 

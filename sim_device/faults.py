@@ -1,6 +1,6 @@
 """Fault injection of the emulator: what goes wrong on the bus and in the drivers, and when.
 
-`Faults` (in `afsmc_hil.emulation_params`) is the `[faults]` table of a scenario file (and the
+`Faults` (in `afsmc_hil.config.emulation`) is the `[faults]` table of a scenario file (and the
 fault flags of `afsmc-sim`); all faults are off by default. `FrameFaults` draws the random ones
 (lost and corrupted frames) from a generator seeded by the scenario's seed, so a lockstep run
 with faults is as reproducible as one without. Times are emulator times: seconds since the
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import random
 
-from afsmc_hil.emulation_params import Faults
+from afsmc_hil.config.emulation import Faults
 from firmware_protocol import Frame
 
 

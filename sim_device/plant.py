@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from afsmc_hil.emulation_params import Disturbance, DisturbanceProfile, NoiseParams, PlantParams
+from afsmc_hil.config.emulation import Disturbance, DisturbanceProfile, NoiseParams, PlantParams
 from sim_device.sensors import (
     WHEEL_SPEED_RAW_LIMIT,
     WHEEL_SPEED_RESOLUTION_RAD_S,

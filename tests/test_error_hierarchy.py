@@ -12,11 +12,11 @@ import pytest
 
 import afsmc_hil
 import sim_device
-from afsmc_hil import run_cli
-from afsmc_hil.cdr import MessageDefinitionError
 from afsmc_hil.cli import main as afsmc_hil_main
+from afsmc_hil.cli import run as run_cli
 from afsmc_hil.errors import AfsmcHilError
-from afsmc_hil.log_sink import LogSinkError
+from afsmc_hil.runlog.cdr import MessageDefinitionError
+from afsmc_hil.runlog.sink import LogSinkError
 from afsmc_hil.transport import TransportError
 from sim_device.flash import FlashError
 from tools.bringup_cli import main as bringup_main

@@ -38,7 +38,7 @@ def test_a_run_refused_for_its_configuration_imports_no_emulator(tmp_path: Path)
     code, modules, stderr = _run(tmp_path / "missing.toml")
     assert code == 2, stderr
     assert "missing.toml" in stderr
-    assert "afsmc_hil.run_cli" in modules
+    assert "afsmc_hil.cli.run" in modules
     assert _emulator_modules(modules) == []
 
 

@@ -16,7 +16,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import (
+from afsmc_hil.cli.support import (
     EXIT_FAILED,
     EXIT_USAGE,
     add_debug_flag,

@@ -18,7 +18,7 @@ import contextlib
 import sys
 from collections.abc import Sequence
 
-from afsmc_hil.cli_support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
+from afsmc_hil.cli.support import EXIT_FAILED, EXIT_USAGE, make_parser, quiet_on_broken_pipe
 from afsmc_hil.errors import AfsmcHilError
 from firmware_protocol import ProtocolError
 

@@ -14,10 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
-from afsmc_hil.config import DRIVER_HEARTBEAT_PERIOD_MS
+from afsmc_hil.config.daemon import DRIVER_HEARTBEAT_PERIOD_MS
+from afsmc_hil.daemon.faults import DaemonFault, FaultCause, StopRequested
 from afsmc_hil.drives.afsmc_stop import Attempt, SafeStop, StopOutcome
 from afsmc_hil.drives.interface import DriveContext, WheelSample
-from afsmc_hil.run_faults import DaemonFault, FaultCause, StopRequested
 from afsmc_hil.runlog import CanRecord, LogLevel
 from afsmc_hil.transport import TransportError
 from firmware_protocol import (

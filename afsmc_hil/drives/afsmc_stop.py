@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from afsmc_hil.clock import Clock
+from afsmc_hil.daemon.clock import Clock
 from firmware_protocol import Frame, Sync, Torque
 
 

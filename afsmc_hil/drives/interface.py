@@ -16,8 +16,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar, NamedTuple, Protocol
 
-from afsmc_hil.clock import Clock
-from afsmc_hil.config import DaemonConfig
+from afsmc_hil.config.daemon import DaemonConfig
+from afsmc_hil.daemon.clock import Clock
 from afsmc_hil.drives.receiving import Receiving
 from afsmc_hil.runlog import LogLevel, Record
 from afsmc_hil.transport import Transport

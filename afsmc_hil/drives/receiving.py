@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from afsmc_hil.clock import Clock
+from afsmc_hil.daemon.clock import Clock
 
 WAIT_SLICE_S = 0.05
 """The longest one receive of a wait on the wall clock blocks: a requested stop is seen this

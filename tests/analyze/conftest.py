@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from tests.helpers.analyze_cli import Report, report
 from tests.helpers.demo_cli import demo
 

@@ -7,9 +7,9 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.emulation.harness import run_on_emulator
 from tests.helpers.analyze_cli import analyze
 
 BOUNDS = ("--max-settle-s", "2", "--max-peak-torque-nm", "0.5")

@@ -9,10 +9,10 @@ import json
 import socket
 from pathlib import Path
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.daemon.sd_notify import Notifier
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, Frame, encoder_id
 from tests.helpers.analyze_cli import analyze

@@ -12,8 +12,8 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from afsmc_hil.cdr import TIME_TYPE, Field, FixedMessage
 from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING, CanRecord
+from afsmc_hil.runlog.cdr import TIME_TYPE, Field, FixedMessage
 from firmware_protocol import e2e, encoder_id
 from tests.helpers.analyze_cli import analyze
 from tests.helpers.synthetic_logs import write_log

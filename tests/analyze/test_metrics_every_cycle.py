@@ -11,8 +11,8 @@ import matplotlib.image as plt_image
 import numpy as np
 import pytest
 
-from afsmc_hil.harness import EmulatorRun
-from afsmc_hil.metrics import tracking_metrics
+from afsmc_hil.core.metrics import tracking_metrics
+from afsmc_hil.emulation.harness import EmulatorRun
 from tests.helpers.analyze_cli import Report
 
 

@@ -4,9 +4,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from tests.helpers.analyze_cli import Report, analyze
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.log_sink import ProcessLogSink
+from afsmc_hil.runlog.sink import ProcessLogSink
 from tests.helpers.analyze_cli import analyze
 from tests.helpers.synthetic_logs import OFFSET_NS, RUN_INFO, cycle
 

@@ -10,7 +10,7 @@ from collections import deque
 
 import pytest
 
-from afsmc_hil.clock import LockstepClock
+from afsmc_hil.daemon.clock import LockstepClock
 from firmware_protocol import (
     Command,
     CommandCode,

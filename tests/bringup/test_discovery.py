@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults
+from afsmc_hil.config.emulation import Faults
 from firmware_protocol import COMMAND_ID, NODE_ID_MAX, SYNC_ID, TORQUE_ID, Frame
 from firmware_protocol.ids import PARAM_REQUEST_BASE
 from sim_device.emulator import RobotEmulator

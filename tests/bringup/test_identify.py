@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afsmc_hil.config import parse_config
-from afsmc_hil.emulation_params import PlantParams
+from afsmc_hil.config.daemon import parse_config
+from afsmc_hil.config.emulation import PlantParams
 from sim_device.emulator import RobotEmulator
 from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator
 from tools.bringup.identification import lagged_impulses

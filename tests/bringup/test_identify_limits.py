@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.emulation_params import PlantParams
+from afsmc_hil.config.emulation import PlantParams
 from firmware_protocol import CommandCode
 from sim_device.emulator import RobotEmulator
 from tests.helpers.bringup_bench import Bench, emulator_config, running_emulator

@@ -8,7 +8,7 @@ from unittest.mock import ANY
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults
+from afsmc_hil.config.emulation import Faults
 from sim_device.emulator import RobotEmulator
 from tests.helpers.bringup_bench import Bench, bench_on, emulator_config
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults
+from afsmc_hil.config.emulation import Faults
 from firmware_protocol import (
     COMMAND_ID,
     SYNC_ID,

@@ -12,7 +12,7 @@ import pytest
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
-from afsmc_hil.cdr import (
+from afsmc_hil.runlog.cdr import (
     ENCAPSULATION_CDR_LE,
     TIME_TYPE,
     Field,

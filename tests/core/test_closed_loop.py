@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from afsmc_hil.metrics import TrackingMetrics
-from afsmc_hil.references import LineReference
-from afsmc_hil.scenario import Scenario, load_scenario
-from afsmc_hil.simulation import RunRecord, run_scenario
+from afsmc_hil.config.scenario import Scenario, load_scenario
+from afsmc_hil.core.metrics import TrackingMetrics
+from afsmc_hil.core.references import LineReference
+from afsmc_hil.emulation.simulation import RunRecord, run_scenario
 
 
 class Runs:

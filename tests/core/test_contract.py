@@ -8,17 +8,17 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from afsmc_hil.controller import TorqueMap
-from afsmc_hil.controllers import (
+from afsmc_hil.core.controllers import (
     AfsmcController,
     KanayamaController,
     KanayamaGains,
     SlidingModeGains,
     SmcController,
 )
-from afsmc_hil.fuzzy import memberships
-from afsmc_hil.odometry import Odometry
-from afsmc_hil.references import (
+from afsmc_hil.core.controllers.base import TorqueMap
+from afsmc_hil.core.fuzzy import memberships
+from afsmc_hil.core.odometry import Odometry
+from afsmc_hil.core.references import (
     CircleReference,
     FigureEightReference,
     LineReference,
@@ -26,7 +26,7 @@ from afsmc_hil.references import (
     ReferenceSample,
     WaypointReference,
 )
-from afsmc_hil.robot import RobotParams, RobotState
+from afsmc_hil.core.robot import RobotParams, RobotState
 from firmware_protocol.messages import SPEED_MAX_RAD_S
 
 ROBOT = RobotParams()

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from afsmc_hil.controllers import (
+from afsmc_hil.config.emulation import PlantParams
+from afsmc_hil.core.controllers import (
     CONTROLLERS,
     AfsmcController,
     ControllerConfig,
@@ -19,10 +20,9 @@ from afsmc_hil.controllers import (
     TorqueMap,
     make_controller,
 )
-from afsmc_hil.emulation_params import PlantParams
+from afsmc_hil.core.references import CircleReference, ReferenceSample
+from afsmc_hil.core.robot import RobotParams, RobotState
 from afsmc_hil.errors import ConfigError, NonFiniteInputError
-from afsmc_hil.references import CircleReference, ReferenceSample
-from afsmc_hil.robot import RobotParams, RobotState
 from sim_device.plant import Plant
 
 ROBOT = RobotParams()

@@ -10,9 +10,9 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil import demo_cli
+from afsmc_hil.cli import demo as demo_cli
 from afsmc_hil.cli import main
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.emulation.harness import run_on_emulator
 
 METRIC_KEYS = {
     "settle_time_s",

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from afsmc_hil.fuzzy import OUTPUT_P, OUTPUT_Z, RULES, fuzzy_gain, memberships
+from afsmc_hil.core.fuzzy import OUTPUT_P, OUTPUT_Z, RULES, fuzzy_gain, memberships
 
 N, Z, P = 0, 1, 2
 finite = st.floats(allow_nan=False, allow_infinity=True)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from afsmc_hil.metrics import TrackingMetrics, tracking_metrics
+from afsmc_hil.core.metrics import TrackingMetrics, tracking_metrics
 
 JSON_KEYS = [
     "settle_time_s",

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from afsmc_hil.odometry import Odometry, count_delta
-from afsmc_hil.robot import RobotParams
+from afsmc_hil.core.odometry import Odometry, count_delta
+from afsmc_hil.core.robot import RobotParams
 from firmware_protocol.messages import SPEED_MAX_RAD_S
 from sim_device.sensors import wrap_int32
 

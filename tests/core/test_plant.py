@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from afsmc_hil.emulation_params import (
+from afsmc_hil.config.emulation import (
     Disturbance,
     DisturbanceProfile,
     NoiseParams,

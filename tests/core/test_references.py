@@ -9,8 +9,7 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from afsmc_hil.errors import ConfigError
-from afsmc_hil.references import (
+from afsmc_hil.core.references import (
     REFERENCES,
     CircleReference,
     FigureEightReference,
@@ -18,6 +17,7 @@ from afsmc_hil.references import (
     Reference,
     WaypointReference,
 )
+from afsmc_hil.errors import ConfigError
 
 SQUARE = ((0.0, 0.0), (0.5, 0.0), (0.5, 0.5), (0.0, 0.5))
 CASES: dict[str, Reference] = {

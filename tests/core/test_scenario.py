@@ -9,24 +9,24 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.controllers import ControllerConfig
-from afsmc_hil.emulation_params import (
+from afsmc_hil.config.emulation import (
     Disturbance,
     DisturbanceProfile,
     NoiseParams,
     PlantParams,
     Sine,
 )
-from afsmc_hil.errors import ConfigError, ScenarioError
-from afsmc_hil.references import CircleReference, WaypointReference
-from afsmc_hil.robot import RobotParams
-from afsmc_hil.scenario import (
+from afsmc_hil.config.scenario import (
     InitialPose,
     load_scenario,
     parse_scenario,
     schema_markdown,
     shipped_scenarios,
 )
+from afsmc_hil.core.controllers import ControllerConfig
+from afsmc_hil.core.references import CircleReference, WaypointReference
+from afsmc_hil.core.robot import RobotParams
+from afsmc_hil.errors import ConfigError, ScenarioError
 
 SCHEMA_MD = Path(__file__).resolve().parents[2] / "scenarios" / "SCHEMA.md"
 
@@ -213,7 +213,7 @@ def test_scenario_errors_are_config_errors() -> None:
 
 def test_schema_document_is_up_to_date() -> None:
     assert SCHEMA_MD.read_text(encoding="utf-8") == schema_markdown(), (
-        "regenerate it: python -c 'from afsmc_hil.scenario import schema_markdown; "
+        "regenerate it: python -c 'from afsmc_hil.config.scenario import schema_markdown; "
         'print(schema_markdown(), end="")\' > scenarios/SCHEMA.md'
     )
 

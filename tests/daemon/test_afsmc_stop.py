@@ -3,7 +3,7 @@ repeated each period, and what ends it (a confirmation, the bound, a bus that fa
 
 from __future__ import annotations
 
-from afsmc_hil.clock import LockstepClock
+from afsmc_hil.daemon.clock import LockstepClock
 from afsmc_hil.drives.afsmc_stop import Attempt, SafeStop, StopOutcome
 from firmware_protocol import (
     BROADCAST_NODE_ID,

@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from afsmc_hil.clock import LockstepClock, MonotonicClock, wait_until
-from afsmc_hil.harness import SHARED_SWITCH_INTERVAL_S, _switch_interval
-from afsmc_hil.realtime import RealtimeSettings, apply_realtime, restore_gc, restore_realtime
+from afsmc_hil.daemon.clock import LockstepClock, MonotonicClock, wait_until
+from afsmc_hil.daemon.realtime import RealtimeSettings, apply_realtime, restore_gc, restore_realtime
+from afsmc_hil.emulation.harness import SHARED_SWITCH_INTERVAL_S, _switch_interval
 from tests.helpers.realtime import may_use_fifo
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.config import (
+from afsmc_hil.config.daemon import (
     check_describes_a_robot,
     config_for_scenario,
     config_schema_markdown,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.config import load_config
+from afsmc_hil.config.daemon import load_config
 from afsmc_hil.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil.cli import main
-from afsmc_hil.file_modes import SERVICE_MANAGER_VARIABLES, open_to_everyone
+from afsmc_hil.config.file_modes import SERVICE_MANAGER_VARIABLES, open_to_everyone
 from sim_device import cli as sim_cli
 from sim_device.emulator import RobotEmulator
 

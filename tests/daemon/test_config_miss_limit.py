@@ -9,13 +9,13 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil.cli import main
-from afsmc_hil.config import config_for_scenario, load_config
-from afsmc_hil.daemon import FaultCause
+from afsmc_hil.config.daemon import config_for_scenario, load_config
+from afsmc_hil.config.scenario import load_scenario
+from afsmc_hil.daemon.loop import FaultCause
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.errors import ScenarioError
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.scenario import load_scenario
-from afsmc_hil.sweep import SerialExecutor, run_sweep
-from afsmc_hil.sweep_spec import load_sweep_spec
+from afsmc_hil.sweep.runner import SerialExecutor, run_sweep
+from afsmc_hil.sweep.spec import load_sweep_spec
 
 # 2 ms of latency at 200 Hz holds every ENCODER back to the next SYNC: each cycle is a miss of
 # both drivers, from the first SYNC on, so a run faults after exactly its miss limit.

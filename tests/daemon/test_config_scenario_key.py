@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.config import load_config
+from afsmc_hil.config.daemon import load_config
+from afsmc_hil.core.references import CircleReference, WaypointReference
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.references import CircleReference, WaypointReference
 
 
 def test_a_relative_scenario_path_is_taken_from_the_config_files_folder(

@@ -16,9 +16,9 @@ from contextlib import contextmanager
 import can
 import pytest
 
-from afsmc_hil.clock import MonotonicClock
-from afsmc_hil.config import DaemonConfig, config_for_scenario
-from afsmc_hil.daemon import EXIT_FAULT, ControlDaemon, DaemonState, FaultCause, RunResult
+from afsmc_hil.config.daemon import DaemonConfig, config_for_scenario
+from afsmc_hil.daemon.clock import MonotonicClock
+from afsmc_hil.daemon.loop import EXIT_FAULT, ControlDaemon, DaemonState, FaultCause, RunResult
 from afsmc_hil.transport import CanTransport
 from firmware_protocol import (
     Command,

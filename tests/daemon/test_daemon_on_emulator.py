@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
-from afsmc_hil.metrics import TrackingMetrics
-from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.core.metrics import TrackingMetrics
+from afsmc_hil.daemon.loop import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.daemon.sd_notify import Notifier
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.transport import Transport, TransportError
 from firmware_protocol import (
     COMMAND_ID,
@@ -258,7 +258,7 @@ def test_sd_notify_says_ready_when_armed_then_watchdog_status_and_stopping(
 
 
 def test_sd_notify_status_goes_once_a_second_while_every_cycle_overruns(tmp_path: Path) -> None:
-    from afsmc_hil.clock import LockstepClock
+    from afsmc_hil.daemon.clock import LockstepClock
 
     period_ns = 5_000_000
 
@@ -311,8 +311,8 @@ class _NanController:
 
 
 def test_a_torque_that_is_not_finite_is_never_sent(monkeypatch: pytest.MonkeyPatch) -> None:
-    import afsmc_hil.daemon as daemon_module
-    from afsmc_hil.controllers import make_controller
+    import afsmc_hil.daemon.loop as daemon_module
+    from afsmc_hil.core.controllers import make_controller
 
     monkeypatch.setattr(
         daemon_module, "make_controller", lambda *a, **k: _NanController(make_controller(*a, **k))
@@ -334,7 +334,7 @@ def test_a_fault_in_the_first_running_cycle_still_ends_in_order(tmp_path: Path) 
 
 
 def test_after_an_overrun_the_loop_skips_ahead_and_the_reference_keeps_time() -> None:
-    from afsmc_hil.clock import LockstepClock
+    from afsmc_hil.daemon.clock import LockstepClock
 
     period_ns = 5_000_000
 
@@ -358,7 +358,7 @@ def test_after_an_overrun_the_loop_skips_ahead_and_the_reference_keeps_time() ->
 
 
 def test_a_late_wake_up_is_not_taken_for_late_encoder_replies() -> None:
-    from afsmc_hil.clock import LockstepClock
+    from afsmc_hil.daemon.clock import LockstepClock
 
     period_ns = 5_000_000
     reply_ns = 750_000
@@ -435,7 +435,7 @@ def test_a_driver_that_falls_silent_faults_within_the_miss_limit_in_periods_howe
     """A loop that wakes half a period late every time: a silent driver's window runs past the
     next deadline, which the loop skips. The skipped periods count as misses: the FAULT comes
     within loop.miss_limit periods of the first SYNC it left unanswered."""
-    from afsmc_hil.clock import LockstepClock
+    from afsmc_hil.daemon.clock import LockstepClock
 
     period_ns = 5_000_000
 
@@ -546,7 +546,7 @@ def test_a_run_until_stopped_keeps_the_samples_of_a_bounded_window(
     """A service that runs for days at `loop.forever` must not grow with the cycles it runs
     (the trace took over 400 bytes a cycle, and the figures of merit computed from it at the
     stop took seconds an hour): the trace of its first window, the timing of its last."""
-    import afsmc_hil.daemon as daemon_module
+    import afsmc_hil.daemon.loop as daemon_module
 
     monkeypatch.setattr(daemon_module, "RUN_UNTIL_STOPPED_WINDOW_S", 1.0, raising=False)
     spies: list[_StopAfterSyncs] = []

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from afsmc_hil.daemon import DaemonState, FaultCause
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.daemon.loop import DaemonState, FaultCause
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import (
     TORQUE_ID,

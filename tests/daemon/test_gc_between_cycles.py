@@ -8,10 +8,10 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil.clock import LockstepClock
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.realtime import collect_if_due
+from afsmc_hil.daemon.clock import LockstepClock
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.daemon.realtime import collect_if_due
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, TORQUE_ID, Frame
 from tests.helpers.daemon_config import config

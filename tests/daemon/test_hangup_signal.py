@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from afsmc_hil.stop_signals import stop_signals
+from afsmc_hil.cli.stop_signals import stop_signals
 
 
 class _Daemon:

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from afsmc_hil.clock import LockstepClock
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.daemon.clock import LockstepClock
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from tests.helpers.daemon_config import config
 from tests.helpers.recording_sink import RecordingSink
 

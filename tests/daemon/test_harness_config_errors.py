@@ -9,10 +9,10 @@ import logging
 
 import pytest
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.emulation_params import Faults
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.harness import run_on_emulator
 
 
 def test_an_emulator_config_error_leaves_no_virtual_bus_open(

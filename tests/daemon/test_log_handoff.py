@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, CycleRecord
 from tests.helpers.daemon_config import config
 from tests.helpers.recording_sink import RecordingSink

@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.runlog import CanRecord, TruePoseRecord
 from afsmc_hil.transport import Transport
 from firmware_protocol import SYNC_ID, TORQUE_ID, encoder_id

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.runlog import TOPIC_TIMING, CanRecord, LogOptions, Record, RunLogWriter
+from afsmc_hil.runlog.sink import InlineLogSink, LogSinkError, ProcessLogSink
 from tests.helpers.console_scripts import BIN
 from tests.helpers.daemon_process import only_log, running_daemon, wait_for_running, write_config
 from tests.helpers.descriptors import descriptors_of
@@ -255,7 +255,7 @@ def test_a_demo_run_whose_log_fails_keeps_its_result_and_metrics(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(
-        "afsmc_hil.harness.open_run_log", lambda *args, **kwargs: _LogThatFailsAtClose()
+        "afsmc_hil.emulation.harness.open_run_log", lambda *args, **kwargs: _LogThatFailsAtClose()
     )
     lines: list[str] = []
     config = config_for_scenario(

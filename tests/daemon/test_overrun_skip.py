@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from afsmc_hil.clock import LockstepClock
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.daemon.clock import LockstepClock
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from sim_device.emulator import RobotEmulator
 from tests.helpers.daemon_config import config
 

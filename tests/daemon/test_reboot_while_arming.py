@@ -3,9 +3,9 @@ watchdog timeout): the run ends in FAULT rather than enabling it as it came up."
 
 from __future__ import annotations
 
-from afsmc_hil.daemon import DaemonState, FaultCause
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.daemon.loop import DaemonState, FaultCause
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import CommandCode, DriverState
 from sim_device.emulator import RobotEmulator

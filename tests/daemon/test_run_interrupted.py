@@ -10,8 +10,9 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil import run_cli, transport
+from afsmc_hil import transport
 from afsmc_hil.cli import main
+from afsmc_hil.cli import run as run_cli
 
 
 def test_ctrl_c_during_start_up_is_one_line_and_exit_130(

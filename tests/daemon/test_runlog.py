@@ -18,10 +18,9 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.log_sink import InlineLogSink, LogSinkError, ProcessLogSink
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.runlog import (
     CONTROLLER_FIELDS,
     TIMING_MESSAGE,
@@ -42,6 +41,7 @@ from afsmc_hil.runlog import (
     RunLogWriter,
     TruePoseRecord,
 )
+from afsmc_hil.runlog.sink import InlineLogSink, LogSinkError, ProcessLogSink
 from firmware_protocol import SYNC_ID, TORQUE_ID, TRUE_POSE_ID, encoder_id
 from tests.helpers.mcap_messages import messages_by_topic
 

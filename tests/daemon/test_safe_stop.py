@@ -9,10 +9,10 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState, FaultCause
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.phases import CycleTimes
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.daemon.loop import ControlDaemon, DaemonState, FaultCause
+from afsmc_hil.daemon.phases import CycleTimes
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import (
     SYNC_ID,

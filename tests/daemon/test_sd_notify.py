@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.daemon.sd_notify import Notifier
 
 
 @pytest.fixture

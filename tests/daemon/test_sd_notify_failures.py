@@ -7,9 +7,9 @@ import contextlib
 import socket
 from pathlib import Path
 
-from afsmc_hil.daemon import ControlDaemon, DaemonState
-from afsmc_hil.harness import run_on_emulator
-from afsmc_hil.sd_notify import Notifier
+from afsmc_hil.daemon.loop import ControlDaemon, DaemonState
+from afsmc_hil.daemon.sd_notify import Notifier
+from afsmc_hil.emulation.harness import run_on_emulator
 from sim_device.emulator import RobotEmulator
 from tests.helpers.daemon_config import config
 

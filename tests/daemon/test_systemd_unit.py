@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.config import DaemonSettings
-from afsmc_hil.daemon import EXIT_CONFIG, EXIT_FAULT
-from afsmc_hil.params import schema_rows
+from afsmc_hil.config.daemon import DaemonSettings
+from afsmc_hil.config.schema import schema_rows
+from afsmc_hil.daemon.loop import EXIT_CONFIG, EXIT_FAULT
 
 UNIT = Path(__file__).resolve().parents[2] / "systemd" / "afsmc-hil.service"
 

@@ -11,7 +11,7 @@ import pytest
 from can.interfaces.virtual import VirtualBus
 
 from afsmc_hil.transport import CanTransport, TransportError
-from afsmc_hil.virtual_bus_fast_path import fast_path, in_checked_range
+from afsmc_hil.transport.virtual_bus_fast_path import fast_path, in_checked_range
 from firmware_protocol import Frame
 
 FRAMES = [Frame(0x001, b"\x07"), Frame(0x041, bytes(range(8))), Frame(0x7F0, b""), Frame(0x2, b"x")]

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults, PlantParams
-from afsmc_hil.scenario import load_scenario
+from afsmc_hil.config.emulation import Faults, PlantParams
+from afsmc_hil.config.scenario import load_scenario
 from afsmc_hil.transport import open_transport
 from sim_device.emulator import EmulatorConfig, RobotEmulator
 from tools.bringup_cli import main

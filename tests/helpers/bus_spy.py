@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from afsmc_hil.config import DaemonConfig
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.config.daemon import DaemonConfig
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.transport import Transport
 from firmware_protocol import (
     SYNC_ID,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from afsmc_hil.config import DaemonConfig, config_for_scenario
+from afsmc_hil.config.daemon import DaemonConfig, config_for_scenario
 
 
 def config(scenario: str = "paper-circle", **tables: Any) -> DaemonConfig:

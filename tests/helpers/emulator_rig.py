@@ -10,8 +10,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.scenario import Scenario, load_scenario
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.config.scenario import Scenario, load_scenario
 from afsmc_hil.transport import CanTransport, Transport, open_transport
 from firmware_protocol import (
     Command,

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.controllers import CONTROLLERS
+from afsmc_hil.core.controllers import CONTROLLERS
+from afsmc_hil.core.references import REFERENCES
 from afsmc_hil.drives import PROTOCOLS
-from afsmc_hil.references import REFERENCES
 
 HERE = Path(__file__).resolve().parent
 EXAMPLE_DIST = HERE / "example_dist"

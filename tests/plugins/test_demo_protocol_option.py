@@ -8,10 +8,10 @@ from typing import Any
 
 import pytest
 
-from afsmc_hil import demo_cli
+from afsmc_hil.cli import demo as demo_cli
 from afsmc_hil.cli import main
-from afsmc_hil.config import DaemonConfig
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.config.daemon import DaemonConfig
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from tests.plugins.conftest import Plugins
 
 RELABELLED = {"afsmc_hil.drives": {"relabelled": "afsmc_odd_plugins:RelabelledDrives"}}

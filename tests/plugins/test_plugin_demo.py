@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from afsmc_hil.cli import main
-from afsmc_hil.config import load_config
-from afsmc_hil.controllers import CONTROLLERS, make_controller
-from afsmc_hil.references import REFERENCES
+from afsmc_hil.config.daemon import load_config
+from afsmc_hil.config.scenario import load_scenario
+from afsmc_hil.core.controllers import CONTROLLERS, make_controller
+from afsmc_hil.core.references import REFERENCES
 from afsmc_hil.runlog import TOPIC_CONTROLLER
-from afsmc_hil.scenario import load_scenario
-from afsmc_hil.sweep_spec import parse_sweep_spec
+from afsmc_hil.sweep.spec import parse_sweep_spec
 from tests.plugins.conftest import EXAMPLE, Plugins
 from tools.analyze.run_log import read_run_log
 

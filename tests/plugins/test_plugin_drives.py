@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import pytest
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import DaemonState
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.daemon.loop import DaemonState
 from afsmc_hil.drives import PROTOCOLS
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.harness import run_on_emulator
 from tests.plugins.conftest import Plugins
 
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil.cli import main
-from afsmc_hil.controllers import CONTROLLERS, ControllerConfig, make_controller
+from afsmc_hil.config.scenario import load_scenario
+from afsmc_hil.core.controllers import CONTROLLERS, ControllerConfig, make_controller
+from afsmc_hil.core.robot import RobotParams
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.plugins import PluginError
-from afsmc_hil.robot import RobotParams
-from afsmc_hil.scenario import load_scenario
 from tests.plugins.conftest import Plugins
 
 ODD = "afsmc-odd-plugins"
@@ -48,7 +48,7 @@ def test_a_class_that_is_not_a_controller_is_named_with_its_distribution(
         "afsmc-hil: error: plugin 'not-a-controller' of distribution afsmc-odd-plugins 0.1.0 "
         "(entry point not-a-controller = afsmc_odd_plugins:NotAController in group "
         "afsmc_hil.controllers): afsmc_odd_plugins.NotAController is not a subclass of "
-        "afsmc_hil.controller.Controller\n"
+        "afsmc_hil.core.controllers.base.Controller\n"
     )
 
 
@@ -60,14 +60,19 @@ def test_a_plugin_with_a_builtins_name_is_refused_even_when_the_builtin_runs(
     err = demo_error([], capsys)  # the default controller is the built-in afsmc
 
     assert f"plugin 'afsmc' {WHERE} afsmc = {PROPORTIONAL} in group afsmc_hil.controllers)" in err
-    assert "'afsmc' is the name of the built-in controller afsmc_hil.afsmc.AfsmcController" in err
+    assert (
+        "'afsmc' is the name of the built-in controller "
+        "afsmc_hil.core.controllers.afsmc.AfsmcController" in err
+    )
 
 
 def test_a_reference_with_a_builtins_name_is_refused(plugins: Plugins) -> None:
     square = "afsmc_example_plugins.square:SquareReference"
     plugins.install(ODD, {"afsmc_hil.references": {"circle": square}})
 
-    with pytest.raises(PluginError, match=r"built-in reference afsmc_hil\.references\.Circle"):
+    with pytest.raises(
+        PluginError, match=r"built-in reference afsmc_hil\.core\.references\.Circle"
+    ):
         load_scenario("paper-circle")
 
 
@@ -101,7 +106,7 @@ def test_a_scenario_naming_a_broken_plugin_is_a_config_error(
     path.write_text('[controller]\ntype = "not-a-controller"\n', encoding="utf-8")
 
     with pytest.raises(
-        ConfigError, match=r"is not a subclass of afsmc_hil\.controller\.Controller"
+        ConfigError, match=r"is not a subclass of afsmc_hil\.core\.controllers\.base\.Controller"
     ):
         load_scenario(str(path))
 

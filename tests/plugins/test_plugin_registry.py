@@ -8,7 +8,7 @@ from typing import ClassVar, Protocol
 
 import pytest
 
-from afsmc_hil.controllers import CONTROLLERS
+from afsmc_hil.core.controllers import CONTROLLERS
 from afsmc_hil.plugins import DRIVE_GROUP, PluginError, PluginRegistry, load_entry_points
 from tests.plugins.conftest import Plugins
 

@@ -97,7 +97,7 @@ def test_spec_tells_a_true_pose_receiver_to_unwrap_from_the_initial_pose() -> No
 
 
 def test_spec_gives_the_serial_line_settings_the_hosts_use_by_default() -> None:
-    from afsmc_hil.config import BusConfig
+    from afsmc_hil.config.daemon import BusConfig
     from tools.bringup.host import DEFAULT_BAUD
 
     text = " ".join(SPEC.split())

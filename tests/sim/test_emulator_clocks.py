@@ -11,7 +11,7 @@ from contextlib import contextmanager
 
 import pytest
 
-from afsmc_hil.emulation_params import Disturbance, DisturbanceProfile
+from afsmc_hil.config.emulation import Disturbance, DisturbanceProfile
 from afsmc_hil.transport import CanTransport, open_transport
 from firmware_protocol import (
     Command,

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from afsmc_hil.emulation_params import Disturbance, DisturbanceProfile, NoiseParams
+from afsmc_hil.config.emulation import Disturbance, DisturbanceProfile, NoiseParams
+from afsmc_hil.config.scenario import InitialPose
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.scenario import InitialPose
 from firmware_protocol import CommandCode, EncoderStatus, position_delta_counts
 from firmware_protocol.messages import HEADING_SCALE_RAD, POSE_SCALE_M
 from sim_device.plant import Plant

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults, NoiseParams
+from afsmc_hil.config.emulation import Faults, NoiseParams
+from afsmc_hil.config.scenario import load_scenario
 from afsmc_hil.errors import ConfigError, ScenarioError
-from afsmc_hil.scenario import load_scenario
 from afsmc_hil.transport import open_transport
 from firmware_protocol import (
     TRUE_POSE_ID,

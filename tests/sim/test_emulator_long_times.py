@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from afsmc_hil.emulation_params import Faults
+from afsmc_hil.config.emulation import Faults
 from afsmc_hil.errors import ConfigError
 from firmware_protocol import DriverState
 from sim_device.emulator import EmulatorConfig

@@ -9,10 +9,10 @@ import uuid
 
 import pytest
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.emulation_params import Faults
-from afsmc_hil.harness import run_on_emulator
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.emulation import Faults
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import run_on_emulator
 from afsmc_hil.transport import open_transport
 from firmware_protocol import DriverState, Encoder, Heartbeat, ParamStatus, Sync
 from sim_device.emulator import EmulatorCounters, RobotEmulator

@@ -9,9 +9,9 @@ import signal
 import numpy as np
 import pytest
 
-from afsmc_hil.config import config_for_scenario
-from afsmc_hil.daemon import DaemonState
-from afsmc_hil.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.daemon.loop import DaemonState
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from firmware_protocol import Sync, TruePose
 from sim_device.cli import main
 from sim_device.emulator import EmulatorConfig, RobotEmulator

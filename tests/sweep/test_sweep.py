@@ -25,9 +25,11 @@ import numpy as np
 import pytest
 
 from afsmc_hil.cli import main
-from afsmc_hil.config import parse_config
+from afsmc_hil.cli.sweep import _tune_settings, _write_tables, summary_lines
+from afsmc_hil.config.daemon import parse_config
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.sweep import (
+from afsmc_hil.sweep.plots import PLOTTED
+from afsmc_hil.sweep.runner import (
     PoolExecutor,
     RunTask,
     SerialExecutor,
@@ -38,9 +40,7 @@ from afsmc_hil.sweep import (
     summarise,
     tasks,
 )
-from afsmc_hil.sweep_cli import _tune_settings, _write_tables, summary_lines
-from afsmc_hil.sweep_plots import PLOTTED
-from afsmc_hil.sweep_spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
+from afsmc_hil.sweep.spec import SweepSpecError, load_sweep_spec, parse_sweep_spec
 
 SPEC = """
 base_scenario = "paper-circle"
@@ -96,7 +96,7 @@ def test_a_sweep_is_the_same_in_one_process_and_in_a_pool(tmp_path: Path) -> Non
 @pytest.mark.usefixtures("dask_process_services")
 def test_a_sweep_runs_on_a_dask_cluster_with_the_same_result(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
-    from afsmc_hil.sweep import DaskExecutor
+    from afsmc_hil.sweep.runner import DaskExecutor
 
     spec = load_sweep_spec(spec_file(tmp_path))
     with distributed.LocalCluster(
@@ -124,7 +124,7 @@ def test_a_dask_address_where_no_scheduler_answers_is_one_error_naming_it() -> N
     script = textwrap.dedent(
         f"""
         import sys
-        import afsmc_hil.sweep as sweep_module
+        import afsmc_hil.sweep.runner as sweep_module
         from afsmc_hil.errors import AfsmcHilError
         sweep_module.CONNECT_TIMEOUT_S = 1
         try:
@@ -164,7 +164,7 @@ def test_a_dask_address_that_is_not_one_leaves_no_client_behind() -> None:
     # a Client that failed on its address stayed the default client of the process, half
     # started, and collecting it could deadlock the next one
     distributed = pytest.importorskip("distributed")
-    from afsmc_hil.sweep import DaskExecutor
+    from afsmc_hil.sweep.runner import DaskExecutor
 
     for address in ("scheduler-host", "http://127.0.0.1:8786"):
         with pytest.raises(ConfigError, match="not a scheduler address"):
@@ -388,7 +388,7 @@ def interrupt_at_run(
     monkeypatch: pytest.MonkeyPatch, number: int, interrupt: Callable[[], None]
 ) -> None:
     """Runs of the sweep in this process, with `interrupt` called as run `number` starts."""
-    import afsmc_hil.sweep as sweep_module
+    import afsmc_hil.sweep.runner as sweep_module
 
     started = itertools.count(1)
     real_run = sweep_module.run_task
@@ -497,7 +497,7 @@ def test_the_summary_percentiles_are_numpys_to_the_last_digit() -> None:
 def test_tune_by_p95_takes_gains_whose_p95_is_best_even_if_a_run_did_not_settle(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import afsmc_hil.sweep as sweep_module
+    import afsmc_hil.sweep.runner as sweep_module
 
     def run(task: RunTask) -> dict[str, Any]:
         # the given gains settle in 1 s but for one run in 40; the other candidate in 2 s
@@ -597,7 +597,7 @@ def test_tune_refuses_a_gain_that_the_sweep_also_varies() -> None:
 
 
 def test_the_documented_tune_table_is_one_tune_accepts_with_its_defaults() -> None:
-    import afsmc_hil.sweep_cli as sweep_cli
+    import afsmc_hil.cli.sweep as sweep_cli
 
     doc = sweep_cli.__doc__ or ""
     block = doc[doc.index("every key with its default:") : doc.index("A run that raises")]
@@ -610,7 +610,7 @@ def test_the_documented_tune_table_is_one_tune_accepts_with_its_defaults() -> No
 
 
 def test_the_documented_spec_defaults_are_the_parsed_ones() -> None:
-    import afsmc_hil.sweep_spec as sweep_spec
+    import afsmc_hil.sweep.spec as sweep_spec
 
     doc = " ".join((sweep_spec.__doc__ or "").split())
     defaults = parse_sweep_spec({}, source="doc")
@@ -625,7 +625,7 @@ def test_the_documented_spec_defaults_are_the_parsed_ones() -> None:
 def test_a_sweep_of_a_billion_runs_starts_at_once_and_can_be_stopped(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import afsmc_hil.sweep as sweep_module
+    import afsmc_hil.sweep.runner as sweep_module
 
     def run(task: RunTask) -> dict[str, Any]:
         return {"draw": task.draw, "controller": task.controller, "failed": False}
@@ -675,7 +675,7 @@ class DyingPool:
 def test_a_worker_that_dies_keeps_the_runs_that_finished_and_is_one_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import afsmc_hil.sweep_cli as sweep_cli
+    import afsmc_hil.cli.sweep as sweep_cli
 
     monkeypatch.setattr(sweep_cli, "PoolExecutor", DyingPool)
     out = tmp_path / "out"
@@ -715,7 +715,7 @@ class PoolWithAWorkerKilled:
 def test_a_worker_that_dies_in_the_pool_keeps_every_run_that_had_finished(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import afsmc_hil.sweep as sweep_module
+    import afsmc_hil.sweep.runner as sweep_module
 
     def dead_worker_first(
         futures: set[Future[Any]], return_when: str
@@ -743,7 +743,7 @@ def test_the_settling_time_plots_show_the_runs_that_never_settled(
 ) -> None:
     from matplotlib.figure import Figure
 
-    from afsmc_hil.sweep_plots import write_plots
+    from afsmc_hil.sweep.plots import write_plots
 
     legends: dict[str, list[str]] = {}
 
@@ -794,7 +794,7 @@ def test_a_spec_that_is_not_utf8_is_one_error_naming_the_file(tmp_path: Path) ->
 def test_a_sweep_over_a_trillion_grid_points_starts_at_once(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import afsmc_hil.sweep as sweep_module
+    import afsmc_hil.sweep.runner as sweep_module
 
     def run(task: RunTask) -> dict[str, Any]:
         return {"draw": task.draw, "controller": task.controller, **dict(task.params)}
@@ -828,7 +828,7 @@ def test_a_bound_on_a_figure_the_run_has_none_of_says_why(tmp_path: Path) -> Non
 def test_tune_does_not_take_gains_whose_runs_fault_early_for_their_short_figures(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import afsmc_hil.sweep as sweep_module
+    import afsmc_hil.sweep.runner as sweep_module
 
     def run(task: RunTask) -> dict[str, Any]:
         # the given gains track with some chattering; the other candidate runs away at once,
@@ -1020,7 +1020,7 @@ def test_the_plots_mark_the_runs_that_ended_in_fault_apart_from_the_whole_runs(
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from afsmc_hil.sweep_plots import write_plots
+    from afsmc_hil.sweep.plots import write_plots
 
     legends: dict[str, list[str]] = {}
     drawn: dict[str, list[float]] = {}

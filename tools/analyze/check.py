@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.cli_support import EXIT_USAGE, number_arg
+from afsmc_hil.cli.support import EXIT_USAGE, number_arg
 
 from .errors import AnalysisError, UnreadableLog
 from .report import figures_of, open_for_report

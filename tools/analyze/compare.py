@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from afsmc_hil.cli_support import EXIT_USAGE
+from afsmc_hil.cli.support import EXIT_USAGE
 
 from . import figures, plots
 from .errors import AnalysisError

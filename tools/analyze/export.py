@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from afsmc_hil.cli_support import EXIT_USAGE
+from afsmc_hil.cli.support import EXIT_USAGE
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CAN_TX, TOPIC_LOG
 
 from .errors import UnreadableLog

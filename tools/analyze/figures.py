@@ -1,7 +1,7 @@
 """The figures of a run read from its log: tracking metrics, loop timing, frame loss and CRC.
 
 Pure computation on a `RunLog` already in memory. The tracking metrics come from
-`afsmc_hil.metrics.run_metrics` on the same cycles the daemon's summary uses: the error figures
+`afsmc_hil.core.metrics.run_metrics` on the same cycles the daemon's summary uses: the error figures
 on the true pose where the emulator's TRUE_POSE was logged with a cycle, else on the estimate,
 the torque figures on every cycle. The timing figures come from the daemon's own
 `loop_time_figures`.
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from afsmc_hil.daemon import loop_time_figures
-from afsmc_hil.metrics import TrackingMetrics, run_metrics
+from afsmc_hil.core.metrics import TrackingMetrics, run_metrics
+from afsmc_hil.daemon.loop import loop_time_figures
 from afsmc_hil.runlog import TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING
 from firmware_protocol import e2e, encoder_id
 

@@ -3,8 +3,8 @@
 The shell around `mcap_scan` and `numbers`: it reads the file, keeps only the topics asked for,
 and turns each topic's messages into columns, so an hour-long log is never held as Python
 objects. CDR channels (fixed-size messages, laid out from the file's own `ros2msg` schema by
-`afsmc_hil.cdr`) are read a chunk at a time as numpy records; JSON channels in batches of a few
-megabytes by `numbers`. Columns are named as in the message (`x_m`, `torque_left_nm`,
+`afsmc_hil.runlog.cdr`) are read a chunk at a time as numpy records; JSON channels in batches of a
+few megabytes by `numbers`. Columns are named as in the message (`x_m`, `torque_left_nm`,
 `pose.position.x`, `timestamp.sec`), plus `log_time_ns`; integers are int64, other numbers
 float64, a CAN payload goes to `RunLog.can_data`. Asked for, each message's place in the file
 goes to `RunLog.file_order`, for merging channels whose messages share a log time.
@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from afsmc_hil.cdr import FixedMessage, MessageDefinitionError, parse_ros2msg
 from afsmc_hil.runlog import (
     CONTROLLER_FIELDS,
     PROFILE,
@@ -36,6 +35,7 @@ from afsmc_hil.runlog import (
     TOPIC_POSE_TRUE,
     TOPIC_TIMING,
 )
+from afsmc_hil.runlog.cdr import FixedMessage, MessageDefinitionError, parse_ros2msg
 
 from . import numbers
 from .errors import UnreadableLog

@@ -4,7 +4,7 @@
 `t_0 + k T` send SYNC k, collect the ENCODER replies of the drivers (E2E checked against
 counter k mod 16) until the receive window closes, then send TORQUE k mod 16, which feeds the
 drivers' watchdogs. The deadlines, and the skips after an overrun, are the daemon's
-(`afsmc_hil.schedule.CycleSchedule`, on the daemon's monotonic `Clock`).
+(`afsmc_hil.daemon.schedule.CycleSchedule`, on the daemon's monotonic `Clock`).
 
 `powered(...)` is the only way the tool applies torque. It refuses drivers that are not IDLE,
 speak an incompatible protocol, are not the wheel the command expects, or whose watchdog the
@@ -33,11 +33,11 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
 
-from afsmc_hil.clock import Clock, MonotonicClock
+from afsmc_hil.daemon.clock import Clock, MonotonicClock
+from afsmc_hil.daemon.schedule import CycleSchedule
 from afsmc_hil.drives import PROTOCOLS
 from afsmc_hil.drives.afsmc_stop import Attempt, SafeStop, StopOutcome
 from afsmc_hil.runlog import LogLevel
-from afsmc_hil.schedule import CycleSchedule
 from firmware_protocol import (
     CommandCode,
     CounterError,

@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
-from afsmc_hil.cli_support import number_arg
+from afsmc_hil.cli.support import number_arg
 from afsmc_hil.drives import protocol_names
 from afsmc_hil.runlog import LogLevel
 from afsmc_hil.transport import BITRATE_NOT_SET, Transport, open_transport

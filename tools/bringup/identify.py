@@ -16,9 +16,9 @@ values of the printed `[robot]` fragment, come from `--config` (a daemon config 
 or control.md's defaults.
 
 The fragment solves `chassis_mass_kg` and `chassis_inertia_kg_m2` so that the derived M_v and M_w
-of `afsmc_hil.robot.RobotParams` equal the estimates, the other keys being the known ones; the
+of `afsmc_hil.core.robot.RobotParams` equal the estimates, the other keys being the known ones; the
 raw estimates, friction and intervals are comments. It is checked with
-`afsmc_hil.config.parse_config` before it is printed or written (`--out FILE`). `--config` is
+`afsmc_hil.config.daemon.parse_config` before it is printed or written (`--out FILE`). `--config` is
 read, and the directory of `--out` checked, before anything is sent: a bad one is a usage error.
 """
 
@@ -37,9 +37,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from afsmc_hil.config import load_config, parse_config
+from afsmc_hil.config.daemon import load_config, parse_config
+from afsmc_hil.core.robot import RobotParams
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.robot import RobotParams
 from firmware_protocol import SPEED_MAX_RAD_S, WheelSide
 
 from .cycle import SATURATED_RAD_S, CycleLoop, Sample, powered

@@ -26,7 +26,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from afsmc_hil.cli_support import number_arg
+from afsmc_hil.cli.support import number_arg
 from firmware_protocol import Encoder, Heartbeat, ProtocolError, Sync, encoder_checker
 from firmware_protocol.ids import ENCODER_BASE
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from afsmc_hil.controller import Controller, ControlOutput
-from afsmc_hil.controllers import ControllerConfig
+from afsmc_hil.core.controllers import ControllerConfig
+from afsmc_hil.core.controllers.base import Controller, ControlOutput
+from afsmc_hil.core.references import ReferenceSample
+from afsmc_hil.core.robot import RobotParams, RobotState
 from afsmc_hil.drives.afsmc import AfsmcDrives
-from afsmc_hil.references import ReferenceSample
-from afsmc_hil.robot import RobotParams, RobotState
 
 
 class NotAController:

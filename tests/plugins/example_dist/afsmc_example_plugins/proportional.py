@@ -16,13 +16,13 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
-from afsmc_hil.controller import Controller, ControlOutput, TorqueMap
-from afsmc_hil.params import check_params, param
-from afsmc_hil.references import ReferenceSample
-from afsmc_hil.robot import RobotParams, RobotState
+from afsmc_hil.config.schema import check_params, param
+from afsmc_hil.core.controllers.base import Controller, ControlOutput, TorqueMap
+from afsmc_hil.core.references import ReferenceSample
+from afsmc_hil.core.robot import RobotParams, RobotState
 
 if TYPE_CHECKING:
-    from afsmc_hil.controllers import ControllerConfig
+    from afsmc_hil.core.controllers import ControllerConfig
 
 
 @dataclass(frozen=True)

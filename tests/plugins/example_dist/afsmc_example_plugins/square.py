@@ -11,9 +11,9 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+from afsmc_hil.config.schema import check_params, param
+from afsmc_hil.core.references import Reference, ReferenceSample
 from afsmc_hil.errors import ConfigError
-from afsmc_hil.params import check_params, param
-from afsmc_hil.references import Reference, ReferenceSample
 
 
 @dataclass(frozen=True)

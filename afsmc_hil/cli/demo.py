@@ -1,0 +1,323 @@
+"""`afsmc-hil demo`: the daemon against the emulator on an in-process CAN bus; its metrics.
+
+    afsmc-hil demo [--scenario NAME_OR_PATH] [--controller NAME] [--protocol NAME] [--json]
+                   [--compare] [--realtime] [--duration S] [--log-dir DIR]
+
+The scenario is a shipped name (`paper-circle`, the default) or the path of a TOML file;
+`--controller` overrides the scenario's `controller.type` (a built-in or an installed plugin's
+name: docs/plugins.md), `--protocol` the drives' protocol (`drives.protocol`, default afsmc); a
+scenario file that every user can change is a warning (the demo moves no robot). The daemon and
+the emulator exchange only CAN frames on python-can's virtual bus, lockstep unless `--realtime`,
+and each run writes one MCAP log to `--log-dir`. `--json` prints one JSON object `{"scenario",
+"controller", "metrics", "timing", "log"}`; with `--compare`, every controller runs (the
+built-ins, then installed plugins) and the text output is one table with a column per controller
+(with `--json`, one object per line, each as its run ends).
+
+A run that ends in FAULT stops the demo, exit 1, with one line on stderr; with `--json` it is a
+record too, after the records of the runs before it, with `"state"`, `"cause"` and `"message"`
+and the metrics of the part that ran (null before two cycles). SIGINT, SIGTERM or SIGHUP
+brings the run in progress to its safe stop and ends the demo there, exit 128 + the signal's
+number, with no figures for the run cut short.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from afsmc_hil.cli.support import add_debug_flag, usable_log_directory
+from afsmc_hil.config.daemon import config_for_scenario
+from afsmc_hil.config.file_modes import open_to_everyone
+from afsmc_hil.config.scenario import (
+    LONGEST_DURATION_S,
+    Scenario,
+    read_scenario_table,
+    scenario_file,
+)
+from afsmc_hil.core.controllers import CONTROLLERS
+from afsmc_hil.core.metrics import TrackingMetrics
+from afsmc_hil.daemon.loop import ControlDaemon
+from afsmc_hil.drives import PROTOCOLS
+from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
+from afsmc_hil.errors import ConfigError, ScenarioError
+
+DEFAULT_SCENARIO = "paper-circle"
+DEFAULT_PROTOCOL = "afsmc"
+
+# (metrics field, label, unit shown, scale from SI to the unit shown)
+_ROWS: tuple[tuple[str, str, str, float], ...] = (
+    ("settle_time_s", "settling time", "s", 1.0),
+    ("iae_m_s", "IAE", "mm s", 1e3),
+    ("rmse_m", "RMSE", "mm", 1e3),
+    ("steady_rmse_m", "steady RMSE", "mm", 1e3),
+    ("steady_max_error_m", "steady max error", "mm", 1e3),
+    ("steady_max_heading_error_rad", "steady max heading error", "mrad", 1e3),
+    ("torque_tv_per_s", "torque variation (chattering)", "N m/s", 1.0),
+    ("effort_n2m2s", "effort", "N^2 m^2 s", 1.0),
+    ("peak_torque_nm", "peak torque", "N m", 1.0),
+    ("saturation_fraction", "samples at the torque limit", "%", 100.0),
+)
+
+
+def add_parser(commands: Any) -> None:
+    """Add the `demo` subcommand to the subparsers `commands`."""
+    parser: argparse.ArgumentParser = commands.add_parser(
+        "demo",
+        description="Run a scenario in lockstep (controller and emulated robot in one process, "
+        "through encoder counts and odometry) and print its figures of merit, taken on the "
+        "true pose.",
+    )
+    parser.add_argument(
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        metavar="NAME_OR_PATH",
+        help=f"a shipped scenario name or a .toml file (default: {DEFAULT_SCENARIO})",
+    )
+    parser.add_argument(
+        "--controller",
+        metavar="NAME",
+        help="the controller to run: afsmc, smc, kanayama or an installed plugin's "
+        "(default: the scenario's controller.type, afsmc)",
+    )
+    parser.add_argument(
+        "--protocol",
+        default=DEFAULT_PROTOCOL,
+        metavar="NAME",
+        help=f"the drives' protocol: afsmc or an installed plugin's (default: {DEFAULT_PROTOCOL})",
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument(
+        "--compare",
+        action="store_true",
+        help="run every controller (installed plugins too) and show them side by side",
+    )
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run on the wall clock, the emulator in its own thread (default: lockstep)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="run S seconds instead of the scenario's duration_s (shorter or longer)",
+    )
+    parser.add_argument(
+        "--log-dir",
+        type=Path,
+        default=Path("runs"),
+        metavar="DIR",
+        help="where the MCAP run logs go (default: ./runs)",
+    )
+    parser.add_argument("--no-log", action="store_true", help="write no run log")
+    add_debug_flag(parser)
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """The `demo` command: 0 when every run ended in a safe stop; errors raise AfsmcHilError."""
+    loop: dict[str, object] = {}
+    if args.duration is not None:
+        if not 0 < args.duration <= LONGEST_DURATION_S:
+            raise ConfigError(
+                "--duration: expected a positive number of seconds, at most "
+                f"{LONGEST_DURATION_S:g}, got {args.duration}"
+            )
+        loop["duration_s"] = args.duration
+    if args.controller is not None and args.controller not in CONTROLLERS:
+        raise ConfigError(
+            f"--controller: unknown controller {args.controller!r}; expected one of: "
+            f"{CONTROLLERS.choices_text(str)}"
+        )
+    if args.protocol not in PROTOCOLS:
+        raise ConfigError(
+            f"--protocol: unknown drive protocol {args.protocol!r}; expected one of: "
+            f"{PROTOCOLS.choices_text(str)}"
+        )
+    drives = {"protocol": args.protocol}
+    try:
+        read_scenario_table(args.scenario)
+    except ScenarioError as exc:
+        raise ConfigError(f"--scenario: {exc}") from None
+    _warn_if_anyone_can_change(args.scenario)
+    base = config_for_scenario(
+        args.scenario, bus={"interface": "virtual"}, loop=loop, drives=drives
+    )
+    if args.duration is not None and args.duration * base.rate_hz < 1.0:
+        raise ConfigError(
+            f"--duration: {args.duration:g} s is shorter than one control period "
+            f"({1e3 / base.rate_hz:g} ms at {base.rate_hz:g} Hz): the metrics need two samples"
+        )
+    log_dir = None if args.no_log else usable_log_directory(args.log_dir, "--log-dir")
+    scenario = base.scenario
+    names = list(CONTROLLERS) if args.compare else [args.controller or scenario.controller.type]
+    runs: dict[str, EmulatorRun] = {}
+    with _stop_signals() as stop:
+        for name in names:
+            signum = stop.received()
+            if signum is not None:
+                return _stopped(signum, f"before the {name} run")
+            config = config_for_scenario(
+                args.scenario,
+                bus={"interface": "virtual"},
+                loop=loop,
+                controller={"type": name},
+                drives=drives,
+            )
+            run = run_on_emulator(
+                config, realtime=args.realtime, log_dir=log_dir, before_run=stop.attach
+            )
+            # The log of a run that failed or was cut short is where it ended: say where it went.
+            log = f" (log {run.log_path})" if run.log_path else ""
+            signum = stop.received()
+            if signum is not None:
+                trace = run.result.trace.t_s
+                at = f" at t = {trace[-1]:g} s" if trace else ""
+                return _stopped(
+                    signum,
+                    f"the {name} run was cut short{at} of {base.duration_s:g} s{log}",
+                )
+            if run.result.exit_code != 0 or run.metrics is None:
+                why = run.result.message or "too short for the metrics"
+                print(
+                    f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
+                    file=sys.stderr,
+                )
+                if args.json:
+                    print(json.dumps(failed_record(scenario, name, run)), flush=True)
+                return 1
+            if args.json:
+                print(json.dumps(json_record(scenario, name, run)), flush=True)
+            runs[name] = run
+    if not args.json:
+        results = {name: run.metrics for name, run in runs.items() if run.metrics}
+        print(format_table(scenario, results, duration_s=base.duration_s))
+        for name, run in runs.items():
+            t = run.result.timing
+            print(
+                f"{name}: {t['cycles']} cycles at {t['rate_hz']:g} Hz, compute p99 "
+                f"{t['compute_p99_us']:.0f} us, encoder misses {t['encoder_misses']}, "
+                f"log {run.log_path or 'off'}"
+            )
+    return 0
+
+
+def _warn_if_anyone_can_change(name_or_path: str) -> None:
+    """A warning for a scenario file every user can change: the demo runs no robot, so it goes
+    on, but its figures are what that file said."""
+    path = scenario_file(name_or_path)
+    problem = None if path is None else open_to_everyone(path, lets_anyone="change the runs")
+    if problem is not None:
+        print(f"afsmc-hil demo: warning: {problem}", file=sys.stderr, flush=True)
+
+
+class _SignalStop:
+    """The signal that asked the demo to stop, if one did, and the run it stops."""
+
+    def __init__(self) -> None:
+        self._signum: int | None = None
+        self._daemon: ControlDaemon | None = None
+
+    def received(self) -> int | None:
+        """The signal received so far, if any."""
+        return self._signum
+
+    def attach(self, daemon: ControlDaemon, _emulator: object) -> None:
+        """The run about to start (`run_on_emulator`'s `before_run`)."""
+        self._daemon = daemon
+        if self._signum is not None:
+            daemon.request_stop()
+
+    def handle(self, signum: int, _frame: object) -> None:
+        self._signum = signum
+        if self._daemon is not None:
+            self._daemon.request_stop()
+
+
+@contextlib.contextmanager
+def _stop_signals() -> Iterator[_SignalStop]:
+    """SIGINT, SIGTERM and SIGHUP start the safe stop of the run in progress, and no run comes
+    after it. A SIGHUP the process was started ignoring (`nohup`) stays ignored."""
+    stop = _SignalStop()
+    signals = [signal.SIGINT, signal.SIGTERM]
+    if signal.getsignal(signal.SIGHUP) != signal.SIG_IGN:
+        signals.append(signal.SIGHUP)
+    previous = {s: signal.signal(s, stop.handle) for s in signals}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _stopped(signum: int, where: str) -> int:
+    print(f"afsmc-hil demo: stopped by {signal.Signals(signum).name}: {where}", file=sys.stderr)
+    return 128 + signum
+
+
+def json_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[str, Any]:
+    """The JSON object the demo prints for one run."""
+    assert run.metrics is not None
+    return {
+        "scenario": scenario.name,
+        "controller": controller,
+        "metrics": run.metrics.as_dict(),
+        "timing": run.result.timing,
+        "log": str(run.log_path) if run.log_path else None,
+    }
+
+
+def failed_record(scenario: Scenario, controller: str, run: EmulatorRun) -> dict[str, Any]:
+    """The JSON object the demo prints for a run that ended in FAULT: how it ended, with the
+    figures of merit of the part that ran (null before two cycles), as `afsmc-hil run --json`
+    and a sweep's row have them."""
+    result = run.result
+    return {
+        "scenario": scenario.name,
+        "controller": controller,
+        "state": result.state.value,
+        "cause": result.cause.value if result.cause else None,
+        "message": result.message,
+        "metrics": run.metrics.as_dict() if run.metrics is not None else None,
+        "timing": result.timing,
+        "log": str(run.log_path) if run.log_path else None,
+    }
+
+
+def format_table(
+    scenario: Scenario, results: dict[str, TrackingMetrics], *, duration_s: float | None = None
+) -> str:
+    """A plain-text table: one row per figure of merit, one column per controller; the header
+    says the runs' `duration_s` (default: the scenario's)."""
+    duration_s = scenario.duration_s if duration_s is None else duration_s
+    header = (
+        f"scenario {scenario.name}: {scenario.description}\n"
+        f"{duration_s:g} s at {scenario.control_rate_hz:g} Hz with encoder odometry; "
+        "metrics on the true pose\n"
+        f"(settling band {scenario.metrics.settle_band_m * 1e3:g} mm, "
+        f"steady window from t = {scenario.metrics.steady_start_s:g} s)"
+    )
+    labels = [f"{label} [{unit}]" for _, label, unit, _ in _ROWS]
+    width = max(len(text) for text in labels)
+    columns = list(results)
+    cell = max(10, *(len(name) for name in columns))
+    lines = [header, "", " " * width + "".join(f"  {name:>{cell}}" for name in columns)]
+    for (key, _, _, scale), text in zip(_ROWS, labels, strict=True):
+        values = [getattr(results[name], key) for name in columns]
+        lines.append(f"{text:<{width}}" + "".join(f"  {_cell(v, scale):>{cell}}" for v in values))
+    return "\n".join(lines)
+
+
+def _cell(value: float | None, scale: float) -> str:
+    if value is None:
+        return "never"
+    if math.isnan(value):
+        return "n/a"
+    return f"{value * scale:.4g}"

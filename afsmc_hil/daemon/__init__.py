@@ -1,0 +1,1 @@
+"""The control daemon: the loop, its phases, deadlines and supervision."""

@@ -1,0 +1,81 @@
+"""The MCAP writer process behind `ProcessLogSink`: records on stdin, one MCAP file out.
+
+It ignores SIGINT, SIGTERM and SIGHUP: the daemon owns the shutdown and closes the pipe when
+it is done, and a signal aimed at the whole process group (Ctrl-C, a terminal that went away)
+must not cut the file short. End of file
+without a close record means the daemon died; the file is still finished, marked as such.
+
+A file that can no longer be written (the log disk full) is one line on stderr, the journal's,
+at the moment it happens, and exit code 1: the file keeps its chunks written until then, and the
+daemon, whose records now go nowhere, counts them as dropped and goes on with the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import pickle
+import signal
+import sys
+
+from afsmc_hil.runlog import LogOptions, RunLogWriter
+from afsmc_hil.runlog.sink import CLOSE_TAG, READY, read_frames
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    frames = read_frames(sys.stdin.buffer)
+    try:
+        header = json.loads(next(frames))
+    except StopIteration:
+        print("afsmc-hil log writer: no header on stdin", file=sys.stderr)
+        return 2
+    try:
+        writer = RunLogWriter(
+            header["path"],
+            epoch_offset_ns=header["epoch_offset_ns"],
+            run_info=header["run_info"],
+            config=header["config"],
+            internal_names=header["internal_names"],
+            options=LogOptions(**header["options"]),
+        )
+    except OSError as exc:
+        print(f"afsmc-hil log writer: cannot write {header['path']}: {exc}", file=sys.stderr)
+        return 2
+    sys.stdout.buffer.write(READY)
+    sys.stdout.buffer.flush()
+    summary: dict[str, str] = {"ended": "daemon vanished before closing the log"}
+    try:
+        for body in frames:
+            item = pickle.loads(body)
+            if isinstance(item, tuple) and len(item) == 2 and item[0] == CLOSE_TAG:
+                summary = item[1]
+                break
+            if isinstance(item, list):
+                for record in item:
+                    writer.write(record)
+            else:
+                writer.write(item)
+        writer.close(summary)
+    except OSError as exc:
+        print(
+            f"afsmc-hil log writer: cannot write {header['path']}: {exc}; the file keeps "
+            "what was written before",
+            file=sys.stderr,
+            flush=True,
+        )
+        with contextlib.suppress(OSError):  # the same disk: the index and footer may not fit
+            writer.close({"ended": f"the log writer could not write: {exc}"})
+        return 1
+    except Exception as exc:
+        # Whatever was written stays readable: the file still gets its index and footer.
+        summary = {"ended": f"the log writer failed: {type(exc).__name__}: {exc}"}
+        writer.close(summary)
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
