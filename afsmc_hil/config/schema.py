@@ -13,9 +13,10 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import operator
 import types
 import typing
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -48,13 +49,17 @@ class ParamSpec:
             return None
         if isinstance(value, float) and not math.isfinite(value):
             return "a finite number"
-        bounds_ok = (
-            (self.gt is None or value > self.gt)
-            and (self.ge is None or value >= self.ge)
-            and (self.lt is None or value < self.lt)
-            and (self.le is None or value <= self.le)
+        return None if self._within_bounds(value) else f"a number {self.range_text()}"
+
+    def _within_bounds(self, value: float) -> bool:
+        """Whether `value` passes every bound that is set."""
+        bounds = (
+            (self.gt, operator.gt),
+            (self.ge, operator.ge),
+            (self.lt, operator.lt),
+            (self.le, operator.le),
         )
-        return None if bounds_ok else f"a number {self.range_text()}"
+        return all(bound is None or compare(value, bound) for bound, compare in bounds)
 
     def range_text(self) -> str:
         """The allowed range in words, e.g. `> 0` or `[0, 1]`; empty when anything goes."""
@@ -145,28 +150,48 @@ def from_table(
     kwargs: dict[str, object] = dict(defaults or {})
     for name, f in known.items():
         key = _join(keypath, name)
-        spec = spec_of(f)
-        assert spec is not None
-        if name not in table:
-            if (
-                name not in kwargs
-                and f.default is dataclasses.MISSING
-                and (f.default_factory is dataclasses.MISSING)
-            ):
-                raise error(
-                    f"{source}: missing key '{key}': {spec.description} ({_type_text(hints[name])})"
-                )
-            continue
-        value = _convert(hints[name], table[name], source=source, key=key, error=error)
-        problem = spec.violation(value)
-        if problem is not None:
-            raise error(f"{source}: key '{key}': expected {problem}, got {_toml_text(value)}")
-        kwargs[name] = value
+        if name in table:
+            kwargs[name] = _checked_value(
+                f, hints[name], table[name], source=source, key=key, error=error
+            )
+        elif name not in kwargs and not _has_default(f):
+            raise error(
+                f"{source}: missing key '{key}': {_spec(f).description} ({_type_text(hints[name])})"
+            )
     try:
         return cls(**kwargs)
     except ConfigError as exc:
         # Cross-field checks in __post_init__ know the field but not the file.
         raise error(f"{source}: table '{keypath or '(top level)'}': {exc}") from None
+
+
+def _spec(f: dataclasses.Field[Any]) -> ParamSpec:
+    """The schema of a field known to have one."""
+    spec = spec_of(f)
+    assert spec is not None
+    return spec
+
+
+def _has_default(f: dataclasses.Field[Any]) -> bool:
+    """Whether the dataclass field `f` has a default value or a default factory."""
+    return f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+
+
+def _checked_value(
+    f: dataclasses.Field[Any],
+    hint: object,
+    raw: object,
+    *,
+    source: str,
+    key: str,
+    error: type[ConfigError],
+) -> object:
+    """The TOML value `raw` of field `f` converted to `hint` and checked against its range."""
+    value = _convert(hint, raw, source=source, key=key, error=error)
+    problem = _spec(f).violation(value)
+    if problem is not None:
+        raise error(f"{source}: key '{key}': expected {problem}, got {_toml_text(value)}")
+    return value
 
 
 def unknown_key_message(source: str, keypath: str, key: str, known: tuple[str, ...]) -> str:
@@ -217,45 +242,73 @@ def schema_rows(cls: type[object], keypath: str = "") -> Iterator[SchemaRow]:
             yield from schema_rows(item, f"{key}[]")
 
 
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_integer(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_boolean(value: object) -> bool:
+    return isinstance(value, bool)
+
+
+def _is_string(value: object) -> bool:
+    return isinstance(value, str)
+
+
+# What a TOML value must be to stand for a field of each scalar type.
+_SCALAR_CHECKS: dict[object, Callable[[object], bool]] = {
+    float: _is_number,
+    int: _is_integer,
+    bool: _is_boolean,
+    str: _is_string,
+}
+
+
 def _convert(
     hint: object, value: object, *, source: str, key: str, error: type[ConfigError]
 ) -> object:
     """`value` as the Python value of type `hint`, or `error` saying what was expected."""
-
-    def wrong() -> ConfigError:
-        return error(f"{source}: key '{key}': expected {_type_text(hint)}, got {_toml_text(value)}")
-
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise wrong()
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise wrong()
-        return value
-    if hint is bool or hint is str:
-        if not isinstance(value, hint):
-            raise wrong()
-        return value
+    accepts = _SCALAR_CHECKS.get(hint)
+    if accepts is not None:
+        if not accepts(value):
+            raise _wrong_type(hint, value, source=source, key=key, error=error)
+        return float(value) if hint is float else value  # type: ignore[arg-type]
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
-            raise wrong()
+            raise _wrong_type(hint, value, source=source, key=key, error=error)
         return from_table(hint, value, source=source, keypath=key, error=error)
     if typing.get_origin(hint) is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, list):
-            raise wrong()
-        if len(args) == 2 and args[1] is Ellipsis:
-            item_types = [args[0]] * len(value)
-        elif len(value) == len(args):
-            item_types = list(args)
-        else:
-            raise wrong()
-        return tuple(
-            _convert(t, item, source=source, key=f"{key}[{i}]", error=error)
-            for i, (t, item) in enumerate(zip(item_types, value, strict=True))
-        )
+        return _convert_array(hint, value, source=source, key=key, error=error)
     raise TypeError(f"no TOML conversion for the field type {hint!r} of '{key}'")
+
+
+def _convert_array(
+    hint: object, value: object, *, source: str, key: str, error: type[ConfigError]
+) -> tuple[object, ...]:
+    """`value` as a tuple of type `hint` (`tuple[X, ...]` or `tuple[X, Y]`), item by item."""
+    args = typing.get_args(hint)
+    if not isinstance(value, list):
+        raise _wrong_type(hint, value, source=source, key=key, error=error)
+    if len(args) == 2 and args[1] is Ellipsis:
+        item_types = [args[0]] * len(value)
+    elif len(value) == len(args):
+        item_types = list(args)
+    else:
+        raise _wrong_type(hint, value, source=source, key=key, error=error)
+    return tuple(
+        _convert(t, item, source=source, key=f"{key}[{i}]", error=error)
+        for i, (t, item) in enumerate(zip(item_types, value, strict=True))
+    )
+
+
+def _wrong_type(
+    hint: object, value: object, *, source: str, key: str, error: type[ConfigError]
+) -> ConfigError:
+    """The error of a TOML value that is not of the field's type."""
+    return error(f"{source}: key '{key}': expected {_type_text(hint)}, got {_toml_text(value)}")
 
 
 def _table_array_item(hint: object) -> type[object] | None:
