@@ -41,11 +41,11 @@ import os
 import threading
 import time
 from collections import deque
-from collections.abc import Collection, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -87,6 +87,8 @@ if TYPE_CHECKING:
     from afsmc_hil.config.scenario import Scenario
 
 logger = logging.getLogger(__name__)
+
+_Message = TypeVar("_Message")
 
 TRUE_POSE_MAX_RATE_HZ = 200.0
 """TRUE_POSE is sent at most this often (PROTOCOL.md, TRUE_POSE)."""
@@ -489,62 +491,73 @@ class RobotEmulator:
             return None
 
     def _handle(self, frame: Frame) -> None:
-        tally = self._tally
-        tally["frames_received"] += 1
+        self._tally["frames_received"] += 1
         if not self.lockstep:
             self._advance_to(self._arrival_ns())
         arbitration_id = frame.arbitration_id
         if arbitration_id == SYNC_ID:
             self._frame_faults_on = True
-        seen: Frame | None = frame
-        if self._frame_faults_on and self._frame_faults.active:
-            seen, flipped = self._frame_faults.apply(frame)
-            if seen is None:
-                tally["rx_dropped"] += 1
-            elif flipped:
-                tally["rx_corrupted"] += 1
+        seen = self._through_rx_faults(frame)
         if arbitration_id == SYNC_ID:
             self._on_sync(frame, seen)
-            return
+        elif seen is not None:
+            self._dispatch(seen)
+
+    def _through_rx_faults(self, frame: Frame) -> Frame | None:
+        """`frame` as the drivers receive it, or None if the injected faults lose it."""
+        if not (self._frame_faults_on and self._frame_faults.active):
+            return frame
+        seen, flipped = self._frame_faults.apply(frame)
         if seen is None:
-            return
-        left, right = self._drivers
-        now_ns = self._now_ns
+            self._tally["rx_dropped"] += 1
+        elif flipped:
+            self._tally["rx_corrupted"] += 1
+        return seen
+
+    def _dispatch(self, frame: Frame) -> None:
+        """A frame other than SYNC, to the drivers it is for."""
+        arbitration_id = frame.arbitration_id
         if arbitration_id == TORQUE_ID:
-            left.on_torque(seen, now_ns)
-            right.on_torque(seen, now_ns)
+            left, right = self._drivers
+            left.on_torque(frame, self._now_ns)
+            right.on_torque(frame, self._now_ns)
         elif arbitration_id == COMMAND_ID:
-            try:
-                command = Command.decode(seen)
-            except LengthError:
-                tally["bad_length"] += 1
-                return
-            except ProtocolError:
-                tally["bad_value"] += 1
-                return
-            for driver in self._drivers:
-                if command.addresses(driver.node_id):
-                    driver.on_command(command.command, now_ns)
+            self._on_command(frame)
         elif PARAM_REQUEST_BASE < arbitration_id <= PARAM_REQUEST_BASE + NODE_ID_MAX:
-            node_id = arbitration_id - PARAM_REQUEST_BASE
-            targets = [driver for driver in self._drivers if driver.node_id == node_id]
-            if not targets:
-                tally["not_for_drivers"] += 1
-                return
-            try:
-                request = ParamRequest.decode(seen)
-            except LengthError:
-                tally["bad_length"] += 1
-                return
-            except ProtocolError:
-                tally["bad_value"] += 1
-                return
-            for driver in targets:
-                driver.on_param_request(request, now_ns)
+            self._on_param_request(arbitration_id - PARAM_REQUEST_BASE, frame)
         elif is_protocol_id(arbitration_id):
-            tally["not_for_drivers"] += 1
+            self._tally["not_for_drivers"] += 1
         else:
-            tally["unknown_id"] += 1
+            self._tally["unknown_id"] += 1
+
+    def _on_command(self, frame: Frame) -> None:
+        command = self._decoded(Command.decode, frame)
+        if command is None:
+            return
+        for driver in self._drivers:
+            if command.addresses(driver.node_id):
+                driver.on_command(command.command, self._now_ns)
+
+    def _on_param_request(self, node_id: int, frame: Frame) -> None:
+        targets = [driver for driver in self._drivers if driver.node_id == node_id]
+        if not targets:
+            self._tally["not_for_drivers"] += 1
+            return
+        request = self._decoded(ParamRequest.decode, frame)
+        if request is None:
+            return
+        for driver in targets:
+            driver.on_param_request(request, self._now_ns)
+
+    def _decoded(self, decode: Callable[[Frame], _Message], frame: Frame) -> _Message | None:
+        """`decode(frame)`, or None with the frame counted as of bad length or value."""
+        try:
+            return decode(frame)
+        except LengthError:
+            self._tally["bad_length"] += 1
+        except ProtocolError:
+            self._tally["bad_value"] += 1
+        return None
 
     def _on_sync(self, frame: Frame, seen: Frame | None) -> None:
         """A SYNC: the plant (lockstep) and the truth see `frame`, the drivers `seen`."""
