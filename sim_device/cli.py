@@ -119,6 +119,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser, fault flags included."""
     parser = make_parser(PROG, "Emulator of two AFSMC motor drivers and the robot they move.")
+    _add_link_options(parser)
+    _add_robot_options(parser)
+    _add_fault_options(parser)
+    return parser
+
+
+def _add_link_options(parser: argparse.ArgumentParser) -> None:
+    """Which bus or serial link the drivers are on, and their protocol."""
     link = parser.add_argument_group("link")
     link.add_argument(
         "--interface",
@@ -156,6 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"the drivers' protocol: {', '.join(emulated_protocol_names())} (default: "
         f"{DEFAULT_PROTOCOL})",
     )
+
+
+def _add_robot_options(parser: argparse.ArgumentParser) -> None:
+    """The robot emulated: its scenario, clock, host rate, node ids and flash."""
     robot = parser.add_argument_group("robot")
     robot.add_argument(
         "--scenario",
@@ -197,6 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="keep the drivers' saved parameters here (default: in memory only)",
     )
+
+
+def _add_fault_options(parser: argparse.ArgumentParser) -> None:
+    """One flag per key of the scenario's [faults] table, typed and described by its schema."""
     faults = parser.add_argument_group(
         "fault injection", "each flag overrides the key of the same name in the scenario's [faults]"
     )
@@ -212,7 +228,6 @@ def build_parser() -> argparse.ArgumentParser:
             metavar=_metavar(f.name),
             help=f"{spec.description}{unit}",
         )
-    return parser
 
 
 def serve(args: argparse.Namespace, fault_overrides: dict[str, Any]) -> int:
