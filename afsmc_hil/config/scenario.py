@@ -268,36 +268,51 @@ def schema_markdown() -> str:
 def _scenario_rows() -> Iterator[SchemaRow]:
     """The rows of every key, in the order of the `Scenario` fields."""
     rows = list(schema_rows(Scenario))
-    shared = {f.name for f in dataclasses.fields(RobotParams)}
+    special = {
+        "reference": _reference_rows,
+        "plant": _plant_rows,
+        "disturbance": _disturbance_rows,
+    }
     for f in dataclasses.fields(Scenario):
-        if f.name == "reference":
-            yield SchemaRow(
-                "reference.type",
-                "string",
-                "",
-                f'"{CircleReference.name}"',
-                ", ".join(f'"{k}"' for k in REFERENCES.builtins),
-                "which reference trajectory (or an installed plugin's: docs/plugins.md); the keys "
-                "below marked (type) belong to that type",
-            )
-            for kind, cls in REFERENCES.builtins.items():
-                for row in schema_rows(cls, "reference"):
-                    yield dataclasses.replace(row, description=f"({kind}) {row.description}")
-        elif f.name == "plant":
-            for row in schema_rows(PlantParams, "plant"):
-                if row.key.removeprefix("plant.") in shared:
-                    row = dataclasses.replace(row, default_text="the [robot] value")
-                yield row
-        elif f.name == "disturbance":
-            # The profile class serves both: its values are in N under force_n, N m under
-            # torque_nm.
-            for row in rows:
-                if row.key.startswith("disturbance.force_n."):
-                    yield dataclasses.replace(row, unit=row.unit.replace("N or N m", "N"))
-                elif row.key.startswith("disturbance.torque_nm."):
-                    yield dataclasses.replace(row, unit=row.unit.replace("N or N m", "N m"))
+        if f.name in special:
+            yield from special[f.name](rows)
         else:
             yield from (r for r in rows if r.key.split(".", 1)[0] == f.name)
+
+
+def _reference_rows(rows: list[SchemaRow]) -> Iterator[SchemaRow]:
+    """`reference.type`, then the keys of every built-in reference marked with its type."""
+    yield SchemaRow(
+        "reference.type",
+        "string",
+        "",
+        f'"{CircleReference.name}"',
+        ", ".join(f'"{k}"' for k in REFERENCES.builtins),
+        "which reference trajectory (or an installed plugin's: docs/plugins.md); the keys "
+        "below marked (type) belong to that type",
+    )
+    for kind, cls in REFERENCES.builtins.items():
+        for row in schema_rows(cls, "reference"):
+            yield dataclasses.replace(row, description=f"({kind}) {row.description}")
+
+
+def _plant_rows(rows: list[SchemaRow]) -> Iterator[SchemaRow]:
+    """The plant's keys; those it shares with [robot] default to the robot's value."""
+    shared = {f.name for f in dataclasses.fields(RobotParams)}
+    for row in schema_rows(PlantParams, "plant"):
+        if row.key.removeprefix("plant.") in shared:
+            row = dataclasses.replace(row, default_text="the [robot] value")
+        yield row
+
+
+def _disturbance_rows(rows: list[SchemaRow]) -> Iterator[SchemaRow]:
+    """The disturbance keys, each with the unit of its own table."""
+    # The profile class serves both: its values are in N under force_n, N m under torque_nm.
+    for row in rows:
+        if row.key.startswith("disturbance.force_n."):
+            yield dataclasses.replace(row, unit=row.unit.replace("N or N m", "N"))
+        elif row.key.startswith("disturbance.torque_nm."):
+            yield dataclasses.replace(row, unit=row.unit.replace("N or N m", "N m"))
 
 
 def _row_text(row: SchemaRow) -> str:
