@@ -226,52 +226,86 @@ def render(rows: list[dict[str, Any]]) -> str:
 
 
 def run(args: argparse.Namespace, host: Host) -> int:
-    node_ids: list[int] = list(dict.fromkeys(args.nodes))
     # Next to a daemon, the bus's one host (PROTOCOL.md): not even a READ may go out.
     only_listen = args.sync_hz == 0
-    if not node_ids:
-        if only_listen:
-            host.listen(DISCOVER_S)
-            node_ids = sorted(host.heartbeats)
-        else:
-            node_ids = discover(host, DISCOVER_S)
-        if not node_ids:
-            how = " (--sync-hz 0: no READ sent)" if only_listen else " nor answered a READ"
-            raise BringupError(f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s{how}")
+    node_ids = nodes_to_monitor(host, list(dict.fromkeys(args.nodes)), only_listen)
     monitor = Monitor(host, node_ids, args.sync_hz)
     period_s = 1.0 / args.refresh_hz
     started = time.monotonic()
-    silent = monitor.poll_until_heard(started + DISCOVER_S)
-    if silent and not only_listen:
-        answered = host.probe(silent, "heartbeat_period_ms", PROBE_S)
-        silent = [n for n in silent if n not in answered]
-    if silent:
-        raise DriverTimeout(silent[0], "with a HEARTBEAT or an ENCODER", DISCOVER_S)
+    wait_until_heard(monitor, started + DISCOVER_S, only_listen)
     end = None if args.duration is None else started + args.duration
     if args.once:
         end = started + period_s
-    tty = sys.stdout.isatty() and not args.json
-    shown_lines = 0
-    next_s = started + period_s
+    output = Output(args.json, refreshes_forever=end is None)
     try:
-        while True:
-            monitor.poll(next_s if end is None else min(next_s, end))
-            rows = monitor.snapshot(time.monotonic() - started)
-            if args.json:
-                print(json.dumps({"t_s": round(time.monotonic() - started, 3), "drivers": rows}))
-            else:
-                text = render(rows)
-                if tty and shown_lines:
-                    print(f"\x1b[{shown_lines}F\x1b[J", end="")  # redraw in place
-                print(text, flush=True)
-                shown_lines = text.count("\n") + 1
-                if not tty and end is None:
-                    print()
-            sys.stdout.flush()
-            next_s += period_s
-            if end is not None and time.monotonic() >= end - 1e-3:
-                return 0
+        refresh(monitor, output, started, period_s, end)
     except Interrupted:
         raise  # SIGTERM or SIGHUP: exit 143 or 129
     except KeyboardInterrupt:
         return 0
+    return 0
+
+
+def nodes_to_monitor(host: Host, node_ids: list[int], only_listen: bool) -> list[int]:
+    """The nodes named, else the drivers found on the bus (by HEARTBEAT alone if
+    `only_listen`); none found is an error."""
+    if node_ids:
+        return node_ids
+    if only_listen:
+        host.listen(DISCOVER_S)
+        node_ids = sorted(host.heartbeats)
+    else:
+        node_ids = discover(host, DISCOVER_S)
+    if not node_ids:
+        how = " (--sync-hz 0: no READ sent)" if only_listen else " nor answered a READ"
+        raise BringupError(f"no driver sent a HEARTBEAT within {DISCOVER_S:g} s{how}")
+    return node_ids
+
+
+def wait_until_heard(monitor: Monitor, until_s: float, only_listen: bool) -> None:
+    """Poll until every node was heard; one still silent at `until_s` that does not answer a
+    READ either (none is sent if `only_listen`) is a `DriverTimeout`."""
+    silent = monitor.poll_until_heard(until_s)
+    if silent and not only_listen:
+        answered = monitor.host.probe(silent, "heartbeat_period_ms", PROBE_S)
+        silent = [n for n in silent if n not in answered]
+    if silent:
+        raise DriverTimeout(silent[0], "with a HEARTBEAT or an ENCODER", DISCOVER_S)
+
+
+class Output:
+    """Prints each refresh: one JSON line, or the table, redrawn in place on a terminal."""
+
+    def __init__(self, as_json: bool, *, refreshes_forever: bool) -> None:
+        self.as_json = as_json
+        self.tty = sys.stdout.isatty() and not as_json
+        self.blank_line_after = not self.tty and refreshes_forever
+        """Tables one after another in a file or a pipe, a blank line between them."""
+        self._shown_lines = 0
+
+    def show(self, rows: list[dict[str, Any]], started_s: float) -> None:
+        if self.as_json:
+            t_s = round(time.monotonic() - started_s, 3)
+            print(json.dumps({"t_s": t_s, "drivers": rows}))
+        else:
+            text = render(rows)
+            if self.tty and self._shown_lines:
+                print(f"\x1b[{self._shown_lines}F\x1b[J", end="")  # redraw in place
+            print(text, flush=True)
+            self._shown_lines = text.count("\n") + 1
+            if self.blank_line_after:
+                print()
+        sys.stdout.flush()
+
+
+def refresh(
+    monitor: Monitor, output: Output, started_s: float, period_s: float, end_s: float | None
+) -> None:
+    """Poll and show every `period_s` from `started_s` until `end_s` (None: forever)."""
+    next_s = started_s + period_s
+    while True:
+        monitor.poll(next_s if end_s is None else min(next_s, end_s))
+        output.show(monitor.snapshot(time.monotonic() - started_s), started_s)
+        next_s += period_s
+        if end_s is not None and time.monotonic() >= end_s - 1e-3:
+            return
