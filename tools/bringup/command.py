@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_protocol import BROADCAST_NODE_ID, CommandCode, DriverState, Heartbeat
@@ -83,54 +83,83 @@ def outcome(host: Host, node_id: int, verb: Verb, timeout_s: float) -> dict[int,
     For one node: that node's, or BringupError naming the state it stayed in. For every driver:
     whichever drivers reached it within `timeout_s`; any that answered otherwise is an error.
     """
-    answers_to = {node_id}
+    answers = Answers(node_id, verb, {node_id})
     if verb.command is CommandCode.REBOOT and node_id != BROADCAST_NODE_ID:
-        answers_to.add(next_boot_id(host, node_id))
+        answers.answers_to.add(next_boot_id(host, node_id))
     started = time.monotonic()
     host.command(node_id, verb.command)
     if verb.command is CommandCode.REBOOT:
         timeout_s = max(timeout_s, BOOT_TIMEOUT_S)
     deadline = started + timeout_s
-    reached: dict[int, Heartbeat] = {}
-    last: dict[int, Heartbeat] = {}
-    booted: set[int] = set()
     while (remaining := deadline - time.monotonic()) > 0:
         message = host.receive(remaining)
-        if not isinstance(message, Heartbeat):
-            continue
-        if node_id != BROADCAST_NODE_ID and message.node_id not in answers_to:
-            continue
-        if verb.command is CommandCode.REBOOT and message.state is S.BOOT:
-            booted.add(message.node_id)
-        elif verb.command is CommandCode.REBOOT and message.node_id not in booted:
-            # Ignored while ENABLED: that answer is the outcome, whatever follows (a watchdog
-            # FAULT). Any other is a heartbeat sent before the reboot.
-            previous = last.get(message.node_id)
-            if previous is None or previous.state is not S.ENABLED:
-                last[message.node_id] = message
-            if message.state is S.ENABLED and node_id != BROADCAST_NODE_ID:
-                break
-            continue
-        last[message.node_id] = message
-        if message.state in verb.expected:
-            reached[message.node_id] = message
-            if node_id != 0:
-                return reached
-    if node_id != 0:
-        seen = last.get(node_id)
-        if seen is None and last:
-            seen = last[min(last)]  # heard only under the id it boots with
+        if isinstance(message, Heartbeat) and answers.take(message):
+            break
+    return answers.result(timeout_s)
+
+
+@dataclass
+class Answers:
+    """The HEARTBEATs that answer one command, taken as they come."""
+
+    node_id: int
+    """The node the command went to, or `BROADCAST_NODE_ID`."""
+    verb: Verb
+    answers_to: set[int]
+    """The node ids one node's answer may come under (a reboot can change it)."""
+    reached: dict[int, Heartbeat] = field(default_factory=dict)
+    last: dict[int, Heartbeat] = field(default_factory=dict)
+    booted: set[int] = field(default_factory=set)
+
+    @property
+    def one_node(self) -> bool:
+        return self.node_id != BROADCAST_NODE_ID
+
+    def take(self, message: Heartbeat) -> bool:
+        """Note one HEARTBEAT; True if it ends the wait for one node (its outcome is known)."""
+        if self.one_node and message.node_id not in self.answers_to:
+            return False
+        rebooting = self.verb.command is CommandCode.REBOOT
+        if rebooting and message.state is S.BOOT:
+            self.booted.add(message.node_id)
+        elif rebooting and message.node_id not in self.booted:
+            return self._take_before_boot(message)
+        self.last[message.node_id] = message
+        if message.state in self.verb.expected:
+            self.reached[message.node_id] = message
+            return self.one_node
+        return False
+
+    def _take_before_boot(self, message: Heartbeat) -> bool:
+        # Ignored while ENABLED: that answer is the outcome, whatever follows (a watchdog
+        # FAULT). Any other is a heartbeat sent before the reboot.
+        previous = self.last.get(message.node_id)
+        if previous is None or previous.state is not S.ENABLED:
+            self.last[message.node_id] = message
+        return message.state is S.ENABLED and self.one_node
+
+    def result(self, timeout_s: float) -> dict[int, Heartbeat]:
+        """The HEARTBEATs in the expected state, or BringupError naming what was heard."""
+        if self.one_node:
+            if self.reached:
+                return self.reached
+            raise BringupError(self._one_node_failure(timeout_s))
+        verb = self.verb
+        refused = [h for n, h in self.last.items() if n not in self.reached]
+        if refused:
+            raise BringupError("; ".join(_refused(verb, h, timeout_s) for h in refused))
+        if not self.reached:
+            raise BringupError(f"no driver answered {verb.command.name} within {timeout_s:g} s")
+        return self.reached
+
+    def _one_node_failure(self, timeout_s: float) -> str:
+        name = self.verb.command.name
+        seen = self.last.get(self.node_id)
+        if seen is None and self.last:
+            seen = self.last[min(self.last)]  # heard only under the id it boots with
         if seen is None:
-            raise BringupError(
-                f"node {node_id} did not answer {verb.command.name} within {timeout_s:g} s"
-            )
-        raise BringupError(_refused(verb, seen, timeout_s))
-    refused = [h for n, h in last.items() if n not in reached]
-    if refused:
-        raise BringupError("; ".join(_refused(verb, h, timeout_s) for h in refused))
-    if not reached:
-        raise BringupError(f"no driver answered {verb.command.name} within {timeout_s:g} s")
-    return reached
+            return f"node {self.node_id} did not answer {name} within {timeout_s:g} s"
+        return _refused(self.verb, seen, timeout_s)
 
 
 def next_boot_id(host: Host, node_id: int) -> int:
