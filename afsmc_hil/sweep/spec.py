@@ -49,7 +49,7 @@ import dataclasses
 import functools
 import itertools
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -142,14 +142,42 @@ def _number(source: str, key: str, value: object) -> float:
 
 def parse_sweep_spec(doc: Mapping[str, Any], *, source: str) -> SweepSpec:
     """A `SweepSpec` from a parsed TOML document."""
+    _reject_unknown_keys(source, doc, _TOP_KEYS, prefix="")
+    base = _base_scenario(source, doc)
+    controllers = _controllers(source, doc)
+    runs = _integer_at_least(source, "runs", doc.get("runs", 1), 1)
+    seed = _integer_at_least(source, "seed", doc.get("seed", 0), 0)
+    duration = _number(source, "duration_s", doc.get("duration_s", 0.0))
+    if duration < 0:
+        raise SweepSpecError(f"{source}: key 'duration_s': expected >= 0, got {duration}")
+    bounds = _bounds(source, doc)
+    vary = _vary(source, doc)
+    tune = doc.get("tune", {})
+    if not isinstance(tune, dict):
+        raise SweepSpecError(f"{source}: key 'tune': expected a table")
+    return SweepSpec(base, controllers, runs, seed, vary, bounds, duration, source, dict(tune))
+
+
+def _reject_unknown_keys(
+    source: str, doc: Mapping[str, Any], known: set[str], *, prefix: str
+) -> None:
+    """A `SweepSpecError` for the first key of `doc` not in `known`; `prefix` is its table's."""
     for key in doc:
-        if key not in _TOP_KEYS:
+        if key not in known:
             raise SweepSpecError(
-                f"{source}: unknown key '{key}'; expected one of: {', '.join(sorted(_TOP_KEYS))}"
+                f"{source}: unknown key '{prefix}{key}'; expected one of: "
+                f"{', '.join(sorted(known))}"
             )
+
+
+def _base_scenario(source: str, doc: Mapping[str, Any]) -> str:
     base = doc.get("base_scenario", "paper-circle")
     if not isinstance(base, str) or not base:
         raise SweepSpecError(f"{source}: key 'base_scenario': expected a scenario name or path")
+    return base
+
+
+def _controllers(source: str, doc: Mapping[str, Any]) -> tuple[str, ...]:
     controllers = doc.get("controllers", ["afsmc"])
     if not isinstance(controllers, list) or not controllers:
         raise SweepSpecError(f"{source}: key 'controllers': expected a list of controller names")
@@ -161,15 +189,18 @@ def parse_sweep_spec(doc: Mapping[str, Any], *, source: str) -> SweepSpec:
             )
     if len(set(controllers)) != len(controllers):
         raise SweepSpecError(f"{source}: key 'controllers': a controller is named twice")
-    runs = doc.get("runs", 1)
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise SweepSpecError(f"{source}: key 'runs': expected an integer >= 1, got {runs!r}")
-    seed = doc.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SweepSpecError(f"{source}: key 'seed': expected an integer >= 0, got {seed!r}")
-    duration = _number(source, "duration_s", doc.get("duration_s", 0.0))
-    if duration < 0:
-        raise SweepSpecError(f"{source}: key 'duration_s': expected >= 0, got {duration}")
+    return tuple(controllers)
+
+
+def _integer_at_least(source: str, key: str, value: object, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise SweepSpecError(
+            f"{source}: key '{key}': expected an integer >= {minimum}, got {value!r}"
+        )
+    return value
+
+
+def _bounds(source: str, doc: Mapping[str, Any]) -> dict[str, float]:
     bounds_doc = doc.get("bounds", {})
     if not isinstance(bounds_doc, dict):
         raise SweepSpecError(f"{source}: key 'bounds': expected a table")
@@ -181,6 +212,10 @@ def parse_sweep_spec(doc: Mapping[str, Any], *, source: str) -> SweepSpec:
                 f"{', '.join(METRIC_KEYS)}"
             )
         bounds[key] = _number(source, f"bounds.{key}", value)
+    return bounds
+
+
+def _vary(source: str, doc: Mapping[str, Any]) -> tuple[Vary, ...]:
     vary_doc = doc.get("vary", [])
     if not isinstance(vary_doc, list):
         raise SweepSpecError(f"{source}: key 'vary': expected an array of tables ([[vary]])")
@@ -188,24 +223,14 @@ def parse_sweep_spec(doc: Mapping[str, Any], *, source: str) -> SweepSpec:
     keys = [v.key for v in vary]
     if len(set(keys)) != len(keys):
         raise SweepSpecError(f"{source}: key 'vary': a key is varied twice: {keys}")
-    tune = doc.get("tune", {})
-    if not isinstance(tune, dict):
-        raise SweepSpecError(f"{source}: key 'tune': expected a table")
-    return SweepSpec(
-        base, tuple(controllers), runs, seed, vary, bounds, duration, source, dict(tune)
-    )
+    return vary
 
 
 def _parse_vary(source: str, index: int, doc: object) -> Vary:
     where = f"vary[{index}]"
     if not isinstance(doc, dict):
         raise SweepSpecError(f"{source}: key '{where}': expected a table")
-    for key in doc:
-        if key not in _VARY_KEYS:
-            raise SweepSpecError(
-                f"{source}: unknown key '{where}.{key}'; expected one of: "
-                f"{', '.join(sorted(_VARY_KEYS))}"
-            )
+    _reject_unknown_keys(source, doc, _VARY_KEYS, prefix=f"{where}.")
     key = doc.get("key")
     if not isinstance(key, str) or not key:
         raise SweepSpecError(f"{source}: key '{where}.key': expected a dotted scenario key")
@@ -227,23 +252,55 @@ def _parse_vary(source: str, index: int, doc: object) -> Vary:
     relative = doc.get("relative", False)
     if not isinstance(relative, bool):
         raise SweepSpecError(f"{source}: key '{where}.relative': expected true or false")
-    need = {"uniform": ("low", "high"), "normal": ("mean", "std")}.get(str(dist), ())
-    for k in need:
+    _DISTRIBUTION_CHECKS[str(dist)](source, where, str(dist), n, vals)
+    return Vary(key, str(dist), values=vals, relative=relative, **n)
+
+
+def _require(source: str, where: str, dist: str, n: Mapping[str, float], *keys: str) -> None:
+    for k in keys:
         if k not in n:
             raise SweepSpecError(f"{source}: key '{where}.{k}': missing for {dist}")
-    if dist == "uniform" and n["low"] > n["high"]:
+
+
+def _check_uniform(
+    source: str, where: str, dist: str, n: Mapping[str, float], vals: tuple[float, ...]
+) -> None:
+    _require(source, where, dist, n, "low", "high")
+    if n["low"] > n["high"]:
         raise SweepSpecError(f"{source}: key '{where}': low {n['low']} is above high {n['high']}")
-    if dist == "uniform" and not math.isfinite(n["high"] - n["low"]):
+    if not math.isfinite(n["high"] - n["low"]):
         # numpy cannot draw over a range wider than a float holds: every draw would fail
         raise SweepSpecError(
             f"{source}: key '{where}': low {n['low']:g} and high {n['high']:g} are too far "
             "apart to draw between"
         )
-    if dist == "normal" and n["std"] < 0:
+
+
+def _check_normal(
+    source: str, where: str, dist: str, n: Mapping[str, float], vals: tuple[float, ...]
+) -> None:
+    _require(source, where, dist, n, "mean", "std")
+    if n["std"] < 0:
         raise SweepSpecError(f"{source}: key '{where}.std': expected >= 0, got {n['std']}")
-    if dist in ("choice", "grid") and not vals:
+
+
+def _check_values(
+    source: str, where: str, dist: str, n: Mapping[str, float], vals: tuple[float, ...]
+) -> None:
+    if not vals:
         raise SweepSpecError(f"{source}: key '{where}.values': {dist} needs at least one value")
-    return Vary(key, str(dist), values=vals, relative=relative, **n)
+
+
+# What each distribution needs of a [[vary]] table: (source, where, distribution, its
+# numbers by name, its values).
+_DISTRIBUTION_CHECKS: dict[
+    str, Callable[[str, str, str, Mapping[str, float], tuple[float, ...]], None]
+] = {
+    "uniform": _check_uniform,
+    "normal": _check_normal,
+    "choice": _check_values,
+    "grid": _check_values,
+}
 
 
 def load_sweep_spec(path: str | Path) -> SweepSpec:
