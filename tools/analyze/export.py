@@ -13,6 +13,7 @@ import csv
 import sys
 from collections.abc import Collection, Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -86,50 +87,88 @@ _INTEGER = {
 _CANDUMP_BATCH = 65536
 
 
+class _Frames(NamedTuple):
+    """The logged CAN frames of both directions, one entry per frame, unsorted."""
+
+    times_ns: np.ndarray
+    file_order: np.ndarray
+    idents: np.ndarray
+    dlcs: np.ndarray
+    data: np.ndarray
+    """Each payload as 8 bytes, zero-padded."""
+    directions: np.ndarray
+    """"R" for a frame the daemon received, "T" for one it sent."""
+
+
 def candump_lines(run: RunLog, interface: str = "can0") -> Iterator[str]:
     """Every logged CAN frame, received (R) and sent (T), in log time order; frames of the
     same log time (a lockstep cycle's) in the order they were written, which is the bus's."""
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]] = []
-    for topic, sent in ((TOPIC_CAN_RX, False), (TOPIC_CAN_TX, True)):
-        cols = run.columns(topic)
-        if not cols.get("log_time_ns", np.zeros(0)).size:
-            continue
-        if "id" not in cols or "dlc" not in cols or topic not in run.can_data:
-            raise UnreadableLog(
-                f"{run.path}: {topic} has no id, dlc and data fields: not the CAN frames "
-                "afsmc-hil writes"
-            )
-        times = cols["log_time_ns"]
-        order = run.file_order.get(topic, np.zeros(times.size, dtype=np.int64))
-        parts.append((times, order, cols["id"], cols["dlc"], run.can_data[topic], sent))
-    if not parts:
+    frames = _logged_frames(run)
+    if frames is None:
         return
-    times = np.concatenate([p[0] for p in parts])
-    order = np.concatenate([p[1] for p in parts])
-    idents = np.concatenate([p[2] for p in parts]).astype(np.int64)
-    # Each payload is 8 bytes, zero-padded: a length past 8 is read as 8, not into the next.
-    dlcs = np.minimum(np.concatenate([p[3] for p in parts]).astype(np.int64), 8)
-    data = np.concatenate([p[4] for p in parts])
-    directions = np.concatenate([np.full(p[0].size, "T" if p[5] else "R") for p in parts])
-    del parts
-    sequence = np.lexsort((order, times))
+    sequence = np.lexsort((frames.file_order, frames.times_ns))
     for first in range(0, sequence.size, _CANDUMP_BATCH):
-        rows = sequence[first : first + _CANDUMP_BATCH]
-        payloads = data[rows].tobytes()
-        for i, (t, ident, dlc, direction) in enumerate(
-            zip(
-                times[rows].tolist(),
-                idents[rows].tolist(),
-                dlcs[rows].tolist(),
-                directions[rows].tolist(),
-                strict=True,
-            )
-        ):
-            payload = payloads[8 * i : 8 * i + dlc]
-            yield (
-                f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
-                f"{ident:03X}#{payload.hex().upper()} {direction}"
-            )
+        yield from _candump_batch(frames, sequence[first : first + _CANDUMP_BATCH], interface)
+
+
+def _logged_frames(run: RunLog) -> _Frames | None:
+    """The frames of TOPIC_CAN_RX and TOPIC_CAN_TX together; None if neither holds any."""
+    parts = [
+        part
+        for topic, direction in ((TOPIC_CAN_RX, "R"), (TOPIC_CAN_TX, "T"))
+        if (part := _topic_frames(run, topic, direction)) is not None
+    ]
+    if not parts:
+        return None
+    return _Frames(
+        times_ns=np.concatenate([p.times_ns for p in parts]),
+        file_order=np.concatenate([p.file_order for p in parts]),
+        idents=np.concatenate([p.idents for p in parts]).astype(np.int64),
+        # Each payload is 8 bytes, zero-padded: a length past 8 is read as 8, not into the next.
+        dlcs=np.minimum(np.concatenate([p.dlcs for p in parts]).astype(np.int64), 8),
+        data=np.concatenate([p.data for p in parts]),
+        directions=np.concatenate([p.directions for p in parts]),
+    )
+
+
+def _topic_frames(run: RunLog, topic: str, direction: str) -> _Frames | None:
+    """The frames of one CAN topic, all of `direction`; None if it holds none."""
+    cols = run.columns(topic)
+    if not cols.get("log_time_ns", np.zeros(0)).size:
+        return None
+    if "id" not in cols or "dlc" not in cols or topic not in run.can_data:
+        raise UnreadableLog(
+            f"{run.path}: {topic} has no id, dlc and data fields: not the CAN frames "
+            "afsmc-hil writes"
+        )
+    times = cols["log_time_ns"]
+    return _Frames(
+        times_ns=times,
+        file_order=run.file_order.get(topic, np.zeros(times.size, dtype=np.int64)),
+        idents=cols["id"],
+        dlcs=cols["dlc"],
+        data=run.can_data[topic],
+        directions=np.full(times.size, direction),
+    )
+
+
+def _candump_batch(frames: _Frames, rows: np.ndarray, interface: str) -> Iterator[str]:
+    """The candump lines of the frames at `rows`, in that order."""
+    payloads = frames.data[rows].tobytes()
+    for i, (t, ident, dlc, direction) in enumerate(
+        zip(
+            frames.times_ns[rows].tolist(),
+            frames.idents[rows].tolist(),
+            frames.dlcs[rows].tolist(),
+            frames.directions[rows].tolist(),
+            strict=True,
+        )
+    ):
+        payload = payloads[8 * i : 8 * i + dlc]
+        yield (
+            f"({t // 1_000_000_000}.{t % 1_000_000_000 // 1000:06d}) {interface} "
+            f"{ident:03X}#{payload.hex().upper()} {direction}"
+        )
 
 
 def run_command(args: argparse.Namespace) -> int:
