@@ -123,30 +123,9 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """The `demo` command: 0 when every run ended in a safe stop; errors raise AfsmcHilError."""
-    loop: dict[str, object] = {}
-    if args.duration is not None:
-        if not 0 < args.duration <= LONGEST_DURATION_S:
-            raise ConfigError(
-                "--duration: expected a positive number of seconds, at most "
-                f"{LONGEST_DURATION_S:g}, got {args.duration}"
-            )
-        loop["duration_s"] = args.duration
-    if args.controller is not None and args.controller not in CONTROLLERS:
-        raise ConfigError(
-            f"--controller: unknown controller {args.controller!r}; expected one of: "
-            f"{CONTROLLERS.choices_text(str)}"
-        )
-    if args.protocol not in PROTOCOLS:
-        raise ConfigError(
-            f"--protocol: unknown drive protocol {args.protocol!r}; expected one of: "
-            f"{PROTOCOLS.choices_text(str)}"
-        )
+    loop = _check_options(args)
     drives = {"protocol": args.protocol}
-    try:
-        read_scenario_table(args.scenario)
-    except ScenarioError as exc:
-        raise ConfigError(f"--scenario: {exc}") from None
-    _warn_if_anyone_can_change(args.scenario)
+    _check_scenario(args.scenario)
     base = config_for_scenario(
         args.scenario, bus={"interface": "virtual"}, loop=loop, drives=drives
     )
@@ -174,39 +153,94 @@ def run(args: argparse.Namespace) -> int:
             run = run_on_emulator(
                 config, realtime=args.realtime, log_dir=log_dir, before_run=stop.attach
             )
-            # The log of a run that failed or was cut short is where it ended: say where it went.
-            log = f" (log {run.log_path})" if run.log_path else ""
-            signum = stop.received()
-            if signum is not None:
-                trace = run.result.trace.t_s
-                at = f" at t = {trace[-1]:g} s" if trace else ""
-                return _stopped(
-                    signum,
-                    f"the {name} run was cut short{at} of {base.duration_s:g} s{log}",
-                )
-            if run.result.exit_code != 0 or run.metrics is None:
-                why = run.result.message or "too short for the metrics"
-                print(
-                    f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
-                    file=sys.stderr,
-                )
-                if args.json:
-                    print(json.dumps(failed_record(scenario, name, run)), flush=True)
-                return 1
-            if args.json:
-                print(json.dumps(json_record(scenario, name, run)), flush=True)
+            exit_code = _end_of_run(args, scenario, name, run, stop, duration_s=base.duration_s)
+            if exit_code is not None:
+                return exit_code
             runs[name] = run
     if not args.json:
-        results = {name: run.metrics for name, run in runs.items() if run.metrics}
-        print(format_table(scenario, results, duration_s=base.duration_s))
-        for name, run in runs.items():
-            t = run.result.timing
-            print(
-                f"{name}: {t['cycles']} cycles at {t['rate_hz']:g} Hz, compute p99 "
-                f"{t['compute_p99_us']:.0f} us, encoder misses {t['encoder_misses']}, "
-                f"log {run.log_path or 'off'}"
-            )
+        _print_table(scenario, runs, duration_s=base.duration_s)
     return 0
+
+
+def _check_options(args: argparse.Namespace) -> dict[str, object]:
+    """The `[loop]` keys the options override, once `--duration`, `--controller` and
+    `--protocol` are known to be usable."""
+    loop: dict[str, object] = {}
+    if args.duration is not None:
+        if not 0 < args.duration <= LONGEST_DURATION_S:
+            raise ConfigError(
+                "--duration: expected a positive number of seconds, at most "
+                f"{LONGEST_DURATION_S:g}, got {args.duration}"
+            )
+        loop["duration_s"] = args.duration
+    if args.controller is not None and args.controller not in CONTROLLERS:
+        raise ConfigError(
+            f"--controller: unknown controller {args.controller!r}; expected one of: "
+            f"{CONTROLLERS.choices_text(str)}"
+        )
+    if args.protocol not in PROTOCOLS:
+        raise ConfigError(
+            f"--protocol: unknown drive protocol {args.protocol!r}; expected one of: "
+            f"{PROTOCOLS.choices_text(str)}"
+        )
+    return loop
+
+
+def _check_scenario(name_or_path: str) -> None:
+    """A ConfigError naming `--scenario` if the scenario cannot be read; a warning if anyone
+    can change its file."""
+    try:
+        read_scenario_table(name_or_path)
+    except ScenarioError as exc:
+        raise ConfigError(f"--scenario: {exc}") from None
+    _warn_if_anyone_can_change(name_or_path)
+
+
+def _end_of_run(
+    args: argparse.Namespace,
+    scenario: Scenario,
+    name: str,
+    run: EmulatorRun,
+    stop: _SignalStop,
+    *,
+    duration_s: float | None,
+) -> int | None:
+    """The exit code of a demo that ends with the run of controller `name` (a signal, or a run
+    that did not end in a safe stop), or None to go on; prints the run's JSON record."""
+    # The log of a run that failed or was cut short is where it ended: say where it went.
+    log = f" (log {run.log_path})" if run.log_path else ""
+    signum = stop.received()
+    if signum is not None:
+        trace = run.result.trace.t_s
+        at = f" at t = {trace[-1]:g} s" if trace else ""
+        return _stopped(signum, f"the {name} run was cut short{at} of {duration_s:g} s{log}")
+    if run.result.exit_code != 0 or run.metrics is None:
+        why = run.result.message or "too short for the metrics"
+        print(
+            f"afsmc-hil demo: {name} run ended in {run.result.state.value}: {why}{log}",
+            file=sys.stderr,
+        )
+        if args.json:
+            print(json.dumps(failed_record(scenario, name, run)), flush=True)
+        return 1
+    if args.json:
+        print(json.dumps(json_record(scenario, name, run)), flush=True)
+    return None
+
+
+def _print_table(
+    scenario: Scenario, runs: dict[str, EmulatorRun], *, duration_s: float | None
+) -> None:
+    """The text output: the table of every run's metrics, then a line of timing per run."""
+    results = {name: run.metrics for name, run in runs.items() if run.metrics}
+    print(format_table(scenario, results, duration_s=duration_s))
+    for name, run in runs.items():
+        t = run.result.timing
+        print(
+            f"{name}: {t['cycles']} cycles at {t['rate_hz']:g} Hz, compute p99 "
+            f"{t['compute_p99_us']:.0f} us, encoder misses {t['encoder_misses']}, "
+            f"log {run.log_path or 'off'}"
+        )
 
 
 def _warn_if_anyone_can_change(name_or_path: str) -> None:
