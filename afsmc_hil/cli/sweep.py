@@ -283,43 +283,52 @@ def _tune_settings(spec: SweepSpec) -> TuneSettings:
     gains_doc = t.pop("gain", [])
     if t:
         raise ConfigError(f"{source}: unknown key 'tune.{next(iter(t))}'")
+    gains, log_scale = _tune_gains(source, gains_doc, varied={v.key for v in spec.vary})
+    return TuneSettings(metric, objective, candidates, controller, gains, log_scale)
+
+
+def _tune_gains(
+    source: str, gains_doc: object, *, varied: set[str]
+) -> tuple[tuple[Vary, ...], frozenset[str]]:
+    """The `[[tune.gain]]` tables as ranges, and the keys drawn on a log scale."""
     if not isinstance(gains_doc, list) or not gains_doc:
         raise ConfigError(f"{source}: key 'tune.gain': expected [[tune.gain]] tables")
     gains: list[Vary] = []
     log_scale: set[str] = set()
-    varied = {v.key for v in spec.vary}
     for i, g in enumerate(gains_doc):
-        if not isinstance(g, dict) or not str(g.get("key", "")).startswith("controller."):
-            raise ConfigError(f"{source}: key 'tune.gain[{i}].key': expected a controller.* key")
-        unknown = sorted(set(g) - {"key", "low", "high", "log"})
-        if unknown:
-            raise ConfigError(
-                f"{source}: unknown key 'tune.gain[{i}].{unknown[0]}'; expected one of: "
-                "high, key, log, low"
-            )
-        if not isinstance(g.get("log", True), bool):
-            raise ConfigError(f"{source}: key 'tune.gain[{i}].log': expected true or false")
-        if g["key"] in varied or any(g["key"] == other.key for other in gains):
-            # a gain drawn by [[vary]] too would hide the candidate's value
-            raise ConfigError(
-                f"{source}: key 'tune.gain[{i}].key': {g['key']} is also in [[vary]] or tuned twice"
-            )
-        low, high = g.get("low"), g.get("high")
-        if not all(
-            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-            for v in (low, high)
-        ):
-            raise ConfigError(
-                f"{source}: key 'tune.gain[{i}]': expected finite numbers low and high"
-            )
-        if not 0 < float(low) <= float(high):  # type: ignore[arg-type]
-            raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected 0 < low <= high")
-        gains.append(Vary(g["key"], "uniform", low=float(low), high=float(high)))  # type: ignore[arg-type]
+        gains.append(_tune_gain(source, i, g, taken=varied | {other.key for other in gains}))
         if g.get("log", True):
             log_scale.add(g["key"])
-    return TuneSettings(
-        metric, objective, candidates, controller, tuple(gains), frozenset(log_scale)
-    )
+    return tuple(gains), frozenset(log_scale)
+
+
+def _tune_gain(source: str, i: int, g: object, *, taken: set[str]) -> Vary:
+    """The `[[tune.gain]]` table number `i` as the range its candidates are drawn from; `taken`
+    holds the keys that [[vary]] draws or an earlier gain tunes."""
+    if not isinstance(g, dict) or not str(g.get("key", "")).startswith("controller."):
+        raise ConfigError(f"{source}: key 'tune.gain[{i}].key': expected a controller.* key")
+    unknown = sorted(set(g) - {"key", "low", "high", "log"})
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key 'tune.gain[{i}].{unknown[0]}'; expected one of: "
+            "high, key, log, low"
+        )
+    if not isinstance(g.get("log", True), bool):
+        raise ConfigError(f"{source}: key 'tune.gain[{i}].log': expected true or false")
+    if g["key"] in taken:
+        # a gain drawn by [[vary]] too would hide the candidate's value
+        raise ConfigError(
+            f"{source}: key 'tune.gain[{i}].key': {g['key']} is also in [[vary]] or tuned twice"
+        )
+    low, high = g.get("low"), g.get("high")
+    if not all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        for v in (low, high)
+    ):
+        raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected finite numbers low and high")
+    if not 0 < float(low) <= float(high):  # type: ignore[arg-type]
+        raise ConfigError(f"{source}: key 'tune.gain[{i}]': expected 0 < low <= high")
+    return Vary(g["key"], "uniform", low=float(low), high=float(high))  # type: ignore[arg-type]
 
 
 def _score(rows: list[dict[str, Any]], metric: str, objective: str) -> float:
@@ -378,25 +387,12 @@ def run_tune_command(args: argparse.Namespace) -> int:
         math.prod(len(v.values) for v in spec.grids) * spec.runs if spec.grids else spec.runs
     )
     progress = Progress(runs_each * settings.candidates)
-    base_score: float | None = None
-    best_score, best = math.inf, given
     with contextlib.ExitStack() as stack:
         signals = stack.enter_context(_sigterm_as_interrupt())
         if isinstance(executor, DaskExecutor):
             stack.callback(executor.close)
         try:
-            for cand in _candidates(given, settings, spec.seed):
-                # the gains join the sweep's own parameters as fixed values
-                fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
-                sub = dataclasses.replace(
-                    spec, controllers=(settings.controller,), vary=spec.vary + fixed
-                )
-                rows = run_sweep(sub, executor, progress=progress.update)
-                score = _score(rows, settings.metric, settings.objective)
-                if base_score is None:
-                    base_score = score
-                if cand is given or score < best_score:  # a tie keeps the earlier: the given
-                    best_score, best = score, cand
+            base_score, best_score, best = _random_search(spec, settings, given, executor, progress)
         except SweepInterrupted:
             progress.end()
             print("afsmc-hil: interrupted", file=sys.stderr)
@@ -415,6 +411,30 @@ def run_tune_command(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise _write_failed(exc) from exc
     return 0 if math.isfinite(best_score) else 1
+
+
+def _random_search(
+    spec: SweepSpec,
+    settings: TuneSettings,
+    given: dict[str, float],
+    executor: Executor,
+    progress: Progress,
+) -> tuple[float | None, float, dict[str, float]]:
+    """(the given gains' score, the best score, the best gains) over the candidates, each run
+    as the sweep `spec` with the candidate's gains fixed."""
+    base_score: float | None = None
+    best_score, best = math.inf, given
+    for cand in _candidates(given, settings, spec.seed):
+        # the gains join the sweep's own parameters as fixed values
+        fixed = tuple(Vary(k, "grid", values=(v,)) for k, v in cand.items())
+        sub = dataclasses.replace(spec, controllers=(settings.controller,), vary=spec.vary + fixed)
+        rows = run_sweep(sub, executor, progress=progress.update)
+        score = _score(rows, settings.metric, settings.objective)
+        if base_score is None:
+            base_score = score
+        if cand is given or score < best_score:  # a tie keeps the earlier: the given
+            best_score, best = score, cand
+    return base_score, best_score, best
 
 
 def toml_fragment(
