@@ -87,6 +87,9 @@ POSE_SPAN_M = 2**22 * POSE_SCALE_M
 _INT16 = (-(2**15), 2**15 - 1)
 _UINT32_MAX = 2**32 - 1
 
+_new = tuple.__new__
+_round = float.__round__
+"""``round`` of a float without the builtin's dispatch (a quotient is always a float)."""
 _BYTE = tuple(bytes((value,)) for value in range(256))
 
 _STATES = members(DriverState)
@@ -159,7 +162,7 @@ class Sync(NamedTuple):
 
     def encode(self) -> Frame:
         """The SYNC frame (1 byte)."""
-        return Frame(SYNC_ID, _BYTE[int_to_raw("SYNC", "counter", self.counter, 0, 255)])
+        return _new(Frame, (SYNC_ID, _BYTE[int_to_raw("SYNC", "counter", self.counter, 0, 255)]))
 
     @classmethod
     def decode(cls, frame: Frame) -> Sync:
@@ -175,9 +178,7 @@ class Sync(NamedTuple):
 
 def _decode_sync(arbitration_id: int, data: bytes) -> Sync:
     _check_length("SYNC", data, 1)
-    return Sync(
-        data[0],
-    )
+    return _new(Sync, (data[0],))
 
 
 # ------------------------------------------------------------------------------------- COMMAND
@@ -193,7 +194,7 @@ class Command(NamedTuple):
         """The COMMAND frame (2 bytes)."""
         node_id = int_to_raw("COMMAND", "node_id", self.node_id, 0, NODE_ID_MAX)
         command = enum_to_raw("COMMAND", "command", self.command, CommandCode)
-        return Frame(COMMAND_ID, _BYTE[node_id] + _BYTE[command])
+        return _new(Frame, (COMMAND_ID, _BYTE[node_id] + _BYTE[command]))
 
     @classmethod
     def decode(cls, frame: Frame) -> Command:
@@ -216,7 +217,7 @@ def _decode_command(arbitration_id: int, data: bytes) -> Command:
     node_id, command = data[0], data[1]
     if node_id > NODE_ID_MAX:
         raise RangeError("COMMAND", "node_id", node_id, 0, NODE_ID_MAX)
-    return Command(node_id, enum_from_raw("COMMAND", "command", command, _COMMANDS))
+    return _new(Command, (node_id, enum_from_raw("COMMAND", "command", command, _COMMANDS)))
 
 
 # -------------------------------------------------------------------------------------- TORQUE
@@ -248,11 +249,11 @@ class Torque(NamedTuple):
         """The TORQUE frame (6 bytes) with its CRC."""
         counter, left_nm, right_nm = self
         try:
-            left = round(left_nm / 0.001)
-            right = round(right_nm / 0.001)
+            left = _round(left_nm / 0.001)
+            right = _round(right_nm / 0.001)
             if 0 <= counter <= 15:
                 crc = _TQ_K[counter] ^ _TQ_L[left] ^ _TQ_R[right]
-                return Frame(TORQUE_ID, _pack_torque(crc, counter, left, right))
+                return _new(Frame, (TORQUE_ID, _pack_torque(crc, counter, left, right)))
         except (TypeError, ValueError, OverflowError, IndexError, struct.error):
             pass
         raise _explain("TORQUE", self._check)
@@ -294,7 +295,7 @@ def _decode_torque(arbitration_id: int, data: bytes) -> Torque:
     expected = _TQ_K[flags] ^ _TQ_L[left] ^ _TQ_R[right]
     if crc != expected:
         raise CrcError("TORQUE", expected, crc)
-    return Torque(flags & 15, left * 0.001, right * 0.001)
+    return _new(Torque, (flags & 15, left * 0.001, right * 0.001))
 
 
 # ------------------------------------------------------------------------------------- ENCODER
@@ -331,7 +332,7 @@ class Encoder(NamedTuple):
         """The ENCODER frame (8 bytes) with its CRC."""
         node_id, counter, position, speed_rad_s, status = self
         try:
-            speed = round(speed_rad_s / 0.001)
+            speed = _round(speed_rad_s / 0.001)
             if 0 <= counter <= 15 and 0 <= status <= 15 and 0 < node_id < 32:
                 flags = counter | (status << 4)
                 crc = (
@@ -340,7 +341,9 @@ class Encoder(NamedTuple):
                     ^ _EN_C[position >> 16]
                     ^ _EN_D[speed]
                 )
-                return Frame(ENCODER_BASE + node_id, _pack_encoder(crc, flags, position, speed))
+                return _new(
+                    Frame, (ENCODER_BASE + node_id, _pack_encoder(crc, flags, position, speed))
+                )
         except (TypeError, ValueError, OverflowError, IndexError, struct.error):
             pass
         raise _explain("ENCODER", self._check)
@@ -400,7 +403,7 @@ def _decode_encoder(arbitration_id: int, data: bytes) -> Encoder:
     )
     if crc != expected:
         raise CrcError("ENCODER", expected, crc)
-    return Encoder(node_id, flags & 15, position, speed * 0.001, _STATUS[flags >> 4])
+    return _new(Encoder, (node_id, flags & 15, position, speed * 0.001, _STATUS[flags >> 4]))
 
 
 # ----------------------------------------------------------------------------------- HEARTBEAT
@@ -441,7 +444,7 @@ class Heartbeat(NamedTuple):
             int_to_raw(m, "temperature_c", self.temperature_c, -128, 127),
             scaled_to_raw(m, "supply_voltage_v", self.supply_voltage_v, 0.25, 0, 255, "V"),
         )
-        return Frame(HEARTBEAT_BASE + node_id, data)
+        return _new(Frame, (HEARTBEAT_BASE + node_id, data))
 
     @classmethod
     def decode(cls, frame: Frame) -> Heartbeat:
@@ -467,17 +470,20 @@ def _decode_heartbeat(arbitration_id: int, data: bytes) -> Heartbeat:
     m = "HEARTBEAT"
     _check_length(m, data, 8)
     state, fault, major, minor, flags, rejects, temperature, voltage = _HEARTBEAT.unpack(data)
-    return Heartbeat(
-        arbitration_id & 0x1F,
-        enum_from_raw(m, "state", state, _STATES),
-        enum_from_raw(m, "fault_code", fault, _FAULT_CODES),
-        major,
-        minor,
-        bool(flags & 1),
-        _WHEEL_SIDES[(flags >> 1) & 1],
-        rejects,
-        temperature,
-        voltage * 0.25,
+    return _new(
+        Heartbeat,
+        (
+            arbitration_id & 0x1F,
+            enum_from_raw(m, "state", state, _STATES),
+            enum_from_raw(m, "fault_code", fault, _FAULT_CODES),
+            major,
+            minor,
+            bool(flags & 1),
+            _WHEEL_SIDES[(flags >> 1) & 1],
+            rejects,
+            temperature,
+            voltage * 0.25,
+        ),
     )
 
 
@@ -508,7 +514,7 @@ class Fault(NamedTuple):
             int_to_raw(m, "detail", self.detail, 0, 0xFFFF),
             int_to_raw(m, "uptime_ms", self.uptime_ms, 0, _UINT32_MAX),
         )
-        return Frame(FAULT_BASE + node_id, data)
+        return _new(Frame, (FAULT_BASE + node_id, data))
 
     @classmethod
     def decode(cls, frame: Frame) -> Fault:
@@ -528,12 +534,15 @@ class Fault(NamedTuple):
 def _decode_fault(arbitration_id: int, data: bytes) -> Fault:
     _check_length("FAULT", data, 8)
     fault, state, detail, uptime = _FAULT.unpack(data)
-    return Fault(
-        arbitration_id & 0x1F,
-        enum_from_raw("FAULT", "fault_code", fault, _FAULT_CODES),
-        enum_from_raw("FAULT", "previous_state", state, _STATES),
-        detail,
-        uptime,
+    return _new(
+        Fault,
+        (
+            arbitration_id & 0x1F,
+            enum_from_raw("FAULT", "fault_code", fault, _FAULT_CODES),
+            enum_from_raw("FAULT", "previous_state", state, _STATES),
+            detail,
+            uptime,
+        ),
     )
 
 
@@ -625,7 +634,9 @@ class ParamRequest(NamedTuple):
             value_type,
             int_to_raw(m, "tag", self.tag, 0, 255),
         )
-        return Frame(PARAM_REQUEST_BASE + node_id, head + _value_bytes(m, value_type, self.value))
+        return _new(
+            Frame, (PARAM_REQUEST_BASE + node_id, head + _value_bytes(m, value_type, self.value))
+        )
 
     @classmethod
     def decode(cls, frame: Frame) -> ParamRequest:
@@ -649,13 +660,16 @@ def _decode_param_request(arbitration_id: int, data: bytes) -> ParamRequest:
     _check_length(m, data, 8)
     operation, param_id, value_type, tag = _PARAM_HEAD.unpack_from(data)
     kind = enum_from_raw(m, "value_type", value_type, _VALUE_TYPES)
-    return ParamRequest(
-        arbitration_id & 0x1F,
-        enum_from_raw(m, "operation", operation, _OPERATIONS),
-        _PARAM_IDS.get(param_id, param_id),
-        kind,
-        _value_from_bytes(m, kind, data, finite=False),
-        tag,
+    return _new(
+        ParamRequest,
+        (
+            arbitration_id & 0x1F,
+            enum_from_raw(m, "operation", operation, _OPERATIONS),
+            _PARAM_IDS.get(param_id, param_id),
+            kind,
+            _value_from_bytes(m, kind, data, finite=False),
+            tag,
+        ),
     )
 
 
@@ -681,7 +695,9 @@ class ParamResponse(NamedTuple):
             value_type,
             int_to_raw(m, "tag", self.tag, 0, 255),
         )
-        return Frame(PARAM_RESPONSE_BASE + node_id, head + _value_bytes(m, value_type, self.value))
+        return _new(
+            Frame, (PARAM_RESPONSE_BASE + node_id, head + _value_bytes(m, value_type, self.value))
+        )
 
     @classmethod
     def decode(cls, frame: Frame) -> ParamResponse:
@@ -705,13 +721,16 @@ def _decode_param_response(arbitration_id: int, data: bytes) -> ParamResponse:
     _check_length(m, data, 8)
     status, param_id, value_type, tag = _PARAM_HEAD.unpack_from(data)
     kind = enum_from_raw(m, "value_type", value_type, _VALUE_TYPES)
-    return ParamResponse(
-        arbitration_id & 0x1F,
-        enum_from_raw(m, "status", status, _PARAM_STATUSES),
-        _PARAM_IDS.get(param_id, param_id),
-        kind,
-        _value_from_bytes(m, kind, data, finite=True),
-        tag,
+    return _new(
+        ParamResponse,
+        (
+            arbitration_id & 0x1F,
+            enum_from_raw(m, "status", status, _PARAM_STATUSES),
+            _PARAM_IDS.get(param_id, param_id),
+            kind,
+            _value_from_bytes(m, kind, data, finite=True),
+            tag,
+        ),
     )
 
 
@@ -745,15 +764,15 @@ class TruePose(NamedTuple):
         """The TRUE_POSE frame (8 bytes): counter masked, x and y wrapped, theta range-checked."""
         counter, x_m, y_m, theta_rad = self
         try:
-            theta = round(theta_rad / 0.0001)
+            theta = _round(theta_rad / 0.0001)
             if -32768 <= theta <= 32767:
                 packed = (
                     (counter & 0xF)
-                    | (round(x_m / 0.00001) & 0x3FFFFF) << 4
-                    | (round(y_m / 0.00001) & 0x3FFFFF) << 26
+                    | (_round(x_m / 0.00001) & 0x3FFFFF) << 4
+                    | (_round(y_m / 0.00001) & 0x3FFFFF) << 26
                     | (theta & 0xFFFF) << 48
                 )
-                return Frame(TRUE_POSE_ID, _pack_u64(packed))
+                return _new(Frame, (TRUE_POSE_ID, _pack_u64(packed)))
         except (TypeError, ValueError, OverflowError):
             pass
         return self._encode_checked()
@@ -770,7 +789,7 @@ class TruePose(NamedTuple):
         y = wrapped_scaled_to_raw(m, "y_m", self.y_m, POSE_SCALE_M, 22)
         theta = scaled_to_raw(m, "theta_rad", self.theta_rad, HEADING_SCALE_RAD, *_INT16, "rad")
         packed = counter | (x & 0x3FFFFF) << 4 | (y & 0x3FFFFF) << 26 | (theta & 0xFFFF) << 48
-        return Frame(TRUE_POSE_ID, _pack_u64(packed))
+        return _new(Frame, (TRUE_POSE_ID, _pack_u64(packed)))
 
     @classmethod
     def decode(cls, frame: Frame) -> TruePose:
@@ -794,11 +813,14 @@ def _decode_true_pose(arbitration_id: int, data: bytes) -> TruePose:
         (packed,) = _unpack_u64(data)
     except struct.error:
         raise LengthError("TRUE_POSE", 8, len(data)) from None
-    return TruePose(
-        packed & 0xF,
-        _signed22(packed >> 4 & 0x3FFFFF) * 0.00001,
-        _signed22(packed >> 26 & 0x3FFFFF) * 0.00001,
-        _signed16(packed >> 48) * 0.0001,
+    return _new(
+        TruePose,
+        (
+            packed & 0xF,
+            _signed22(packed >> 4 & 0x3FFFFF) * 0.00001,
+            _signed22(packed >> 26 & 0x3FFFFF) * 0.00001,
+            _signed16(packed >> 48) * 0.0001,
+        ),
     )
 
 

@@ -42,6 +42,8 @@ _TWO = complex(2.0, 0.0)
 _MASK = (1 << 32) - 1
 _TAU = math.tau
 _floor = math.floor
+# tuple.__new__ skips the Python-level NamedTuple constructor, a third of the cost.
+_new_tuple = tuple.__new__
 
 _Terms = tuple[float, tuple[tuple[float, float, float], ...]]
 _Substeps = tuple[float, int, float, float, float, complex]
@@ -168,7 +170,7 @@ class Plant:
 
     def read_encoders(self) -> EncoderReading:
         """What both drivers report now: counts and wheel speeds at the protocol's resolution."""
-        return EncoderReading(*self.read_encoders_and_pose()[:4])
+        return _new_tuple(EncoderReading, self.read_encoders_and_pose()[:4])
 
     def read_encoders_and_pose(self) -> tuple[int, int, float, float, float, float, float]:
         """`read_encoders()` and `pose` as one plain tuple, for a loop that needs both each step.

@@ -33,6 +33,10 @@ _sin, _cos = math.sin, math.cos
 _SPEED_HIGH = SPEED_MAX_RAD_S
 _SPEED_LOW = -SPEED_MAX_RAD_S
 
+# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
+# typing.NamedTuple and costs a third as much, which matters at every control step.
+_new = tuple.__new__
+
 
 def count_delta(new: int, old: int) -> int:
     """`new - old` for signed 32-bit counters that may have wrapped in between."""
@@ -120,7 +124,7 @@ class Odometry:
             w = self._w = dtheta / period_s
         else:
             v, w = self._v, self._w
-        return RobotState(x, y, theta, v, w)
+        return _new(RobotState, (x, y, theta, v, w))
 
     def _set_velocity_from_speeds(self, right_rad_s: float, left_rad_s: float) -> None:
         right = self._sign_right * right_rad_s

@@ -25,6 +25,9 @@ from afsmc_hil.config.schema import check_params, param, required
 from afsmc_hil.errors import ConfigError
 from afsmc_hil.plugins import REFERENCE_GROUP, PluginRegistry, parameter_class_problem
 
+# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
+# typing.NamedTuple and costs a third as much, which matters at every control step.
+_new = tuple.__new__
 _cos, _sin = math.cos, math.sin
 
 
@@ -83,14 +86,17 @@ class CircleReference(Reference):
         w = self.angular_speed_rad_s
         angle = self.start_angle_rad + w * t_s
         r = self.radius_m
-        return ReferenceSample(
-            self.center_x_m + r * _cos(angle),
-            self.center_y_m + r * _sin(angle),
-            angle + self._quarter_rad,
-            self._speed_m_s,
-            w,
-            0.0,
-            0.0,
+        return _new(
+            ReferenceSample,
+            (
+                self.center_x_m + r * _cos(angle),
+                self.center_y_m + r * _sin(angle),
+                angle + self._quarter_rad,
+                self._speed_m_s,
+                w,
+                0.0,
+                0.0,
+            ),
         )
 
 
@@ -316,7 +322,7 @@ def curve_sample(
     w = cross / speed_sq
     dv = (dx * ddx + dy * ddy) / speed
     dw = (dx * dddy - dy * dddx) / speed_sq - 2.0 * w * dv / speed
-    return ReferenceSample(x, y, math.atan2(dy, dx), speed, w, dv, dw)
+    return _new(ReferenceSample, (x, y, math.atan2(dy, dx), speed, w, dv, dw))
 
 
 def _spline_coefficients(knots_s: np.ndarray, values: np.ndarray, *, periodic: bool) -> np.ndarray:

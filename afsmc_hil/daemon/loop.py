@@ -257,26 +257,28 @@ class ControlDaemon:
         collect_between = self.clock.realtime and self.config.settings.loop.realtime.gc == "freeze"
         estimator = _Estimator(self.config, self.period_ns)
         handoff_due = 0  # the deadline index of the next hand-off of records to the log
+        times = CycleTimes()
         schedule.start()
         k = 0
         while True:
             deadline, wake = schedule.wait(k)
             self._cycle, self._deadline, self._pending_true = k, deadline, None
-            t_a = perf()
+            times.cycle, times.deadline_ns, times.wake_ns = k, deadline, wake
+            times.sync_start = perf()
             drives.begin_cycle(k, wake)
-            t_b = perf()
+            times.sync_end = perf()
             # The window runs from the cycle's start, whenever that was: a late wake-up is not
             # taken for late drives. A cycle that woke so late that its window runs past the
             # next deadline overruns, and the loop skips that deadline.
             left, right = drives.read(k, wake, wake + window_ns)
             if self._held is not None and self._held[0].cycle < k:
                 self._release_held_cycle()  # its grace (this cycle's receive window) is over
-            t_c = perf()
+            times.read_end = perf()
             drives.supervise(wake, armed=self.state in (DaemonState.ARMED, DaemonState.RUNNING))
             estimate = estimator.update(left, right, wake)
             if self._stop_requested and self.state is not DaemonState.STOPPING:
                 self.begin_stop("stop requested (SIGTERM, SIGINT or SIGHUP)", wake)
-            self.phase.run_cycle(CycleTimes(k, deadline, wake, t_a, t_b, t_c), estimate)
+            self.phase.run_cycle(times, estimate)
             if self._finished:
                 return
             if k >= handoff_due:

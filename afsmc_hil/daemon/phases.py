@@ -22,18 +22,18 @@ if TYPE_CHECKING:
     from afsmc_hil.daemon.loop import ControlDaemon
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class CycleTimes:
-    """When one cycle ran: its index, deadline and wake-up on the loop's clock, and the
-    perf-counter reads that bound its computation (before and after the cycle's first frame,
-    and once its frames were read)."""
+    """When the current cycle ran: its index, deadline and wake-up on the loop's clock, and
+    the perf-counter reads that bound its computation (before and after the cycle's first
+    frame, and once its frames were read). The loop fills one in place each cycle."""
 
-    cycle: int
-    deadline_ns: int
-    wake_ns: int
-    sync_start: int
-    sync_end: int
-    read_end: int
+    cycle: int = 0
+    deadline_ns: int = 0
+    wake_ns: int = 0
+    sync_start: int = 0
+    sync_end: int = 0
+    read_end: int = 0
 
 
 class Phase(Protocol):

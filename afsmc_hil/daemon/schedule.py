@@ -38,7 +38,7 @@ class CycleSchedule:
 
     def wait(self, cycle: int) -> tuple[int, int]:
         """Sleep (and spin) until the cycle's deadline: the deadline and the wake-up time."""
-        deadline = self.deadline_ns(cycle)
+        deadline = self.t0_ns + cycle * self.period_ns
         wait_until(self.clock, deadline, self.spin_ns, self.min_sleep_ns)
         return deadline, self.clock.now_ns()
 
@@ -51,7 +51,7 @@ class CycleSchedule:
         """The cycle to run after `cycle`, and how many deadlines were skipped to get there."""
         following = cycle + 1
         now = self.clock.now_ns()
-        if now <= self.deadline_ns(following):
+        if now <= self.t0_ns + following * self.period_ns:
             return following, 0
         behind = (now - self.t0_ns) // self.period_ns + 1
         modulus = self.counter_modulus

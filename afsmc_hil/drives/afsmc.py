@@ -71,6 +71,12 @@ _ENABLED_BITS = int(EncoderStatus.ENABLED)
 _SYNC_FRAMES = tuple(Sync(counter).encode() for counter in range(256))
 """The SYNC frame of each counter value, made once: the first thing each cycle sends."""
 
+_new_record = tuple.__new__
+"""Builds a frame's record without the NamedTuple's Python-level constructor. With the same
+alias in the codec, the odometry, the references, the controllers and the plant it saves 5.5 %
+of a lockstep cycle's instructions: 538,678 against 570,227 per cycle of paper-circle, daemon,
+emulator and plant (benchmarks/bench_cycle_instructions.py)."""
+
 TruePoseSink = Callable[[float, float, float, int, int], None]
 """Takes the emulator's true pose: x, y, theta, the cycles since the SYNC it was latched at
 (0: this cycle), and the time it arrived."""
@@ -102,9 +108,6 @@ class DriverLink:
     @property
     def name(self) -> str:
         return f"{self.side.name.lower()} driver (node {self.node_id})"
-
-    def sample(self) -> WheelSample:
-        return WheelSample(self.counts, self.speed_rad_s, self.fresh)
 
 
 class AfsmcDrives:
@@ -165,17 +168,21 @@ class AfsmcDrives:
             self._handle(frame, receiving.stamp_ns(wake_ns), cycle)
         while (frame := transport.recv(0.0)) is not None:
             self._handle(frame, receiving.stamp_ns(wake_ns), cycle)
-        return left.sample(), right.sample()
+        return left, right  # each a WheelSample, updated in place each cycle
 
     def write(self, cycle: int, left_nm: float, right_nm: float) -> None:
         self._send(Torque(cycle & 0x0F, left_nm, right_nm).encode())
         self._torque_cycle = cycle
 
     def supervise(self, now_ns: int, *, armed: bool) -> None:
-        if self._another_controller_seen():
+        if self._foreign_syncs or self._foreign_torques:
             self._refuse_if_another_controller()
         for d in self.drivers:
-            self._supervise_driver(d, now_ns)
+            # Each cycle's usual case, without a call: a fresh sample, a recent heartbeat.
+            if d.fresh and not d.rebooted and now_ns - d.heartbeat_ns <= self._heartbeat_timeout_ns:
+                d.misses_in_a_row = 0
+            else:
+                self._supervise_driver(d, now_ns)
         if armed:
             for d in self.drivers:
                 if d.state is not DriverState.ENABLED or d.fault_frame is not None:
@@ -541,12 +548,12 @@ class AfsmcDrives:
             raise DaemonFault(FaultCause.TRANSPORT, str(exc)) from exc
         if now_ns is None:
             now_ns = context.clock.now_ns()
-        context.records.append(CanRecord(now_ns, True, *frame))
+        context.records.append(_new_record(CanRecord, (now_ns, True, *frame)))
 
     def _handle(self, frame: Frame, now_ns: int, expected_counter: int | None) -> None:
         """Dispatch one received frame. Bad frames are counted, never raised."""
         arbitration_id, data = frame
-        self.context.records.append(CanRecord(now_ns, False, arbitration_id, data))
+        self.context.records.append(_new_record(CanRecord, (now_ns, False, arbitration_id, data)))
         for d in self.drivers:
             if arbitration_id == d.checker.arbitration_id:
                 if expected_counter is not None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple, Protocol
+from typing import ClassVar, Protocol
 
 from afsmc_hil.config.daemon import DaemonConfig
 from afsmc_hil.daemon.clock import Clock
@@ -23,15 +23,24 @@ from afsmc_hil.runlog import LogLevel, Record
 from afsmc_hil.transport import Transport
 
 
-class WheelSample(NamedTuple):
-    """One wheel's reading of one cycle."""
+class WheelSample(Protocol):
+    """One wheel's reading of the current cycle: read it before the next cycle's `read`
+    (a drive pair may update one object in place each cycle rather than make a new one)."""
 
-    counts: int
-    """Encoder position in counts, positive forward; wraps as a 32-bit integer."""
-    speed_rad_s: float
-    """Wheel speed, positive forward."""
-    fresh: bool
-    """Measured in this cycle; False: a miss, the values are the last good ones."""
+    @property
+    def counts(self) -> int:
+        """Encoder position in counts, positive forward; wraps as a 32-bit integer."""
+        ...
+
+    @property
+    def speed_rad_s(self) -> float:
+        """Wheel speed, positive forward."""
+        ...
+
+    @property
+    def fresh(self) -> bool:
+        """Measured in this cycle; False: a miss, the values are the last good ones."""
+        ...
 
 
 class Records(list[Record]):

@@ -22,6 +22,10 @@ from afsmc_hil.core.controllers.base import Controller, ControlOutput, TorqueMap
 from afsmc_hil.core.references import ReferenceSample
 from afsmc_hil.core.robot import RobotParams, RobotState
 
+# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
+# typing.NamedTuple and costs a third as much, which matters at every control step.
+_new = tuple.__new__
+
 if TYPE_CHECKING:
     from afsmc_hil.core.controllers import ControllerConfig
 
@@ -104,5 +108,5 @@ class KanayamaController(Controller):
         tau_right, tau_left, saturated = self._torque.torques(
             dv_c + k4 * (v_c - v), dw_c + k4 * (w_c - w), v, w
         )
-        internals = KanayamaInternals(x_e, y_e, theta_e, v_c, w_c)
-        return ControlOutput(tau_right, tau_left, saturated, internals)
+        internals = _new(KanayamaInternals, (x_e, y_e, theta_e, v_c, w_c))
+        return _new(ControlOutput, (tau_right, tau_left, saturated, internals))

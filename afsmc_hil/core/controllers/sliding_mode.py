@@ -25,6 +25,10 @@ from afsmc_hil.core.controllers.base import Controller, ControlOutput, TorqueMap
 from afsmc_hil.core.references import ReferenceSample
 from afsmc_hil.core.robot import RobotParams, RobotState
 
+# Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
+# typing.NamedTuple and costs a third as much, which matters at every control step.
+_new = tuple.__new__
+
 
 @dataclass(frozen=True)
 class SlidingModeGains:
@@ -137,4 +141,7 @@ class SlidingModeController(Controller):
         dw = (c * q_y - s * q_x) / b
         tau_right, tau_left, saturated = self._torque.torques(dv, dw, v, w)
         internals = (e_x, e_y, de_x, de_y, s_x, s_y, gain_x, gain_y, fuzzy_x, fuzzy_y)
-        return ControlOutput(tau_right, tau_left, saturated, SlidingModeInternals(*internals))
+        return _new(
+            ControlOutput,
+            (tau_right, tau_left, saturated, _new(SlidingModeInternals, internals)),
+        )
