@@ -11,10 +11,12 @@ $(BIN)/python:
 
 # Re-install when the project's metadata changes.
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
+	@echo "installing afsmc-hil and its dependencies into $(VENV) (the first time: a minute or two)"
 	$(BIN)/python -m pip install --quiet -e .
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
+	@echo "installing afsmc-hil with its test tools into $(VENV) (the first time: a minute or two)"
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(VENV)/.installed $@
 
