@@ -46,12 +46,12 @@ def test_the_service_starts_the_program_where_the_documented_install_puts_it() -
     pyproject = tomllib.loads((UNIT.parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
     assert program.name in pyproject["project"]["scripts"]
     # A venv of its own (a distribution's Python refuses a system-wide pip install, PEP 668):
-    # the unit's header and the README give the commands that put the program there.
+    # the unit's header and the manual (docs/daemon.md) give the commands that put it there.
     venv = program.parents[1]
     scripts = sysconfig.get_path("scripts", "venv", vars={"base": str(venv)})
     assert program.parent == Path(scripts)
     install = f"python3 -m venv {venv} && {venv}/bin/pip install ."
-    readme = (UNIT.parents[1] / "README.md").read_text(encoding="utf-8")
+    readme = (UNIT.parents[1] / "docs" / "daemon.md").read_text(encoding="utf-8")
     assert install in " ".join(readme.split())
     assert install in " ".join(UNIT.read_text(encoding="utf-8").replace("#", " ").split())
 
