@@ -2,6 +2,7 @@
 
     python benchmarks/bench_daemon.py [--seconds 10] [--fifo 80] [--spin 0] [--rates 200,1000]
         [--repeat 1] [--live] [--no-lock-memory] [--gc normal] [--no-sim-spin]
+        [--keep-faulted DIR]
 
 For each rate it runs the daemon on the wall clock against the emulator, in two set-ups:
 - `virtual`: python-can's in-process virtual bus, the emulator in a thread of the same process
@@ -23,7 +24,9 @@ cycle's median (`of_hot`, the last figure of the first line, taken in the same r
 set-up and rate how many of its runs went whole (DONE). Over the pty the emulator runs with
 `afsmc-sim --spin` (`--no-sim-spin`: without), polling its link as firmware answers at once,
 and `reads` gives the daemon's reads of the link per cycle (its reader's wake-ups, from the
-summary's `serial_reads`).
+summary's `serial_reads`). A run that does not end DONE prints its fault's message on the line
+below its row; with `--keep-faulted DIR` its log and config are kept under DIR, for
+`afsmc-analyze frames` to show what ended it.
 
 With `--live` the runs compare the live view on against off instead, the log on in both: on,
 the log's writer serves the Foxglove WebSocket live view and `live_subscriber.py`, in its own
@@ -172,6 +175,20 @@ LOCK_MEMORY: bool = SHIPPED["lock_memory"]
 """`loop.realtime.lock_memory` of every run (set from --lock-memory)."""
 GC_MODE: str = SHIPPED["gc"]
 """`loop.realtime.gc` of every run (set from --gc)."""
+KEEP_FAULTED: Path | None = None
+"""Where a run that did not go whole leaves its log and config (set from --keep-faulted)."""
+
+
+def _keep_if_faulted(state: str, directory: Path, name: str) -> str:
+    """With --keep-faulted: the run's log and config, copied to a folder of their own under
+    KEEP_FAULTED when the run did not end DONE, for `afsmc-analyze frames`; that folder, or ""."""
+    if KEEP_FAULTED is None or state == "DONE":
+        return ""
+    kept = Path(tempfile.mkdtemp(prefix=f"{name}-", dir=KEEP_FAULTED))
+    for path in directory.iterdir():
+        if path.is_file():
+            shutil.copy2(path, kept / path.name)
+    return str(kept)
 
 
 def _tables(rate_hz: float, seconds: float, log: bool, fifo: int) -> dict[str, Any]:
@@ -248,11 +265,14 @@ def run_virtual(rate_hz: float, seconds: float, log: bool, fifo: int, live: bool
             run, received = _virtual_live(config, Path(tmp))
         else:
             run = run_on_emulator(config, realtime=True, log_dir=Path(tmp))
+        kept = _keep_if_faulted(run.result.state.value, Path(tmp), f"virtual-{rate_hz:g}")
     cause = run.result.cause.value if run.result.cause else ""
     return {
         **run.result.timing,
         "state": run.result.state.value,
         "cause": cause,
+        "message": run.result.message,
+        "kept": kept,
         "received": received,
     }
 
@@ -294,6 +314,8 @@ def run_pty(rate_hz: float, seconds: float, log: bool, fifo: int, live: bool) ->
                 **record["timing"],
                 "state": record["state"],
                 "cause": record["cause"] or "",
+                "message": record["message"],
+                "kept": _keep_if_faulted(record["state"], Path(tmp), f"pty-{rate_hz:g}"),
                 "received": received,
             }
     finally:
@@ -365,6 +387,13 @@ def _parser() -> argparse.ArgumentParser:
         "drive's firmware answers at once (default on)",
     )
     parser.add_argument(
+        "--keep-faulted",
+        type=Path,
+        metavar="DIR",
+        help="copy the log and config of each run that does not end DONE into a folder of its "
+        "own under DIR (made if missing), for afsmc-analyze frames",
+    )
+    parser.add_argument(
         "--live",
         action="store_true",
         help="compare the live view on against off (the log on in both), a subscriber on "
@@ -403,6 +432,9 @@ def _measure(
             f"{of_period:5.1%} {t['compute_p99_us'] / hot_us:7.1f} {reads}  {t['cause']}{seen}",
             flush=True,
         )
+        if t["state"] != "DONE":
+            kept = f" (log and config in {t['kept']})" if t["kept"] else ""
+            print(f"    {t['state']}: {t['message']}{kept}", flush=True)
         time.sleep(0.5)
     print(
         f"{setup:7} {rate:6.0f} whole (DONE) {whole} of {2 * args.repeat}; "
@@ -417,9 +449,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error(f"--repeat: expected 1 or more runs, got {args.repeat}")
-    global SPIN, MISS_LIMIT, SIM_SPIN, LOCK_MEMORY, GC_MODE
+    global SPIN, MISS_LIMIT, SIM_SPIN, LOCK_MEMORY, GC_MODE, KEEP_FAULTED
     SPIN, MISS_LIMIT, SIM_SPIN = args.spin, args.miss_limit, args.sim_spin
-    LOCK_MEMORY, GC_MODE = args.lock_memory, args.gc
+    LOCK_MEMORY, GC_MODE, KEEP_FAULTED = args.lock_memory, args.gc, args.keep_faulted
+    if KEEP_FAULTED is not None:
+        KEEP_FAULTED.mkdir(parents=True, exist_ok=True)
     cpus = sorted(os.sched_getaffinity(0))
     if args.pin and len(cpus) >= 2:
         DAEMON_CPUS.update(cpus[:-1])
