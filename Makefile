@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast test-vcan bench clean
+.PHONY: demo test test-fast test-vcan test-compiled compiled clean-compiled bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,29 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	@$(BIN)/python -m pip install --quiet -e '.[test]' 2> $(VENV)/pip-install.log \
 		|| { cat $(VENV)/pip-install.log; exit 1; }
 	@touch $(VENV)/.installed $@
+
+$(VENV)/.installed-compiled: pyproject.toml | $(VENV)/.installed-test
+	@echo "installing mypyc's build tools into $(VENV)"
+	@$(BIN)/python -m pip install --quiet -e '.[test,compiled]' 2> $(VENV)/pip-install.log \
+		|| { cat $(VENV)/pip-install.log; exit 1; }
+	@touch $@
+
+# The control core's hot modules (afsmc_hil/compiled.py's COMPILED_MODULES) compiled with mypyc,
+# each beside its source, which Python then imports instead. Needs a C compiler and the Python
+# headers; without the build the same source runs interpreted. One module at a time: each build
+# then keeps its runtime inside its own package, where the editable install finds it.
+COMPILED := afsmc_hil/core/fuzzy.py afsmc_hil/core/odometry.py afsmc_hil/core/controllers/terms.py
+
+compiled: $(VENV)/.installed-compiled
+	@mkdir -p build
+	@for module in $(COMPILED); do \
+		echo "mypyc $$module"; \
+		$(BIN)/mypyc $$module > build/mypyc.log 2>&1 || { cat build/mypyc.log; exit 1; }; \
+	done
+	@$(BIN)/python -c "from afsmc_hil.compiled import core_build; print(core_build())"
+
+clean-compiled:
+	find afsmc_hil -name '*.so' -delete
 
 demo: $(VENV)/.installed
 	$(BIN)/afsmc-hil demo --compare
@@ -48,6 +71,15 @@ test: $(VENV)/.installed-test
 test-fast: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -n 2 -m "not wallclock" tests/core tests/protocol tests/sim tests/daemon
 
+# The tests of the control core, the lockstep runs and the daemon again on the compiled core,
+# which tests/core/test_compiled_core.py checks is what they ran; then back to the source.
+test-compiled: compiled
+	status=0; \
+	AFSMC_EXPECT_COMPILED=1 $(BIN)/python -m pytest -n 2 -m "not wallclock" \
+		tests/core tests/sim tests/daemon || status=$$?; \
+	$(MAKE) --no-print-directory clean-compiled; \
+	exit $$status
+
 # Real SocketCAN: boots a small Linux kernel under QEMU with a vcan0 (see vcan/README.md).
 test-vcan: $(VENV)/.installed-test
 	VENV=$(VENV) bash vcan/prepare.sh
@@ -58,3 +90,4 @@ bench: $(VENV)/.installed-test
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	find afsmc_hil -name '*.so' -delete

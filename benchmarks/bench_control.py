@@ -24,6 +24,7 @@ import time
 import timeit
 from collections.abc import Callable
 
+from afsmc_hil.compiled import core_build
 from afsmc_hil.config.scenario import Scenario, load_scenario
 from afsmc_hil.core.controllers import CONTROLLERS, make_controller
 from afsmc_hil.core.odometry import Odometry
@@ -78,7 +79,7 @@ def main() -> None:
     )
     # A yardstick of the machine, to compare figures taken on different machines.
     yardstick_s = min(timeit.repeat("sum(range(1000))", number=1000, repeat=7)) / 1000
-    print(f"yardstick: sum(range(1000)) takes {yardstick_s * 1e6:.1f} us")
+    print(f"yardstick: sum(range(1000)) takes {yardstick_s * 1e6:.1f} us; {core_build()}")
 
     def replay(name: str | None) -> Callable[[], None]:
         def run() -> None:

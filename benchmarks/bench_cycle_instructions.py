@@ -22,6 +22,8 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from afsmc_hil.compiled import core_build
+
 RUN = """
 import sys
 try:
@@ -77,6 +79,7 @@ def main() -> None:
     whole, cycles = instructions(args.scenario, args.seconds)
     per_cycle = (whole - start) / max(1, cycles)
     print(f"scenario {args.scenario}, {args.seconds:g} s, {cycles} cycles in lockstep")
+    print(core_build())
     print(f"start-up (0.01 s run): {start / 1e6:.0f} M instructions")
     print(f"whole run: {whole / 1e6:.0f} M instructions")
     print(f"per cycle (daemon, emulator and plant): {per_cycle:,.0f} instructions")

@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 from bench_control import recorded_inputs
 
+from afsmc_hil.compiled import core_build
 from afsmc_hil.config.daemon import DaemonConfig, config_for_scenario, parse_config
 from afsmc_hil.config.scenario import load_scenario
 from afsmc_hil.core.controllers import make_controller
@@ -466,7 +467,7 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
         f"SCHED_FIFO {args.fifo or 'off'}, memory {'locked' if LOCK_MEMORY else 'not locked'}, "
         f"gc {GC_MODE}, spin {SPIN:g} of the period, miss limit {MISS_LIMIT or 'the default'}, "
-        f"afsmc-sim {'--spin' if SIM_SPIN else 'without --spin'} over the pty"
+        f"afsmc-sim {'--spin' if SIM_SPIN else 'without --spin'} over the pty; {core_build()}"
     )
     slept_us, hot_us = cycle_after_pause_us(time.sleep)
     spun_us, _ = cycle_after_pause_us(_busy_wait)

@@ -25,6 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 from bench_cycle_instructions import callgrind
 
+from afsmc_hil.compiled import core_build
 from afsmc_hil.core.controllers import CONTROLLERS
 
 # The child: build the job, run it once to settle, then once more inside functools.reduce.
@@ -78,7 +79,8 @@ def main() -> None:
         counts = dict(zip(jobs, taken, strict=True))
     plant, steps = counts["plant"]
     plant_per_step = plant / (steps - 1)  # the plant alone holds no torque after the last step
-    print(f"scenario {args.scenario}, {steps} control steps, instructions per step (callgrind):")
+    print(f"scenario {args.scenario}, {steps} control steps, instructions per step (callgrind);")
+    print(f"{core_build()}, the plant interpreted:")
     print(f"  {'plant alone (RK4, 1 ms)':<24} {plant_per_step:9,.0f}")
     for job in jobs[1:]:
         whole, _ = counts[job]

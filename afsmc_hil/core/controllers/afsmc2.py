@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from afsmc_hil.config.schema import check_params, param
 from afsmc_hil.core.controllers.base import Controller, ControlOutput, TorqueMap
-from afsmc_hil.core.controllers.sliding_mode import surfaces
+from afsmc_hil.core.controllers.terms import surfaces
 from afsmc_hil.core.references import ReferenceSample
 from afsmc_hil.core.robot import RobotParams, RobotState
 from afsmc_hil.errors import ConfigError

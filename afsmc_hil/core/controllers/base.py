@@ -1,4 +1,5 @@
-"""The controller interface, and the computed-torque map with its torque limits (control.md 4.5).
+"""The controller interface; the computed-torque map with its torque limits (control.md 4.5),
+`TorqueMap`, is `afsmc_hil.core.controllers.terms`'s, named here too.
 
 Pure computation, no I/O, no clock, no globals. A controller reads the estimated state and a
 reference sample and returns both wheel torques plus its internals for the log. `Controller.step`
@@ -13,6 +14,7 @@ import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
+from afsmc_hil.core.controllers.terms import TorqueMap as TorqueMap
 from afsmc_hil.core.references import ReferenceSample
 from afsmc_hil.core.robot import RobotParams, RobotState
 from afsmc_hil.errors import NonFiniteInputError
@@ -74,51 +76,6 @@ class Controller(ABC):
     @abstractmethod
     def _control(self, state: RobotState, reference: ReferenceSample) -> ControlOutput:
         """The control law proper, on inputs known to be finite."""
-
-
-class TorqueMap:
-    """Body accelerations to wheel torques through the robot model (control.md 4.5).
-
-    tau_R + tau_L = R (M_v v' - m_c d w^2),  tau_R - tau_L = (R / L) (M_w w' + m_c d w v).
-
-    Limits keep the turning part: with tau_R = f + t and tau_L = f - t (forward part f, turning
-    part t), both wheels are within tau_max exactly when |f| + |t| <= tau_max. When that fails,
-    t is kept (clamped to tau_max on its own) and f gets what is left, tau_max - |t|. Clamping each
-    wheel separately would instead change the difference of the torques, turning the robot off
-    its path exactly when the error is largest; keeping t preserves the heading correction and
-    only slows the forward motion.
-    """
-
-    __slots__ = ("_drive_coupling", "_drive_mass", "_turn_coupling", "_turn_inertia", "limit_nm")
-
-    def __init__(self, robot: RobotParams) -> None:
-        r, half_axle = robot.wheel_radius_m, robot.half_axle_m
-        coupling = robot.chassis_mass_kg * robot.com_offset_m
-        # Halves of the sum and of the difference: the forward and turning parts per wheel.
-        self._drive_mass = 0.5 * r * robot.translational_inertia_kg
-        self._drive_coupling = 0.5 * r * coupling
-        self._turn_inertia = 0.5 * (r / half_axle) * robot.rotational_inertia_kg_m2
-        self._turn_coupling = 0.5 * (r / half_axle) * coupling
-        self.limit_nm = robot.torque_limit_nm
-
-    def torques(
-        self, dv_m_s2: float, dw_rad_s2: float, v_m_s: float, w_rad_s: float
-    ) -> tuple[float, float, bool]:
-        """(tau_R, tau_L, saturated) that give the body accelerations (v', w') at (v, w)."""
-        forward = self._drive_mass * dv_m_s2 - self._drive_coupling * w_rad_s * w_rad_s
-        turn = self._turn_inertia * dw_rad_s2 + self._turn_coupling * w_rad_s * v_m_s
-        limit = self.limit_nm
-        if abs(forward) + abs(turn) <= limit:
-            return forward + turn, forward - turn, False
-        turn = -limit if turn < -limit else (limit if turn > limit else turn)
-        room = limit - abs(turn)
-        forward = -room if forward < -room else (room if forward > room else forward)
-        right = forward + turn
-        left = forward - turn
-        # Rounding of forward +- turn may overshoot the limit by an ulp.
-        right = -limit if right < -limit else (limit if right > limit else right)
-        left = -limit if left < -limit else (limit if left > limit else left)
-        return right, left, True
 
 
 def sign(x: float) -> float:

@@ -15,57 +15,19 @@ would make the tracking depend on how the path happens to be oriented.
 
 from __future__ import annotations
 
-import math
 from abc import abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from afsmc_hil.config.schema import check_params, param
 from afsmc_hil.core.controllers.base import Controller, ControlOutput, TorqueMap
+from afsmc_hil.core.controllers.terms import surfaces
 from afsmc_hil.core.references import ReferenceSample
 from afsmc_hil.core.robot import RobotParams, RobotState
 
 # Hot paths build named tuples with tuple.__new__: it skips the Python-level constructor of
 # typing.NamedTuple and costs a third as much, which matters at every control step.
 _new = tuple.__new__
-_cos, _sin = math.cos, math.sin
-
-
-def surfaces(
-    b: float, k: float, state: RobotState, reference: ReferenceSample
-) -> tuple[float, float, float, float, float, float, float, float, float, float, float, float]:
-    """The terms of control.md 4.1-4.2 at the look-ahead point P (`b` ahead of the axle) with
-    surface gain `k`: cos and sin of the heading, the drift h of P'' = J (v', w') + h, the
-    reference's P'', the error e of P, its rate e' and the surface s = e' + k e, each as
-    (x, y): (c, s, h_x, h_y, dd_ref_x, dd_ref_y, e_x, e_y, de_x, de_y, s_x, s_y)."""
-    x, y, theta, v, w = state
-    x_r, y_r, theta_r, v_r, w_r, dv_r, dw_r = reference
-    c, s = _cos(theta), _sin(theta)
-    c_r, s_r = _cos(theta_r), _sin(theta_r)
-    # Products shared by several terms below, each rounded once and in the same order as
-    # written out in full (-v w s is -(v w) s exactly): the results are the same bits.
-    vw, bw = v * w, b * w
-    bww = bw * w
-    vw_r, bw_r = v_r * w_r, b * w_r
-    bww_r = bw_r * w_r
-    de_x = (v * c - bw * s) - (v_r * c_r - bw_r * s_r)
-    de_y = (v * s + bw * c) - (v_r * s_r + bw_r * c_r)
-    e_x = (x + b * c) - (x_r + b * c_r)
-    e_y = (y + b * s) - (y_r + b * s_r)
-    return (
-        c,
-        s,
-        -vw * s - bww * c,
-        vw * c - bww * s,
-        c_r * dv_r - b * s_r * dw_r - vw_r * s_r - bww_r * c_r,
-        s_r * dv_r + b * c_r * dw_r + vw_r * c_r - bww_r * s_r,
-        e_x,
-        e_y,
-        de_x,
-        de_y,
-        de_x + k * e_x,
-        de_y + k * e_y,
-    )
 
 
 @dataclass(frozen=True)
