@@ -47,7 +47,7 @@ compiled: $(VENV)/.installed-compiled
 	@$(BIN)/python -c "from afsmc_hil.compiled import core_build; print(core_build())"
 
 clean-compiled:
-	find afsmc_hil -name '*.so' -delete
+	find afsmc_hil firmware_protocol sim_device tools -name '*.so' -delete
 
 demo: $(VENV)/.installed
 	$(BIN)/afsmc-hil demo --compare
@@ -90,4 +90,4 @@ bench: $(VENV)/.installed-test
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
-	find afsmc_hil -name '*.so' -delete
+	find afsmc_hil firmware_protocol sim_device tools -name '*.so' -delete

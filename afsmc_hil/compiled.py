@@ -72,18 +72,10 @@ def check_builds(root: Path = _ROOT) -> None:
         )
 
 
-def compiled_modules() -> list[str]:
-    """The modules of `COMPILED_MODULES` that this process imports compiled (their spec's
-    origin is an extension module), whether or not they are imported yet."""
-    import importlib.util
-
-    compiled = []
-    for module in COMPILED_MODULES:
-        spec = importlib.util.find_spec(module)
-        origin = spec.origin if spec is not None else None
-        if origin is not None and origin.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)):
-            compiled.append(module)
-    return compiled
+def compiled_modules(root: Path = _ROOT) -> list[str]:
+    """The modules of `COMPILED_MODULES` that have a build beside their source under `root`,
+    which Python imports instead of the source (found without importing them)."""
+    return [module for module in COMPILED_MODULES if builds(module, root)]
 
 
 def core_build() -> str:

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from afsmc_hil import __version__
+from afsmc_hil.compiled import core_build
 from tests.helpers.closed_pipe import run_into_a_closed_pipe
 
 SCRIPTS = ["afsmc-hil", "afsmc-sim", "afsmc-analyze", "afsmc-bringup"]
@@ -24,7 +25,7 @@ def _script(name: str) -> str:
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_console_script_prints_version(name: str) -> None:
     out = subprocess.run([_script(name), "--version"], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == f"{name} {__version__}"
+    assert out.stdout.strip() == f"{name} {__version__}; {core_build()}"
 
 
 @pytest.mark.parametrize("name", SCRIPTS)

@@ -14,6 +14,7 @@ from typing import ParamSpec
 
 from afsmc_hil import __version__
 from afsmc_hil.cli.reporting import Level
+from afsmc_hil.compiled import core_build
 from afsmc_hil.errors import ConfigError
 
 EXIT_FAILED = 1
@@ -62,7 +63,9 @@ def number_arg(text: str) -> float:
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """An argument parser with the project's `--version`, `--debug`, `-q` and `-v` flags."""
     parser = argparse.ArgumentParser(prog=prog, description=description)
-    parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
+    parser.add_argument(
+        "--version", action="version", version=f"{prog} {__version__}; {core_build()}"
+    )
     parser.add_argument(
         "--debug", action="store_true", help="show the full traceback when a command fails"
     )
