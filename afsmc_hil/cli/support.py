@@ -60,11 +60,31 @@ def number_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
+class _VersionAction(argparse.Action):
+    """`--version`: one line, as printed (argparse's own action wraps it at the terminal's
+    width)."""
+
+    def __init__(self, option_strings: list[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: object,
+        option_string: str | None = None,
+    ) -> None:
+        print(f"{parser.prog} {__version__}; {core_build()}")
+        parser.exit()
+
+
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """An argument parser with the project's `--version`, `--debug`, `-q` and `-v` flags."""
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument(
-        "--version", action="version", version=f"{prog} {__version__}; {core_build()}"
+        "--version",
+        action=_VersionAction,
+        help="show the version and whether the control core runs compiled, then exit",
     )
     parser.add_argument(
         "--debug", action="store_true", help="show the full traceback when a command fails"
