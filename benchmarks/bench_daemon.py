@@ -20,8 +20,7 @@ turns as the threads of one process do). Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
 changes the p99s of wake-up and compute (log on against off, same set-up and rate). Each row
 also gives the compute p99 as a share of the period (`of_T`) and as a multiple of the hot
-cycle's median (`of_hot`, the last figure of the first line, taken in the same run), the p99
-of the part of the compute time spent sending the cycle's frames (`send_p99`), and each
+cycle's median (`of_hot`, the last figure of the first line, taken in the same run), and each
 set-up and rate how many of its runs went whole (DONE). Over the pty the emulator runs with
 `afsmc-sim --spin` (`--no-sim-spin`: without), polling its link as firmware answers at once,
 and `reads` gives the daemon's reads of the link per cycle (its reader's wake-ups, from the
@@ -431,8 +430,7 @@ def _measure(
             f"{int(t['cycles']):7d} {int(t['overruns']):8d} {int(t['encoder_misses']):6d} "
             f"{t['jitter_p99_us']:7.0f} {t['jitter_max_us']:7.0f} {ref['p99_us']:8.0f} "
             f"{ref['max_us']:7.0f} {ratio:10.2f} {t['compute_p99_us']:15.0f} "
-            f"{of_period:5.1%} {t['compute_p99_us'] / hot_us:7.1f} {t['send_p99_us']:8.0f} "
-            f"{reads}  {t['cause']}{seen}",
+            f"{of_period:5.1%} {t['compute_p99_us'] / hot_us:7.1f} {reads}  {t['cause']}{seen}",
             flush=True,
         )
         if t["state"] != "DONE":
@@ -480,7 +478,7 @@ def main() -> None:
     what = "live" if args.live else "log"
     print(
         f"setup    rate {what:>4}  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
-        "  p99_ratio  compute_p99_us  of_T  of_hot  send_p99  reads  fault"
+        "  p99_ratio  compute_p99_us  of_T  of_hot  reads  fault"
     )
     for rate in (float(r) for r in args.rates.split(",")):
         ref = cyclictest(int(1e6 / rate), args.seconds, args.fifo)

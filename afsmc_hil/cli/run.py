@@ -248,7 +248,7 @@ def _report_the_end(
     reporter.line(
         f"{result.state.value}: {t['cycles']} cycles, overruns {t['overruns']}, jitter p99 "
         f"{t['jitter_p99_us']:.0f} us, compute p99 {t['compute_p99_us']:.0f} us "
-        f"({compute_time_kind(realtime)}), its sends p99 {t['send_p99_us']:.0f} us, "
+        f"({compute_time_kind(realtime)}), "
         f"encoder misses {t['encoder_misses']}, crc errors {t['crc_errors']}, "
         f"counter errors {t['counter_errors']}, log drops {result.log_drops}"
     )

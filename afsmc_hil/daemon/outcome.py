@@ -35,9 +35,8 @@ EXIT_CONFIG = 2
 @dataclass
 class Timing:
     """Per-cycle timing, kept compactly for the summary: the lateness and compute samples (and
-    so `cycles`) of the RUNNING phase, and the part of each compute time spent sending the
-    cycle's frames (`send_ns`); `overruns` of the whole loop, arming and stop included, as the
-    drivers' encoder misses are.
+    so `cycles`) of the RUNNING phase; `overruns` of the whole loop, arming and stop included,
+    as the drivers' encoder misses are.
 
     A cycle's samples are appended until there are `limit` of them; then each one takes the
     place of the oldest (`overwrite_oldest`), so that only the last `limit` cycles are kept.
@@ -45,7 +44,6 @@ class Timing:
 
     lateness_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
     compute_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
-    send_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
     overruns: int = 0
     limit: int = sys.maxsize
     next_slot: int = 0  # once full: where the oldest sample is
@@ -55,11 +53,10 @@ class Timing:
     def cycles(self) -> int:
         return len(self.lateness_ns) + self.overwritten
 
-    def overwrite_oldest(self, lateness_ns: int, compute_ns: int, send_ns: int) -> None:
+    def overwrite_oldest(self, lateness_ns: int, compute_ns: int) -> None:
         i = self.next_slot
         self.lateness_ns[i] = lateness_ns
         self.compute_ns[i] = compute_ns
-        self.send_ns[i] = send_ns
         self.next_slot = i + 1 if i + 1 < self.limit else 0
         self.overwritten += 1
 
@@ -75,15 +72,11 @@ class Timing:
     def summary(self, rate_hz: float, **counts: int) -> dict[str, float | int]:
         late = np.frombuffer(self.lateness_ns, dtype=np.int64) / 1e3
         comp = np.frombuffer(self.compute_ns, dtype=np.int64) / 1e3
-        send = np.frombuffer(self.send_ns, dtype=np.int64) / 1e3
         return {
             "rate_hz": rate_hz,
             "cycles": self.cycles,
             "overruns": self.overruns,
             **loop_time_figures(late, comp),
-            # Only here: the run log's cycle records carry the compute time, not this part of it.
-            "send_p50_us": float(np.percentile(send, 50)) if send.size else 0.0,
-            "send_p99_us": float(np.percentile(send, 99)) if send.size else 0.0,
             **counts,
         }
 

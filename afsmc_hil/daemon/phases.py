@@ -126,14 +126,9 @@ class Tracking:
                 f"estimated position {error_m:.3f} m from the reference "
                 f"(limit {self._max_error_m} m)",
             )
-        before_send = times.now()
         daemon.drives.write(k, out.tau_left_nm, out.tau_right_nm)
-        end = times.now()
-        first_send_ns = times.sync_end - times.sync_start
-        compute_ns = first_send_ns + (end - times.read_end)
-        # The part of it spent sending the cycle's frames: the first (the SYNC) and the torques.
-        send_ns = first_send_ns + (end - before_send)
-        daemon.record_cycle(times, t_s, compute_ns, send_ns, estimate, ref, out)
+        compute_ns = (times.sync_end - times.sync_start) + (times.now() - times.read_end)
+        daemon.record_cycle(times, t_s, compute_ns, estimate, ref, out)
         if self._cycles is not None and k - self.first_cycle + 1 >= self._cycles:
             daemon.begin_stop(f"duration of {daemon.config.duration_s:g} s reached", times.wake_ns)
 
