@@ -35,19 +35,28 @@ $(VENV)/.installed-compiled: pyproject.toml | $(VENV)/.installed-test
 # The control core's hot modules (afsmc_hil/compiled.py's COMPILED_MODULES) compiled with mypyc,
 # each beside its source, which Python then imports instead. Needs a C compiler and the Python
 # headers; without the build the same source runs interpreted. One module at a time: each build
-# then keeps its runtime inside its own package, where the editable install finds it.
+# then keeps its runtime inside its own package, where the editable install finds it. Each
+# build starts from nothing, so that it is newer than its source (afsmc_hil refuses an older
+# one), and compiles with -ffp-contract=off: no a * b + c fused into one rounding where the
+# source rounds twice. A failed build leaves none behind.
 COMPILED := afsmc_hil/core/fuzzy.py afsmc_hil/core/odometry.py afsmc_hil/core/controllers/terms.py
+BUILT = $(foreach m,$(COMPILED:.py=),$(m).*so $(m)__mypyc.*so)
+# The interpreter's own C flags (-DNDEBUG -fwrapv -O3 ...): a CFLAGS given takes their place.
+PY_CFLAGS = $(shell $(BIN)/python -c "import sysconfig; print(sysconfig.get_config_var('CFLAGS') or '')")
 
 compiled: $(VENV)/.installed-compiled
+	@rm -rf build/lib.* build/temp.* $(BUILT)
 	@mkdir -p build
 	@for module in $(COMPILED); do \
 		echo "mypyc $$module"; \
-		$(BIN)/mypyc $$module > build/mypyc.log 2>&1 || { cat build/mypyc.log; exit 1; }; \
+		CFLAGS="$(PY_CFLAGS) $$CFLAGS -ffp-contract=off" $(BIN)/mypyc $$module \
+			> build/mypyc.log 2>&1 \
+			|| { cat build/mypyc.log; rm -f $(BUILT); exit 1; }; \
 	done
 	@$(BIN)/python -c "from afsmc_hil.compiled import core_build; print(core_build())"
 
 clean-compiled:
-	find afsmc_hil firmware_protocol sim_device tools -name '*.so' -delete
+	rm -f $(BUILT)
 
 demo: $(VENV)/.installed
 	$(BIN)/afsmc-hil demo --compare
@@ -89,5 +98,4 @@ bench: $(VENV)/.installed-test
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
-	find afsmc_hil firmware_protocol sim_device tools -name '*.so' -delete
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache $(BUILT)

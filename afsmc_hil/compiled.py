@@ -39,8 +39,8 @@ def _source(module: str, root: Path) -> Path:
 
 
 def builds(module: str, root: Path = _ROOT) -> list[Path]:
-    """The compiled builds of `module` next to its source under `root` (none, or one per
-    interpreter that built it)."""
+    """The builds of `module` for this interpreter (its extension suffixes) beside the
+    module's source under `root`."""
     source = _source(module, root)
     candidates = (source.with_suffix(suffix) for suffix in importlib.machinery.EXTENSION_SUFFIXES)
     return [path for path in candidates if path.exists()]

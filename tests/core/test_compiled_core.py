@@ -34,8 +34,13 @@ from afsmc_hil.core.robot import RobotParams, RobotState
 
 ROOT = Path(afsmc_hil.__file__).resolve().parent.parent
 SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
-COMPILED = bool(compiled_modules())
-needs_build = pytest.mark.skipif(not COMPILED, reason="the core is not compiled (make compiled)")
+
+
+def needs_build(module: str) -> pytest.MarkDecorator:
+    """Skip unless `module` has a build (`make compiled`): else there is nothing to compare."""
+    return pytest.mark.skipif(
+        module not in compiled_modules(), reason=f"{module} is not compiled (make compiled)"
+    )
 
 
 def _source_module(name: str) -> ModuleType:
@@ -66,7 +71,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_va
 unit = st.floats(allow_nan=False, allow_infinity=False, min_value=-3.0, max_value=3.0)
 
 
-@needs_build
+@needs_build("afsmc_hil.core.fuzzy")
 @given(unit, unit)
 @example(-0.0, -0.0)
 @example(0.5, -0.5)
@@ -77,7 +82,7 @@ def test_the_compiled_fuzzy_gain_is_the_sources(error: float, error_rate: float)
     )
 
 
-@needs_build
+@needs_build("afsmc_hil.core.controllers.terms")
 @given(st.tuples(*[finite] * 5), st.tuples(*[finite] * 7), finite, finite)
 def test_the_compiled_surfaces_and_torques_are_the_sources(
     state: tuple[float, ...], reference: tuple[float, ...], dv: float, dw: float
@@ -91,7 +96,7 @@ def test_the_compiled_surfaces_and_torques_are_the_sources(
     assert bits(compiled_map.torques(dv, dw, v, w)) == bits(source_map.torques(dv, dw, v, w))
 
 
-@needs_build
+@needs_build("afsmc_hil.core.odometry")
 @given(
     st.lists(
         st.tuples(
@@ -145,13 +150,14 @@ def test_a_build_newer_than_its_source_is_taken(tmp_path: Path) -> None:
 
 
 def test_importing_afsmc_hil_refuses_a_stale_build(tmp_path: Path) -> None:
-    """The package's own import refuses it, before any of the stale code can run."""
+    """The package's own import refuses it, before any of the stale code can run. The copy
+    is all there is (-S: no site-packages, so not the editable install's finder either)."""
     package = tmp_path / "afsmc_hil"
     _tree_with_build(tmp_path, build_first=True)
-    for name in ("__init__.py", "compiled.py"):
+    for name in ("__init__.py", "compiled.py", "errors.py"):
         shutil.copy2(ROOT / "afsmc_hil" / name, package / name)
     done = subprocess.run(
-        [sys.executable, "-c", "import afsmc_hil"],
+        [sys.executable, "-S", "-c", "import afsmc_hil"],
         cwd=tmp_path,
         env={**os.environ, "PYTHONPATH": str(tmp_path)},
         capture_output=True,
