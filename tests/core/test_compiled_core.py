@@ -167,3 +167,15 @@ def test_importing_afsmc_hil_refuses_a_stale_build(tmp_path: Path) -> None:
     assert done.returncode != 0
     assert "StaleBuildError: the compiled control core is out of date" in done.stderr
     assert "afsmc_hil/core/odometry.py is newer than its build" in done.stderr
+
+
+def test_the_makefile_compiles_the_modules_afsmc_hil_checks() -> None:
+    """`make compiled` builds what afsmc_hil.compiled lists, checks for staleness and reports:
+    the two lists are one."""
+    line = next(
+        line
+        for line in (ROOT / "Makefile").read_text().splitlines()
+        if line.startswith("COMPILED :=")
+    )
+    built = [path.removesuffix(".py").replace("/", ".") for path in line.split(":=")[1].split()]
+    assert built == list(COMPILED_MODULES)
