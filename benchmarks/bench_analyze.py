@@ -85,6 +85,7 @@ def generate(path: Path, minutes: float, rate_hz: float) -> None:
                 deadline,
                 lateness,
                 compute,
+                compute // 3,
                 False,
                 0,
                 *est,

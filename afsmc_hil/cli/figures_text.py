@@ -65,6 +65,8 @@ TIMING_ROWS: tuple[Row, ...] = (
     Row("jitter_max_us", "wake-up lateness max", "us"),
     Row("compute_p50_us", "compute time p50", "us"),
     Row("compute_p99_us", "compute time p99", "us"),
+    Row("send_p50_us", "of it sending, p50", "us"),
+    Row("send_p99_us", "of it sending, p99", "us"),
     Row("encoder_misses", "ENCODER frames missed"),
     Row("crc_errors", "ENCODER CRC rejections"),
     Row("counter_errors", "ENCODER counter rejections"),

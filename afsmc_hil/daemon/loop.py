@@ -403,6 +403,7 @@ class ControlDaemon:
         times: CycleTimes,
         t_s: float,
         compute_ns: int,
+        send_ns: int,
         est: RobotState,
         ref: ReferenceSample,
         out: ControlOutput,
@@ -424,8 +425,9 @@ class ControlDaemon:
         if len(timing.lateness_ns) < timing.limit:
             timing.lateness_ns.append(lateness_ns)
             timing.compute_ns.append(compute_ns)
+            timing.send_ns.append(send_ns)
         else:
-            timing.overwrite_oldest(lateness_ns, compute_ns)
+            timing.overwrite_oldest(lateness_ns, compute_ns, send_ns)
         # The previous cycle's record was released after this cycle's receive window.
         record = CycleRecord(
             times.cycle,
@@ -433,6 +435,7 @@ class ControlDaemon:
             times.deadline_ns,
             lateness_ns,
             compute_ns,
+            send_ns,
             self.schedule.overran(times.deadline_ns),
             self.drives.missed_this_cycle(),
             *est,

@@ -34,8 +34,8 @@ EXIT_CONFIG = 2
 
 @dataclass
 class Timing:
-    """Per-cycle timing, kept compactly for the summary: the lateness and compute samples (and
-    so `cycles`) of the RUNNING phase; `overruns` of the whole loop, arming and stop included,
+    """Per-cycle timing, kept compactly for the summary: the lateness, compute and send samples
+    (and so `cycles`) of the RUNNING phase; `overruns` of the whole loop, arming and stop included,
     as the drivers' encoder misses are.
 
     A cycle's samples are appended until there are `limit` of them; then each one takes the
@@ -44,6 +44,7 @@ class Timing:
 
     lateness_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
     compute_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
+    send_ns: array.array[int] = field(default_factory=lambda: array.array("q"))
     overruns: int = 0
     limit: int = sys.maxsize
     next_slot: int = 0  # once full: where the oldest sample is
@@ -53,10 +54,11 @@ class Timing:
     def cycles(self) -> int:
         return len(self.lateness_ns) + self.overwritten
 
-    def overwrite_oldest(self, lateness_ns: int, compute_ns: int) -> None:
+    def overwrite_oldest(self, lateness_ns: int, compute_ns: int, send_ns: int) -> None:
         i = self.next_slot
         self.lateness_ns[i] = lateness_ns
         self.compute_ns[i] = compute_ns
+        self.send_ns[i] = send_ns
         self.next_slot = i + 1 if i + 1 < self.limit else 0
         self.overwritten += 1
 
@@ -72,18 +74,22 @@ class Timing:
     def summary(self, rate_hz: float, **counts: int) -> dict[str, float | int]:
         late = np.frombuffer(self.lateness_ns, dtype=np.int64) / 1e3
         comp = np.frombuffer(self.compute_ns, dtype=np.int64) / 1e3
+        send = np.frombuffer(self.send_ns, dtype=np.int64) / 1e3
         return {
             "rate_hz": rate_hz,
             "cycles": self.cycles,
             "overruns": self.overruns,
-            **loop_time_figures(late, comp),
+            **loop_time_figures(late, comp, send),
             **counts,
         }
 
 
-def loop_time_figures(lateness_us: np.ndarray, compute_us: np.ndarray) -> dict[str, float]:
-    """Percentiles of wake-up lateness and compute time, in microseconds; 0 for no cycles.
-    Pure computation: the daemon's summary and the log analysis both use it."""
+def loop_time_figures(
+    lateness_us: np.ndarray, compute_us: np.ndarray, send_us: np.ndarray
+) -> dict[str, float]:
+    """Percentiles of wake-up lateness, compute time and the sends' part of it, in
+    microseconds; 0 for no cycles. Pure computation: the daemon's summary and the log analysis
+    both use it."""
 
     def pct(values: np.ndarray, q: float) -> float:
         return float(np.percentile(values, q)) if values.size else 0.0
@@ -94,6 +100,8 @@ def loop_time_figures(lateness_us: np.ndarray, compute_us: np.ndarray) -> dict[s
         "jitter_max_us": float(lateness_us.max()) if lateness_us.size else 0.0,
         "compute_p50_us": pct(compute_us, 50),
         "compute_p99_us": pct(compute_us, 99),
+        "send_p50_us": pct(send_us, 50),
+        "send_p99_us": pct(send_us, 99),
     }
 
 

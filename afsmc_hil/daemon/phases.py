@@ -126,9 +126,14 @@ class Tracking:
                 f"estimated position {error_m:.3f} m from the reference "
                 f"(limit {self._max_error_m} m)",
             )
+        write_start = times.now()
         daemon.drives.write(k, out.tau_left_nm, out.tau_right_nm)
-        compute_ns = (times.sync_end - times.sync_start) + (times.now() - times.read_end)
-        daemon.record_cycle(times, t_s, compute_ns, estimate, ref, out)
+        end = times.now()
+        sync_ns = times.sync_end - times.sync_start
+        compute_ns = sync_ns + (end - times.read_end)
+        daemon.record_cycle(
+            times, t_s, compute_ns, sync_ns + (end - write_start), estimate, ref, out
+        )
         if self._cycles is not None and k - self.first_cycle + 1 >= self._cycles:
             daemon.begin_stop(f"duration of {daemon.config.duration_s:g} s reached", times.wake_ns)
 

@@ -13,8 +13,8 @@ time:
   only;
 - `/afsmc/controller` (afsmc_msgs/msg/ControllerState, CDR): estimate, reference, true pose
   (NaN where none was received for the cycle), torques, the controller's internals;
-- `/afsmc/timing` (afsmc_msgs/msg/CycleTiming, CDR): deadline, wake-up lateness, compute time,
-  overrun, misses;
+- `/afsmc/timing` (afsmc_msgs/msg/CycleTiming, CDR): deadline, wake-up lateness, compute time
+  and the part of it spent sending, overrun, misses;
 - `/afsmc/can/rx`, `/afsmc/can/tx` (afsmc_msgs/msg/CanFrame, CDR): every raw CAN frame;
 - `/afsmc/log` (foxglove.Log, JSON): daemon state changes, warnings and faults;
 - `/afsmc/tf` (foxglove.FrameTransform, JSON): `odom` -> `base_link` (the estimate),
@@ -101,6 +101,7 @@ class CycleRecord(NamedTuple):
     deadline_ns: int
     lateness_ns: int  # wake-up time minus deadline
     compute_ns: int  # the cycle's own work: SYNC sent, ENCODERs in to TORQUE sent
+    send_ns: int  # of compute_ns, the drives' two sending calls: SYNC (or requests), TORQUE
     overrun: bool  # the cycle ran past the next deadline
     encoder_missed: int  # drivers whose ENCODER was missing, late or rejected this cycle
     x_m: float
@@ -254,6 +255,12 @@ TIMING_MESSAGE = FixedMessage(
             "float64",
             "the cycle's own work: sending SYNC, then from the ENCODERs in to TORQUE sent; "
             "wall-clock time on the wall clock, the thread's CPU time in lockstep",
+        ),
+        Field(
+            "send_us",
+            "float64",
+            "of compute_us, the time in the drives' two sending calls (the cycle's SYNC or "
+            "requests, then its torques): encoding and the link's writes",
         ),
         Field("overrun", "bool", "the cycle ran past the next deadline"),
         Field("encoder_missed", "uint8", "drivers whose ENCODER was missed this cycle"),
@@ -451,11 +458,11 @@ class RunLogWriter:
         sec, nsec = divmod(t_ns, 1_000_000_000)
         self._add(self._ch_est, t_ns, _pose_json(t_ns, rec.x_m, rec.y_m, rec.theta_rad))
         self._add(self._ch_ref, t_ns, _pose_json(t_ns, rec.ref_x_m, rec.ref_y_m, rec.ref_theta_rad))
-        # CycleRecord's fields from x_m to true_theta_rad are CONTROLLER_FIELDS, in order.
+        # CycleRecord's fields 8 to 22, x_m to true_theta_rad, are CONTROLLER_FIELDS in order.
         self._add(
             self._ch_ctrl,
             t_ns,
-            self._controller.pack(sec, nsec, rec.cycle, rec.t_s, *rec[7:22], *rec.internals),
+            self._controller.pack(sec, nsec, rec.cycle, rec.t_s, *rec[8:23], *rec.internals),
         )
         self._add(
             self._ch_timing,
@@ -467,6 +474,7 @@ class RunLogWriter:
                 rec.deadline_ns,
                 rec.lateness_ns / 1e3,
                 rec.compute_ns / 1e3,
+                rec.send_ns / 1e3,
                 rec.overrun,
                 rec.encoder_missed,
             ),

@@ -12,7 +12,14 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from afsmc_hil.runlog import PROFILE, TOPIC_CAN_RX, TOPIC_CONTROLLER, TOPIC_TIMING, CanRecord
+from afsmc_hil.runlog import (
+    PROFILE,
+    TIMING_MESSAGE,
+    TOPIC_CAN_RX,
+    TOPIC_CONTROLLER,
+    TOPIC_TIMING,
+    CanRecord,
+)
 from afsmc_hil.runlog.cdr import TIME_TYPE, Field, FixedMessage
 from firmware_protocol import e2e, encoder_id
 from tests.helpers.analyze_cli import analyze
@@ -140,3 +147,42 @@ def test_crc_rejections_in_a_log_without_its_timing_channel_are_counted_per_seco
     assert code == 0, err
     record = json.loads(out)
     assert record["frames"]["crc_rejections"] == record["timing"]["crc_errors"] == 1
+
+
+def test_a_timing_channel_from_before_the_send_time_has_no_send_figures(tmp_path: Path) -> None:
+    # /afsmc/timing as afsmc-hil wrote it before it logged the send time: no send_us field.
+    older = FixedMessage(
+        TIMING_MESSAGE.name, [f for f in TIMING_MESSAGE.fields if f.name != "send_us"]
+    )
+    run = write_log(tmp_path / "run.mcap", range(40), summary={})
+    path = tmp_path / "older.mcap"
+    with run.open("rb") as src, path.open("wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        writer.start(profile=PROFILE, library="afsmc-hil, earlier")
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None
+            data, message_schema = message.data, (schema.name, schema.encoding, schema.data)
+            if channel.topic == TOPIC_TIMING:
+                row = TIMING_MESSAGE.decode(data)
+                data = older.pack(*(row[c.name] for c in older.columns))
+                message_schema = (older.name, "ros2msg", older.schema_text().encode())
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, writer.register_schema(*message_schema)
+                )
+            writer.add_message(channels[channel.id], message.log_time, data, message.publish_time)
+        for metadata in reader.iter_metadata():
+            writer.add_metadata(metadata.name, metadata.metadata)
+        writer.finish()  # type: ignore[no-untyped-call]
+    bounds = ("--max-compute-p99-us", "100", "--max-send-p99-us", "100", "--allow-fault")
+    code, out, err = analyze("check", str(path), *bounds)
+    assert code == 1, err
+    assert out.splitlines()[-2:] == [
+        "ok   compute_p99_us = 100 µs (bound <= 100 µs)",
+        "FAIL send_p99_us = none µs (bound <= 100 µs)",
+    ]
+    code, out, err = analyze("check", str(run), *bounds)
+    assert code == 0, err
+    assert "ok   send_p99_us = 30 µs (bound <= 100 µs)" in out.splitlines()

@@ -29,7 +29,15 @@ def test_report_timing_has_the_demo_keys_and_its_percentiles(
 ) -> None:
     timing = full_afsmc_report.record["timing"]
     assert list(timing) == list(full_afsmc["timing"])
-    for key in ("cycles", "jitter_p50_us", "jitter_p99_us", "compute_p50_us", "compute_p99_us"):
+    for key in (
+        "cycles",
+        "jitter_p50_us",
+        "jitter_p99_us",
+        "compute_p50_us",
+        "compute_p99_us",
+        "send_p50_us",
+        "send_p99_us",
+    ):
         assert timing[key] == full_afsmc["timing"][key], key
     assert timing["crc_errors"] == full_afsmc["timing"]["crc_errors"] == 0
 

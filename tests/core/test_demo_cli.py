@@ -37,6 +37,8 @@ TIMING_KEYS = {
     "jitter_max_us",
     "compute_p50_us",
     "compute_p99_us",
+    "send_p50_us",
+    "send_p99_us",
     "encoder_misses",
     "crc_errors",
     "counter_errors",

@@ -61,6 +61,7 @@ def _cycle(k: int) -> CycleRecord:
         deadline_ns=k * PERIOD_NS,
         lateness_ns=1000 + k,
         compute_ns=20_000,
+        send_ns=7_000,
         overrun=False,
         encoder_missed=0,
         x_m=0.2,
@@ -98,9 +99,9 @@ def _messages_by_topic(path: Path) -> dict[str, list[dict[str, Any]]]:
 
 
 def test_the_cycle_record_fields_are_the_controller_channel_fields_in_order() -> None:
-    # The writer packs the record's slice from x_m to true_theta_rad as CONTROLLER_FIELDS.
+    # The writer packs the record's fields 8 to 22, x_m to true_theta_rad, as CONTROLLER_FIELDS.
     fields = CycleRecord._fields
-    assert fields[7:22] == CONTROLLER_FIELDS
+    assert fields[8:23] == CONTROLLER_FIELDS
 
 
 def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> None:
@@ -142,6 +143,7 @@ def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> Non
     assert ctrl["s_x"] == 1.0 and math.isnan(ctrl["s_y"])  # NaN is kept as NaN
     timing = topics[TOPIC_TIMING][3]
     assert timing["lateness_us"] == pytest.approx(1.003)
+    assert timing["compute_us"] == 20.0 and timing["send_us"] == 7.0
     assert timing["deadline_ns"] == 3 * PERIOD_NS and timing["overrun"] is False
     assert topics[TOPIC_CAN_TX][0] == {
         "timestamp": {"sec": 1_700_000_000, "nanosec": 0},

@@ -34,6 +34,7 @@ def cycle(k: int) -> CycleRecord:
         deadline_ns=k * PERIOD_NS,
         lateness_ns=50_000,
         compute_ns=100_000,
+        send_ns=30_000,
         overrun=False,
         encoder_missed=0,
         x_m=x_m + 0.001,

@@ -77,7 +77,7 @@ def test_every_plotted_field_is_a_field_of_a_channel_of_the_log(
         for config in layout["configById"].values()
         for series in config.get("paths", [])
     ]
-    assert len(plotted) == 10
+    assert len(plotted) == 11
     for value in plotted:
         topic, _, field = value.partition(".")
         assert field in fields[topic], value

@@ -67,6 +67,8 @@ BOUNDS = (
     Bound("--max-jitter-us", "timing", "jitter_max_us", "µs", "largest wake-up lateness"),
     Bound("--max-compute-p50-us", "timing", "compute_p50_us", "µs", "median compute time"),
     Bound("--max-compute-p99-us", "timing", "compute_p99_us", "µs", "99th pct compute time"),
+    Bound("--max-send-p50-us", "timing", "send_p50_us", "µs", "median time sending, of compute"),
+    Bound("--max-send-p99-us", "timing", "send_p99_us", "µs", "99th pct time sending"),
     Bound("--max-overruns", "timing", "overruns", "", "skipped cycles"),
     Bound("--max-encoder-misses", "timing", "encoder_misses", "", "missed ENCODER frames"),
     Bound("--max-crc-errors", "timing", "crc_errors", "", "ENCODER CRC rejections"),

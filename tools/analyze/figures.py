@@ -251,6 +251,10 @@ def frame_health(run: RunLog) -> FrameHealth:
 _COUNTED_BY_THE_DAEMON = ("overruns", "encoder_misses", "crc_errors", "counter_errors", "log_drops")
 
 
+# The /afsmc/timing field each of loop_time_figures' keys is computed from, by its first word.
+_TIMING_COLUMN = {"jitter": "lateness_us", "compute": "compute_us", "send": "send_us"}
+
+
 def timing(run: RunLog) -> dict[str, Any]:
     """The demo's "timing" keys: the cycles and percentiles of the logged cycles; the counts
     (overruns, encoder misses, CRC and counter errors, log drops) the daemon's, from its
@@ -260,6 +264,7 @@ def timing(run: RunLog) -> dict[str, Any]:
     cols = run.columns(TOPIC_TIMING)
     late = cols.get("lateness_us", np.zeros(0))
     comp = cols.get("compute_us", np.zeros(0))
+    send = cols.get("send_us", np.zeros(0))
     cycle = cols.get("cycle", np.zeros(0))
     skipped = int(np.sum(np.diff(cycle) - 1)) if cycle.size > 1 else 0
     recorded: dict[str, Any] = {}
@@ -276,11 +281,11 @@ def timing(run: RunLog) -> dict[str, Any]:
         key: int(recorded[key]) if isinstance(recorded.get(key), int) else logged[key]
         for key in _COUNTED_BY_THE_DAEMON
     }
-    loop_times: dict[str, float | None] = dict(loop_time_figures(late, comp))
+    loop_times: dict[str, float | None] = dict(loop_time_figures(late, comp, send))
     for key in loop_times:
-        # No timing messages under cycles that ran (a log filtered down to some topics): the
-        # lateness and compute time are not known, not 0.
-        if ("lateness_us" if key.startswith("jitter") else "compute_us") not in cols:
+        # No timing messages under cycles that ran (a log filtered down to some topics), or
+        # a log from before the send time was recorded: those figures are not known, not 0.
+        if _TIMING_COLUMN[key.split("_")[0]] not in cols:
             loop_times[key] = None
     return {
         "rate_hz": run.rate_hz,

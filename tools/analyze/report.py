@@ -35,7 +35,7 @@ from .run_log import RunLog
 PROG = "afsmc-analyze"
 REPORT_TOPICS = (TOPIC_CONTROLLER, TOPIC_TIMING, TOPIC_CAN_RX, TOPIC_LOG)
 REPORT_COLUMNS: dict[str, tuple[str, ...]] = {
-    TOPIC_TIMING: ("cycle", "lateness_us", "compute_us", "encoder_missed"),
+    TOPIC_TIMING: ("cycle", "lateness_us", "compute_us", "send_us", "encoder_missed"),
     TOPIC_CAN_RX: ("id", "dlc"),
 }
 
