@@ -20,13 +20,18 @@ turns as the threads of one process do). Printed: wake-up lateness p99 and
 max of the daemon and of cyclictest, their ratio, the daemon's compute p99, and how much the log
 changes the p99s of wake-up and compute (log on against off, same set-up and rate). Each row
 also gives the compute p99 as a share of the period (`of_T`) and as a multiple of the hot
-cycle's median (`of_hot`, the last figure of the first line, taken in the same run), and each
-set-up and rate how many of its runs went whole (DONE). Over the pty the emulator runs with
-`afsmc-sim --spin` (`--no-sim-spin`: without), polling its link as firmware answers at once,
-and `reads` gives the daemon's reads of the link per cycle (its reader's wake-ups, from the
-summary's `serial_reads`). A run that does not end DONE prints its fault's message on the line
-below its row; with `--keep-faulted DIR` its log and config are kept under DIR, for
-`afsmc-analyze frames` to show what ended it.
+cycle's median (`of_hot`, the last figure of the first line, taken in the same run), the
+sends' part of the compute time (`send_p99`, the summary's `send_p99_us`), and the p99 of the
+loop's own work after a 1 ms sleep without any bus, timed right before the run (`cold_p99`:
+what these minutes do to any cycle that follows a sleep) with the compute p99 as a multiple of
+it (`of_cold`), and the share of the machine's CPU time the hypervisor gave to other machines
+during the run (`steal`, from /proc/stat: a virtual machine's stalls); and each set-up and rate
+how many of its runs went whole (DONE). Over the pty
+the emulator runs with `afsmc-sim --spin` (`--no-sim-spin`: without), polling its link as
+firmware answers at once, and `reads` gives the daemon's reads of the link per cycle (its
+reader's wake-ups, from the summary's `serial_reads`). A run that does not end DONE prints
+its fault's message on the line below its row; with `--keep-faulted DIR` its log and config
+are kept under DIR, for `afsmc-analyze frames` to show what ended it.
 
 With `--live` the runs compare the live view on against off instead, the log on in both: on,
 the log's writer serves the Foxglove WebSocket live view and `live_subscriber.py`, in its own
@@ -45,6 +50,7 @@ back to the host), the first figure is what each real-time cycle pays.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -68,10 +74,12 @@ from afsmc_hil.config.daemon import DaemonConfig, config_for_scenario, parse_con
 from afsmc_hil.config.scenario import load_scenario
 from afsmc_hil.core.controllers import make_controller
 from afsmc_hil.core.odometry import Odometry
+from afsmc_hil.core.references import ReferenceSample
 from afsmc_hil.daemon.clock import MonotonicClock
 from afsmc_hil.emulation.harness import EmulatorRun, run_on_emulator
 from afsmc_hil.runlog.files import open_run_log
 from firmware_protocol import Sync, Torque
+from sim_device.sensors import EncoderReading
 
 BIN = Path(sys.executable).parent
 SHIPPED = tomllib.loads(
@@ -117,13 +125,18 @@ def _busy_wait(seconds: float) -> None:
         pass
 
 
+@functools.cache
+def _paper_circle_inputs() -> list[tuple[EncoderReading, ReferenceSample]]:
+    return recorded_inputs(load_scenario("paper-circle"))
+
+
 def cycle_after_pause_us(
     pause: Callable[[float], None], samples: int = 1000
-) -> tuple[float, float]:
-    """Median time of one cycle's computation right after `pause(0.001)`, and right after the
-    previous cycle's, in microseconds."""
+) -> tuple[float, float, float]:
+    """One cycle's computation right after `pause(0.001)`, its median and p99, and its median
+    right after the previous cycle's, in microseconds."""
     scenario = load_scenario("paper-circle")
-    inputs = recorded_inputs(scenario)
+    inputs = _paper_circle_inputs()
     controller = make_controller(
         scenario.robot, scenario.controller, period_s=1.0 / scenario.control_rate_hz
     )
@@ -150,8 +163,30 @@ def cycle_after_pause_us(
         t2 = perf()
         after_pause.append(t1 - t0)
         after_cycle.append(t2 - t1)
-    return float(np.median(after_pause)) / 1e3, float(np.median(after_cycle)) / 1e3
+    return (
+        float(np.median(after_pause)) / 1e3,
+        float(np.percentile(after_pause, 99)) / 1e3,
+        float(np.median(after_cycle)) / 1e3,
+    )
 
+
+def cpu_times() -> list[int]:
+    """The machine's CPU time so far, in clock ticks, by kind: the `cpu` line of /proc/stat
+    (user, nice, system, idle, iowait, irq, softirq, steal; guest time is already in user)."""
+    with open("/proc/stat") as stat:
+        fields = stat.readline().split()
+    return [int(value) for value in fields[1:9]]
+
+
+def stolen_share(before: list[int], after: list[int]) -> float:
+    """Of the CPU time between two `cpu_times`, the share the hypervisor gave to others (steal):
+    time the virtual CPUs wanted to run and did not."""
+    spent = [a - b for a, b in zip(after, before, strict=True)]
+    return spent[7] / sum(spent) if sum(spent) else 0.0
+
+
+COLD_SAMPLES = 500
+"""Cycles of the loop's own work after a 1 ms sleep timed before each run (`cold_p99`)."""
 
 DAEMON_CPUS: set[int] = set()
 """With --pin: the CPUs of the daemon, its log writer and cyclictest (the emulator has the rest)."""
@@ -415,7 +450,10 @@ def _measure(
     whole = 0
     for on in (True, False) * args.repeat:
         log, live = (True, on) if args.live else (on, False)
+        _, cold_us, _ = cycle_after_pause_us(time.sleep, samples=COLD_SAMPLES)
+        before = cpu_times()
         t = runner(rate, args.seconds, log, args.fifo, live)
+        steal = stolen_share(before, cpu_times())
         p99_us[on].append(t["jitter_p99_us"])
         compute_us[on].append(t["compute_p99_us"])
         seen = f", {t['received']} messages to the subscriber" if live else ""
@@ -430,7 +468,9 @@ def _measure(
             f"{int(t['cycles']):7d} {int(t['overruns']):8d} {int(t['encoder_misses']):6d} "
             f"{t['jitter_p99_us']:7.0f} {t['jitter_max_us']:7.0f} {ref['p99_us']:8.0f} "
             f"{ref['max_us']:7.0f} {ratio:10.2f} {t['compute_p99_us']:15.0f} "
-            f"{of_period:5.1%} {t['compute_p99_us'] / hot_us:7.1f} {reads}  {t['cause']}{seen}",
+            f"{of_period:5.1%} {t['compute_p99_us'] / hot_us:7.1f} {t['send_p99_us']:8.0f} "
+            f"{cold_us:8.0f} {t['compute_p99_us'] / cold_us:7.2f} {steal:6.1%} {reads}  "
+            f"{t['cause']}{seen}",
             flush=True,
         )
         if t["state"] != "DONE":
@@ -469,16 +509,17 @@ def main() -> None:
         f"gc {GC_MODE}, spin {SPIN:g} of the period, miss limit {MISS_LIMIT or 'the default'}, "
         f"afsmc-sim {'--spin' if SIM_SPIN else 'without --spin'} over the pty; {core_build()}"
     )
-    slept_us, hot_us = cycle_after_pause_us(time.sleep)
-    spun_us, _ = cycle_after_pause_us(_busy_wait)
+    slept_us, slept_p99_us, hot_us = cycle_after_pause_us(time.sleep)
+    spun_us, spun_p99_us, _ = cycle_after_pause_us(_busy_wait)
     print(
-        f"one cycle's computation (median of 1000): {slept_us:.1f} us after a 1 ms sleep, "
-        f"{spun_us:.1f} us after a 1 ms busy-wait, {hot_us:.1f} us right after another cycle"
+        f"one cycle's computation (1000 of each, median and p99): {slept_us:.1f} and "
+        f"{slept_p99_us:.1f} us after a 1 ms sleep, {spun_us:.1f} and {spun_p99_us:.1f} us after "
+        f"a 1 ms busy-wait; median {hot_us:.1f} us right after another cycle (hot)"
     )
     what = "live" if args.live else "log"
     print(
         f"setup    rate {what:>4}  state  cycles overruns misses  p99_us  max_us  cyc_p99 cyc_max"
-        "  p99_ratio  compute_p99_us  of_T  of_hot  reads  fault"
+        "  p99_ratio  compute_p99_us  of_T  of_hot send_p99 cold_p99 of_cold  steal  reads  fault"
     )
     for rate in (float(r) for r in args.rates.split(",")):
         ref = cyclictest(int(1e6 / rate), args.seconds, args.fifo)

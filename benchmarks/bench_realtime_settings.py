@@ -88,7 +88,7 @@ def main() -> None:
     if len(cpus) >= 2:
         daemon.DAEMON_CPUS.update(cpus[:-1])
         daemon.EMULATOR_CPUS.add(cpus[-1])
-    _, hot_us = daemon.cycle_after_pause_us(daemon._busy_wait)
+    _, _, hot_us = daemon.cycle_after_pause_us(daemon._busy_wait)
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
         f"{args.rounds} rounds of {args.seconds:g} s runs, log on; hot cycle {hot_us:.1f} us"
