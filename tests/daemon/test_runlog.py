@@ -143,7 +143,7 @@ def test_inline_log_has_every_topic_with_foxglove_schemas(tmp_path: Path) -> Non
     assert ctrl["s_x"] == 1.0 and math.isnan(ctrl["s_y"])  # NaN is kept as NaN
     timing = topics[TOPIC_TIMING][3]
     assert timing["lateness_us"] == pytest.approx(1.003)
-    assert timing["compute_us"] == 20.0 and timing["send_us"] == 7.0
+    assert (timing["compute_us"], timing["send_us"]) == (20.0, 7.0)  # the sends: of compute
     assert timing["deadline_ns"] == 3 * PERIOD_NS and timing["overrun"] is False
     assert topics[TOPIC_CAN_TX][0] == {
         "timestamp": {"sec": 1_700_000_000, "nanosec": 0},
