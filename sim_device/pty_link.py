@@ -5,7 +5,10 @@ editing: the framing is binary) and returns a `SerialTransport` on the controlli
 path of the terminal side (`/dev/pts/N`). A client opens that path with pyserial and talks to the
 emulator as to a driver on a serial port. The emulator keeps the terminal side open itself, so
 the link survives clients coming and going; while no client reads, frames the full buffer cannot
-take are counted as send errors and dropped, as on a UART nobody listens to.
+take are counted as send errors and dropped, as on a UART nobody listens to. Opening a port,
+pyserial discards what is waiting to be read: a client that opens the path after the emulator
+booted misses the boot heartbeats (a host in lockstep asks for HEARTBEATs again, as the daemon
+does with a DISABLE; in real time they come every heartbeat period anyway).
 """
 
 from __future__ import annotations

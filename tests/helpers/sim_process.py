@@ -1,23 +1,37 @@
-"""`afsmc-sim --serial-pty` as a process with a pyserial client on the device path it prints,
-what arrives on that client, and how the process ends on a signal."""
+"""`afsmc-sim --serial-pty` as a process with a client on the device path it prints, what
+arrives on that client, and how the process ends on a signal."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-import serial
-
 from afsmc_hil.transport import SerialTransport
 from firmware_protocol import Message, decode
+from sim_device.pty_link import PtyPort
 from tests.helpers.console_scripts import script
+
+
+class DevicePort(PtyPort):
+    """The emulator's device path opened as pyserial opens a port (read and write, not the
+    controlling terminal, non-blocking) but without the input flush of pyserial's `open`: what
+    the emulator sent before the open, its boot heartbeats, is still there to read. A pyserial
+    client that opens the path after the emulator booted finds none of it, and whether the boot
+    comes first depends on how the two processes are scheduled."""
+
+    def __init__(self, path: str) -> None:
+        super().__init__(os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK), -1, path)
+
+    def close(self) -> None:
+        os.close(self.fileno())
 
 
 @contextmanager
 def emulator_process(*args: str) -> Iterator[tuple[subprocess.Popen[str], SerialTransport]]:
-    """`afsmc-sim --serial-pty ARGS` and a pyserial client on the device path it prints."""
+    """`afsmc-sim --serial-pty ARGS` and a client on the device path it prints."""
     process = subprocess.Popen(
         [script("afsmc-sim"), "--serial-pty", *args],
         stdout=subprocess.PIPE,
@@ -29,7 +43,7 @@ def emulator_process(*args: str) -> Iterator[tuple[subprocess.Popen[str], Serial
         assert process.stdout is not None
         path = process.stdout.readline().strip()
         assert path.startswith("/dev/"), f"no device path printed: {path!r}"
-        client = SerialTransport(serial.Serial(path, timeout=0))
+        client = SerialTransport(DevicePort(path))
         yield process, client
     finally:
         if client is not None:

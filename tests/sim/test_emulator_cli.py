@@ -29,7 +29,7 @@ from tests.helpers.sim_process import collect, emulator_process, stopped_with
 pytestmark = pytest.mark.wallclock
 
 
-def test_a_pyserial_client_runs_lockstep_cycles_over_the_pty_and_sigterm_stops_it() -> None:
+def test_a_serial_client_runs_lockstep_cycles_over_the_pty_and_sigterm_stops_it() -> None:
     with emulator_process("--lockstep") as (process, client):
         boot = collect(client, 5.0, until=4)
         client.send(Command(0, CommandCode.ENABLE).encode())
